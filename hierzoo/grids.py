@@ -1,0 +1,64 @@
+"""Making Grid2Op environments: bundled data only, LightSimBackend always, seeded.
+
+Every grid hierzoo touches is built here, so the rest of the code never worries about
+downloads (``test=True`` reads the data shipped inside the grid2op wheel), backends or
+the default reward.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import grid2op
+from grid2op.Environment import Environment
+from grid2op.Reward import BaseReward, L2RPNReward
+from lightsim2grid import LightSimBackend
+
+#: The reward every hierzoo grid uses unless told otherwise. grid2op's own defaults
+#: differ per grid (RedispReward on case14, AlarmReward in [-1, 1] on icaps); L2RPNReward
+#: (sum over lines of the squared thermal margin) means the same thing on every grid.
+DEFAULT_REWARD: type[BaseReward] = L2RPNReward
+
+
+class UnknownGridError(ValueError):
+    """Raised for a grid name that is not bundled with grid2op."""
+
+
+def available_grids() -> list[str]:
+    """Names of the grids shipped inside the grid2op wheel (usable offline)."""
+    return sorted(grid2op.list_available_test_env())
+
+
+def make_grid_env(
+    grid: str = "l2rpn_case14_sandbox",
+    *,
+    seed: int | None = None,
+    reward_class: type[BaseReward] | None = None,
+    locked_outages: bool = False,
+    **make_kwargs: Any,
+) -> Environment:
+    """Build a seeded Grid2Op env for a bundled grid, on LightSimBackend.
+
+    ``locked_outages=True`` installs hierzoo's locked-outage opponent (see
+    :mod:`hierzoo.outages`) in place of the grid's own opponent, so that a forced outage
+    asked for at reset cannot be undone by a reconnection.
+    """
+    names = available_grids()
+    if grid not in names:
+        raise UnknownGridError(
+            f"unknown grid {grid!r}: the bundled grids are {', '.join(names)}"
+        )
+    kwargs: dict[str, Any] = {"reward_class": reward_class or DEFAULT_REWARD}
+    if locked_outages:
+        from hierzoo.outages import locked_outage_make_kwargs
+
+        kwargs.update(locked_outage_make_kwargs())
+    kwargs.update(make_kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = grid2op.make(grid, test=True, backend=LightSimBackend(), **kwargs)
+    if seed is not None:
+        env.seed(int(seed))
+    return env
+
