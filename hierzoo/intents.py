@@ -1,0 +1,269 @@
+"""Grid-agnostic intents, the flat action set, and grounding both into Grid2Op actions.
+
+The hierarchical planner speaks a fixed vocabulary (:data:`INTENTS`) that means the same on
+every grid; the deterministic executor turns an intent into a concrete action of *this*
+grid by simulating a **bounded** list of candidates (``budget``, 16 by default) and taking
+the lowest predicted max ρ. The flat planner picks concrete actions directly: do nothing,
+each line switch, each catalogued substation split.
+
+| intent | grounded by trying |
+|---|---|
+| ``do_nothing`` | nothing (no simulation) |
+| ``disconnect_line`` | switching off connected lines, most loaded first (the paper's primitive) |
+| ``reconnect_line`` | switching back lines that are out and off cooldown |
+| ``topology`` | catalogued splits of the substations at the ends of the most loaded lines |
+| ``redispatch`` | ramping each redispatchable generator up or down by what it can do now |
+| ``revert_topology`` | putting split substations back on one bus, most loaded first |
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from grid2op.Action import ActionSpace, BaseAction
+from grid2op.Observation import BaseObservation
+
+from hierzoo import features as F
+from hierzoo.catalog import Catalog
+from hierzoo.simulation import Prediction, predict
+
+INTENTS: tuple[str, ...] = F.KINDS
+FLAT_KINDS: tuple[str, ...] = ("do_nothing", "disconnect_line", "reconnect_line", "topology")
+
+#: How many of the most loaded lines the topology intent looks around.
+OVERLOADED_LINES = 3
+
+
+@dataclass
+class Proposal:
+    """A concrete action on the way to the shield, with what is known of it."""
+
+    action: BaseAction
+    kind: str
+    target: int = -1
+    """Line, substation or generator the action acts on (-1: none)."""
+    prediction: Prediction | None = None
+    """One-step prediction made while grounding (reused by shields: same obs, same action)."""
+    simulations: int = 0
+    """Simulations spent while grounding."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    kind: str
+    target: int
+    action: BaseAction
+
+
+class Grounder:
+    """Builds concrete actions and candidate lists for one grid."""
+
+    def __init__(self, action_space: ActionSpace, catalog: Catalog, budget: int = 16):
+        if budget < 1:
+            raise ValueError(f"budget must be >= 1 simulation per step, got {budget}")
+        self.space = action_space
+        self.catalog = catalog
+        self.budget = budget
+        self._sub_start = np.concatenate([[0], np.cumsum(action_space.sub_info)[:-1]])
+        self._line_pos = np.concatenate(
+            [action_space.line_or_pos_topo_vect, action_space.line_ex_pos_topo_vect]
+        )
+        self._topo_sub = np.array([t.sub for t in catalog.topologies], dtype=int)
+        width = max((len(t.buses) for t in catalog.topologies), default=0)
+        self._topo_idx = np.zeros((len(catalog.topologies), width), dtype=int)
+        self._topo_bus = np.zeros((len(catalog.topologies), width), dtype=int)
+        for i, t in enumerate(catalog.topologies):
+            n = len(t.buses)
+            self._topo_idx[i, :n] = self._sub_start[t.sub] + np.arange(n)
+            self._topo_bus[i, :n] = t.buses
+        self._topo_moved = np.array([t.moved / len(t.buses) for t in catalog.topologies])
+        self._topo_size = np.array([len(t.buses) / 20.0 for t in catalog.topologies])
+
+    # ----- concrete actions -------------------------------------------------------------
+    def do_nothing(self) -> BaseAction:
+        return self.space({})
+
+    def line_action(self, line: int, status: int) -> BaseAction:
+        return self.space({"set_line_status": [(int(line), int(status))]})
+
+    def topology_action(self, obs: BaseObservation, index: int) -> BaseAction:
+        """Split ``catalog.topologies[index]``, leaving disconnected line ends alone."""
+        t = self.catalog.topologies[index]
+        start = self._sub_start[t.sub]
+        buses = np.array(t.buses)
+        buses[obs.topo_vect[start : start + len(buses)] < 0] = 0
+        return self.space({"set_bus": {"substations_id": [(t.sub, buses)]}})
+
+    def revert_action(self, obs: BaseObservation, sub: int) -> BaseAction:
+        start = self._sub_start[sub]
+        cur = obs.topo_vect[start : start + self.space.sub_info[sub]]
+        return self.space({"set_bus": {"substations_id": [(sub, np.where(cur == 2, 1, 0))]}})
+
+    def redispatch_action(self, gen: int, amount: float) -> BaseAction:
+        return self.space({"redispatch": [(int(gen), float(amount))]})
+
+    # ----- what is possible now -----------------------------------------------------------
+    def split_subs(self, obs: BaseObservation) -> np.ndarray:
+        on_two = np.zeros(obs.n_sub, dtype=bool)
+        sub_of = np.repeat(np.arange(obs.n_sub), self.space.sub_info)
+        on_two[sub_of[obs.topo_vect == 2]] = True
+        return np.flatnonzero(on_two & (obs.time_before_cooldown_sub == 0))
+
+    def hot_subs(self, obs: BaseObservation) -> list[int]:
+        """Substations at the ends of the most loaded lines, off cooldown, hottest first."""
+        subs: list[int] = []
+        for line in np.argsort(-obs.rho, kind="stable")[:OVERLOADED_LINES]:
+            for s in (obs.line_or_to_subid[line], obs.line_ex_to_subid[line]):
+                if s not in subs and obs.time_before_cooldown_sub[s] == 0:
+                    subs.append(int(s))
+        return subs
+
+    def redispatch_moves(self, obs: BaseObservation) -> list[tuple[int, float]]:
+        moves = []
+        for g in self.catalog.redispatchable:
+            up = min(obs.gen_margin_up[g], self.space.gen_max_ramp_up[g])
+            down = min(obs.gen_margin_down[g], self.space.gen_max_ramp_down[g])
+            if up > 1e-3:
+                moves.append((g, float(up)))
+            if down > 1e-3:
+                moves.append((g, -float(down)))
+        return moves
+
+    def candidates(self, obs: BaseObservation, kind: str) -> Iterator[Candidate]:
+        """The bounded, ordered candidates that ground ``kind`` (lazy: built on demand)."""
+        free = obs.time_before_cooldown_line == 0
+        if kind == "disconnect_line":
+            for line in np.argsort(-obs.rho, kind="stable"):
+                if obs.line_status[line] and free[line]:
+                    yield Candidate(kind, int(line), self.line_action(line, -1))
+        elif kind == "reconnect_line":
+            for line in np.flatnonzero(~obs.line_status & free):
+                yield Candidate(kind, int(line), self.line_action(line, +1))
+        elif kind == "topology":
+            for sub in self.hot_subs(obs):
+                for i in np.flatnonzero(self._topo_sub == sub):
+                    yield Candidate(kind, int(sub), self.topology_action(obs, int(i)))
+        elif kind == "redispatch":
+            for g, amount in self.redispatch_moves(obs):
+                yield Candidate(kind, g, self.redispatch_action(g, amount))
+        elif kind == "revert_topology":
+            max_rho, _ = F.substation_loading(obs)
+            for sub in sorted(self.split_subs(obs), key=lambda s: -max_rho[s]):
+                yield Candidate(kind, int(sub), self.revert_action(obs, int(sub)))
+        elif kind != "do_nothing":
+            raise ValueError(f"unknown intent {kind!r}: choose one of {', '.join(INTENTS)}")
+
+    # ----- grounding ------------------------------------------------------------------------
+    def ground(self, obs: BaseObservation, kind: str) -> Proposal:
+        """Simulate up to ``budget`` candidates of ``kind``; keep the lowest predicted max ρ.
+
+        When no candidate simulates safely, the intent grounds to do nothing.
+        """
+        if kind == "do_nothing":
+            return Proposal(self.do_nothing(), kind)
+        best: tuple[Candidate, Prediction] | None = None
+        sims = 0
+        for cand in self.candidates(obs, kind):
+            if sims >= self.budget:
+                break
+            pred = predict(obs, cand.action)
+            sims += 1
+            if pred.ok and (best is None or pred.max_rho < best[1].max_rho):
+                best = (cand, pred)
+        if best is None:
+            return Proposal(self.do_nothing(), "do_nothing", simulations=sims)
+        return Proposal(best[0].action, kind, best[0].target, best[1], sims)
+
+    # ----- the hierarchical mode's view -----------------------------------------------------
+    def intent_mask(self, obs: BaseObservation) -> np.ndarray:
+        free = obs.time_before_cooldown_line == 0
+        hot = self.hot_subs(obs)
+        return np.array(
+            [
+                True,
+                bool(np.any(obs.line_status & free)),
+                bool(np.any(~obs.line_status & free)),
+                bool(np.isin(self._topo_sub, hot).any()),
+                bool(self.redispatch_moves(obs)),
+                len(self.split_subs(obs)) > 0,
+            ],
+            dtype=np.int8,
+        )
+
+    def intent_rows(self, obs: BaseObservation) -> np.ndarray:
+        g = F.global_features(obs)
+        lines = F.line_features(obs)
+        max_sub, mean_sub = F.substation_loading(obs)
+        free = obs.time_before_cooldown_line == 0
+        hot = self.hot_subs(obs)
+        n_hot_topo = int(np.isin(self._topo_sub, hot).sum())
+        redisp = list(self.catalog.redispatchable)
+        pmax = float(np.sum(self.space.gen_pmax[redisp])) or 1.0
+        split = self.split_subs(obs)
+        el = np.zeros((len(INTENTS), F.ELEMENT_DIM), dtype=np.float32)
+        el[0, :2] = g[0], 1.0 - g[0]
+        el[1] = lines[int(np.argmax(obs.rho))]
+        el[2, :3] = 1.0 - np.mean(obs.line_status), np.mean(~obs.line_status & free), g[0]
+        if hot:
+            el[3, :4] = max_sub[hot].max(), mean_sub[hot].mean(), min(n_hot_topo / self.budget, 1.0), g[0]
+        el[4, :4] = (
+            np.sum(obs.gen_margin_up[redisp]) / pmax,
+            np.sum(obs.gen_margin_down[redisp]) / pmax,
+            g[0],
+            len(redisp) / max(obs.n_gen, 1),
+        )
+        el[5, :3] = len(split) / obs.n_sub, (max_sub[split].max() if len(split) else 0.0), g[0]
+        return F.rows(g, np.arange(len(INTENTS)), el)
+
+    # ----- the flat mode's view --------------------------------------------------------------
+    @property
+    def n_flat(self) -> int:
+        return 1 + 2 * self.catalog.n_line + len(self.catalog.topologies)
+
+    def flat_proposal(self, obs: BaseObservation, index: int) -> Proposal:
+        n_line = self.catalog.n_line
+        if index == 0:
+            return Proposal(self.do_nothing(), "do_nothing")
+        if index <= n_line:
+            return Proposal(self.line_action(index - 1, -1), "disconnect_line", index - 1)
+        if index <= 2 * n_line:
+            return Proposal(self.line_action(index - 1 - n_line, +1), "reconnect_line", index - 1 - n_line)
+        t = index - 1 - 2 * n_line
+        return Proposal(self.topology_action(obs, t), "topology", self.catalog.topologies[t].sub)
+
+    def flat_mask(self, obs: BaseObservation) -> np.ndarray:
+        free = obs.time_before_cooldown_line == 0
+        sub_free = obs.time_before_cooldown_sub[self._topo_sub] == 0
+        return np.concatenate(
+            [[True], obs.line_status & free, ~obs.line_status & free, sub_free]
+        ).astype(np.int8)
+
+    def flat_rows(self, obs: BaseObservation) -> np.ndarray:
+        g = F.global_features(obs)
+        lines = F.line_features(obs)
+        n_line, n_topo = self.catalog.n_line, len(self.catalog.topologies)
+        el = np.zeros((self.n_flat, F.ELEMENT_DIM), dtype=np.float32)
+        el[0, :2] = g[0], 1.0 - g[0]
+        el[1 : 1 + 2 * n_line] = np.concatenate([lines, lines])
+        if n_topo:
+            max_sub, mean_sub = F.substation_loading(obs)
+            current = obs.topo_vect[self._topo_idx]
+            same = np.all((current == self._topo_bus) | (self._topo_bus == 0), axis=1)
+            t = el[1 + 2 * n_line :]
+            t[:, 0] = max_sub[self._topo_sub]
+            t[:, 1] = mean_sub[self._topo_sub]
+            t[:, 2] = self._topo_moved
+            t[:, 3] = self._topo_size
+            t[:, 4] = np.minimum(obs.time_before_cooldown_sub[self._topo_sub] / F.TIME_SCALE, 1.0)
+            t[:, 5] = same
+        kinds = np.concatenate(
+            [
+                [F.KIND_INDEX["do_nothing"]],
+                np.full(n_line, F.KIND_INDEX["disconnect_line"]),
+                np.full(n_line, F.KIND_INDEX["reconnect_line"]),
+                np.full(n_topo, F.KIND_INDEX["topology"]),
+            ]
+        ).astype(int)
+        return F.rows(g, kinds, el)

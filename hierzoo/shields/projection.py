@@ -1,0 +1,105 @@
+"""``projection``: replace an unsafe proposal by the nearest safe action (the paper's P).
+
+P(s, ã) = argmin over safe a of ‖a − ã‖₀, the number of control settings that differ from
+the proposal, searched over a restricted neighbourhood: do nothing, line switches and the
+executor's candidates (splits near the overload, reverting splits). Ties go to the lowest
+predicted max ρ. At most ``max_simulations`` actions are simulated per step; when none of
+them is safe, the least loaded prediction seen (the proposal included) is executed, so the
+executed action is never predicted less safe than the proposal.
+"""
+
+from __future__ import annotations
+
+from itertools import groupby, islice
+
+import numpy as np
+from grid2op.Action import BaseAction
+from grid2op.Observation import BaseObservation
+
+from hierzoo.intents import Candidate, Proposal
+from hierzoo.shields.base import Shield, Verdict, is_do_nothing
+from hierzoo.simulation import Prediction, predict
+
+NEIGHBOURHOOD = ("reconnect_line", "disconnect_line", "topology", "revert_topology")
+
+
+def changes(action: BaseAction) -> dict[tuple[str, int], float]:
+    """The control settings an action makes, as {(field, index): value}."""
+    out: dict[tuple[str, int], float] = {}
+    for field, values in (
+        ("bus", action.set_bus),
+        ("status", action.line_set_status),
+        ("redispatch", action.redispatch),
+        ("change_bus", action.change_bus),
+        ("change_status", action.line_change_status),
+    ):
+        for i in np.flatnonzero(values):
+            out[(field, int(i))] = float(values[i])
+    return out
+
+
+def distance(a: BaseAction, b: BaseAction) -> int:
+    """‖a − b‖₀: how many control settings differ between two actions."""
+    ca, cb = changes(a), changes(b)
+    return sum(ca.get(k) != cb.get(k) for k in ca.keys() | cb.keys())
+
+
+class ProjectionShield(Shield):
+    """Keep safe proposals; project unsafe ones onto the nearest safe neighbour."""
+
+    name = "projection"
+
+    def __init__(self, rho_max: float = 0.98, max_simulations: int = 16, pool: int = 48):
+        if rho_max <= 0 or max_simulations < 1 or pool < 1:
+            raise ValueError("need rho_max > 0, max_simulations >= 1 and pool >= 1")
+        self.rho_max = rho_max
+        self.max_simulations = max_simulations
+        self.pool = pool
+
+    def is_safe(self, obs: BaseObservation, pred: Prediction) -> bool:
+        """The admissibility test; subclasses (the CBF filter) tighten it."""
+        return pred.ok and pred.max_rho <= self.rho_max
+
+    def neighbourhood(self, obs: BaseObservation) -> list[Candidate]:
+        """Do nothing, then up to ``pool`` line switches and executor candidates."""
+        g = self.grounder
+        pools = [islice(g.candidates(obs, kind), self.pool) for kind in NEIGHBOURHOOD]
+        return [Candidate("do_nothing", -1, g.do_nothing())] + list(islice(
+            (c for p in pools for c in p), self.pool))
+
+    def check(self, obs: BaseObservation, proposal: Proposal) -> Verdict:
+        pred, sims = self.predict(obs, proposal)
+        if self.is_safe(obs, pred) or is_do_nothing(proposal.action):
+            return Verdict(proposal.action, False, False, pred.max_rho, pred.max_rho, sims)
+        ranked = sorted(self.neighbourhood(obs), key=lambda c: distance(c.action, proposal.action))
+        best: tuple[BaseAction, Prediction, bool] = (proposal.action, pred, False)
+        budget = self.max_simulations
+        for _dist, group in groupby(ranked, key=lambda c: distance(c.action, proposal.action)):
+            safe: list[tuple[Candidate, Prediction]] = []
+            for cand in group:
+                if budget == 0:
+                    break
+                cand_pred = predict(obs, cand.action)
+                sims += 1
+                budget -= 1
+                if self.is_safe(obs, cand_pred):
+                    safe.append((cand, cand_pred))
+                elif cand_pred.max_rho < best[1].max_rho:
+                    best = (cand.action, cand_pred, is_do_nothing(cand.action))
+            if safe:
+                cand, cand_pred = min(safe, key=lambda cp: cp[1].max_rho)
+                replaced = not is_do_nothing(cand.action)
+                return Verdict(cand.action, True, replaced, pred.max_rho, cand_pred.max_rho, sims,
+                               f"projected to {cand.kind} {cand.target}")
+            if budget == 0:
+                break
+        action, best_pred, _ = best
+        if action is proposal.action:
+            return Verdict(action, False, False, pred.max_rho, pred.max_rho, sims,
+                           "no safer action found")
+        return Verdict(action, True, not is_do_nothing(action), pred.max_rho, best_pred.max_rho,
+                       sims, "no safe action found: least loaded prediction")
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(rho_max={self.rho_max}, "
+                f"max_simulations={self.max_simulations})")
