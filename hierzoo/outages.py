@@ -40,6 +40,20 @@ class InfeasibleOutageError(ValueError):
     """
 
 
+class OutageCascadeError(InfeasibleOutageError):
+    """The outage trips other lines already at reset, so the episode cannot start as asked.
+
+    Protections act within the reset's own power flow: a line pushed above the hard
+    overflow threshold (case14: line 9's outage sends line 13 above 2.0) is disconnected
+    before the first observation. That first observation is then not "exactly the intended
+    lines out". Pass ``allow_cascade=True`` to accept it (the tripped lines are not locked).
+    """
+
+    def __init__(self, message: str, tripped: list[int]) -> None:
+        super().__init__(message)
+        self.tripped = tripped
+
+
 class LockedOutageOpponent(BaseOpponent):
     """Attacks exactly the armed lines, for the rest of the episode; never attacks unarmed.
 
@@ -153,7 +167,11 @@ def _opponent(env: BaseEnv) -> LockedOutageOpponent:
 
 
 def reset_with_outage(
-    env: BaseEnv, lines: list[int], options: dict[str, Any] | None = None
+    env: BaseEnv,
+    lines: list[int],
+    options: dict[str, Any] | None = None,
+    *,
+    allow_cascade: bool = False,
 ) -> BaseObservation:
     """Reset ``env`` with ``lines`` out from the first observation and locked all episode.
 
@@ -163,7 +181,9 @@ def reset_with_outage(
     observation already shows the locked lines on cooldown, so ``obs.simulate`` and legality
     checks of step 1 agree with the lock.
 
-    Raises :class:`InfeasibleOutageError` if reset fails with the outage (islanding).
+    Raises :class:`InfeasibleOutageError` if reset fails with the outage (islanding), and
+    its subclass :class:`OutageCascadeError` if the first observation has other lines out
+    than those asked (lines in maintenance at the start excepted), unless ``allow_cascade``.
     """
     opponent = _opponent(env)
     lines = sorted({int(line) for line in lines})
@@ -188,6 +208,15 @@ def reset_with_outage(
         ) from exc
     if not lines:
         return obs
+    in_maintenance = (obs.time_next_maintenance == 0) & (obs.duration_next_maintenance > 0)
+    tripped = sorted(set(np.flatnonzero(~obs.line_status & ~in_maintenance)) - set(lines))
+    if tripped and not allow_cascade:
+        tripped = [int(line) for line in tripped]
+        raise OutageCascadeError(
+            f"outage of line(s) {lines} trips line(s) {tripped} "
+            f"({', '.join(env.name_line[tripped])}) already at reset (overflow protection)",
+            tripped,
+        )
     remaining = int(np.clip(obs.max_step - obs.current_step, 1, MAX_ATTACK_DURATION))
     opponent.arm(lines, remaining)
     cooldown = env._times_before_line_status_actionable

@@ -7,7 +7,12 @@ import pytest
 from grid2op.Opponent import OpponentSpace
 
 from hierzoo.grids import make_grid_env
-from hierzoo.outages import InfeasibleOutageError, LockedOutageOpponent, reset_with_outage
+from hierzoo.outages import (
+    InfeasibleOutageError,
+    LockedOutageOpponent,
+    OutageCascadeError,
+    reset_with_outage,
+)
 
 GRID = "l2rpn_case14_sandbox"
 
@@ -102,7 +107,8 @@ def test_other_lines_out_and_plain_reset(env):
 
 
 # (chronic, init ts, line) -> do-nothing steps, as measured with a plain "init state" outage
-# (the DESIGN.md reference: 3, 3 and 27 steps at the start of chronic 0000)
+# (the DESIGN.md reference: 3, 3 and 27 steps at the start of chronic 0000). Line 9's outage
+# also trips line 13 at reset, with "init state" alone too: allow_cascade compares like for like.
 REFERENCE_CASES = [(0, None, 8, 3), (0, None, 9, 3), (0, None, 17, 27), (1, 48, 3, 200)]
 
 
@@ -113,11 +119,20 @@ def test_do_nothing_matches_init_state_outage(
     opts = {"time serie id": chronic, "max step": 200}
     if init_ts is not None:
         opts["init ts"] = init_ts
-    locked = _do_nothing(env, reset_with_outage(env, [line], opts))
+    locked = _do_nothing(env, reset_with_outage(env, [line], opts, allow_cascade=True))
     ref_obs = plain_env.reset(options={**opts, "init state": {"set_line_status": [(line, -1)]}})
     reference = _do_nothing(plain_env, ref_obs)
     assert locked[0] == reference[0] == expected_steps
     assert locked[1] == pytest.approx(reference[1], abs=1e-6)
+
+
+def test_cascade_at_reset_is_reported(env):
+    with pytest.raises(OutageCascadeError, match="13") as info:
+        reset_with_outage(env, [9], {"time serie id": 0, "init ts": 48})
+    assert info.value.tripped == [13]
+    obs = reset_with_outage(env, [9], {"time serie id": 0, "init ts": 48}, allow_cascade=True)
+    assert _out(obs) == [9, 13]
+    assert obs.time_before_cooldown_line[9] > 0 and obs.time_before_cooldown_line[13] == 0
 
 
 def test_islanding_outage_is_infeasible(env):
