@@ -30,6 +30,7 @@ Shields that simulate need the live Grid2Op observation: :attr:`raw_env.grid_obs
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -180,6 +181,12 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             self._grid_env.seed(int(seed))
         options = dict(options or {})
         outage = options.pop("outage_lines", None)
+        known = type(self._grid_env).KEYS_RESET_OPTIONS
+        unknown = sorted(k for k in options if k not in known)
+        if unknown:
+            warnings.warn(f"reset options {unknown} ignored: Grid2Op knows {sorted(known)} and "
+                          "hierzoo adds 'outage_lines'", stacklevel=2)
+            options = {k: v for k, v in options.items() if k in known}
         if outage is not None:
             from hierzoo.outages import reset_with_outage
 
@@ -222,6 +229,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             return
         action = self._checked(agent, action)
         self._cumulative_rewards[agent] = 0.0
+        self._clear_rewards()
         if agent == "shield_0":
             self._grid_step(action)
         else:
@@ -264,6 +272,11 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
     def proposal(self) -> Proposal | None:
         """The merged proposal of this cycle, once every planner has acted."""
         return self._proposal
+
+    @property
+    def shield_verdict(self) -> Verdict | None:
+        """The shield's verdict on this cycle's proposal (before the grid steps)."""
+        return self._verdict
 
     # ----- internals -------------------------------------------------------------------------
     def _checked(self, agent: str, action: Any) -> int:
@@ -362,6 +375,15 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             self.render()
 
 
+class _OrderEnforcing(wrappers.OrderEnforcingWrapper):
+    """PettingZoo's order enforcing, but stepping a finished episode is an error, not a log."""
+
+    def step(self, action: Any) -> None:
+        if self._has_reset and not self.agents:
+            raise RuntimeError("the episode is over (game over or step cap): call reset() first")
+        super().step(action)
+
+
 def env(**kwargs: Any) -> AECEnv:
     """The wrapped environment (order enforcing); see :class:`raw_env` for the options."""
-    return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
+    return _OrderEnforcing(raw_env(**kwargs))

@@ -19,7 +19,7 @@ class Planner(ABC):
 
     name = "planner"
 
-    def reset(self, seed: int | None = None) -> None:
+    def reset(self, seed: int | None = None) -> None:  # noqa: B027 - optional hook
         """Called at the start of each episode; seed any randomness here."""
 
     @abstractmethod

@@ -5,7 +5,8 @@ the proposal, searched over a restricted neighbourhood: do nothing, line switche
 executor's candidates (splits near the overload, reverting splits). Ties go to the lowest
 predicted max ρ. At most ``max_simulations`` actions are simulated per step; when none of
 them is safe, the least loaded prediction seen (the proposal included) is executed, so the
-executed action is never predicted less safe than the proposal.
+executed action is never predicted less safe than the proposal (a proposal whose simulation failed gives way
+to do nothing).
 """
 
 from __future__ import annotations
@@ -72,7 +73,8 @@ class ProjectionShield(Shield):
         if self.is_safe(obs, pred) or is_do_nothing(proposal.action):
             return Verdict(proposal.action, False, False, pred.max_rho, pred.max_rho, sims)
         ranked = sorted(self.neighbourhood(obs), key=lambda c: distance(c.action, proposal.action))
-        best: tuple[BaseAction, Prediction, bool] = (proposal.action, pred, False)
+        # A proposal whose simulation failed is never kept: do nothing is the floor.
+        best = (proposal.action, pred) if pred.ok else (self.fallback(), pred)
         budget = self.max_simulations
         for _dist, group in groupby(ranked, key=lambda c: distance(c.action, proposal.action)):
             safe: list[tuple[Candidate, Prediction]] = []
@@ -85,7 +87,7 @@ class ProjectionShield(Shield):
                 if self.is_safe(obs, cand_pred):
                     safe.append((cand, cand_pred))
                 elif cand_pred.max_rho < best[1].max_rho:
-                    best = (cand.action, cand_pred, is_do_nothing(cand.action))
+                    best = (cand.action, cand_pred)
             if safe:
                 cand, cand_pred = min(safe, key=lambda cp: cp[1].max_rho)
                 replaced = not is_do_nothing(cand.action)
@@ -93,7 +95,7 @@ class ProjectionShield(Shield):
                                f"projected to {cand.kind} {cand.target}")
             if budget == 0:
                 break
-        action, best_pred, _ = best
+        action, best_pred = best
         if action is proposal.action:
             return Verdict(action, False, False, pred.max_rho, pred.max_rho, sims,
                            "no safer action found")

@@ -1,0 +1,128 @@
+"""Safety as an invariant: thousands of adversarial steps, checked by independent simulation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CASE14, run_cycles
+
+import hierzoo
+from hierzoo.intents import Proposal
+from hierzoo.planners import Planner, RandomPlanner
+from hierzoo.shields import CBFShield, ProjectionShield, SimulateShield, is_do_nothing
+from hierzoo.shields.projection import distance
+from hierzoo.simulation import predict
+
+
+class OverloadSeeker(Planner):
+    """Adversary: always switches off the most loaded line it may switch off."""
+
+    def act(self, observation, env):
+        mask = observation["action_mask"]
+        rho = env.grid_observation.rho
+        for line in np.argsort(-rho):
+            if mask[1 + line]:
+                return int(1 + line)
+        return 0
+
+
+def drive(shield, planner, cycles, check, grid=CASE14, seed=0):
+    env = hierzoo.env(grid=grid, mode="flat", shield=shield, max_steps=200)
+    env.reset(seed=seed)
+    seen = {"cycles": 0, "vetoes": 0}
+
+    def on_cycle(raw, proposal, verdict, _action):
+        seen["cycles"] += 1
+        seen["vetoes"] += verdict.vetoed
+        check(raw, proposal, verdict)
+
+    total = 0
+    while total < cycles:
+        total += run_cycles(env, planner, cycles - total, on_cycle)
+        env.reset()
+    return seen
+
+
+def test_simulate_shield_never_executes_a_predicted_overload():
+    def check(raw, proposal, verdict):
+        if verdict.vetoed:
+            assert is_do_nothing(verdict.action)
+            return
+        assert verdict.proposal_rho <= 0.98 or is_do_nothing(proposal.action)
+        if not is_do_nothing(verdict.action):  # re-simulate independently of the shield
+            pred = predict(raw.grid_observation, verdict.action)
+            assert pred.ok and pred.max_rho <= 0.98
+
+    seen = drive("simulate", RandomPlanner(seed=1), 1000, check)
+    seen_adv = drive("simulate", OverloadSeeker(), 300, check)
+    assert seen["cycles"] == 1000 and seen_adv["cycles"] == 300
+    assert seen["vetoes"] > 50 and seen_adv["vetoes"] > 50  # the adversaries were dangerous
+
+
+@pytest.mark.parametrize("shield", ["projection", "cbf"])
+def test_projection_is_never_less_safe_than_the_proposal(shield):
+    def check(raw, proposal, verdict):
+        assert verdict.executed_rho <= verdict.proposal_rho
+        if verdict.vetoed:
+            pred = predict(raw.grid_observation, verdict.action)
+            assert pred.max_rho == pytest.approx(verdict.executed_rho)
+
+    seen = drive(shield, RandomPlanner(seed=2), 400, check)
+    assert seen["vetoes"] > 20
+
+
+def test_projection_prefers_fewest_changes():
+    env = hierzoo.env(grid=CASE14, mode="flat", shield="projection")
+    env.reset(seed=0)
+    raw = env.unwrapped
+    g = raw.grounder
+    a, b = g.line_action(3, -1), g.line_action(5, -1)
+    assert distance(a, a) == 0
+    assert distance(a, g.do_nothing()) == 1
+    assert distance(a, b) == 2
+
+
+class _Exploding:
+    """An observation whose simulation always fails."""
+
+    def __init__(self, obs, how):
+        self._obs, self._how = obs, how
+
+    def __getattr__(self, name):
+        return getattr(self._obs, name)
+
+    def simulate(self, action, *args, **kwargs):
+        if self._how == "raise":
+            raise RuntimeError("injected failure")
+        sim_obs, r, done, info = self._obs.simulate(action)
+        if self._how == "diverge":
+            return sim_obs, r, True, {**info, "exception": [RuntimeError("diverged")]}
+        sim_obs.rho[:] = np.nan
+        return sim_obs, r, False, info
+
+
+@pytest.mark.parametrize("how", ["raise", "diverge", "nan"])
+@pytest.mark.parametrize("cls", [SimulateShield, ProjectionShield, CBFShield])
+def test_failing_simulation_counts_as_unsafe(how, cls):
+    env = hierzoo.env(grid=CASE14, mode="flat", shield="none")
+    env.reset(seed=0)
+    raw = env.unwrapped
+    shield = cls()
+    shield.bind(raw.grounder)
+    obs = _Exploding(raw.grid_observation, how)
+    assert not predict(obs, raw.grounder.line_action(0, -1)).ok
+    proposal = Proposal(raw.grounder.line_action(0, -1), "disconnect_line", 0)
+    verdict = shield.check(obs, proposal)
+    assert verdict.vetoed and verdict.proposal_rho == float("inf")
+    assert is_do_nothing(verdict.action)
+
+
+def test_grounding_prediction_is_reused_by_the_shield():
+    env = hierzoo.env(grid=CASE14, mode="hierarchical", shield="simulate")
+    env.reset(seed=0)
+    raw = env.unwrapped
+    proposal = raw.grounder.ground(raw.grid_observation, "disconnect_line")
+    assert proposal.prediction is not None and 1 <= proposal.simulations <= 16
+    verdict = raw.shield.check(raw.grid_observation, proposal)
+    assert verdict.proposal_rho == proposal.prediction.max_rho
+    assert verdict.simulations == (1 if verdict.vetoed else 0)
