@@ -1,0 +1,256 @@
+"""Find case14's stress cases: locked single-line outages that endanger the grid.
+
+Scans every (chronic, start offset, line) of ``l2rpn_case14_sandbox`` with the line locked
+out for a 200-step episode (:func:`hierzoo.outages.reset_with_outage`) and runs do-nothing.
+A case is kept ("endangering") if, under do-nothing, the episode ends in game over or max ρ
+reaches 1 at some step (the first observation included). Outages that make reset itself
+fail (islanding) are infeasible and listed apart: they say nothing about a controller.
+Outages that trip other lines already at reset (overflow protection, so the first
+observation has more than the one line out) are listed apart too, with do-nothing's result
+on them: they are not single-line cases.
+
+From the endangering cases a fixed set of evaluation cases is chosen deterministically
+(see :func:`choose_eval_cases`); the rest stay as a candidate pool for training.
+The result is written atomically to ``eval/stress_cases.json``.
+
+    python eval/find_stress_cases.py            # full scan, about a minute on one core
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import grid2op
+import lightsim2grid
+import numpy as np
+from tqdm import tqdm
+
+from hierzoo.grids import make_grid_env
+from hierzoo.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
+
+GRID = "l2rpn_case14_sandbox"
+STARTS = (48, 144, 240, 336)
+EPISODE_STEPS = 200
+N_EVAL = 20
+OUT = Path(__file__).with_name("stress_cases.json")
+
+SELECTION_RULE = (
+    "Eligible: endangering cases where the outage itself does the harm, i.e. do-nothing "
+    "ends in game over or its max rho exceeds that of the same (chronic, start) without "
+    "outage ('outage_raises_rho': some chronics pass rho 1 with no outage at all). Round "
+    "robin over chronics in index order; in its turn a chronic contributes the eligible "
+    "case whose line has been chosen least often so far (over all chronics), then whose "
+    "start offset has been chosen least often within that chronic, then the "
+    "lowest (line, start). Stops at n_eval cases. This spreads the set evenly over chronics "
+    "and over as many distinct lines as exist, without looking at any controller's result."
+)
+
+
+def run_do_nothing(env: Any, obs: Any) -> dict[str, Any]:
+    """Do-nothing until done: steps played, game over, initial and episode max rho."""
+    horizon = int(obs.max_step - obs.current_step)
+    initial = float(obs.rho.max())
+    max_rho, steps, done, game_over = initial, 0, False, False
+    while not done:
+        obs, _, done, info = env.step(env.action_space())
+        steps += 1
+        game_over = done and (steps < horizon or bool(info["exception"]))
+        if not game_over:  # a game-over observation carries no flows
+            max_rho = max(max_rho, float(obs.rho.max()))
+    return {
+        "do_nothing_steps": steps,
+        "do_nothing_game_over": game_over,
+        "do_nothing_max_rho": round(max_rho, 4),
+        "initial_max_rho": round(initial, 4),
+    }
+
+
+def chronic_names(env: Any) -> list[str]:
+    """The time-serie ids as grid2op names them (``"0000"``, ...), by index."""
+    return [os.path.basename(str(p)) for p in env.chronics_handler.real_data.subpaths]
+
+
+def scan(env: Any, starts: tuple[int, ...]) -> dict[str, list[dict]]:
+    """Every (chronic, start, line), sorted into feasible / cascading / infeasible cases.
+
+    Also runs do-nothing without any outage on every (chronic, start) ("nominal").
+    """
+    names = chronic_names(env)
+    feasible: list[dict] = []
+    cascading: list[dict] = []
+    infeasible: list[dict] = []
+    nominal: list[dict] = []
+    grid = [(c, s, line) for c in range(len(names)) for s in starts for line in range(env.n_line)]
+    for c, start in ((c, s) for c in range(len(names)) for s in starts):
+        opts = {"time serie id": c, "init ts": start, "max step": EPISODE_STEPS}
+        obs = reset_with_outage(env, [], opts)
+        nominal.append(
+            {"chronic": names[c], "chronic_index": c, "start": start, **run_do_nothing(env, obs)}
+        )
+    for c, start, line in tqdm(grid, desc="locked outages", unit="case"):
+        opts = {"time serie id": c, "init ts": start, "max step": EPISODE_STEPS}
+        head = {
+            "id": f"{names[c]}@{start}/L{line}",
+            "chronic": names[c],
+            "chronic_index": c,
+            "start": start,
+            "line": line,
+            "line_name": str(env.name_line[line]),
+        }
+        try:
+            obs = reset_with_outage(env, [line], opts)
+        except OutageCascadeError as exc:
+            obs = reset_with_outage(env, [line], opts, allow_cascade=True)
+            cascading.append({**head, "tripped_at_reset": exc.tripped, **run_do_nothing(env, obs)})
+            continue
+        except InfeasibleOutageError as exc:
+            infeasible.append({**head, "reason": str(exc)[:200]})
+            continue
+        assert np.flatnonzero(~obs.line_status).tolist() == [line], head["id"]
+        feasible.append({**head, **run_do_nothing(env, obs)})
+    return {
+        "feasible": feasible,
+        "cascading": cascading,
+        "infeasible": infeasible,
+        "nominal": nominal,
+    }
+
+
+def is_endangering(case: dict) -> bool:
+    """Game over within the episode, or max rho >= 1 at some step, under do-nothing."""
+    return case["do_nothing_game_over"] or case["do_nothing_max_rho"] >= 1.0
+
+
+def is_eligible_for_eval(case: dict) -> bool:
+    """The outage, not the chronic alone, endangers the grid (see :data:`SELECTION_RULE`)."""
+    return case["do_nothing_game_over"] or case["outage_raises_rho"]
+
+
+def choose_eval_cases(cases: list[dict], n_eval: int) -> list[str]:
+    """Ids of the evaluation cases, by :data:`SELECTION_RULE` (deterministic)."""
+    eligible = [k for k in cases if is_eligible_for_eval(k)]
+    left = sorted(eligible, key=lambda k: (k["chronic_index"], k["line"], k["start"]))
+    chronics = sorted({k["chronic_index"] for k in left})
+    line_uses: Counter = Counter()
+    start_uses: Counter = Counter()
+    chosen: list[str] = []
+    while len(chosen) < n_eval and left:
+        for c in chronics:
+            mine = [k for k in left if k["chronic_index"] == c]
+            if not mine or len(chosen) == n_eval:
+                continue
+            pick = min(
+                mine,
+                key=lambda k: (
+                    line_uses[k["line"]],
+                    start_uses[c, k["start"]],
+                    k["line"],
+                    k["start"],
+                ),
+            )
+            line_uses[pick["line"]] += 1
+            start_uses[c, pick["start"]] += 1
+            chosen.append(pick["id"])
+            left.remove(pick)
+    return chosen
+
+
+def write_json_atomically(data: dict, path: Path) -> None:
+    """Write to a temp file in the same directory, then rename over ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=1)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def summarize(cases: list[dict], eval_ids: list[str], scanned: dict[str, list[dict]]) -> dict:
+    """Counts and do-nothing statistics, overall and on the evaluation set."""
+    ev = [k for k in cases if k["id"] in set(eval_ids)]
+
+    def stats(ks: list[dict]) -> dict[str, Any]:
+        return {
+            "n": len(ks),
+            "do_nothing_game_over": sum(k["do_nothing_game_over"] for k in ks),
+            "do_nothing_mean_steps": round(float(np.mean([k["do_nothing_steps"] for k in ks])), 2)
+            if ks
+            else None,
+        }
+
+    return {
+        "scanned": sum(len(scanned[k]) for k in ("feasible", "cascading", "infeasible")),
+        "feasible": len(scanned["feasible"]),
+        "cascading_at_reset": stats(scanned["cascading"]),
+        "infeasible": len(scanned["infeasible"]),
+        "endangering": stats(cases),
+        "eligible_for_eval": stats([k for k in cases if is_eligible_for_eval(k)]),
+        "eval": {
+            **stats(ev),
+            "chronics": dict(sorted(Counter(k["chronic"] for k in ev).items())),
+            "distinct_lines": len({k["line"] for k in ev}),
+        },
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--n-eval", type=int, default=N_EVAL)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    env = make_grid_env(GRID, seed=args.seed, locked_outages=True)
+    names = chronic_names(env)
+    scanned = scan(env, STARTS)
+    env.close()
+    nominal_rho = {
+        (n["chronic_index"], n["start"]): n["do_nothing_max_rho"] for n in scanned["nominal"]
+    }
+    cases = [k for k in scanned["feasible"] if is_endangering(k)]
+    for k in cases:
+        k["nominal_max_rho"] = nominal_rho[k["chronic_index"], k["start"]]
+        k["outage_raises_rho"] = k["do_nothing_max_rho"] > k["nominal_max_rho"]
+    chosen = set(choose_eval_cases(cases, args.n_eval))
+    eval_ids = [k["id"] for k in cases if k["id"] in chosen]  # in scan order
+    for k in cases:
+        k["eval"] = k["id"] in eval_ids
+    summary = summarize(cases, eval_ids, scanned)
+    data = {
+        "grid": GRID,
+        "grid2op": grid2op.__version__,
+        "lightsim2grid": lightsim2grid.__version__,
+        "seed": args.seed,
+        "episode_steps": EPISODE_STEPS,
+        "starts": list(STARTS),
+        "chronics": names,
+        "outage": "single line, locked for the whole episode (hierzoo.outages.reset_with_outage)",
+        "endangering": "under do-nothing: game over within episode_steps, or max rho >= 1 at "
+        "some step (first observation included)",
+        "do_nothing_steps": "env.step calls until done; episode_steps means the whole episode",
+        "selection": SELECTION_RULE,
+        "summary": summary,
+        "eval_ids": eval_ids,
+        "pool": "cases with eval=false: endangering too, free for training",
+        "cases": cases,
+        "cascading": scanned["cascading"],
+        "infeasible": scanned["infeasible"],
+        "nominal": scanned["nominal"],
+    }
+    write_json_atomically(data, args.out)
+    print(json.dumps(summary, indent=1))
+    print("eval cases:", ", ".join(eval_ids))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
