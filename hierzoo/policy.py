@@ -1,0 +1,136 @@
+"""The planner's network: one set of weights that scores actions on a grid of any size.
+
+Each action arrives as a row of size-agnostic features (:mod:`hierzoo.features`). A shared
+encoder (two hidden ReLU layers, as in the paper's appendix) embeds every row; masked mean
+and max pooling over the legal rows give the global context; each row's logit comes from
+its embedding beside that context, and the value from the context alone. Nothing depends
+on the number of rows, so a planner trained on case14 runs unchanged on icaps or case118.
+
+Checkpoints are written atomically (temporary file, then rename) and checked on load.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from hierzoo.features import ROW_DIM
+from hierzoo.planners import Planner
+
+CHECKPOINT_FORMAT = "hierzoo-policy-v1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or made for something else."""
+
+
+class RowPolicy(nn.Module):
+    """Masked categorical actor and critic over a variable number of action rows."""
+
+    def __init__(self, row_dim: int = ROW_DIM, hidden: int = 64):
+        super().__init__()
+        self.row_dim, self.hidden = row_dim, hidden
+        self.encoder = nn.Sequential(
+            nn.Linear(row_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
+        )
+        self.actor = nn.Sequential(nn.Linear(3 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.critic = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``rows`` [B, A, row_dim], ``mask`` [B, A] (bool) → masked logits [B, A], value [B]."""
+        h = self.encoder(rows)
+        m = mask.unsqueeze(-1)
+        count = m.sum(dim=1).clamp(min=1)
+        mean = (h * m).sum(dim=1) / count
+        hmax = h.masked_fill(~m, float("-inf")).amax(dim=1)
+        hmax = torch.where(torch.isfinite(hmax), hmax, torch.zeros_like(hmax))
+        context = torch.cat([mean, hmax], dim=-1)
+        ctx_rows = context.unsqueeze(1).expand(-1, h.shape[1], -1)
+        logits = self.actor(torch.cat([h, ctx_rows], dim=-1)).squeeze(-1)
+        logits = logits.masked_fill(~mask, -1e9)
+        return logits, self.critic(context).squeeze(-1)
+
+    def config(self) -> dict[str, int]:
+        return {"row_dim": self.row_dim, "hidden": self.hidden}
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
+    """Write ``payload`` (must hold ``model`` and ``config``) atomically to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and validate a checkpoint; every problem is one clear :class:`CheckpointError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist: train one with train/ppo.py "
+                              "or pass the path of an existing .pt file")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
+                              f"({type(exc).__name__}): retrain or restore it") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"checkpoint {path} is not a hierzoo policy ({CHECKPOINT_FORMAT})")
+    if "model" not in data or "config" not in data:
+        raise CheckpointError(f"checkpoint {path} lacks its weights or config: it is truncated")
+    if data["config"].get("row_dim") != ROW_DIM:
+        raise CheckpointError(f"checkpoint {path} was made for rows of {data['config'].get('row_dim')} "
+                              f"features, this hierzoo uses {ROW_DIM}: retrain it")
+    return data
+
+
+def load_policy(path: str | os.PathLike) -> tuple[RowPolicy, dict[str, Any]]:
+    """The network stored in a checkpoint, in eval mode, with the checkpoint's metadata."""
+    data = load_checkpoint(path)
+    net = RowPolicy(**data["config"])
+    try:
+        net.load_state_dict(data["model"])
+    except (RuntimeError, KeyError) as exc:
+        raise CheckpointError(f"checkpoint {path} does not match the policy network: {exc}"
+                              .splitlines()[0]) from None
+    net.eval()
+    return net, data
+
+
+class PolicyPlanner(Planner):
+    """A learned planner: the network's most likely legal action (or a sample)."""
+
+    name = "policy"
+
+    def __init__(self, net: RowPolicy, mode: str, greedy: bool = True, seed: int | None = None):
+        self.net, self.mode, self.greedy = net, mode, greedy
+        self.gen = torch.Generator().manual_seed(seed or 0)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
+        net, data = load_policy(path)
+        return cls(net, data.get("mode", "hierarchical"), greedy)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.gen.manual_seed(seed)
+
+    @torch.no_grad()
+    def act(self, observation: dict[str, np.ndarray], env: Any = None) -> int:
+        rows = torch.as_tensor(observation["observation"]).unsqueeze(0)
+        mask = torch.as_tensor(observation["action_mask"], dtype=torch.bool).unsqueeze(0)
+        logits, _ = self.net(rows, mask)
+        if self.greedy:
+            return int(logits.argmax(dim=-1))
+        return int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))
