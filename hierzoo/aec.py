@@ -287,7 +287,12 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             raise ValueError(f"{agent}: action {action!r} is not an integer in [0, {space.n})") from None
         if value != action or not 0 <= value < space.n:
             raise ValueError(f"{agent}: action {action!r} is outside Discrete({space.n})")
-        mask = self.observe(agent)["action_mask"]
+        if agent == "shield_0":
+            mask = self._shield_view()["action_mask"]
+        else:
+            if self._planner_view is None:
+                self._planner_view = self._planner_observation()
+            mask = self._planner_view["action_mask"]
         if not mask[value]:
             if self.on_masked == "raise" or agent == "shield_0":
                 names = SHIELD_ACTIONS if agent == "shield_0" else None
@@ -307,7 +312,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
 
     def _shield_view(self) -> dict[str, np.ndarray]:
         out = np.zeros(SHIELD_DIM, dtype=np.float32)
-        out[: F.GLOBAL_DIM] = F.global_features(self._obs)
+        out[: F.GLOBAL_DIM] = self.grounder.context(self._obs).globals
         mask = np.array([1, 0, 0], dtype=np.int8)
         if self._proposal is not None and self._verdict is not None:
             v = self._verdict
@@ -336,7 +341,8 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
     def _grid_step(self, decision: int) -> None:
         proposal, verdict = self._proposal, self._verdict
         assert proposal is not None and verdict is not None
-        executed = (proposal.action, self.grounder.do_nothing(), verdict.action)[decision]
+        executed = proposal.action if decision == 0 else (
+            verdict.action if decision == 2 or verdict.vetoed else self.grounder.do_nothing())
         obs, reward, done, info = self._grid_env.step(executed)
         self._obs = obs
         self.steps += 1

@@ -12,6 +12,8 @@ are (ρ is already relative to the thermal limit); counts are turned into fracti
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from grid2op.Observation import BaseObservation
 
@@ -36,19 +38,19 @@ TIME_SCALE = 12.0
 
 def global_features(obs: BaseObservation) -> np.ndarray:
     """Grid-wide context: loading statistics, outages, cooldowns and time of day."""
-    rho = obs.rho.astype(np.float32)
-    status = obs.line_status
-    hour = (obs.hour_of_day + obs.minute_of_hour / 60.0) / 24.0
+    rho = obs.rho
+    n = max(rho.size, 1)
+    angle = 2 * math.pi * (obs.hour_of_day + obs.minute_of_hour / 60.0) / 24.0
     return np.array(
         [
             rho.max(initial=0.0),
-            rho.mean() if rho.size else 0.0,
-            np.mean(rho > 0.9),
-            np.mean(rho >= 1.0),
-            1.0 - np.mean(status),
-            np.mean(obs.time_before_cooldown_line > 0),
-            np.sin(2 * np.pi * hour),
-            np.cos(2 * np.pi * hour),
+            rho.sum() / n,
+            np.count_nonzero(rho > 0.9) / n,
+            np.count_nonzero(rho >= 1.0) / n,
+            1.0 - np.count_nonzero(obs.line_status) / n,
+            np.count_nonzero(obs.time_before_cooldown_line) / n,
+            math.sin(angle),
+            math.cos(angle),
         ],
         dtype=np.float32,
     )
@@ -75,14 +77,27 @@ def line_features(obs: BaseObservation) -> np.ndarray:
 
 def substation_loading(obs: BaseObservation) -> tuple[np.ndarray, np.ndarray]:
     """Max and mean ρ of the lines touching each substation."""
-    rho = obs.rho.astype(np.float32)
-    ends = np.concatenate([obs.line_or_to_subid, obs.line_ex_to_subid])
-    both = np.concatenate([rho, rho])
+    order, starts, ends = _incidence(type(obs))
+    both = np.concatenate([obs.rho, obs.rho])[order]
     max_rho = np.zeros(obs.n_sub, dtype=np.float32)
-    np.maximum.at(max_rho, ends, both)
+    max_rho[ends[starts]] = np.maximum.reduceat(both, starts)
     total = np.bincount(ends, weights=both, minlength=obs.n_sub)
     count = np.maximum(np.bincount(ends, minlength=obs.n_sub), 1)
     return max_rho, (total / count).astype(np.float32)
+
+
+_INCIDENCE: dict[type, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _incidence(cls: type) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Line ends sorted by substation (order, first index of each run, sorted subs)."""
+    if cls not in _INCIDENCE:
+        ends = np.concatenate([cls.line_or_to_subid, cls.line_ex_to_subid])
+        order = np.argsort(ends, kind="stable")
+        sorted_ends = ends[order]
+        starts = np.flatnonzero(np.r_[True, sorted_ends[1:] != sorted_ends[:-1]])
+        _INCIDENCE[cls] = (order, starts, sorted_ends)
+    return _INCIDENCE[cls]
 
 
 def rows(global_feats: np.ndarray, kinds: np.ndarray, elements: np.ndarray) -> np.ndarray:

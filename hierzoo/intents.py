@@ -50,6 +50,21 @@ class Proposal:
     """Simulations spent while grounding."""
 
 
+@dataclass
+class Context:
+    """What masks and feature rows of one observation share (computed once per step)."""
+
+    obs: BaseObservation
+    globals: np.ndarray
+    lines: np.ndarray
+    free: np.ndarray
+    hot: list[int]
+    split: np.ndarray
+    moves: list[tuple[int, float]]
+    sub_max: np.ndarray
+    sub_mean: np.ndarray
+
+
 @dataclass(frozen=True)
 class Candidate:
     kind: str
@@ -78,6 +93,18 @@ class Grounder:
             n = len(t.buses)
             self._topo_idx[i, :n] = self._sub_start[t.sub] + np.arange(n)
             self._topo_bus[i, :n] = t.buses
+        self._topo_count = np.bincount(self._topo_sub, minlength=len(action_space.sub_info))
+        self._sub_of = np.repeat(np.arange(len(action_space.sub_info)), action_space.sub_info)
+        self._redisp = np.array(catalog.redispatchable, dtype=int)
+        self._redisp_pmax = float(np.sum(action_space.gen_pmax[self._redisp])) or 1.0
+        self._ctx: Context | None = None
+        n_line = catalog.n_line
+        self._flat_kinds = np.concatenate([
+            [F.KIND_INDEX["do_nothing"]],
+            np.full(n_line, F.KIND_INDEX["disconnect_line"]),
+            np.full(n_line, F.KIND_INDEX["reconnect_line"]),
+            np.full(len(catalog.topologies), F.KIND_INDEX["topology"]),
+        ]).astype(int)
         self._topo_moved = np.array([t.moved / len(t.buses) for t in catalog.topologies])
         self._topo_size = np.array([len(t.buses) / 20.0 for t in catalog.topologies])
 
@@ -105,10 +132,27 @@ class Grounder:
         return self.space({"redispatch": [(int(gen), float(amount))]})
 
     # ----- what is possible now -----------------------------------------------------------
+    def context(self, obs: BaseObservation) -> Context:
+        """Shared per-step quantities, cached for the last observation seen."""
+        if self._ctx is not None and self._ctx.obs is obs:
+            return self._ctx
+        sub_max, sub_mean = F.substation_loading(obs)
+        self._ctx = Context(
+            obs=obs,
+            globals=F.global_features(obs),
+            lines=F.line_features(obs),
+            free=obs.time_before_cooldown_line == 0,
+            hot=self.hot_subs(obs),
+            split=self.split_subs(obs),
+            moves=self.redispatch_moves(obs),
+            sub_max=sub_max,
+            sub_mean=sub_mean,
+        )
+        return self._ctx
+
     def split_subs(self, obs: BaseObservation) -> np.ndarray:
         on_two = np.zeros(obs.n_sub, dtype=bool)
-        sub_of = np.repeat(np.arange(obs.n_sub), self.space.sub_info)
-        on_two[sub_of[obs.topo_vect == 2]] = True
+        on_two[self._sub_of[obs.topo_vect == 2]] = True
         return np.flatnonzero(on_two & (obs.time_before_cooldown_sub == 0))
 
     def hot_subs(self, obs: BaseObservation) -> list[int]:
@@ -121,14 +165,16 @@ class Grounder:
         return subs
 
     def redispatch_moves(self, obs: BaseObservation) -> list[tuple[int, float]]:
+        """(generator, MW) moves: each redispatchable unit up or down as far as it can now."""
+        g = self._redisp
+        up = np.minimum(obs.gen_margin_up[g], self.space.gen_max_ramp_up[g])
+        down = np.minimum(obs.gen_margin_down[g], self.space.gen_max_ramp_down[g])
         moves = []
-        for g in self.catalog.redispatchable:
-            up = min(obs.gen_margin_up[g], self.space.gen_max_ramp_up[g])
-            down = min(obs.gen_margin_down[g], self.space.gen_max_ramp_down[g])
-            if up > 1e-3:
-                moves.append((g, float(up)))
-            if down > 1e-3:
-                moves.append((g, -float(down)))
+        for i in np.flatnonzero((up > 1e-3) | (down > 1e-3)):
+            if up[i] > 1e-3:
+                moves.append((int(g[i]), float(up[i])))
+            if down[i] > 1e-3:
+                moves.append((int(g[i]), -float(down[i])))
         return moves
 
     def candidates(self, obs: BaseObservation, kind: str) -> Iterator[Candidate]:
@@ -178,43 +224,41 @@ class Grounder:
 
     # ----- the hierarchical mode's view -----------------------------------------------------
     def intent_mask(self, obs: BaseObservation) -> np.ndarray:
-        free = obs.time_before_cooldown_line == 0
-        hot = self.hot_subs(obs)
+        c = self.context(obs)
         return np.array(
             [
                 True,
-                bool(np.any(obs.line_status & free)),
-                bool(np.any(~obs.line_status & free)),
-                bool(np.isin(self._topo_sub, hot).any()),
-                bool(self.redispatch_moves(obs)),
-                len(self.split_subs(obs)) > 0,
+                bool(np.any(obs.line_status & c.free)),
+                bool(np.any(~obs.line_status & c.free)),
+                bool(self._topo_count[c.hot].any()) if c.hot else False,
+                bool(c.moves),
+                len(c.split) > 0,
             ],
             dtype=np.int8,
         )
 
     def intent_rows(self, obs: BaseObservation) -> np.ndarray:
-        g = F.global_features(obs)
-        lines = F.line_features(obs)
-        max_sub, mean_sub = F.substation_loading(obs)
-        free = obs.time_before_cooldown_line == 0
-        hot = self.hot_subs(obs)
-        n_hot_topo = int(np.isin(self._topo_sub, hot).sum())
-        redisp = list(self.catalog.redispatchable)
-        pmax = float(np.sum(self.space.gen_pmax[redisp])) or 1.0
-        split = self.split_subs(obs)
+        c = self.context(obs)
+        g, free, hot, split = c.globals, c.free, c.hot, c.split
+        status = obs.line_status
+        n_line = max(status.size, 1)
+        out = np.count_nonzero(~status) / n_line
         el = np.zeros((len(INTENTS), F.ELEMENT_DIM), dtype=np.float32)
         el[0, :2] = g[0], 1.0 - g[0]
-        el[1] = lines[int(np.argmax(obs.rho))]
-        el[2, :3] = 1.0 - np.mean(obs.line_status), np.mean(~obs.line_status & free), g[0]
+        el[1] = c.lines[int(np.argmax(obs.rho))]
+        el[2, :3] = out, np.count_nonzero(~status & free) / n_line, g[0]
         if hot:
-            el[3, :4] = max_sub[hot].max(), mean_sub[hot].mean(), min(n_hot_topo / self.budget, 1.0), g[0]
+            n_hot_topo = int(self._topo_count[hot].sum())
+            el[3, :4] = (c.sub_max[hot].max(), c.sub_mean[hot].mean(),
+                         min(n_hot_topo / self.budget, 1.0), g[0])
+        r = self._redisp
         el[4, :4] = (
-            np.sum(obs.gen_margin_up[redisp]) / pmax,
-            np.sum(obs.gen_margin_down[redisp]) / pmax,
+            obs.gen_margin_up[r].sum() / self._redisp_pmax,
+            obs.gen_margin_down[r].sum() / self._redisp_pmax,
             g[0],
-            len(redisp) / max(obs.n_gen, 1),
+            len(r) / max(obs.n_gen, 1),
         )
-        el[5, :3] = len(split) / obs.n_sub, (max_sub[split].max() if len(split) else 0.0), g[0]
+        el[5, :3] = len(split) / obs.n_sub, (c.sub_max[split].max() if len(split) else 0.0), g[0]
         return F.rows(g, np.arange(len(INTENTS)), el)
 
     # ----- the flat mode's view --------------------------------------------------------------
@@ -234,21 +278,22 @@ class Grounder:
         return Proposal(self.topology_action(obs, t), "topology", self.catalog.topologies[t].sub)
 
     def flat_mask(self, obs: BaseObservation) -> np.ndarray:
-        free = obs.time_before_cooldown_line == 0
+        free = self.context(obs).free
         sub_free = obs.time_before_cooldown_sub[self._topo_sub] == 0
         return np.concatenate(
             [[True], obs.line_status & free, ~obs.line_status & free, sub_free]
         ).astype(np.int8)
 
     def flat_rows(self, obs: BaseObservation) -> np.ndarray:
-        g = F.global_features(obs)
-        lines = F.line_features(obs)
+        c = self.context(obs)
+        g, lines = c.globals, c.lines
         n_line, n_topo = self.catalog.n_line, len(self.catalog.topologies)
         el = np.zeros((self.n_flat, F.ELEMENT_DIM), dtype=np.float32)
         el[0, :2] = g[0], 1.0 - g[0]
-        el[1 : 1 + 2 * n_line] = np.concatenate([lines, lines])
+        el[1 : 1 + n_line] = lines
+        el[1 + n_line : 1 + 2 * n_line] = lines
         if n_topo:
-            max_sub, mean_sub = F.substation_loading(obs)
+            max_sub, mean_sub = c.sub_max, c.sub_mean
             current = obs.topo_vect[self._topo_idx]
             same = np.all((current == self._topo_bus) | (self._topo_bus == 0), axis=1)
             t = el[1 + 2 * n_line :]
@@ -258,12 +303,4 @@ class Grounder:
             t[:, 3] = self._topo_size
             t[:, 4] = np.minimum(obs.time_before_cooldown_sub[self._topo_sub] / F.TIME_SCALE, 1.0)
             t[:, 5] = same
-        kinds = np.concatenate(
-            [
-                [F.KIND_INDEX["do_nothing"]],
-                np.full(n_line, F.KIND_INDEX["disconnect_line"]),
-                np.full(n_line, F.KIND_INDEX["reconnect_line"]),
-                np.full(n_topo, F.KIND_INDEX["topology"]),
-            ]
-        ).astype(int)
-        return F.rows(g, kinds, el)
+        return F.rows(g, self._flat_kinds, el)
