@@ -24,6 +24,11 @@ With several planners, each grounds its own intent and the proposals are merged 
 line, substation or generator already acted on, or would exceed the grid's limits on
 lines and substations changed per step.
 
+Line-switch candidates (of the grounding and of the projecting shields) are screened in
+one batched contingency analysis (:mod:`hierzoo.screening`) unless ``batched=False``; the
+batch reproduces ``obs.simulate``'s verdicts and hands anything it cannot vouch for back to
+``simulate``, so the option changes costs, not decisions.
+
 Shields that simulate need the live Grid2Op observation: :attr:`raw_env.grid_observation`
 (and :attr:`raw_env.grid_env`) give it to them and to anyone else, by design.
 """
@@ -46,6 +51,7 @@ from hierzoo.catalog import build_catalog
 from hierzoo.failures import FAILURE_MODES, classify
 from hierzoo.grids import make_grid_env
 from hierzoo.intents import INTENTS, Grounder, Proposal
+from hierzoo.screening import LineScreen
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
 
 MODES = ("hierarchical", "flat")
@@ -115,6 +121,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         seed: int | None = None,
         on_masked: str = "raise",
         locked_outages: bool = False,
+        batched: bool = True,
         shield_options: dict[str, Any] | None = None,
         render_mode: str | None = None,
         **grid_options: Any,
@@ -144,6 +151,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             self._grid_env.action_space,
             build_catalog(self._grid_env, topologies_per_sub=topologies_per_sub),
             budget=budget,
+            screen=LineScreen(self._grid_env, fallback=False) if batched else None,
         )
         self.shield = make_shield(shield, **(shield_options or {}))
         self.shield.bind(self.grounder)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import islice
 
 import numpy as np
 from grid2op.Action import ActionSpace, BaseAction
@@ -27,7 +28,8 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo import features as F
 from hierzoo.catalog import Catalog
-from hierzoo.simulation import Prediction, predict
+from hierzoo.screening import LineScreen, ScreenUnavailable
+from hierzoo.simulation import UNSAFE_RHO, Prediction, least_loaded, predict
 
 INTENTS: tuple[str, ...] = F.KINDS
 FLAT_KINDS: tuple[str, ...] = ("do_nothing", "disconnect_line", "reconnect_line", "topology")
@@ -75,10 +77,12 @@ class Candidate:
 class Grounder:
     """Builds concrete actions and candidate lists for one grid."""
 
-    def __init__(self, action_space: ActionSpace, catalog: Catalog, budget: int = 16):
+    def __init__(self, action_space: ActionSpace, catalog: Catalog, budget: int = 16,
+                 screen: LineScreen | None = None):
         if budget < 1:
             raise ValueError(f"budget must be >= 1 simulation per step, got {budget}")
         self.space = action_space
+        self.screen = screen
         self.catalog = catalog
         self.budget = budget
         self._sub_start = np.concatenate([[0], np.cumsum(action_space.sub_info)[:-1]])
@@ -202,25 +206,51 @@ class Grounder:
             raise ValueError(f"unknown intent {kind!r}: choose one of {', '.join(INTENTS)}")
 
     # ----- grounding ------------------------------------------------------------------------
-    def ground(self, obs: BaseObservation, kind: str) -> Proposal:
-        """Simulate up to ``budget`` candidates of ``kind``; keep the lowest predicted max ρ.
+    def predict_many(self, obs: BaseObservation, cands: list[Candidate]) -> tuple[list[Prediction], int]:
+        """One-step predictions of ``cands`` and the power flows they cost.
 
-        When no candidate simulates safely, the intent grounds to do nothing.
+        With a :class:`~hierzoo.screening.LineScreen`, line switches are screened in one
+        batch (same verdicts as ``obs.simulate``, tested); whatever the batch cannot vouch
+        for, and every other kind of candidate, goes through :func:`predict`.
+        """
+        preds: list[Prediction | None] = [None] * len(cands)
+        flows = 0
+        if self.screen is not None:
+            for kind, batch in (("disconnect_line", self.screen.screen),
+                                ("reconnect_line", self.screen.screen_reconnect)):
+                idx = [i for i, c in enumerate(cands) if c.kind == kind]
+                if len(idx) < 2:  # batching a single candidate saves nothing
+                    continue
+                lines = [cands[i].target for i in idx]
+                try:
+                    rho, refused = batch(obs, lines), set()
+                except ScreenUnavailable as exc:
+                    rho, refused = exc.partial, set(exc.lines)
+                flows += 1 + len(lines) - len(refused)  # the base simulate + one AC solve each
+                for i, r in zip(idx, rho, strict=True):
+                    if cands[i].target not in refused:
+                        preds[i] = (Prediction(float(r), True) if np.isfinite(r) else
+                                    Prediction(UNSAFE_RHO, False, "screened: split, diverged or illegal"))
+        for i, cand in enumerate(cands):
+            if preds[i] is None:
+                preds[i] = predict(obs, cand.action)
+                flows += 1
+        return preds, flows  # type: ignore[return-value]
+
+    def ground(self, obs: BaseObservation, kind: str) -> Proposal:
+        """Predict up to ``budget`` candidates of ``kind``; keep the lowest predicted max ρ.
+
+        When no candidate is predicted safe to run, the intent grounds to do nothing.
         """
         if kind == "do_nothing":
             return Proposal(self.do_nothing(), kind)
-        best: tuple[Candidate, Prediction] | None = None
-        sims = 0
-        for cand in self.candidates(obs, kind):
-            if sims >= self.budget:
-                break
-            pred = predict(obs, cand.action)
-            sims += 1
-            if pred.ok and (best is None or pred.max_rho < best[1].max_rho):
-                best = (cand, pred)
-        if best is None:
+        cands = list(islice(self.candidates(obs, kind), self.budget))
+        preds, sims = self.predict_many(obs, cands)
+        ok = [i for i, p in enumerate(preds) if p.ok]
+        if not ok:
             return Proposal(self.do_nothing(), "do_nothing", simulations=sims)
-        return Proposal(best[0].action, kind, best[0].target, best[1], sims)
+        best = ok[least_loaded([preds[i] for i in ok])]
+        return Proposal(cands[best].action, kind, cands[best].target, preds[best], sims)
 
     # ----- the hierarchical mode's view -----------------------------------------------------
     def intent_mask(self, obs: BaseObservation) -> np.ndarray:

@@ -19,6 +19,10 @@ from grid2op.Observation import BaseObservation
 UNSAFE_RHO = math.inf
 
 
+#: Loadings closer than this are a tie (batched screening and simulate differ by ~2e-7).
+RHO_TOL = 1e-6
+
+
 @dataclass(frozen=True)
 class Prediction:
     """What one simulated step predicts for an action."""
@@ -48,3 +52,9 @@ def predict(obs: BaseObservation, action: BaseAction) -> Prediction:
     if not math.isfinite(max_rho):
         return Prediction(UNSAFE_RHO, False, "non-finite loading")
     return Prediction(max_rho, True)
+
+
+def least_loaded(preds: list[Prediction]) -> int:
+    """Index of the lowest predicted max ρ; near-ties (``RHO_TOL``) go to the earliest."""
+    low = min(p.max_rho for p in preds)
+    return next(i for i, p in enumerate(preds) if p.max_rho <= low + RHO_TOL)

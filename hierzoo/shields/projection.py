@@ -3,7 +3,7 @@
 P(s, ã) = argmin over safe a of ‖a − ã‖₀, the number of control settings that differ from
 the proposal, searched over a restricted neighbourhood: do nothing, line switches and the
 executor's candidates (splits near the overload, reverting splits). Ties go to the lowest
-predicted max ρ. At most ``max_simulations`` actions are simulated per step; when none of
+predicted max ρ. At most ``max_simulations`` actions are predicted per step; when none of
 them is safe, the least loaded prediction seen (the proposal included) is executed, so the
 executed action is never predicted less safe than the proposal (a proposal whose simulation failed gives way
 to do nothing).
@@ -19,7 +19,7 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo.intents import Candidate, Proposal
 from hierzoo.shields.base import Shield, Verdict, is_do_nothing
-from hierzoo.simulation import Prediction, predict
+from hierzoo.simulation import RHO_TOL, Prediction, least_loaded
 
 NEIGHBOURHOOD = ("reconnect_line", "disconnect_line", "topology", "revert_topology")
 
@@ -77,23 +77,20 @@ class ProjectionShield(Shield):
         best = (proposal.action, pred) if pred.ok else (self.fallback(), pred)
         budget = self.max_simulations
         for _dist, group in groupby(ranked, key=lambda c: distance(c.action, proposal.action)):
-            safe: list[tuple[Candidate, Prediction]] = []
-            for cand in group:
-                if budget == 0:
-                    break
-                cand_pred = predict(obs, cand.action)
-                sims += 1
-                budget -= 1
-                if self.is_safe(obs, cand_pred):
-                    safe.append((cand, cand_pred))
-                elif cand_pred.max_rho < best[1].max_rho:
+            cands = list(islice(group, budget))
+            preds, flows = self.grounder.predict_many(obs, cands)
+            sims += flows
+            budget -= len(cands)
+            safe = [(c, p) for c, p in zip(cands, preds, strict=True) if self.is_safe(obs, p)]
+            for cand, cand_pred in zip(cands, preds, strict=True):
+                if cand_pred.max_rho < best[1].max_rho - RHO_TOL:
                     best = (cand.action, cand_pred)
             if safe:
-                cand, cand_pred = min(safe, key=lambda cp: cp[1].max_rho)
+                cand, cand_pred = safe[least_loaded([p for _, p in safe])]
                 replaced = not is_do_nothing(cand.action)
                 return Verdict(cand.action, True, replaced, pred.max_rho, cand_pred.max_rho, sims,
                                f"projected to {cand.kind} {cand.target}")
-            if budget == 0:
+            if budget <= 0:
                 break
         action, best_pred = best
         if action is proposal.action:

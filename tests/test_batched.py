@@ -1,0 +1,56 @@
+"""The batched screening path changes costs, never decisions: same verdicts as simulate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CASE14, ICAPS
+
+import hierzoo
+from hierzoo.intents import INTENTS
+from hierzoo.planners import RandomPlanner
+
+
+def trace(grid, mode, shield, batched, cycles, seed=3):
+    env = hierzoo.env(grid=grid, mode=mode, shield=shield, batched=batched, max_steps=cycles)
+    env.reset(seed=seed)
+    planner = RandomPlanner(seed)
+    out = []
+    for agent in env.agent_iter():
+        obs, _r, term, trunc, info = env.last()
+        if term or trunc:
+            break
+        if agent == "shield_0":
+            action = int(np.flatnonzero(obs["action_mask"])[0])
+            raw = env.unwrapped
+            v = raw.shield_verdict
+            out.append((action, v.vetoed, v.replaced, round(v.proposal_rho, 5),
+                        round(v.executed_rho, 5), str(v.action.as_dict())))
+        else:
+            action = planner.act(obs, env.unwrapped)
+        env.step(action)
+    return out, env.unwrapped.grounder
+
+
+@pytest.mark.parametrize(("grid", "mode", "shield", "cycles"), [
+    (CASE14, "hierarchical", "simulate", 60),
+    (CASE14, "flat", "projection", 60),
+    (CASE14, "flat", "cbf", 40),
+    (ICAPS, "hierarchical", "projection", 25),
+])
+def test_batched_and_simulated_paths_decide_alike(grid, mode, shield, cycles):
+    fast, grounder = trace(grid, mode, shield, True, cycles)
+    slow, _ = trace(grid, mode, shield, False, cycles)
+    assert fast == slow
+    assert len(fast) >= min(cycles, 20)
+    assert grounder.screen is not None
+
+
+def test_line_intents_use_the_batch():
+    env = hierzoo.env(grid=ICAPS, mode="hierarchical", shield="none")
+    env.reset(seed=0)
+    raw = env.unwrapped
+    proposal = raw.grounder.ground(raw.grid_observation, "disconnect_line")
+    assert raw.grounder.screen.last.batched >= 10  # the batch, not simulate, answered
+    assert proposal.kind == "disconnect_line" and proposal.prediction.ok
+    assert INTENTS.index("disconnect_line") == 1
