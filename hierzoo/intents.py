@@ -226,6 +226,8 @@ class Grounder:
                     rho, refused = batch(obs, lines), set()
                 except ScreenUnavailable as exc:
                     rho, refused = exc.partial, set(exc.lines)
+                except Exception:  # noqa: BLE001 - a failing batch falls back to simulate
+                    rho, refused = np.full(len(lines), np.nan), set(lines)
                 flows += 1 + len(lines) - len(refused)  # the base simulate + one AC solve each
                 for i, r in zip(idx, rho, strict=True):
                     if cands[i].target not in refused:
@@ -240,7 +242,9 @@ class Grounder:
     def ground(self, obs: BaseObservation, kind: str) -> Proposal:
         """Predict up to ``budget`` candidates of ``kind``; keep the lowest predicted max ρ.
 
-        When no candidate is predicted safe to run, the intent grounds to do nothing.
+        When no candidate is predicted safe to run, the intent grounds to do nothing. The
+        cost reported counts power flows: with batched screening, one AC solve per screened
+        line plus the screen's do-nothing base (so up to ``budget + 1``).
         """
         if kind == "do_nothing":
             return Proposal(self.do_nothing(), kind)

@@ -9,6 +9,7 @@ from conftest import CASE14, run_cycles
 import hierzoo
 from hierzoo.intents import Proposal
 from hierzoo.planners import Planner, RandomPlanner
+from hierzoo.screening import LineScreen
 from hierzoo.shields import CBFShield, ProjectionShield, SimulateShield, is_do_nothing
 from hierzoo.shields.projection import distance
 from hierzoo.simulation import predict
@@ -103,8 +104,13 @@ class _Exploding:
 
 @pytest.mark.parametrize("how", ["raise", "diverge", "nan"])
 @pytest.mark.parametrize("cls", [SimulateShield, ProjectionShield, CBFShield])
-def test_failing_simulation_counts_as_unsafe(how, cls):
-    env = hierzoo.env(grid=CASE14, mode="flat", shield="none")
+def test_failing_simulation_counts_as_unsafe(how, cls, monkeypatch):
+    env = hierzoo.env(grid=CASE14, mode="flat", shield="none", batched=True)
+    # the batched screen solves its own power flows: make those fail the same way
+    if how == "raise":
+        monkeypatch.setattr(LineScreen, "_run", lambda *a, **k: 1 / 0)
+    else:
+        monkeypatch.setattr(LineScreen, "_run", lambda self, obs, lines, reco: np.full(len(lines), np.nan))
     env.reset(seed=0)
     raw = env.unwrapped
     shield = cls()
@@ -122,7 +128,8 @@ def test_grounding_prediction_is_reused_by_the_shield():
     env.reset(seed=0)
     raw = env.unwrapped
     proposal = raw.grounder.ground(raw.grid_observation, "disconnect_line")
-    assert proposal.prediction is not None and 1 <= proposal.simulations <= 16
+    # 16 candidates at most, plus the batched screen's own do-nothing base power flow
+    assert proposal.prediction is not None and 1 <= proposal.simulations <= 16 + 1
     verdict = raw.shield.check(raw.grid_observation, proposal)
     assert verdict.proposal_rho == proposal.prediction.max_rho
     assert verdict.simulations == (1 if verdict.vetoed else 0)
