@@ -42,6 +42,8 @@ from lightsim2grid.lightsim2grid_cpp import ContingencyAnalysisCPP
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from hierzoo.simulation import predict, simulate_step
+
 #: relative margin around protection thresholds: a flow this close to a trip is simulated.
 TRIP_MARGIN = 1e-6
 
@@ -118,7 +120,7 @@ class LineScreen:
         self.last = ScreenStats()
         out = np.full(len(lines), np.nan)
         todo: dict[int, str] = {}  # candidate index -> why simulate must answer it
-        base_obs, _, done, info = obs.simulate(self._do_nothing)
+        base_obs, _, done, info = simulate_step(obs, self._do_nothing)
         if done or info["exception"] or (np.asarray(info["disc_lines"]) >= 0).any():
             todo = {i: "no usable do-nothing base" for i in range(len(lines))}
         else:
@@ -147,8 +149,8 @@ class LineScreen:
         status = 1 if reconnect else -1
         for i in todo:
             act = self._action_space({"set_line_status": [(lines[i], status)]})
-            sim_obs, _, done, info = obs.simulate(act)
-            out[i] = np.nan if (done or info["exception"]) else float(sim_obs.rho.max())
+            pred = predict(obs, act)
+            out[i] = pred.max_rho if pred.ok else np.nan
 
 
 class _Base:
@@ -160,8 +162,9 @@ class _Base:
         self.s = screen
         self.obs = obs
         self.backend = sim_env.backend
-        self.topo = np.asarray(base_obs.topo_vect, dtype=int)
-        self.status = np.asarray(base_obs.line_status, dtype=bool)
+        # copies: simulate_step's observation is overwritten by the next simulation
+        self.topo = np.array(base_obs.topo_vect, dtype=int)
+        self.status = np.array(base_obs.line_status, dtype=bool)
         self.base_rho = float(base_obs.rho.max())
         self.limit = np.asarray(self.backend.get_thermal_limit(), dtype=float)
         self.no_trip = bool(sim_env._no_overflow_disconnection)
@@ -187,16 +190,20 @@ class _Base:
         # lightsim keeps islands as they are (simulate then fails) unless it may disconnect
         self.islands_fail = not bool(getattr(self.backend, "_automatically_disconnect", True))
 
-    def _rho_or_trip(self, amps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Max rho of each solved case (rows of ``amps``), and whether simulate's
-        protections would act on it (it would then cascade)."""
+    def _rho_or_trip(self, amps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Max rho of each solved case (rows of ``amps``); whether simulate's protections
+        would surely act on it (a predicted trip: unsafe); whether it is too close to a
+        threshold to tell (simulate must answer)."""
         ratio = np.nan_to_num(amps, nan=0.0) / self.limit
         rho = ratio.max(axis=-1)
         if self.no_trip:
-            return rho, np.zeros(rho.shape, dtype=bool)
-        near = 1.0 - TRIP_MARGIN
-        trip = (ratio > near * self.hard) | ((ratio > near * self.soft) & self.soft_trips)
-        return rho, trip.any(axis=-1)
+            none = np.zeros(rho.shape, dtype=bool)
+            return rho, none, none
+        hi, lo = 1.0 + TRIP_MARGIN, 1.0 - TRIP_MARGIN
+        soft = self.soft_trips
+        sure = (ratio > hi * self.hard) | ((ratio > hi * self.soft) & soft)
+        maybe = (ratio > lo * self.hard) | ((ratio > lo * self.soft) & soft)
+        return rho, sure.any(axis=-1), (maybe & ~sure).any(axis=-1)
 
     def outages(self, lines: list[int], out: np.ndarray) -> dict[int, str]:
         todo: dict[int, str] = {}
@@ -222,7 +229,7 @@ class _Base:
         ca.compute_flows()
         row_of = {tuple(c)[0]: r for r, c in enumerate(ca.my_defaults())}
         order = np.array([row_of[lines[i]] for i in rows])
-        rho, trip = self._rho_or_trip(1e3 * np.asarray(ca.get_flows())[order])
+        rho, trip, near = self._rho_or_trip(1e3 * np.asarray(ca.get_flows())[order])
         live = (np.abs(ca.get_voltages()) > 0.0)[order]
         conv = np.asarray(ca.converged_mask(), dtype=bool)[order]
         odd = ~(conv & live[:, self.used_bus].all(axis=1))  # diverged or islanded
@@ -235,8 +242,10 @@ class _Base:
                 if not (conv[k] and kept):
                     todo[i] = "diverged" if not conv[k] else "island handled otherwise"
                     continue
-            if trip[k]:
-                todo[i] = "protection would trip"
+            if near[k]:
+                todo[i] = "near a protection threshold"
+            elif trip[k]:
+                out[i] = np.nan  # simulate would trip a line: a predicted cascade is unsafe
             else:
                 out[i] = rho[k]
         return todo
@@ -269,9 +278,11 @@ class _Base:
             amps = 1e3 * np.concatenate(
                 [grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]]
             )
-            rho, trip = self._rho_or_trip(amps)
-            if trip:
-                todo[i] = "protection would trip"
+            rho, trip, near = self._rho_or_trip(amps)
+            if near:
+                todo[i] = "near a protection threshold"
+            elif trip:
+                out[i] = np.nan  # a predicted trip is unsafe
             else:
                 out[i] = rho
         return todo

@@ -54,3 +54,24 @@ def test_line_intents_use_the_batch():
     assert raw.grounder.screen.last.batched >= 10  # the batch, not simulate, answered
     assert proposal.kind == "disconnect_line" and proposal.prediction.ok
     assert INTENTS.index("disconnect_line") == 1
+
+
+def test_copy_free_simulation_matches_grid2op_simulate():
+    from hierzoo.grids import make_grid_env
+    from hierzoo.simulation import simulate_step
+
+    for grid in (CASE14, ICAPS):
+        env = make_grid_env(grid, seed=0)
+        obs, space = env.reset(), env.action_space
+        for _step in range(8):
+            for action in [space({})] + [space({"set_line_status": [(line, -1)]})
+                                         for line in range(0, env.n_line, 4)]:
+                ref_obs, ref_r, ref_done, ref_info = obs.simulate(action)
+                ref_rho = ref_obs.rho.copy()
+                sim_obs, r, done, info = simulate_step(obs, action)
+                assert done == ref_done and bool(info["exception"]) == bool(ref_info["exception"])
+                assert r == ref_r
+                if not done:
+                    np.testing.assert_array_equal(sim_obs.rho, ref_rho)
+            obs, _, done, _ = env.step(space({}))
+            assert not done

@@ -11,7 +11,7 @@ import pytest
 from grid2op.Parameters import Parameters
 
 from hierzoo.grids import make_grid_env
-from hierzoo.screening import LineScreen, ScreenUnavailable
+from hierzoo.screening import LineScreen
 
 THRESHOLD = 0.98
 TOL = 1e-6  # simulate reports rho in float32: about 2e-7 is rounding
@@ -24,7 +24,8 @@ def simulated_rho(obs, env, line: int, status: int) -> float:
         sim, _, done, info = obs.simulate(act)
     except Exception:  # noqa: BLE001 - any failure of simulate means unsafe
         return np.nan
-    return np.nan if (done or info["exception"]) else float(sim.rho.max())
+    tripped = (np.asarray(info["disc_lines"]) >= 0).any()  # a predicted cascade is unsafe
+    return np.nan if (done or info["exception"] or tripped) else float(sim.rho.max())
 
 
 def unsafe(rho: float) -> bool:
@@ -87,18 +88,17 @@ def test_batched_agrees_with_simulate_on_every_line(grid: str, steps: int, seed:
     assert batched >= 0.75 * checked  # the batch, not its fallback, answered most
 
 
-def test_cascade_is_not_answered_by_the_batch() -> None:
+def test_cascade_is_unsafe_in_the_batch_and_in_simulate() -> None:
     """case14, chronic 0: cutting line 9 pushes line 13 to rho 3.3 in the analysis; simulate
-    trips line 13 and reports 1.7. The screen must hand that candidate to simulate."""
+    trips line 13 and reports 1.7. Both must call the candidate unsafe (NaN)."""
     env = make_grid_env("l2rpn_case14_sandbox", seed=0)
     obs = env.reset(seed=0, options={"time serie id": 0})
     strict = LineScreen(env, fallback=False)
-    with pytest.raises(ScreenUnavailable) as err:
-        strict.screen(obs, range(env.n_line))
-    assert err.value.lines == [9]
-    assert np.isnan(err.value.partial[9]) and np.isfinite(err.value.partial[0])
-    value = LineScreen(env).screen(obs, [9])[0]
-    assert abs(value - simulated_rho(obs, env, 9, -1)) <= TOL
+    values = strict.screen(obs, range(env.n_line))
+    assert np.isnan(values[9]) and np.isfinite(values[0])
+    _, _, _, info = obs.simulate(env.action_space({"set_line_status": [(9, -1)]}))
+    assert info["disc_lines"][13] >= 0
+    assert np.isnan(simulated_rho(obs, env, 9, -1))
 
 
 def _split_keeping_alone(env, sub: int, line: int) -> np.ndarray:

@@ -7,6 +7,7 @@ import pytest
 from conftest import CASE14, run_cycles
 
 import hierzoo
+from hierzoo import simulation
 from hierzoo.intents import Proposal
 from hierzoo.planners import Planner, RandomPlanner
 from hierzoo.screening import LineScreen
@@ -83,29 +84,26 @@ def test_projection_prefers_fewest_changes():
     assert distance(a, b) == 2
 
 
-class _Exploding:
-    """An observation whose simulation always fails."""
+def _failing(how):
+    """A replacement for one-step simulation that fails in the way asked."""
+    real = simulation.simulate_step
 
-    def __init__(self, obs, how):
-        self._obs, self._how = obs, how
-
-    def __getattr__(self, name):
-        return getattr(self._obs, name)
-
-    def simulate(self, action, *args, **kwargs):
-        if self._how == "raise":
+    def simulate_step(obs, action):
+        if how == "raise":
             raise RuntimeError("injected failure")
-        sim_obs, r, done, info = self._obs.simulate(action)
-        if self._how == "diverge":
+        sim_obs, r, done, info = real(obs, action)
+        if how == "diverge":
             return sim_obs, r, True, {**info, "exception": [RuntimeError("diverged")]}
         sim_obs.rho[:] = np.nan
         return sim_obs, r, False, info
+    return simulate_step
 
 
 @pytest.mark.parametrize("how", ["raise", "diverge", "nan"])
 @pytest.mark.parametrize("cls", [SimulateShield, ProjectionShield, CBFShield])
 def test_failing_simulation_counts_as_unsafe(how, cls, monkeypatch):
     env = hierzoo.env(grid=CASE14, mode="flat", shield="none", batched=True)
+    monkeypatch.setattr(simulation, "simulate_step", _failing(how))
     # the batched screen solves its own power flows: make those fail the same way
     if how == "raise":
         monkeypatch.setattr(LineScreen, "_run", lambda *a, **k: 1 / 0)
@@ -115,7 +113,7 @@ def test_failing_simulation_counts_as_unsafe(how, cls, monkeypatch):
     raw = env.unwrapped
     shield = cls()
     shield.bind(raw.grounder)
-    obs = _Exploding(raw.grid_observation, how)
+    obs = raw.grid_observation
     assert not predict(obs, raw.grounder.line_action(0, -1)).ok
     proposal = Proposal(raw.grounder.line_action(0, -1), "disconnect_line", 0)
     verdict = shield.check(obs, proposal)

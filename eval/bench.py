@@ -1,0 +1,188 @@
+"""Speed of hierzoo against bare Grid2Op, as ratios measured side by side in one run.
+
+    python eval/bench.py [--quick] [--repeats 7] --out bench.json
+
+Each ratio times two things alternately (A, B, A, B, …) in this one process and reports
+the median over repeats of A/B, so a machine that slows down mid-run slows both sides.
+CPU time of this process (``time.process_time``) is used where only this process works;
+wall time where worker processes do the work. ``--quick`` runs tiny sizes (for the test
+suite) and judges nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import hierzoo
+from hierzoo.grids import make_grid_env
+from hierzoo.planners import RandomPlanner
+from hierzoo.screening import LineScreen
+from hierzoo.simulation import predict
+
+warnings.filterwarnings("ignore")
+CASE14, ICAPS = "l2rpn_case14_sandbox", "l2rpn_icaps_2021"
+
+
+def alternate(a: Callable[[], float], b: Callable[[], float], repeats: int) -> dict[str, float]:
+    """Run ``a`` and ``b`` alternately; each returns seconds per unit of work."""
+    a(), b()  # warm up caches and lazy imports on both sides
+    ta, tb, ratios = [], [], []
+    for _ in range(repeats):
+        x, y = a(), b()
+        ta.append(x)
+        tb.append(y)
+        ratios.append(x / y)
+    return {"ratio": statistics.median(ratios), "a_ms": 1e3 * statistics.median(ta),
+            "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
+
+
+def bare_steps(grid: str, n: int) -> Callable[[], float]:
+    env = make_grid_env(grid, seed=0)
+    env.reset()
+
+    def run() -> float:
+        action = env.action_space({})
+        t = time.process_time()
+        for _ in range(n):
+            _, _, done, _ = env.step(action)
+            if done:
+                env.reset()
+        return (time.process_time() - t) / n
+    return run
+
+
+def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: bool = True,
+              observe: bool = True) -> Callable[[], float]:
+    """Seconds per AEC cycle (one grid step) of the standard PettingZoo loop."""
+    env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched)
+    env.reset(seed=0)
+    rng = RandomPlanner(seed=0)
+
+    def run() -> float:
+        t = time.process_time()
+        cycles = 0
+        for agent in env.agent_iter():
+            if observe:
+                obs, _, term, trunc, _ = env.last()
+            else:
+                term, trunc = env.terminations[agent], env.truncations[agent]
+            if term or trunc:
+                env.reset()
+                continue
+            if agent == "shield_0":
+                mask = obs["action_mask"] if observe else env.observe(agent)["action_mask"]
+                env.step(int(np.flatnonzero(mask)[0]))
+                cycles += 1
+                if cycles >= n:
+                    break
+            else:
+                env.step(0 if planner == "donothing" else rng.act(obs, env.unwrapped))
+        return (time.process_time() - t) / n
+    return run
+
+
+def screening_pair(grid: str, states: int, repeats: int) -> dict[str, float]:
+    """Judge every line switch of a state with one simulate each (A) or one batch (B).
+
+    A simulation only works on the env's current observation, so both sides are timed on
+    the same live state, in alternating order, over ``states`` steps of a do-nothing run.
+    """
+    env = make_grid_env(grid, seed=0)
+    screen = LineScreen(env, fallback=True)
+    space = env.action_space
+
+    def one_by_one(o: Any) -> float:
+        t = time.process_time()
+        for i in range(o.n_line):
+            predict(o, space({"set_line_status": [(i, -1 if o.line_status[i] else 1)]}))
+        return time.process_time() - t
+
+    def batched(o: Any) -> float:
+        t = time.process_time()
+        lines = np.arange(o.n_line)
+        screen.screen(o, lines[o.line_status].tolist())
+        screen.screen_reconnect(o, lines[~o.line_status].tolist())
+        return time.process_time() - t
+
+    ta, tb, ratios = [], [], []
+    for _ in range(repeats):
+        obs, a, b = env.reset(), 0.0, 0.0
+        for k in range(states):
+            if k % 2:
+                a += one_by_one(obs)
+                b += batched(obs)
+            else:
+                b += batched(obs)
+                a += one_by_one(obs)
+            obs, _, done, _ = env.step(space({}))
+            if done:
+                obs = env.reset()
+        ta.append(a / states)
+        tb.append(b / states)
+        ratios.append(a / b)
+    return {"ratio": statistics.median(ratios), "a_ms": 1e3 * statistics.median(ta),
+            "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
+
+
+def measure(quick: bool, repeats: int) -> dict[str, Any]:
+    n = 20 if quick else 300
+    states = 2 if quick else 25
+    out: dict[str, Any] = {}
+
+    def record(name: str, goal: str, result: dict[str, float]) -> None:
+        result["goal"] = goal
+        out[name] = result
+        print(f"{name:48s} {result['ratio']:7.2f}  (goal {goal}; {result['a_ms']:.3f} ms vs "
+              f"{result['b_ms']:.3f} ms)", flush=True)
+
+    bare = bare_steps(CASE14, n)
+    record("aec_none_donothing_vs_bare", "<= 1.10",
+           alternate(aec_steps(CASE14, n, "none", "hierarchical", "donothing"), bare, repeats))
+    record("aec_none_donothing_no_observe_vs_bare", "(env overhead alone)",
+           alternate(aec_steps(CASE14, n, "none", "hierarchical", "donothing", observe=False),
+                     bare, repeats))
+    for grid, goal in ((CASE14, ">= 20"), (ICAPS, ">= 50")):
+        record(f"screen_simulate_vs_batched_{grid}", goal, screening_pair(grid, states, repeats))
+    for batched in (True, False):
+        tag = "batched" if batched else "unbatched"
+        for mode in ("flat", "hierarchical"):
+            record(f"aec_simulate_random_{mode}_{tag}_vs_bare", "<= 1.5 batched",
+                   alternate(aec_steps(CASE14, n, "simulate", mode, "random", batched), bare,
+                             repeats))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="tiny sizes, for the test suite")
+    parser.add_argument("--repeats", type=int, default=None, help="alternations per ratio")
+    parser.add_argument("--out", type=Path, default=Path("bench.json"))
+    args = parser.parse_args(argv)
+    repeats = args.repeats or (2 if args.quick else 7)
+    if repeats < 1:
+        print("bench: --repeats must be >= 1", file=sys.stderr)
+        return 2
+    results = {"quick": args.quick, "cpu_count": os.cpu_count(), "ratios": measure(args.quick, repeats)}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=args.out.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(results, fh, indent=2)
+    os.replace(tmp, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
