@@ -1,0 +1,155 @@
+"""The PPO learner: a tiny run that transfers zero-shot, exact resumption, loud bad checkpoints."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import CASE14, ICAPS, run_cycles
+
+import hierzoo
+from hierzoo.policy import CheckpointError, PolicyPlanner, load_checkpoint
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "train" / "ppo.py"
+_spec = importlib.util.spec_from_file_location("hierzoo_train_ppo", SCRIPT)
+ppo = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(ppo)
+
+PAYLOAD = ("model", "config", "mode", "grid", "args", "optimizer", "rng", "global_step",
+           "update", "code_version")
+#: A small flat run: 6 updates of 2 x 16 steps, a checkpoint after every update.
+TINY = ["--mode", "flat", "--num-envs", "2", "--num-steps", "16", "--total-steps", "192",
+        "--save-every", "1", "--no-progress"]
+
+
+def cli(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), *argv], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)
+
+
+def weights(path: Path) -> dict[str, torch.Tensor]:
+    return load_checkpoint(path)["model"]
+
+
+def assert_same_run(a: Path, b: Path) -> None:
+    da, db = load_checkpoint(a), load_checkpoint(b)
+    assert da["global_step"] == db["global_step"] and da["update"] == db["update"]
+    for k, v in da["model"].items():
+        assert torch.equal(v, db["model"][k]), k
+    sa, sb = da["optimizer"]["state"], db["optimizer"]["state"]
+    for k in sa:
+        assert all(torch.equal(sa[k][n], sb[k][n]) for n in sa[k]), k
+
+
+def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
+    out = tmp_path / "run"
+    res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out))
+    assert res.returncode == 0, res.stderr[-2000:]
+    data = load_checkpoint(out / "checkpoint.pt")
+    assert all(k in data for k in PAYLOAD)
+    assert data["global_step"] == 512 and data["mode"] == "hierarchical"
+    assert data["grid"] == CASE14 and data["code_version"]
+    assert (out / "checkpoint.pt").stat().st_size < 2_000_000
+    with (out / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["global_step"]) for r in rows] == [256, 512]
+    assert {"charts/episodic_return", "charts/max_rho", "charts/vetoes", "losses/entropy",
+            "charts/SPS"} <= set(rows[0])
+    assert list(out.glob("events.out.tfevents.*"))
+
+    planner = PolicyPlanner.from_checkpoint(out / "checkpoint.pt")
+    env = hierzoo.env(grid=ICAPS, mode=planner.mode, shield="simulate", max_steps=40)
+    env.reset(seed=0)
+    done = run_cycles(env, planner, 40)
+    assert done == 40 or any(env.unwrapped.terminations.values())
+    env.close()
+
+
+def test_resume_reaches_the_same_weights(tmp_path):
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert ppo.main([*TINY, "--out", str(full)]) == 0
+    assert ppo.main([*TINY, "--out", str(cut), "--stop-after", "3"]) == 0
+    stopped = load_checkpoint(cut / "checkpoint.pt")
+    assert stopped["update"] == 3
+    # the workers were mid-episode: resuming has to replay their episodes
+    assert any(w["actions"] for w in stopped["rng"]["workers"])
+    assert ppo.main(["--resume", str(cut), "--no-progress"]) == 0
+    assert_same_run(full / "checkpoint.pt", cut / "checkpoint.pt")
+    with (cut / "progress.csv").open() as f:  # no duplicated rows after the resume
+        assert [int(r["update"]) for r in csv.DictReader(f)] == [1, 2, 3, 4, 5, 6]
+
+    # the flat checkpoint runs on icaps too (257 concrete actions there, 91 on case14)
+    planner = PolicyPlanner.from_checkpoint(full / "checkpoint.pt")
+    env = hierzoo.env(grid=ICAPS, mode="flat", shield="simulate", max_steps=5)
+    env.reset(seed=0)
+    assert run_cycles(env, planner, 5) >= 1
+    env.close()
+
+
+def test_resume_after_sigkill(tmp_path):
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    argv = TINY
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), *argv, "--out", str(killed)],
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        while not (killed / "checkpoint.pt").exists() and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the run and its workers, as a crash would
+        proc.wait()
+    at_kill = load_checkpoint(killed / "checkpoint.pt")["update"]
+    assert 1 <= at_kill < 6
+    assert ppo.main(["--resume", str(killed), "--no-progress"]) == 0
+    assert ppo.main([*argv, "--out", str(full)]) == 0
+    assert_same_run(full / "checkpoint.pt", killed / "checkpoint.pt")
+
+
+def test_bad_checkpoints_are_one_line_errors(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert ppo.main([*TINY, "--total-steps", "32", "--out", str(run)]) == 0
+    good = (run / "checkpoint.pt").read_bytes()
+    capsys.readouterr()
+
+    assert ppo.main(["--resume", str(run), "--mode", "hierarchical"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--mode flat" in err[0]
+
+    data = torch.load(run / "checkpoint.pt", weights_only=False)
+    policy_only = tmp_path / "policy.pt"
+    torch.save({k: data[k] for k in ("format", "model", "config", "mode")}, policy_only)
+    assert ppo.main(["--resume", str(policy_only)]) == 2
+    assert "not a training checkpoint" in capsys.readouterr().err
+
+    with pytest.raises(CheckpointError, match="does not exist"):
+        ppo.train(ppo.Args(resume=str(tmp_path / "nowhere")))
+
+    (run / "checkpoint.pt").write_bytes(good[: len(good) // 3])
+    res = cli("--resume", str(run))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "corrupt" in lines[0], lines
+
+
+def test_episodes_avoid_the_evaluation():
+    pool, held = ppo.training_pool(CASE14)
+    assert len(held) == 20 and pool and all(not c["eval"] for c in pool)
+    sampler = ppo.EpisodeSampler(seed=0, index=0, n_chronics=3, chronic_len=575, n_line=20,
+                                 max_steps=200, outage_frac=0.5, pool=pool, held_out=held)
+    specs = [sampler.sample()["options"] for _ in range(2000)]
+    starts = np.array([s["init ts"] for s in specs])
+    assert not set(starts) & ppo.RESERVED_STARTS and starts.min() >= 1 and starts.max() <= 375
+    outages = [s for s in specs if s["outage_lines"]]
+    assert 0.45 < len(outages) / len(specs) < 0.55
+    assert not {(s["time serie id"], s["init ts"], s["outage_lines"][0]) for s in outages} & held

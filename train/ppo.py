@@ -1,0 +1,730 @@
+"""PPO for hierzoo's planner, in one readable file (after CleanRL's ``ppo.py``).
+
+    python train/ppo.py --mode hierarchical --total-steps 60000 --out runs/hier
+    python train/ppo.py --resume runs/hier            # continue a killed run, bit for bit
+    tensorboard --logdir runs                         # charts/* and losses/*
+
+The planner is :class:`hierzoo.policy.RowPolicy`: one logit per action row and a value from
+the pooled rows, so the same weights run on any grid. Rollouts come from ``--num-envs``
+copies of the AEC environment (``hierzoo.env``), each in its own worker process, talking
+over pipes like gymnasium's ``AsyncVectorEnv``. A worker plays whole AEC cycles: the
+planner's action, then ``shield_0`` follows its mask (which holds exactly the shield's
+verdict), then the grid steps; the worker returns the next planner observation, the
+reward, termination, truncation and the finished episode's statistics.
+
+Choices where the issue is silent (an RL researcher's defaults):
+
+- Shield in training rollouts (``--shield auto``): ``none`` for flat (the paper's "flat"
+  ablation has no shield), ``simulate`` for hierarchical (the planner learns in the loop
+  it is deployed in, ``hier+shield``). The reward is always the env's, no safety term.
+- Rewards are divided by the grid reward's maximum (20 on case14) and multiplied by
+  ``--reward-scale`` (0.1): a step is worth at most 0.1 and returns stay below 10, the
+  range where PPO's value loss and clipping behave. Constant scaling keeps the optimum.
+- Episodes: random chronic, random start offset, ``--max-steps`` (200) cap. A fraction
+  ``--outage-frac`` (0.5) of episodes start with a locked single-line outage drawn from the
+  training pool of ``eval/stress_cases.json`` (cases with ``eval: false``), its start moved
+  by 1 to 24 steps; other grids draw a random line. No episode starts at the evaluation's
+  offsets (48, 144, 240, 336) and no episode is an evaluation stress case.
+- A step cap or the chronic's end is a truncation: its reward is bootstrapped with the
+  value of the final observation; a game over is a termination (no bootstrap).
+- Resuming: a checkpoint holds, beside weights, optimiser and RNG states, each worker's
+  episode sampler state, the current episode's reset (seed, options) and the actions
+  played in it. Workers replay the episode (grid2op and lightsim2grid are deterministic),
+  so the resumed run continues exactly where the killed one stood.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+warnings.filterwarnings("ignore", message="Numba cannot be loaded")
+
+import argparse  # noqa: E402
+import ast  # noqa: E402
+import csv  # noqa: E402
+import dataclasses  # noqa: E402
+import inspect  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import multiprocessing as mp  # noqa: E402
+import random  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+import typing  # noqa: E402
+from dataclasses import asdict, dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch import nn, optim  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from hierzoo.policy import (  # noqa: E402
+    CheckpointError,
+    RowPolicy,
+    load_checkpoint,
+    save_checkpoint,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+STRESS_CASES = REPO / "eval" / "stress_cases.json"
+#: Start offsets the evaluation uses on case14 (every chronic): never a training start.
+RESERVED_STARTS = frozenset({48, 144, 240, 336})
+#: Pool outage episodes start this many steps (at most, at least 1) off the pool case.
+START_JITTER = 24
+CHECKPOINT = "checkpoint.pt"
+#: Flags that may differ between a run and its resumption; every other one must match.
+RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after"})
+
+
+@dataclass
+class Args:
+    grid: str = "l2rpn_case14_sandbox"
+    """the bundled grid2op grid to train on"""
+    mode: str = "hierarchical"
+    """planner action space: hierarchical (6 intents) or flat (concrete actions)"""
+    shield: str = "auto"
+    """shield acting in training rollouts; auto = none for flat, simulate for hierarchical"""
+    total_steps: int = 60_000
+    """total environment steps (AEC cycles = grid2op steps) of the run"""
+    num_envs: int = 2
+    """environment copies, one worker process each"""
+    num_steps: int = 128
+    """steps per environment per rollout (batch = num_envs * num_steps)"""
+    seed: int = 1
+    """seed of the network, the action sampling and every worker's episodes"""
+    out: str = "runs/ppo"
+    """run directory: checkpoint.pt, progress.csv, TensorBoard events"""
+    resume: str = ""
+    """run directory (or .pt file) of a killed run to continue exactly"""
+    save_every: int = 10
+    """write the checkpoint every this many updates (and at the end)"""
+    learning_rate: float = 3e-4
+    """Adam learning rate"""
+    anneal_lr: bool = True
+    """anneal the learning rate linearly to 0 over the run"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    num_minibatches: int = 4
+    """minibatches per epoch"""
+    update_epochs: int = 4
+    """PPO epochs per rollout"""
+    norm_adv: bool = True
+    """normalise advantages per minibatch"""
+    clip_coef: float = 0.2
+    """surrogate clipping coefficient"""
+    clip_vloss: bool = True
+    """clip the value loss like the surrogate"""
+    ent_coef: float = 0.01
+    """entropy bonus coefficient"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    max_grad_norm: float = 0.5
+    """gradient clipping norm"""
+    target_kl: float = 0.0
+    """stop the epochs early above this approximate KL (0: never)"""
+    hidden: int = 64
+    """width of the policy's hidden layers"""
+    reward_scale: float = 0.1
+    """rewards are divided by the grid reward's maximum, then multiplied by this"""
+    max_steps: int = 200
+    """episode step cap (truncation)"""
+    outage_frac: float = 0.5
+    """fraction of episodes that start with a locked single-line outage"""
+    budget: int = 16
+    """simulations the hierarchical grounding may spend per intent"""
+    torch_threads: int = 1
+    """torch CPU threads of the learner (fixed, for reproducible results)"""
+    progress: bool = True
+    """show a tqdm progress bar"""
+    stop_after: int = 0
+    """stop after this many updates as if killed (0: run to the end; for tests)"""
+
+
+# ----- command line: one flag per Args field, help from the field's docstring ------------------
+def field_docs(cls: type) -> dict[str, str]:
+    """The string literal under each field of a dataclass (what tyro shows CleanRL users)."""
+    body = ast.parse(inspect.getsource(cls)).body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
+            if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+                docs[node.target.id] = nxt.value.value
+    return docs
+
+
+def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
+    """Args from the command line, and the names of the flags given explicitly."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    docs, hints = field_docs(Args), typing.get_type_hints(Args)
+    for f in dataclasses.fields(Args):
+        flag, kind = "--" + f.name.replace("_", "-"), hints[f.name]
+        helptext = f"{docs.get(f.name, '')} (default: {f.default})"
+        if kind is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction,
+                                default=argparse.SUPPRESS, help=helptext)
+        else:
+            parser.add_argument(flag, type=kind, default=argparse.SUPPRESS, help=helptext)
+    given = vars(parser.parse_args(argv))
+    args = Args(**given)
+    if args.mode not in ("flat", "hierarchical"):
+        parser.error(f"--mode must be flat or hierarchical, not {args.mode!r}")
+    if args.num_envs < 1 or args.num_steps < 1 or args.total_steps < 1:
+        parser.error("--num-envs, --num-steps and --total-steps must be >= 1")
+    if (args.num_envs * args.num_steps) % args.num_minibatches:
+        parser.error("--num-minibatches must divide num_envs * num_steps")
+    return args, set(given)
+
+
+def shield_of(args: Args) -> str:
+    if args.shield != "auto":
+        return args.shield
+    return "none" if args.mode == "flat" else "simulate"
+
+
+# ----- episodes: what each worker plays -----------------------------------------------------
+def training_pool(grid: str) -> tuple[list[dict], set[tuple[int, int, int]]]:
+    """Locked-outage cases free for training on ``grid``, and the evaluation's cases."""
+    if not STRESS_CASES.is_file():
+        return [], set()
+    data = json.loads(STRESS_CASES.read_text())
+    if data.get("grid") != grid:
+        return [], set()
+    pool = [c for c in data["cases"] if not c["eval"]]
+    held = {(c["chronic_index"], c["start"], c["line"]) for c in data["cases"] if c["eval"]}
+    return pool, held
+
+
+class EpisodeSampler:
+    """Draws each episode's reset (seed and options) from its own seeded generator."""
+
+    def __init__(self, seed: int, index: int, n_chronics: int, chronic_len: int, n_line: int,
+                 max_steps: int, outage_frac: float, pool: list[dict],
+                 held_out: set[tuple[int, int, int]]):
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
+        self.n_chronics, self.n_line, self.outage_frac = n_chronics, n_line, outage_frac
+        self.last_start = max(chronic_len - max_steps, 1)  # grid2op wants "init ts" >= 1
+        self.pool, self.held_out = pool, held_out
+
+    def _start(self, around: int | None = None) -> int:
+        while True:
+            if around is None:
+                start = int(self.rng.integers(1, self.last_start + 1))
+            else:
+                shift = int(self.rng.integers(1, START_JITTER + 1)) * int(self.rng.choice([-1, 1]))
+                start = int(np.clip(around + shift, 1, self.last_start))
+            if start not in RESERVED_STARTS:
+                return start
+
+    def sample(self) -> dict[str, Any]:
+        rng, lines = self.rng, []
+        if rng.random() < self.outage_frac:
+            if self.pool:
+                case = self.pool[int(rng.integers(len(self.pool)))]
+                chronic, lines = case["chronic_index"], [case["line"]]
+                start = self._start(around=case["start"])
+            else:
+                chronic, lines = int(rng.integers(self.n_chronics)), [int(rng.integers(self.n_line))]
+                start = self._start()
+        else:
+            chronic, start = int(rng.integers(self.n_chronics)), self._start()
+        assert not lines or (chronic, start, lines[0]) not in self.held_out
+        options = {"time serie id": chronic, "init ts": start, "outage_lines": lines}
+        return {"seed": int(rng.integers(2**31 - 1)), "options": options}
+
+    def state(self) -> dict:
+        return self.rng.bit_generator.state
+
+    def set_state(self, state: dict) -> None:
+        self.rng.bit_generator.state = state
+
+
+class EpisodeRunner:
+    """One AEC env in a worker: plays whole cycles, starts episodes, replays one on resume."""
+
+    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: dict[str, Any]):
+        import hierzoo  # workers import grid2op themselves
+
+        self.env = hierzoo.env(**env_kwargs)
+        grid_env = self.env.unwrapped.grid_env
+        self.sampler = EpisodeSampler(
+            n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
+            chronic_len=int(grid_env.chronics_handler.max_timestep()),
+            n_line=int(grid_env.n_line), **sampler_kwargs,
+        )
+        self.reward_max = float(grid_env.reward_range[1]) or 1.0
+        self.spec: dict[str, Any] = {}
+        self.actions: list[int] = []
+
+    def describe(self) -> dict[str, Any]:
+        space = self.env.observation_space("planner_0")["observation"]
+        return {"n_actions": int(space.shape[0]), "row_dim": int(space.shape[1]),
+                "reward_max": self.reward_max}
+
+    def _observe(self) -> tuple[np.ndarray, np.ndarray]:
+        obs = self.env.observe("planner_0")
+        return obs["observation"], obs["action_mask"].astype(bool)
+
+    def _begin(self, spec: dict[str, Any]) -> None:
+        self.env.reset(seed=spec["seed"], options=dict(spec["options"]))
+        self.spec, self.actions = spec, []
+        self.stats = {"return": 0.0, "length": 0, "vetoes": 0.0, "simulations": 0.0,
+                      "max_rho": float(self.env.unwrapped.grid_observation.rho.max()),
+                      "outage": float(bool(spec["options"]["outage_lines"]))}
+
+    def new_episode(self) -> tuple[np.ndarray, np.ndarray]:
+        from hierzoo.outages import InfeasibleOutageError
+
+        while True:
+            spec = self.sampler.sample()
+            try:
+                self._begin(spec)
+                return self._observe()
+            except InfeasibleOutageError:  # islanding or cascading outage at this start
+                continue
+
+    def cycle(self, action: int) -> tuple[float, bool, bool]:
+        """One AEC cycle: the planner acts, the shield follows its one-hot mask, grid steps."""
+        env = self.env
+        assert env.agent_selection == "planner_0"
+        env.step(int(action))
+        verdict = env.observe("shield_0")["action_mask"]
+        env.step(int(np.flatnonzero(verdict)[0]))
+        self.actions.append(int(action))
+        reward = float(env.rewards["planner_0"])
+        info = env.infos["planner_0"]
+        s = self.stats
+        s["return"] += reward
+        s["length"] += 1
+        s["vetoes"] += info["vetoed"]
+        s["simulations"] += info["simulations"]
+        if math.isfinite(info["max_rho"]):
+            s["max_rho"] = max(s["max_rho"], info["max_rho"])
+        return reward, bool(env.terminations["planner_0"]), bool(env.truncations["planner_0"])
+
+    def step(self, action: int) -> tuple:
+        reward, term, trunc = self.cycle(action)
+        final = None
+        if term or trunc:
+            final = {**self.stats, "game_over": float(term)}
+            if trunc:  # the learner bootstraps from the final observation's value
+                final["obs"], final["mask"] = self._observe()
+            rows, mask = self.new_episode()
+        else:
+            rows, mask = self._observe()
+        return rows, mask, reward, term, trunc, final
+
+    def state(self) -> dict[str, Any]:
+        return {"sampler": self.sampler.state(), "spec": self.spec, "actions": list(self.actions)}
+
+    def restore(self, state: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        self.sampler.set_state(state["sampler"])
+        self._begin(state["spec"])
+        for a in state["actions"]:
+            self.cycle(a)
+        return self._observe()
+
+
+def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: dict) -> None:
+    parent_remote.close()
+    runner = None
+    while True:
+        try:
+            cmd, data = remote.recv()
+        except (EOFError, KeyboardInterrupt):
+            return
+        try:
+            if runner is None:
+                runner = EpisodeRunner(env_kwargs, sampler_kwargs)
+            if cmd == "close":
+                remote.send(("ok", None))
+                return
+            if cmd == "step":
+                out = runner.step(data)
+            elif cmd == "reset":
+                out = runner.new_episode()
+            elif cmd == "get_state":
+                out = runner.state()
+            elif cmd == "set_state":
+                out = runner.restore(data)
+            elif cmd == "describe":
+                out = runner.describe()
+            else:
+                raise ValueError(f"unknown worker command {cmd!r}")
+            remote.send(("ok", out))
+        except Exception:  # noqa: BLE001 - report any worker failure to the learner
+            remote.send(("error", traceback.format_exc()))
+
+
+class VecEnv:
+    """``num_envs`` EpisodeRunners in worker processes, stepped in lock-step."""
+
+    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]]):
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        self.remotes, self.processes = [], []
+        for kw in sampler_kwargs:
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=_worker, args=(child, parent, env_kwargs, kw), daemon=True)
+            p.start()
+            child.close()
+            self.remotes.append(parent)
+            self.processes.append(p)
+
+    def call(self, cmd: str, data: list | None = None) -> list:
+        for i, remote in enumerate(self.remotes):
+            remote.send((cmd, None if data is None else data[i]))
+        results = [remote.recv() for remote in self.remotes]
+        for status, out in results:
+            if status == "error":
+                raise RuntimeError(f"worker failed on {cmd!r}:\n{out}")
+        return [out for _, out in results]
+
+    def close(self) -> None:
+        for remote in self.remotes:
+            try:
+                remote.send(("close", None))
+                remote.recv()
+            except (BrokenPipeError, EOFError):
+                pass
+        for p in self.processes:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
+
+
+def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor]:
+    rows = torch.as_tensor(np.stack([p[0] for p in pairs]))
+    masks = torch.as_tensor(np.stack([p[1] for p in pairs]))
+    return rows, masks
+
+
+# ----- checkpoints and logs -----------------------------------------------------------------
+def code_version() -> str:
+    """The git commit of this code (``-dirty`` when tracked files differ from it)."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=REPO, capture_output=True, text=True, check=True).stdout
+        return commit + ("-dirty" if dirty.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[dict, Args]:
+    """The checkpoint to resume and the run's arguments; any mismatch is a CheckpointError."""
+    if path.is_dir():
+        path = path / CHECKPOINT
+    data = load_checkpoint(path)
+    missing = [k for k in ("args", "optimizer", "rng", "update", "global_step") if k not in data]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} is a policy, not a training checkpoint "
+                              f"(no {', '.join(missing)}): it cannot be resumed")
+    saved = data["args"]
+    known = {f.name for f in dataclasses.fields(Args)}
+    if set(saved) - known:
+        raise CheckpointError(f"checkpoint {path} has unknown arguments "
+                              f"{sorted(set(saved) - known)}: made by another train/ppo.py")
+    for name in sorted(given - RESUMABLE):
+        if getattr(args, name) != saved.get(name):
+            flag = "--" + name.replace("_", "-")
+            raise CheckpointError(f"checkpoint {path} was made with {flag} {saved.get(name)}, "
+                                  f"this run asks {getattr(args, name)}: drop the flag or "
+                                  "start a new run")
+    merged = Args(**{**asdict(Args()), **saved, **{k: getattr(args, k) for k in given & RESUMABLE}})
+    if "out" not in given:
+        merged.out = str(path.parent)
+    return data, merged
+
+
+SCALARS = (
+    "charts/episodic_return", "charts/episodic_length", "charts/survival", "charts/max_rho",
+    "charts/vetoes", "charts/simulations_per_step", "charts/episodes", "charts/learning_rate",
+    "charts/SPS", "losses/value_loss", "losses/policy_loss", "losses/entropy",
+    "losses/old_approx_kl", "losses/approx_kl", "losses/clipfrac", "losses/explained_variance",
+)
+
+
+class Logger:
+    """The same scalars to TensorBoard and to ``progress.csv`` (one row per update)."""
+
+    def __init__(self, out: Path, resume_step: int | None):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.csv_path = out / "progress.csv"
+        rows = []
+        if resume_step is not None and self.csv_path.is_file():  # drop rows after the checkpoint
+            with self.csv_path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r["global_step"]) <= resume_step]
+        self.file = self.csv_path.open("w", newline="")
+        self.csv = csv.DictWriter(self.file, fieldnames=["global_step", "update", *SCALARS])
+        self.csv.writeheader()
+        self.csv.writerows(rows)
+        self.tb = SummaryWriter(str(out), purge_step=resume_step)
+
+    def log(self, global_step: int, update: int, scalars: dict[str, float]) -> None:
+        for k, v in scalars.items():
+            if v is not None and math.isfinite(v):
+                self.tb.add_scalar(k, v, global_step)
+        self.csv.writerow({"global_step": global_step, "update": update,
+                           **{k: ("" if scalars.get(k) is None else f"{scalars[k]:.6g}")
+                              for k in SCALARS}})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.tb.close()
+        self.file.close()
+
+
+def rng_states(gen: torch.Generator) -> dict[str, Any]:
+    return {"python": random.getstate(), "numpy": np.random.get_state(),
+            "torch": torch.get_rng_state(), "sampling": gen.get_state()}
+
+
+def set_rng_states(states: dict[str, Any], gen: torch.Generator) -> None:
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])
+    torch.set_rng_state(states["torch"])
+    gen.set_state(states["sampling"])
+
+
+# ----- training -------------------------------------------------------------------------------
+def train(args: Args, given: set[str] | None = None) -> Path:
+    """Run (or resume) PPO; returns the path of the final checkpoint."""
+    given = set(given or ())
+    resumed = None
+    if args.resume:
+        resumed, args = load_training_checkpoint(Path(args.resume), args, given)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    shield = shield_of(args)
+    batch_size = args.num_envs * args.num_steps
+    minibatch_size = batch_size // args.num_minibatches
+    num_updates = max(1, args.total_steps // batch_size)
+
+    # Seeding: one torch thread and deterministic kernels make the learner reproducible;
+    # every worker draws its episodes from its own generator seeded by (seed, index).
+    torch.set_num_threads(args.torch_threads)
+    torch.use_deterministic_algorithms(True)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    gen = torch.Generator().manual_seed(args.seed)
+
+    pool, held_out = training_pool(args.grid)
+    env_kwargs = {"grid": args.grid, "mode": args.mode, "shield": shield,
+                  "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
+    envs = VecEnv(env_kwargs, [
+        {"seed": args.seed, "index": i, "max_steps": args.max_steps,
+         "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
+        for i in range(args.num_envs)
+    ])
+    try:
+        return _train(args, resumed, out, shield, envs, gen, batch_size, minibatch_size,
+                      num_updates)
+    finally:
+        envs.close()
+
+
+def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEnv,
+           gen: torch.Generator, batch_size: int, minibatch_size: int, num_updates: int) -> Path:
+    info = envs.call("describe")[0]
+    n_act, row_dim = info["n_actions"], info["row_dim"]
+    reward_unit = args.reward_scale / info["reward_max"]
+    net = RowPolicy(row_dim=row_dim, hidden=args.hidden)
+    optimizer = optim.Adam(net.parameters(), lr=args.learning_rate, eps=1e-5)
+    version = code_version()
+
+    # Start: fresh episodes, or the killed run's state (workers replay their episodes).
+    if resumed is None:
+        start_update, global_step, episodes, elapsed = 0, 0, 0, 0.0
+        next_obs, next_mask = stack(envs.call("reset"))
+        next_done = torch.zeros(args.num_envs)
+    else:
+        net.load_state_dict(resumed["model"])
+        optimizer.load_state_dict(resumed["optimizer"])
+        set_rng_states(resumed["rng"], gen)
+        start_update, global_step = resumed["update"], resumed["global_step"]
+        episodes, elapsed = resumed.get("episodes", 0), resumed.get("elapsed", 0.0)
+        next_obs, next_mask = stack(envs.call("set_state", resumed["rng"]["workers"]))
+        next_done = resumed["next_done"]
+        if not (torch.equal(next_obs, resumed["next_obs"])
+                and torch.equal(next_mask, resumed["next_mask"])):
+            raise CheckpointError(f"checkpoint in {args.resume} does not replay: the workers' "
+                                  "episodes end elsewhere (grid data or hierzoo changed)")
+        if resumed.get("code_version") != version:
+            print(f"note: checkpoint made by code {resumed.get('code_version')}, "
+                  f"this is {version}", file=sys.stderr)
+
+    # Rollout storage.
+    obs = torch.zeros((args.num_steps, args.num_envs, n_act, row_dim))
+    masks = torch.zeros((args.num_steps, args.num_envs, n_act), dtype=torch.bool)
+    actions = torch.zeros((args.num_steps, args.num_envs), dtype=torch.long)
+    logprobs = torch.zeros((args.num_steps, args.num_envs))
+    rewards = torch.zeros((args.num_steps, args.num_envs))
+    dones = torch.zeros((args.num_steps, args.num_envs))
+    values = torch.zeros((args.num_steps, args.num_envs))
+
+    logger = Logger(out, global_step if resumed is not None else None)
+    bar = tqdm(total=num_updates * batch_size, initial=global_step, unit="step",
+               disable=not args.progress, dynamic_ncols=True, desc=f"ppo {args.mode}")
+    t0, step0 = time.time(), global_step
+
+    def save() -> None:
+        save_checkpoint(out / CHECKPOINT, {
+            "model": net.state_dict(), "config": net.config(), "mode": args.mode,
+            "grid": args.grid, "shield": shield, "args": asdict(args),
+            "optimizer": optimizer.state_dict(),
+            "rng": {**rng_states(gen), "workers": envs.call("get_state")},
+            "global_step": global_step, "update": update, "episodes": episodes,
+            "elapsed": elapsed + time.time() - t0, "code_version": version,
+            "next_obs": next_obs, "next_mask": next_mask, "next_done": next_done,
+        })
+
+    update = start_update
+    for update in range(start_update + 1, num_updates + 1):
+        # 1. Anneal the learning rate linearly over the run.
+        lr = args.learning_rate * ((1.0 - (update - 1) / num_updates) if args.anneal_lr else 1.0)
+        optimizer.param_groups[0]["lr"] = lr
+
+        # 2. Roll out num_steps AEC cycles in every worker with the current policy.
+        finished = []
+        for step in range(args.num_steps):
+            global_step += args.num_envs
+            obs[step], masks[step], dones[step] = next_obs, next_mask, next_done
+            with torch.no_grad():
+                logits, value = net(next_obs, next_mask)
+                probs = torch.softmax(logits, dim=-1)
+                action = torch.multinomial(probs, 1, generator=gen).squeeze(-1)
+                logprobs[step] = torch.log_softmax(logits, -1).gather(1, action[:, None])[:, 0]
+            values[step], actions[step] = value, action
+            results = envs.call("step", action.tolist())
+            next_obs, next_mask = stack([(r[0], r[1]) for r in results])
+            reward = torch.tensor([r[2] for r in results], dtype=torch.float32) * reward_unit
+            next_done = torch.tensor([float(r[3] or r[4]) for r in results])
+            for i, r in enumerate(results):
+                final = r[5]
+                if final is None:
+                    continue
+                finished.append(final)
+                if "obs" in final:  # truncation: bootstrap from the final observation
+                    with torch.no_grad():
+                        _, v = net(torch.as_tensor(final["obs"])[None],
+                                   torch.as_tensor(final["mask"])[None])
+                    reward[i] += args.gamma * float(v[0])
+            rewards[step] = reward
+            bar.update(args.num_envs)
+
+        # 3. Generalised advantage estimation (lambda-returns as value targets).
+        with torch.no_grad():
+            _, next_value = net(next_obs, next_mask)
+            advantages = torch.zeros_like(rewards)
+            lastgaelam = torch.zeros(args.num_envs)
+            for t in reversed(range(args.num_steps)):
+                if t == args.num_steps - 1:
+                    nextnonterminal, nextvalues = 1.0 - next_done, next_value
+                else:
+                    nextnonterminal, nextvalues = 1.0 - dones[t + 1], values[t + 1]
+                delta = rewards[t] + args.gamma * nextvalues * nextnonterminal - values[t]
+                lastgaelam = delta + args.gamma * args.gae_lambda * nextnonterminal * lastgaelam
+                advantages[t] = lastgaelam
+            returns = advantages + values
+
+        # 4. PPO epochs over shuffled minibatches: clipped surrogate, value loss, entropy.
+        b_obs, b_masks = obs.reshape(batch_size, n_act, row_dim), masks.reshape(batch_size, n_act)
+        b_actions, b_logprobs = actions.reshape(-1), logprobs.reshape(-1)
+        b_advantages, b_returns, b_values = (advantages.reshape(-1), returns.reshape(-1),
+                                             values.reshape(-1))
+        clipfracs = []
+        for _epoch in range(args.update_epochs):
+            order = torch.randperm(batch_size, generator=gen)
+            for start in range(0, batch_size, minibatch_size):
+                mb = order[start:start + minibatch_size]
+                logits, newvalue = net(b_obs[mb], b_masks[mb])
+                dist = torch.distributions.Categorical(logits=logits)
+                newlogprob, entropy = dist.log_prob(b_actions[mb]), dist.entropy()
+                logratio = newlogprob - b_logprobs[mb]
+                ratio = logratio.exp()
+                with torch.no_grad():
+                    old_approx_kl = (-logratio).mean()
+                    approx_kl = ((ratio - 1) - logratio).mean()
+                    clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
+                mb_adv = b_advantages[mb]
+                if args.norm_adv:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                pg_loss = torch.max(-mb_adv * ratio,
+                                    -mb_adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+                                    ).mean()
+                if args.clip_vloss:
+                    v_clipped = b_values[mb] + (newvalue - b_values[mb]).clamp(-args.clip_coef,
+                                                                               args.clip_coef)
+                    v_loss = 0.5 * torch.max((newvalue - b_returns[mb]) ** 2,
+                                             (v_clipped - b_returns[mb]) ** 2).mean()
+                else:
+                    v_loss = 0.5 * ((newvalue - b_returns[mb]) ** 2).mean()
+                entropy_loss = entropy.mean()
+                loss = pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(net.parameters(), args.max_grad_norm)
+                optimizer.step()
+            if args.target_kl and approx_kl > args.target_kl:
+                break
+
+        # 5. Log the update: episodes finished in this rollout, losses, throughput.
+        episodes += len(finished)
+        var_y = b_returns.var()
+        explained_var = float("nan") if var_y == 0 else float(1 - (b_returns - b_values).var() / var_y)
+        sps = (global_step - step0) / max(time.time() - t0, 1e-9)
+
+        def mean(key: str, eps: list[dict] = finished) -> float | None:
+            return float(np.mean([e[key] for e in eps])) if eps else None
+
+        sims = (sum(e["simulations"] for e in finished) / max(sum(e["length"] for e in finished), 1)
+                if finished else None)
+        survival = 1.0 - mean("game_over") if finished else None
+        logger.log(global_step, update, {
+            "charts/episodic_return": mean("return"), "charts/episodic_length": mean("length"),
+            "charts/survival": survival, "charts/max_rho": mean("max_rho"),
+            "charts/vetoes": mean("vetoes"), "charts/simulations_per_step": sims,
+            "charts/episodes": float(episodes), "charts/learning_rate": lr, "charts/SPS": sps,
+            "losses/value_loss": v_loss.item(), "losses/policy_loss": pg_loss.item(),
+            "losses/entropy": entropy_loss.item(), "losses/old_approx_kl": old_approx_kl.item(),
+            "losses/approx_kl": approx_kl.item(), "losses/clipfrac": float(np.mean(clipfracs)),
+            "losses/explained_variance": explained_var,
+        })
+        if finished:
+            bar.set_postfix(ret=f"{mean('return'):.0f}", len=f"{mean('length'):.0f}",
+                            surv=f"{survival:.2f}", sps=f"{sps:.0f}")
+
+        # 6. Checkpoint atomically every save_every updates and at the end.
+        if update % args.save_every == 0 or update == num_updates:
+            save()
+        if args.stop_after and update - start_update >= args.stop_after:
+            break
+    bar.close()
+    logger.close()
+    total = elapsed + time.time() - t0
+    print(f"{global_step} steps, {update} updates, {total / 60:.1f} min in total "
+          f"({(global_step - step0) / max(time.time() - t0, 1e-9):.0f} steps/s this run); "
+          f"checkpoint {out / CHECKPOINT}", file=sys.stderr)
+    return out / CHECKPOINT
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, given = parse_args(argv)
+    try:
+        train(args, given)
+    except CheckpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
