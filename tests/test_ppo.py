@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 from conftest import CASE14, ICAPS, run_cycles
@@ -143,13 +142,18 @@ def test_bad_checkpoints_are_one_line_errors(tmp_path, capsys):
 
 
 def test_episodes_avoid_the_evaluation():
+    from eval.scenarios import stress_case_allowed, training_start_allowed
+
     pool, held = ppo.training_pool(CASE14)
     assert len(held) == 20 and pool and all(not c["eval"] for c in pool)
-    sampler = ppo.EpisodeSampler(seed=0, index=0, n_chronics=3, chronic_len=575, n_line=20,
-                                 max_steps=200, outage_frac=0.5, pool=pool, held_out=held)
+    sampler = ppo.EpisodeSampler(seed=0, index=0, grid=CASE14, n_chronics=3, chronic_len=575,
+                                 n_line=20, max_steps=200, outage_frac=0.5, pool=pool,
+                                 held_out=held)
     specs = [sampler.sample()["options"] for _ in range(2000)]
-    starts = np.array([s["init ts"] for s in specs])
-    assert not set(starts) & ppo.RESERVED_STARTS and starts.min() >= 1 and starts.max() <= 375
+    points = {(s["time serie id"], s["init ts"]) for s in specs}
+    assert all(training_start_allowed(c, t) and 1 <= t <= 375 for c, t in points)
+    assert not {t for _, t in points} & ppo.RESERVED_STARTS
     outages = [s for s in specs if s["outage_lines"]]
     assert 0.45 < len(outages) / len(specs) < 0.55
-    assert not {(s["time serie id"], s["init ts"], s["outage_lines"][0]) for s in outages} & held
+    assert all(stress_case_allowed(s["time serie id"], s["init ts"], s["outage_lines"][0])
+               for s in outages)

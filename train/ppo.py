@@ -23,8 +23,9 @@ Choices where the issue is silent (an RL researcher's defaults):
 - Episodes: random chronic, random start offset, ``--max-steps`` (200) cap. A fraction
   ``--outage-frac`` (0.5) of episodes start with a locked single-line outage drawn from the
   training pool of ``eval/stress_cases.json`` (cases with ``eval: false``), its start moved
-  by 1 to 24 steps; other grids draw a random line. No episode starts at the evaluation's
-  offsets (48, 144, 240, 336) and no episode is an evaluation stress case.
+  by 1 to 24 steps; other grids draw a random line. No case14 episode starts at a point
+  the evaluation reserves (``eval.scenarios.training_start_allowed``: the nominal, stress
+  and unseen starts), so none is an evaluation stress case either.
 - A step cap or the chronic's end is a truncation: its reward is bootstrapped with the
   value of the final observation; a game over is a termination (no bootstrap).
 - Resuming: a checkpoint holds, beside weights, optimiser and RNG states, each worker's
@@ -70,9 +71,20 @@ from hierzoo.policy import (  # noqa: E402
 )
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # `python train/ppo.py` from anywhere: eval.scenarios is the split
 STRESS_CASES = REPO / "eval" / "stress_cases.json"
-#: Start offsets the evaluation uses on case14 (every chronic): never a training start.
+CASE14 = "l2rpn_case14_sandbox"
+#: The stress evaluation's start offsets (every chronic): the split's minimum without
+#: eval.scenarios, which also reserves the nominal and unseen evaluation's starts.
 RESERVED_STARTS = frozenset({48, 144, 240, 336})
+try:
+    from eval.scenarios import training_start_allowed as _split_start_allowed
+except ImportError:  # the evaluation package is absent: keep off the stress starts only
+    def _split_start_allowed(chronic: int, start: int, grid: str = CASE14) -> bool:
+        return start not in RESERVED_STARTS
+    SPLIT = "local rule: starts 48, 144, 240, 336 reserved"
+else:
+    SPLIT = "eval.scenarios.training_start_allowed"
 #: Pool outage episodes start this many steps (at most, at least 1) off the pool case.
 START_JITTER = 24
 CHECKPOINT = "checkpoint.pt"
@@ -188,6 +200,17 @@ def shield_of(args: Args) -> str:
 
 
 # ----- episodes: what each worker plays -----------------------------------------------------
+def start_allowed(grid: str, chronic: int, start: int) -> bool:
+    """May a training episode start at (chronic, start)? The evaluation's points are not.
+
+    case14 is split by eval.scenarios; other grids have no reserved points here (they are
+    the evaluation's zero-shot grids: training on them is the user's own experiment).
+    """
+    if grid != CASE14:
+        return start >= 1
+    return start >= 1 and _split_start_allowed(chronic, start, grid)
+
+
 def training_pool(grid: str) -> tuple[list[dict], set[tuple[int, int, int]]]:
     """Locked-outage cases free for training on ``grid``, and the evaluation's cases."""
     if not STRESS_CASES.is_file():
@@ -203,22 +226,23 @@ def training_pool(grid: str) -> tuple[list[dict], set[tuple[int, int, int]]]:
 class EpisodeSampler:
     """Draws each episode's reset (seed and options) from its own seeded generator."""
 
-    def __init__(self, seed: int, index: int, n_chronics: int, chronic_len: int, n_line: int,
-                 max_steps: int, outage_frac: float, pool: list[dict],
+    def __init__(self, seed: int, index: int, grid: str, n_chronics: int, chronic_len: int,
+                 n_line: int, max_steps: int, outage_frac: float, pool: list[dict],
                  held_out: set[tuple[int, int, int]]):
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
+        self.grid = grid
         self.n_chronics, self.n_line, self.outage_frac = n_chronics, n_line, outage_frac
         self.last_start = max(chronic_len - max_steps, 1)  # grid2op wants "init ts" >= 1
         self.pool, self.held_out = pool, held_out
 
-    def _start(self, around: int | None = None) -> int:
+    def _start(self, chronic: int, around: int | None = None) -> int:
         while True:
             if around is None:
                 start = int(self.rng.integers(1, self.last_start + 1))
             else:
                 shift = int(self.rng.integers(1, START_JITTER + 1)) * int(self.rng.choice([-1, 1]))
                 start = int(np.clip(around + shift, 1, self.last_start))
-            if start not in RESERVED_STARTS:
+            if start_allowed(self.grid, chronic, start):
                 return start
 
     def sample(self) -> dict[str, Any]:
@@ -227,12 +251,13 @@ class EpisodeSampler:
             if self.pool:
                 case = self.pool[int(rng.integers(len(self.pool)))]
                 chronic, lines = case["chronic_index"], [case["line"]]
-                start = self._start(around=case["start"])
+                start = self._start(chronic, around=case["start"])
             else:
                 chronic, lines = int(rng.integers(self.n_chronics)), [int(rng.integers(self.n_line))]
-                start = self._start()
+                start = self._start(chronic)
         else:
-            chronic, start = int(rng.integers(self.n_chronics)), self._start()
+            chronic = int(rng.integers(self.n_chronics))
+            start = self._start(chronic)
         assert not lines or (chronic, start, lines[0]) not in self.held_out
         options = {"time serie id": chronic, "init ts": start, "outage_lines": lines}
         return {"seed": int(rng.integers(2**31 - 1)), "options": options}
@@ -520,7 +545,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     env_kwargs = {"grid": args.grid, "mode": args.mode, "shield": shield,
                   "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
     envs = VecEnv(env_kwargs, [
-        {"seed": args.seed, "index": i, "max_steps": args.max_steps,
+        {"seed": args.seed, "index": i, "grid": args.grid, "max_steps": args.max_steps,
          "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
         for i in range(args.num_envs)
     ])
@@ -578,7 +603,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     def save() -> None:
         save_checkpoint(out / CHECKPOINT, {
             "model": net.state_dict(), "config": net.config(), "mode": args.mode,
-            "grid": args.grid, "shield": shield, "args": asdict(args),
+            "grid": args.grid, "shield": shield, "split": SPLIT, "args": asdict(args),
             "optimizer": optimizer.state_dict(),
             "rng": {**rng_states(gen), "workers": envs.call("get_state")},
             "global_step": global_step, "update": update, "episodes": episodes,
