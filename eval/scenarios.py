@@ -1,0 +1,191 @@
+"""The paper's evaluation scenarios as fixed episode lists, and the train/eval split.
+
+Every episode is 200 steps (as in the paper), starts at a documented (chronic, start)
+point through grid2op's reset options ``"time serie id"``, ``"init ts"`` and
+``"max step"``, and is seeded with :func:`episode_seed` (base seed × 1000 + episode index;
+``--seed`` sets the base, 0 by default). Episodes interleave chronics, so the first N of a
+scenario are spread over all of them.
+
+| scenario | grid | episodes | what varies |
+|---|---|---|---|
+| ``nominal`` | ``l2rpn_case14_sandbox`` | 30 | 3 chronics × starts 0, 36, …, 324 |
+| ``stress`` | ``l2rpn_case14_sandbox`` | 20 | the committed cases of ``stress_cases.json`` (``eval: true``): one line forced out at the first step and locked all episode |
+| ``unseen`` | ``l2rpn_case14_sandbox_diff_grid`` | 20 | 3 chronics × starts 18, 72, …, 342 (zero-shot: other line parameters) |
+| ``icaps`` | ``l2rpn_icaps_2021`` | 20 | 2 chronics × starts 0, 8, …, 72, with the grid's own GeometricOpponent, seeded per episode (zero-shot) |
+
+**The split.** Training uses ``l2rpn_case14_sandbox`` only (``unseen`` and ``icaps`` are
+zero-shot). On case14 the (chronic, start) points of ``nominal``, ``stress`` and
+``unseen`` (which replays case14's own time series on other line parameters) are
+reserved: :func:`training_start_allowed` says no to them. Stress training draws from the
+pool of :func:`stress_training_pool` (cases with ``eval: false``), checked by
+:func:`stress_case_allowed`; pool cases share (chronic, start) points with evaluation cases,
+never the outage line at that point.
+
+**What overlaps, honestly.** case14 ships 3 chronics × 576 steps, and the evaluation
+windows (200 steps, starts every 36 steps) cover every step of every chronic. Any case14
+training episode therefore replays load and generation that evaluation also plays, shifted
+in time; the split separates start points (initial state, phase of the daily cycle) and
+stress cases, not data. Only ``icaps`` (another grid, other time series, an opponent) is
+held-out data; ``unseen`` holds out the grid's line parameters, not its time series.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+EPISODE_STEPS = 200
+SEED_STRIDE = 1000
+MAX_BASE_SEED = 4_000_000  # keeps every episode seed below 2**32, as grid2op requires
+STRESS_FILE = Path(__file__).with_name("stress_cases.json")
+
+CASE14 = "l2rpn_case14_sandbox"
+UNSEEN = "l2rpn_case14_sandbox_diff_grid"
+ICAPS = "l2rpn_icaps_2021"
+#: Bundled chronics, in grid2op's order (the index is the "time serie id").
+CHRONICS: dict[str, tuple[str, ...]] = {
+    CASE14: ("0000", "0001", "0002"),
+    UNSEEN: ("0000", "0001", "0002"),
+    ICAPS: ("Scenario_april_17_wk1", "Scenario_august_21_wk1"),
+}
+NOMINAL_STARTS = tuple(range(0, 360, 36))
+UNSEEN_STARTS = tuple(range(18, 396, 54))
+ICAPS_STARTS = tuple(range(0, 80, 8))
+TRAINING_GRIDS = (CASE14,)
+
+
+class UnknownScenarioError(ValueError):
+    """A scenario name that is not defined here."""
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One evaluation episode: where it starts and what is forced out."""
+
+    index: int
+    chronic: str
+    chronic_index: int
+    start: int
+    outage_line: int | None = None
+    case_id: str | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named, fixed list of episodes on one grid."""
+
+    name: str
+    grid: str
+    description: str
+    episodes: tuple[EpisodeSpec, ...]
+    max_steps: int = EPISODE_STEPS
+    locked_outages: bool = False
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Constructor options of :class:`hierzoo.raw_env` for this scenario."""
+        return {"grid": self.grid, "max_steps": self.max_steps,
+                "locked_outages": self.locked_outages}
+
+    def reset_options(self, ep: EpisodeSpec, max_steps: int | None = None) -> dict[str, Any]:
+        """Reset options for one episode (``outage_lines`` is hierzoo's locked outage)."""
+        opts: dict[str, Any] = {"time serie id": ep.chronic_index,
+                                "max step": max_steps or self.max_steps}
+        if ep.start > 0:  # grid2op refuses "init ts": 0 (no fast-forward is the default)
+            opts["init ts"] = ep.start
+        if ep.outage_line is not None:
+            opts["outage_lines"] = [ep.outage_line]
+        return opts
+
+
+def episode_seed(base_seed: int, index: int) -> int:
+    """The seed of episode ``index`` (env, opponent and planner are all seeded with it)."""
+    if not 0 <= base_seed < MAX_BASE_SEED:
+        raise ValueError(f"seed must be in [0, {MAX_BASE_SEED}), got {base_seed}")
+    return base_seed * SEED_STRIDE + index
+
+
+def _interleaved(grid: str, starts: tuple[int, ...], n: int) -> tuple[EpisodeSpec, ...]:
+    chronics = CHRONICS[grid]
+    points = [(c, s) for s in starts for c in range(len(chronics))][:n]
+    return tuple(EpisodeSpec(i, chronics[c], c, s) for i, (c, s) in enumerate(points))
+
+
+@cache
+def _stress_data() -> dict[str, Any]:
+    return json.loads(STRESS_FILE.read_text())
+
+
+def _stress_episodes() -> tuple[EpisodeSpec, ...]:
+    data = _stress_data()
+    by_id = {c["id"]: c for c in data["cases"]}
+    cases = [by_id[i] for i in data["eval_ids"]]
+    return tuple(EpisodeSpec(i, c["chronic"], c["chronic_index"], c["start"], c["line"], c["id"])
+                 for i, c in enumerate(cases))
+
+
+@cache
+def scenarios() -> dict[str, Scenario]:
+    """All scenarios by name."""
+    return {
+        "nominal": Scenario("nominal", CASE14, "case14, no disturbance",
+                            _interleaved(CASE14, NOMINAL_STARTS, 30)),
+        "stress": Scenario("stress", CASE14, "case14, one endangering line outage locked "
+                           "from the first step", _stress_episodes(), locked_outages=True),
+        "unseen": Scenario("unseen", UNSEEN, "case14 with other line parameters, zero-shot",
+                           _interleaved(UNSEEN, UNSEEN_STARTS, 20)),
+        "icaps": Scenario("icaps", ICAPS, "icaps 2021 (36 subs) with its GeometricOpponent, "
+                          "zero-shot", _interleaved(ICAPS, ICAPS_STARTS, 20)),
+    }
+
+
+def get_scenario(name: str) -> Scenario:
+    """The scenario called ``name``; an unknown name lists the known ones."""
+    known = scenarios()
+    if name not in known:
+        raise UnknownScenarioError(f"unknown scenario {name!r}: known scenarios are "
+                                   f"{', '.join(known)}")
+    return known[name]
+
+
+# ----- the train/eval split (imported by the learner) -----------------------------------
+def _chronic_name(grid: str, chronic: str | int) -> str:
+    return CHRONICS[grid][chronic] if isinstance(chronic, int) else str(chronic)
+
+
+@cache
+def eval_starts(grid: str = CASE14) -> frozenset[tuple[str, int]]:
+    """(chronic name, start) points reserved for evaluation on ``grid``'s time series."""
+    same_series = {CASE14: (CASE14, UNSEEN), UNSEEN: (CASE14, UNSEEN)}.get(grid, (grid,))
+    return frozenset((ep.chronic, ep.start) for s in scenarios().values()
+                     if s.grid in same_series for ep in s.episodes)
+
+
+#: case14's reserved (chronic, start) points: nominal, stress and unseen evaluation.
+EVAL_STARTS: frozenset[tuple[str, int]] = eval_starts(CASE14)
+
+
+def training_start_allowed(chronic: str | int, start: int, grid: str = CASE14,
+                           margin: int = 0) -> bool:
+    """May training start an episode at (chronic, start)? ``chronic``: name or index.
+
+    False on zero-shot grids and within ``margin`` steps of a reserved start.
+    """
+    if grid not in TRAINING_GRIDS:
+        return False
+    name = _chronic_name(grid, chronic)
+    return all(abs(start - s) > margin for c, s in eval_starts(grid) if c == name)
+
+
+def stress_training_pool() -> list[dict[str, Any]]:
+    """The committed stress cases free for training (``eval: false``), as in the JSON."""
+    return [c for c in _stress_data()["cases"] if not c["eval"]]
+
+
+def stress_case_allowed(chronic: str | int, start: int, line: int) -> bool:
+    """May training use the locked outage of ``line`` at (chronic, start)?"""
+    name = _chronic_name(CASE14, chronic)
+    return all((ep.chronic, ep.start, ep.outage_line) != (name, start, line)
+               for ep in scenarios()["stress"].episodes)

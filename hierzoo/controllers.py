@@ -1,0 +1,116 @@
+"""Controllers by name: a planner, a shield and the action layout they play in.
+
+A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing``,
+``reconnect`` (grid2op's RecoPowerlineAgent: reconnect a line whenever one can be),
+``random`` (uniform over the flat mask) and ``expert`` (:mod:`hierzoo.expert`), and the
+learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
+(or ``checkpoint=``) by :meth:`hierzoo.policy.PolicyPlanner.from_checkpoint`. Shields: any
+of :data:`hierzoo.shields.SHIELDS`; ``shield`` means ``simulate`` (so ``random+shield`` is
+the paper's "Random Safe" / "CBF-only" baseline). No shield means ``none``.
+
+A :class:`ControllerSpec` is small and picklable: evaluation workers rebuild the planner
+from it, so a learned checkpoint is validated once up front and loaded once per worker.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hierzoo.expert import ExpertPlanner
+from hierzoo.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
+from hierzoo.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.shields import SHIELDS
+
+#: Scripted planners and the layout they play in (flat: concrete actions, no grounding).
+SCRIPTED: dict[str, Callable[[], Planner]] = {
+    "donothing": DoNothingPlanner,
+    "reconnect": ReconnectPlanner,
+    "random": RandomPlanner,
+    "expert": ExpertPlanner,
+}
+#: Learned planners: the layout their checkpoint must have been trained in.
+LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical"}
+SHIELD_ALIASES: dict[str, str] = {"shield": "simulate"}
+CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
+
+
+class UnknownControllerError(ValueError):
+    """A controller name that names no planner or no shield."""
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Everything needed to rebuild one controller in any process."""
+
+    name: str
+    planner: str
+    shield: str
+    mode: str
+    checkpoint: str | None = None
+
+    def make_planner(self) -> Planner:
+        if self.planner in SCRIPTED:
+            return SCRIPTED[self.planner]()
+        assert self.checkpoint is not None
+        return PolicyPlanner.from_checkpoint(self.checkpoint)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Options of :class:`hierzoo.raw_env` this controller needs."""
+        return {"mode": self.mode, "shield": self.shield}
+
+    def describe(self) -> dict[str, Any]:
+        """What a results file records about the controller."""
+        out: dict[str, Any] = {"name": self.name, "planner": self.planner,
+                               "shield": self.shield, "mode": self.mode}
+        if self.checkpoint is not None:
+            digest = hashlib.sha256(Path(self.checkpoint).read_bytes()).hexdigest()
+            out.update(checkpoint=self.checkpoint, checkpoint_sha256=digest)
+        return out
+
+
+def known_controllers() -> list[str]:
+    """The names to show users (every PLANNER+SHIELD combination is also accepted)."""
+    shields = [s for s in SHIELDS if s != "none"]
+    singles = [*SCRIPTED, *LEARNED]
+    return [*singles, "random+shield", *(f"{p}+{s}" for p in singles for s in shields)]
+
+
+def _unknown(name: str, why: str) -> UnknownControllerError:
+    planners = ", ".join([*SCRIPTED, *LEARNED])
+    shields = ", ".join([*SHIELDS, *SHIELD_ALIASES])
+    return UnknownControllerError(f"unknown controller {name!r} ({why}): use PLANNER or "
+                                  f"PLANNER+SHIELD, planners {planners}; shields {shields}")
+
+
+def resolve_controller(name: str, checkpoint: str | Path | None = None) -> ControllerSpec:
+    """Parse and validate a controller name; a learned one's checkpoint is checked here.
+
+    Raises :class:`UnknownControllerError` for a bad name and
+    :class:`~hierzoo.policy.CheckpointError` for a missing, corrupt or mismatched checkpoint.
+    """
+    parts = name.split("+")
+    if len(parts) > 2 or not all(parts):
+        raise _unknown(name, "expected one '+' at most")
+    planner = parts[0]
+    shield = SHIELD_ALIASES.get(parts[1], parts[1]) if len(parts) == 2 else "none"
+    if planner not in SCRIPTED and planner not in LEARNED:
+        raise _unknown(name, f"no planner {planner!r}")
+    if shield not in SHIELDS:
+        raise _unknown(name, f"no shield {parts[1]!r}")
+    if planner in SCRIPTED:
+        if checkpoint is not None:
+            raise UnknownControllerError(f"controller {name!r} is scripted: it takes no "
+                                         "checkpoint")
+        return ControllerSpec(name, planner, shield, "flat")
+    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{planner}.pt"
+    data = load_checkpoint(path)
+    mode = data.get("mode", LEARNED[planner])
+    if mode != LEARNED[planner]:
+        raise CheckpointError(f"checkpoint {path} holds a {mode} policy, controller {name!r} "
+                              f"needs a {LEARNED[planner]} one")
+    PolicyPlanner.from_checkpoint(path)  # the weights must fit the network too
+    return ControllerSpec(name, planner, shield, mode, str(path.resolve()))

@@ -1,0 +1,97 @@
+"""The expert operator: the L2RPN-style scripted baseline grid operators recognise.
+
+It plays in the flat action layout (do nothing, line switches, catalogued splits), so it
+runs in the same AEC env as every other planner and any shield can be put after it:
+
+1. Out of danger (max ρ ≤ ``rho_danger``, 0.95): do nothing, except reconnect a line that
+   is out and off cooldown when its simulated reconnection keeps max ρ below
+   ``rho_safe`` (1.0); the best of up to ``max_reconnections`` is taken.
+2. In danger: simulate do nothing, then a bounded candidate set (reconnections, catalogued
+   splits of the substations at the ends of the most loaded lines, hottest first, and
+   disconnections of the most loaded lines) and take the lowest predicted max ρ if it
+   beats do nothing by ``min_gain``; otherwise do nothing.
+
+At most ``max_simulations`` (30) simulations per step, and none while out of danger with
+every line in. The flat layout has no "revert a split" action, so splits the expert makes
+stay until another split of the same substation is chosen; the hierarchical intents
+(``revert_topology``) are what a learned planner uses for that.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from grid2op.Observation import BaseObservation
+
+from hierzoo.planners import Planner
+from hierzoo.simulation import Prediction, predict
+
+
+class ExpertPlanner(Planner):
+    """Acts only when the grid is in danger; simulates a bounded set; keeps the best."""
+
+    name = "expert"
+    mode = "flat"
+
+    def __init__(self, rho_danger: float = 0.95, rho_safe: float = 1.0,
+                 max_simulations: int = 30, max_reconnections: int = 4,
+                 max_disconnections: int = 4, min_gain: float = 0.01):
+        if max_simulations < 2:
+            raise ValueError("max_simulations must be >= 2 (do nothing and one candidate)")
+        self.rho_danger, self.rho_safe = rho_danger, rho_safe
+        self.max_simulations = max_simulations
+        self.max_reconnections, self.max_disconnections = max_reconnections, max_disconnections
+        self.min_gain = min_gain
+        self.simulations = 0
+        """Power flows computed so far (read by the evaluation loop, never reset)."""
+
+    def act(self, observation: dict[str, np.ndarray], env: Any) -> int:
+        obs: BaseObservation = env.grid_observation
+        grounder = env.grounder
+        mask = observation["action_mask"].astype(bool)
+        n_line = grounder.catalog.n_line
+        reco = [1 + n_line + int(li) for li in np.flatnonzero(mask[1 + n_line: 1 + 2 * n_line])]
+        reco = reco[: self.max_reconnections]
+        if float(obs.rho.max()) <= self.rho_danger:
+            if not reco:
+                return 0
+            best, pred = self._best(obs, grounder, reco)
+            return best if pred is not None and pred.max_rho < self.rho_safe else 0
+        base = self._simulate(obs, grounder, 0)
+        base_rho = base.max_rho if base.ok else np.inf
+        room = self.max_simulations - 1 - len(reco)
+        disc = [1 + int(li) for li in np.argsort(-obs.rho, kind="stable")
+                if mask[1 + li]][: min(self.max_disconnections, room // 2)]
+        topo = [i for i in self._hot_topologies(obs, grounder) if mask[i]][: room - len(disc)]
+        best, pred = self._best(obs, grounder, reco + topo + disc)
+        if pred is not None and pred.max_rho < base_rho - self.min_gain:
+            return best
+        return 0
+
+    # ----- helpers ---------------------------------------------------------------------------
+    def _simulate(self, obs: BaseObservation, grounder: Any, index: int) -> Prediction:
+        self.simulations += 1
+        return predict(obs, grounder.flat_proposal(obs, index).action)
+
+    def _best(self, obs: BaseObservation, grounder: Any,
+              indices: list[int]) -> tuple[int, Prediction | None]:
+        """The flat index with the lowest predicted max ρ among those that simulate safely."""
+        best, best_pred = 0, None
+        for index in indices:
+            pred = self._simulate(obs, grounder, index)
+            if pred.ok and (best_pred is None or pred.max_rho < best_pred.max_rho):
+                best, best_pred = index, pred
+        return best, best_pred
+
+    @staticmethod
+    def _hot_topologies(obs: BaseObservation, grounder: Any) -> list[int]:
+        """Flat indices of the catalogued splits around the most loaded lines, hottest first."""
+        catalog = grounder.catalog
+        offset = 1 + 2 * catalog.n_line
+        subs = grounder.hot_subs(obs)
+        by_sub: dict[int, list[int]] = {s: [] for s in subs}
+        for i, t in enumerate(catalog.topologies):
+            if t.sub in by_sub:
+                by_sub[t.sub].append(offset + i)
+        return [i for s in subs for i in by_sub[s]]
