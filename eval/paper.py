@@ -1,0 +1,278 @@
+"""Reproduce the paper's section VI: all six tables and its missing figures, in one command.
+
+    python eval/paper.py [--quick] [--workers 2] --out DIR [--results-md docs/RESULTS.md]
+
+Every (controller, scenario) run the tables need, plus the baselines the paper left out
+(``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
+processes, one episode per task (longest first, so two cores stay busy). Writes
+``DIR/paper.json`` (every record and summary, seeds, versions, wall time),
+``DIR/tables.md`` and ``DIR/*.png`` (survival curves and max ρ per scenario); with
+``--results-md`` also the generated ``docs/RESULTS.md``. ``--quick`` plays one short
+episode per run, for the test suite: its numbers mean nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python eval/paper.py`
+
+from tqdm import tqdm  # noqa: E402
+
+from eval import report  # noqa: E402
+from eval.evaluate import RECORD_FIELDS, _atomic_write, check_writable, run_episode, versions  # noqa: E402
+from eval.scenarios import episode_seed, get_scenario  # noqa: E402
+from hierzoo.controllers import LEARNED, ControllerSpec, resolve_controller  # noqa: E402
+from hierzoo.policy import CheckpointError  # noqa: E402
+
+#: Run on every scenario beside the tables' rows (the paper had none of them but random).
+BASELINES = ("donothing", "reconnect", "expert", "random+shield")
+COLUMNS = {"steps": ("Avg. Steps", 1), "max_rho": ("Avg. Max ρ", 2), "reward": ("Avg. Reward", 1),
+           "vetoes": ("Avg. Vetoes", 2)}
+
+
+@dataclass(frozen=True)
+class Table:
+    """One table of the paper: its rows (paper label → our controller) and the paper's cells."""
+
+    number: str
+    caption: str
+    scenario: str
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, str, tuple[float, ...]], ...]
+    """(paper's row label, hierzoo controller, the paper's values in ``columns`` order)."""
+
+
+TABLES: tuple[Table, ...] = (
+    Table("I", "Nominal performance on Case14 (30 episodes)", "nominal",
+          ("steps", "max_rho", "reward"),
+          (("Flat RL", "flat", (164.3, 0.92, 1820.4)),
+           ("Shielded RL", "flat+shield", (187.6, 0.89, 2411.7)),
+           ("Random Safe", "random+shield", (102.1, 0.96, 611.2)))),
+    Table("II", "Stress test under locked forced line outages (Case14, 20 episodes)", "stress",
+          ("steps", "max_rho", "vetoes"),
+          (("Flat RL", "flat", (50.35, 1.21, 0.0)),
+           ("Shielded RL", "flat+shield", (158.0, 1.14, 23.6)),
+           ("Hierarchical + Shield (Proposed)", "hier+shield", (200.0, 0.85, 0.25)))),
+    Table("III", "Hierarchical shield vs CBF filter (stress, 20 episodes)", "stress",
+          ("steps", "max_rho", "vetoes"),
+          (("Hierarchical + Shield", "hier+shield", (200.0, 0.85, 0.25)),
+           ("Hierarchical + CBF", "hier+cbf", (200.0, 0.83, 0.0)))),
+    Table("IV", "Zero-shot on the unseen Case14 variant (20 episodes)", "unseen",
+          ("reward", "steps", "max_rho", "vetoes"),
+          (("Hierarchical + Shield", "hier+shield", (3166.7, 190.2, 0.84, 0.1)),)),
+    Table("V", "Zero-shot on the ICAPS 2021 grid, opponent active (20 episodes)", "icaps",
+          ("reward", "steps", "max_rho", "vetoes"),
+          (("Hierarchical + Shield", "hier+shield", (10618.8, 200.0, 0.87, 10.0)),)),
+    Table("VI", "Ablation on the ICAPS 2021 grid (20 episodes)", "icaps",
+          ("steps", "max_rho", "vetoes"),
+          (("Flat", "flat", (200.0, 0.88, 0.0)),
+           ("CBF Only (random + shield)", "random+shield", (200.0, 0.91, 18.8)),
+           ("Hierarchy Only", "hier", (200.0, 0.98, 0.0)),
+           ("Hierarchy + CBF", "hier+cbf", (200.0, 0.87, 12.4)))),
+)
+
+
+def runs() -> dict[str, list[str]]:
+    """Controllers to run per scenario: the tables' rows, then the baselines."""
+    out: dict[str, list[str]] = {}
+    for t in TABLES:
+        for _label, ctrl, _paper in t.rows:
+            out.setdefault(t.scenario, [])
+            if ctrl not in out[t.scenario]:
+                out[t.scenario].append(ctrl)
+    for ctrls in out.values():
+        ctrls.extend(b for b in BASELINES if b not in ctrls)
+    return out
+
+
+# ----- workers: one env per (controller, scenario), built on first use ----------------------
+_CACHE: dict[tuple[str, str], tuple[Any, Any, Any]] = {}
+
+
+def _init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    warnings.filterwarnings("ignore")
+
+
+def _episode(task: tuple[ControllerSpec, str, int, int, int]) -> dict[str, Any]:
+    import hierzoo
+
+    spec, scen_name, index, seed, max_steps = task
+    key = (spec.name, scen_name)
+    if key not in _CACHE:
+        scenario = get_scenario(scen_name)
+        env = hierzoo.raw_env(**{**scenario.env_kwargs(), **spec.env_kwargs(),
+                                 "max_steps": max_steps})
+        _CACHE[key] = (env, spec.make_planner(), scenario)
+    env, planner, scenario = _CACHE[key]
+    return run_episode(env, planner, scenario, scenario.episodes[index], seed, spec.name,
+                       max_steps)
+
+
+def _cost(task: tuple[ControllerSpec, str, int, int, int]) -> float:
+    """Rough relative cost, to start the longest episodes first."""
+    spec, scen, *_ = task
+    return (3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
+
+
+def run_all(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick: bool,
+            workers: int, seed: int) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    tasks = []
+    for scen_name, ctrls in plan.items():
+        scenario = get_scenario(scen_name)
+        n = 1 if quick else len(scenario.episodes)
+        steps = 10 if quick else scenario.max_steps
+        for ctrl in ctrls:
+            tasks += [(specs[ctrl], scen_name, i, episode_seed(seed, i), steps) for i in range(n)]
+    tasks.sort(key=_cost, reverse=True)
+    results: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    with tqdm(total=len(tasks), desc="paper", unit="ep", file=sys.stderr) as bar:
+        if workers == 1:
+            _init()
+            records = []
+            for t in tasks:
+                records.append(_episode(t))
+                bar.update()
+            _CACHE.clear()
+        else:
+            with mp.get_context("spawn").Pool(workers, _init) as pool:
+                records = []
+                for rec in pool.imap_unordered(_episode, tasks):
+                    records.append(rec)
+                    bar.update()
+    for r in sorted(records, key=lambda r: (r["scenario"], r["controller"], r["episode"])):
+        results.setdefault(r["scenario"], {}).setdefault(r["controller"], []).append(r)
+    return results
+
+
+# ----- tables -----------------------------------------------------------------------------------
+def _cell(summary: dict[str, Any], metric: str) -> str:
+    digits = COLUMNS[metric][1]
+    stat = summary[metric]
+    if stat["mean"] is None:
+        return "–"
+    ci = f" ± {stat['ci95']:.{digits}f}" if stat["ci95"] is not None else ""
+    return f"{stat['mean']:.{digits}f}{ci}"
+
+
+def _agrees(summary: dict[str, Any], metric: str, paper: float) -> str:
+    """Whether the paper's value lies in our 95% interval (or equals a degenerate mean)."""
+    stat = summary[metric]
+    if stat["mean"] is None:
+        return "–"
+    half = stat["ci95"] or 0.0
+    tol = 0.005 if metric == "max_rho" else 1e-9
+    return "yes" if abs(stat["mean"] - paper) <= half + tol else "no"
+
+
+def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
+    head = ["row (paper)", "controller"]
+    for m in t.columns:
+        head += [f"{COLUMNS[m][0]} (hierzoo)", "paper", "in CI"]
+    head += ["survival", "failures", "mean margin", "worst margin"]
+    text = f"### Table {t.number}: {t.caption}\n\n| " + " | ".join(head) + " |\n"
+    text += "|" + "---|" * len(head) + "\n"
+    rows = [(label, ctrl, paper) for label, ctrl, paper in t.rows]
+    rows += [(f"*{b}* (baseline)", b, ()) for b in BASELINES if b not in {r[1] for r in rows}]
+    for label, ctrl, paper in rows:
+        s = summaries[ctrl]
+        cells = [label, f"`{ctrl}`"]
+        for i, m in enumerate(t.columns):
+            p = paper[i] if paper else None
+            cells += [_cell(s, m), "–" if p is None else f"{p:g}",
+                      "–" if p is None else _agrees(s, m, p)]
+        lo, hi = s["survival_ci95"]
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
+        worst = s["min_margin"]["min"]
+        mean_margin = s["mean_margin"]["mean"]
+        cells += [f"{s['survived']}/{s['n']} ({lo:.0%}–{hi:.0%})", fails,
+                  "–" if mean_margin is None else f"{mean_margin:.3f}",
+                  "–" if worst is None else f"{worst:.3f}"]
+        text += "| " + " | ".join(cells) + " |\n"
+    return text + "\n"
+
+
+def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]]) -> str:
+    return "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
+
+
+def _checkpoint(controller: str, folder: Path | None) -> Path | None:
+    planner = controller.split("+")[0]
+    if folder is None or planner not in LEARNED:
+        return None
+    return folder / f"{planner}.pt"
+
+
+# ----- main --------------------------------------------------------------------------------------
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="paper.py", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="one 10-step episode per run (tests)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="base seed of the episode seeds")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--results-md", type=Path, help="also write the generated RESULTS.md here")
+    p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
+                   "(default: the shipped checkpoints/)")
+    args = p.parse_args(argv)
+    warnings.filterwarnings("ignore")
+    plan = runs()
+    try:
+        if args.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        specs = {c: resolve_controller(c, _checkpoint(c, args.checkpoints))
+                 for ctrls in plan.values() for c in ctrls}
+        args.out.mkdir(parents=True, exist_ok=True)
+        check_writable(args.out / "paper.json")
+    except (ValueError, CheckpointError, OSError) as exc:
+        print(f"paper.py: error: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    results = run_all(specs, plan, args.quick, args.workers, args.seed)
+    wall = time.perf_counter() - t0
+    summaries = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
+                 for s, ctrls in results.items()}
+    figures = []
+    for scen, groups in results.items():
+        steps = max(r["max_steps"] for recs in groups.values() for r in recs)
+        figures += [png.name for png in report.plot_scenario(scen, groups, steps, args.out)]
+    doc = {
+        "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,
+        "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},
+        "versions": versions(), "command": ["eval/paper.py", *(argv or sys.argv[1:])],
+        "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
+                    "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
+                             for lbl, c, pv in t.rows]} for t in TABLES],
+        "summaries": summaries, "figures": figures,
+        "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
+                        for c, recs in ctrls.items()} for s, ctrls in results.items()},
+    }
+    tables = tables_markdown(summaries)
+    _atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
+    _atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
+                                                                 allow_nan=False))
+    if args.results_md:
+        from eval.results_doc import results_markdown
+
+        text = results_markdown(doc, tables, figure_dir=args.out, doc_path=args.results_md)
+        args.results_md.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write(args.results_md, lambda fh: fh.write(text))
+    print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "
+          f"{wall:.0f} s; wrote {args.out}/tables.md, paper.json, {len(figures)} figures",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,112 @@
+"""docs/RESULTS.md from a paper.py run: generated, never hand-edited.
+
+Every sentence of the reading is computed from the measured summaries: a claim of the
+paper is stated, then what hierzoo measured, then whether the two agree, so rerunning
+``eval/paper.py --results-md docs/RESULTS.md`` keeps the document honest.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from eval.scenarios import get_scenario
+
+
+def _steps(s: dict[str, Any]) -> str:
+    st = s["steps"]
+    ci = f" ± {st['ci95']:.1f}" if st["ci95"] is not None else ""
+    return f"{st['mean']:.1f}{ci} steps, survival {s['survived']}/{s['n']}"
+
+
+def _surv_gap(a: dict[str, Any], b: dict[str, Any]) -> str:
+    """How two survival rates compare, with their Wilson intervals."""
+    (alo, ahi), (blo, bhi) = a["survival_ci95"], b["survival_ci95"]
+    rate = f"{a['survival_rate']:.0%} ({alo:.0%}–{ahi:.0%}) vs {b['survival_rate']:.0%} ({blo:.0%}–{bhi:.0%})"
+    if alo > bhi:
+        return rate + ": higher, intervals disjoint"
+    if ahi < blo:
+        return rate + ": lower, intervals disjoint"
+    return rate + ": intervals overlap"
+
+
+def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict]) -> str:
+    lines = []
+    inside = total = 0
+    for t in tables:
+        scen = summaries[t["scenario"]]
+        for row in t["rows"]:
+            s = scen[row["controller"]]
+            for metric, paper in zip(t["columns"], row["paper"], strict=True):
+                stat = s[metric]
+                if stat["mean"] is None:
+                    continue
+                total += 1
+                half = (stat["ci95"] or 0.0) + (0.005 if metric == "max_rho" else 1e-9)
+                inside += abs(stat["mean"] - paper) <= half
+    lines.append(f"- Of the paper's {total} numbers in Tables I–VI, {inside} lie inside "
+                 "hierzoo's 95% interval for the same row (max ρ within 0.005).")
+    full = [(t, row) for t in tables for row in t["rows"]
+            if "steps" in t["columns"] and row["paper"][t["columns"].index("steps")] == 200.0]
+    held = [f"`{row['controller']}` on {t['scenario']} (Table {t['number']})" for t, row in full
+            if summaries[t["scenario"]][row["controller"]]["survival_rate"] == 1.0]
+    lines.append(f"- The paper reports a full 200.0-step survival in {len(full)} rows; "
+                 f"{len(held)} hold here" + (f": {', '.join(held)}." if held else "."))
+    st = summaries.get("stress", {})
+    if {"hier+shield", "random+shield", "donothing", "expert"} <= set(st):
+        lines.append("- Stress (locked outages), hierarchical + shield against random + shield: "
+                     f"{_surv_gap(st['hier+shield'], st['random+shield'])}; "
+                     f"{_steps(st['hier+shield'])} vs {_steps(st['random+shield'])}.")
+        lines.append(f"- Stress, against the baselines: do-nothing {_steps(st['donothing'])}, "
+                     f"expert {_steps(st['expert'])}, reconnect {_steps(st['reconnect'])}.")
+    if {"flat", "flat+shield"} <= set(st):
+        lines.append(f"- The paper's flat RL dies within ~50 steps under stress; here "
+                     f"{_steps(st['flat'])}, and with the shield {_steps(st['flat+shield'])}.")
+    nom = summaries.get("nominal", {})
+    if {"flat", "flat+shield"} <= set(nom):
+        a, b = nom["flat"]["max_rho"]["mean"], nom["flat+shield"]["max_rho"]["mean"]
+        lines.append(f"- Nominal: the paper finds the shield lowers peak loading (0.92 → 0.89); "
+                     f"here flat {a:.3f} → shielded {b:.3f}.")
+    ic = summaries.get("icaps", {})
+    if {"hier+shield", "donothing"} <= set(ic):
+        lines.append(f"- Zero-shot on ICAPS 2021 with its opponent: hierarchical + shield "
+                     f"{_steps(ic['hier+shield'])}; do-nothing {_steps(ic['donothing'])}. "
+                     "Rewards are hierzoo's L2RPNReward on every grid (the sum over lines of the "
+                     "squared margin), so they scale with the number of lines.")
+    lines.append("- Every stress outage stays out for the whole episode (an opponent attack "
+                 "locks it), so reconnecting is no way out: a 200.0 row under stress is a claim "
+                 "about controlling a weakened grid, not about undoing the outage.")
+    return "\n".join(lines) + "\n"
+
+
+def results_markdown(doc: dict[str, Any], tables_md: str, figure_dir: Path,
+                     doc_path: Path) -> str:
+    """The whole document; copies the figures into ``figures/`` beside it."""
+    fig_out = doc_path.parent / "figures"
+    fig_out.mkdir(parents=True, exist_ok=True)
+    for name in doc["figures"]:
+        shutil.copyfile(figure_dir / name, fig_out / name)
+    v = doc["versions"]
+    scen_rows = "".join(
+        f"| `{name}` | `{get_scenario(name).grid}` | {get_scenario(name).description} |\n"
+        for name in doc["summaries"])
+    head = (
+        "# Results: the paper's section VI, measured by hierzoo\n\n"
+        "_Generated by `python eval/paper.py"
+        f"{' --quick' if doc['quick'] else ''} --results-md {doc_path}` at commit "
+        f"`{v.get('git', '?')}`; do not edit by hand._\n\n"
+        f"Run: {doc['wall_s']:.0f} s wall time with {doc['workers']} worker processes on "
+        f"{os.cpu_count()} cores; grid2op {v['grid2op']}, lightsim2grid {v['lightsim2grid']}, "
+        f"pettingzoo {v['pettingzoo']}, torch {v['torch']}, Python {v['python']}. Seeds: base "
+        f"{doc['seeds']['base']}, {doc['seeds']['rule']}. Each cell is the mean ± the 95% "
+        "Student-t half-width over the scenario's episodes; survival carries a 95% Wilson "
+        "interval; 'in CI' says whether the paper's number lies inside ours.\n\n"
+        "| scenario | grid | episodes |\n|---|---|---|\n" + scen_rows + "\n"
+    )
+    if doc["quick"]:
+        head += "**This is a `--quick` run (one 10-step episode per row): its numbers mean nothing.**\n\n"
+    figs = "".join(f"![{n}](figures/{n})\n" for n in doc["figures"])
+    return (head + "## Reading\n\n" + reading(doc["summaries"], doc["tables"]) +
+            "\n## Tables\n\n" + tables_md + "## Figures\n\n" + figs)
