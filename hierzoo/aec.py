@@ -297,10 +297,13 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             raise ValueError(f"{agent}: action {action!r} is outside Discrete({space.n})")
         if agent == "shield_0":
             mask = self._shield_view()["action_mask"]
-        else:
-            if self._planner_view is None:
-                self._planner_view = self._planner_observation()
+        elif value == 0:  # a planner's 0 is do nothing, legal at every step
+            return 0
+        elif self._planner_view is not None:
             mask = self._planner_view["action_mask"]
+        else:  # the mask alone: feature rows are built only for those who observe
+            g = self.grounder
+            mask = (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(self._obs)
         if not mask[value]:
             if self.on_masked == "raise" or agent == "shield_0":
                 names = SHIELD_ACTIONS if agent == "shield_0" else None
@@ -370,7 +373,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             "replaced": float(decision == 2),
             "simulations": float(proposal.simulations + verdict.simulations),
             "kind": float(F.KIND_INDEX[proposal.kind]),
-            "executed_kind": float(F.KIND_INDEX[_kind_of(executed)]),
+            "executed_kind": float(F.KIND_INDEX[proposal.kind if decision == 0 else _kind_of(executed)]),
             "illegal": float(bool(info.get("is_illegal") or info.get("is_ambiguous"))),
             "game_over": float(game_over),
             "failure_code": float(FAILURE_MODES.index(self.failure_mode)) if self.failure_mode else -1.0,

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from itertools import islice
 
 import numpy as np
@@ -52,19 +53,39 @@ class Proposal:
     """Simulations spent while grounding."""
 
 
-@dataclass
 class Context:
-    """What masks and feature rows of one observation share (computed once per step)."""
+    """What masks and feature rows of one observation share, each computed on first use."""
 
-    obs: BaseObservation
-    globals: np.ndarray
-    lines: np.ndarray
-    free: np.ndarray
-    hot: list[int]
-    split: np.ndarray
-    moves: list[tuple[int, float]]
-    sub_max: np.ndarray
-    sub_mean: np.ndarray
+    def __init__(self, grounder: Grounder, obs: BaseObservation):
+        self.g, self.obs = grounder, obs
+
+    @cached_property
+    def globals(self) -> np.ndarray:
+        return F.global_features(self.obs)
+
+    @cached_property
+    def lines(self) -> np.ndarray:
+        return F.line_features(self.obs)
+
+    @cached_property
+    def free(self) -> np.ndarray:
+        return self.obs.time_before_cooldown_line == 0
+
+    @cached_property
+    def hot(self) -> list[int]:
+        return self.g.hot_subs(self.obs)
+
+    @cached_property
+    def split(self) -> np.ndarray:
+        return self.g.split_subs(self.obs)
+
+    @cached_property
+    def moves(self) -> list[tuple[int, float]]:
+        return self.g.redispatch_moves(self.obs)
+
+    @cached_property
+    def sub_loading(self) -> tuple[np.ndarray, np.ndarray]:
+        return F.substation_loading(self.obs)
 
 
 @dataclass(frozen=True)
@@ -83,6 +104,7 @@ class Grounder:
             raise ValueError(f"budget must be >= 1 simulation per step, got {budget}")
         self.space = action_space
         self.screen = screen
+        self._noop = action_space({})
         self.catalog = catalog
         self.budget = budget
         self._sub_start = np.concatenate([[0], np.cumsum(action_space.sub_info)[:-1]])
@@ -114,7 +136,8 @@ class Grounder:
 
     # ----- concrete actions -------------------------------------------------------------
     def do_nothing(self) -> BaseAction:
-        return self.space({})
+        """The empty action (one shared instance: grid2op never modifies actions it runs)."""
+        return self._noop
 
     def line_action(self, line: int, status: int) -> BaseAction:
         return self.space({"set_line_status": [(int(line), int(status))]})
@@ -138,20 +161,8 @@ class Grounder:
     # ----- what is possible now -----------------------------------------------------------
     def context(self, obs: BaseObservation) -> Context:
         """Shared per-step quantities, cached for the last observation seen."""
-        if self._ctx is not None and self._ctx.obs is obs:
-            return self._ctx
-        sub_max, sub_mean = F.substation_loading(obs)
-        self._ctx = Context(
-            obs=obs,
-            globals=F.global_features(obs),
-            lines=F.line_features(obs),
-            free=obs.time_before_cooldown_line == 0,
-            hot=self.hot_subs(obs),
-            split=self.split_subs(obs),
-            moves=self.redispatch_moves(obs),
-            sub_max=sub_max,
-            sub_mean=sub_mean,
-        )
+        if self._ctx is None or self._ctx.obs is not obs:
+            self._ctx = Context(self, obs)
         return self._ctx
 
     def split_subs(self, obs: BaseObservation) -> np.ndarray:
@@ -283,7 +294,8 @@ class Grounder:
         el[2, :3] = out, np.count_nonzero(~status & free) / n_line, g[0]
         if hot:
             n_hot_topo = int(self._topo_count[hot].sum())
-            el[3, :4] = (c.sub_max[hot].max(), c.sub_mean[hot].mean(),
+            sub_max, sub_mean = c.sub_loading
+            el[3, :4] = (sub_max[hot].max(), sub_mean[hot].mean(),
                          min(n_hot_topo / self.budget, 1.0), g[0])
         r = self._redisp
         el[4, :4] = (
@@ -292,7 +304,8 @@ class Grounder:
             g[0],
             len(r) / max(obs.n_gen, 1),
         )
-        el[5, :3] = len(split) / obs.n_sub, (c.sub_max[split].max() if len(split) else 0.0), g[0]
+        el[5, :3] = (len(split) / obs.n_sub,
+                     c.sub_loading[0][split].max() if len(split) else 0.0, g[0])
         return F.rows(g, np.arange(len(INTENTS)), el)
 
     # ----- the flat mode's view --------------------------------------------------------------
@@ -327,7 +340,7 @@ class Grounder:
         el[1 : 1 + n_line] = lines
         el[1 + n_line : 1 + 2 * n_line] = lines
         if n_topo:
-            max_sub, mean_sub = c.sub_max, c.sub_mean
+            max_sub, mean_sub = c.sub_loading
             current = obs.topo_vect[self._topo_idx]
             same = np.all((current == self._topo_bus) | (self._topo_bus == 0), axis=1)
             t = el[1 + 2 * n_line :]
