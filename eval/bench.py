@@ -136,6 +136,31 @@ def screening_pair(grid: str, states: int, repeats: int) -> dict[str, float]:
             "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
 
 
+def eval_throughput(quick: bool, repeats: int) -> dict[str, float]:
+    """Episodes per second of eval/evaluate.py's pool with 2 workers over 1 (wall time)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from eval.evaluate import evaluate
+    from eval.scenarios import get_scenario
+    from hierzoo.controllers import resolve_controller
+
+    spec, scenario = resolve_controller("expert"), get_scenario("stress")
+    n, steps = (2, 10) if quick else (20, 200)
+
+    def run(workers: int) -> float:
+        t = time.perf_counter()
+        evaluate(spec, scenario, n, workers, max_steps=steps, progress=False)
+        return (time.perf_counter() - t) / n
+
+    ta, tb, ratios = [], [], []
+    for _ in range(repeats):
+        one, two = run(1), run(2)
+        ta.append(one)
+        tb.append(two)
+        ratios.append(one / two)
+    return {"ratio": statistics.median(ratios), "a_ms": 1e3 * statistics.median(ta),
+            "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
+
+
 def measure(quick: bool, repeats: int) -> dict[str, Any]:
     n = 20 if quick else 300
     states = 2 if quick else 25
@@ -155,6 +180,7 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
                      bare, repeats))
     for grid, goal in ((CASE14, ">= 20"), (ICAPS, ">= 50")):
         record(f"screen_simulate_vs_batched_{grid}", goal, screening_pair(grid, states, repeats))
+    record("evaluation_2_workers_vs_1", ">= 1.7", eval_throughput(quick, max(1, repeats // 3)))
     for batched in (True, False):
         tag = "batched" if batched else "unbatched"
         for mode in ("flat", "hierarchical"):
