@@ -1,0 +1,53 @@
+"""Reports: intervals, survival curves, and the tables and plots made from result files."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the eval package
+
+from eval import evaluate, report  # noqa: E402
+
+
+def test_mean_ci_and_wilson():
+    s = report.mean_ci([1.0, 2.0, 3.0])
+    assert s["mean"] == 2.0 and s["ci95"] == pytest.approx(4.302653 * 1.0 / 3 ** 0.5, rel=1e-5)
+    assert report.mean_ci([5.0])["ci95"] is None and report.mean_ci([None])["mean"] is None
+    lo, hi = report.wilson(0, 20)
+    assert lo == 0.0 and 0.15 < hi < 0.17
+
+
+def test_survival_curve_counts_the_failing_step_as_dead():
+    recs = [{"survived": True, "steps": 10}, {"survived": False, "steps": 3}]
+    curve = report.survival_curve(recs, 10)
+    assert curve[:3] == [1.0, 1.0, 1.0] and curve[3:] == [0.5] * 8
+
+
+def test_report_from_result_files(tmp_path):
+    files = []
+    for ctrl in ("donothing", "expert"):
+        out = tmp_path / f"{ctrl}.json"
+        assert evaluate.main(["--controller", ctrl, "--scenario", "stress", "--episodes", "2",
+                              "--max-steps", "25", "--out", str(out), "--quiet"]) == 0
+        files.append(str(out))
+    assert report.main([*files, "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "| stress | donothing | 2 |" in md and "| stress | expert | 2 |" in md
+    for png in ("survival_stress.png", "max_rho_stress.png"):
+        data = (tmp_path / "rep" / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+        assert f"]({png})" in md
+    doc = json.loads(Path(files[1]).read_text())
+    assert report.summarize(doc["records"]) == doc["summary"]
+
+
+def test_report_bad_file_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert report.main([str(bad), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("report.py: error:")
