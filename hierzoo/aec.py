@@ -19,10 +19,13 @@ the middle of the cycle, which PettingZoo's ``aec_to_parallel`` does not allow f
 | termination | game over terminates every agent; ``max_steps`` (or the chronic's end) truncates |
 | info (every agent) | numeric, fixed keys :data:`INFO_KEYS` |
 
-With several planners, each grounds its own intent and the proposals are merged by
-:func:`combine`: in planner order, each planner's action is added unless it touches a
-line, substation or generator already acted on, or would exceed the grid's limits on
-lines and substations changed per step.
+With several planners (``zones="auto"``, the default), the grid is split into connected
+zones (:mod:`hierzoo.zones`), one per planner: each planner sees and acts on the lines
+touching its zone, its substations and its generators (``raw_env.zones`` maps substations
+to planners); with ``zones="shared"`` every planner sees the whole grid. Each grounds its
+own intent and the proposals are merged by :func:`combine`: in planner order, each
+planner's action is added unless it touches a line, substation or generator already acted
+on, or would exceed the grid's limits on lines and substations changed per step.
 
 Line-switch candidates (of the grounding and of the projecting shields) are screened in
 one batched contingency analysis (:mod:`hierzoo.screening`) unless ``batched=False``; the
@@ -53,6 +56,7 @@ from hierzoo.grids import make_grid_env
 from hierzoo.intents import INTENTS, Grounder, Proposal
 from hierzoo.screening import LineScreen
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
+from hierzoo.zones import split_zones
 
 MODES = ("hierarchical", "flat")
 SHIELD_ACTIONS = ("accept", "veto", "replace")
@@ -122,6 +126,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         on_masked: str = "raise",
         locked_outages: bool = False,
         batched: bool = True,
+        zones: str = "auto",
         shield_options: dict[str, Any] | None = None,
         render_mode: str | None = None,
         **grid_options: Any,
@@ -133,6 +138,8 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             raise ValueError(f"unknown mode {mode!r}: use one of {', '.join(MODES)}")
         if max_steps is not None and max_steps < 1:
             raise ValueError(f"max_steps must be >= 1 or None, got {max_steps}")
+        if zones not in ("auto", "shared"):
+            raise ValueError(f"zones must be 'auto' or 'shared', got {zones!r}")
         if on_masked not in ("raise", "noop"):
             raise ValueError(f"on_masked must be 'raise' or 'noop', got {on_masked!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -153,11 +160,23 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             budget=budget,
             screen=LineScreen(self._grid_env, fallback=False) if batched else None,
         )
+        self.possible_agents = [f"planner_{i}" for i in range(planners)] + ["shield_0"]
+        self.planners = self.possible_agents[:-1]
+        cls = type(self._grid_env)
+        if planners > 1 and zones == "auto":
+            self.zones = split_zones(cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid,
+                                     planners)
+            self.grounders = {
+                a: Grounder(self._grid_env.action_space, self.grounder.catalog, budget,
+                            self.grounder.screen, zone=self.zones == i)
+                for i, a in enumerate(self.planners)
+            }
+        else:
+            self.zones = np.zeros(cls.n_sub, dtype=int)
+            self.grounders = dict.fromkeys(self.planners, self.grounder)
         self.shield = make_shield(shield, **(shield_options or {}))
         self.shield.bind(self.grounder)
 
-        self.possible_agents = [f"planner_{i}" for i in range(planners)] + ["shield_0"]
-        self.planners = self.possible_agents[:-1]
         n_act = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
         planner_obs = gym.spaces.Dict({
             "observation": gym.spaces.Box(-np.inf, np.inf, (n_act, F.ROW_DIM), np.float32),
@@ -215,7 +234,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._intents: dict[str, int] = {}
         self._proposal: Proposal | None = None
         self._verdict: Verdict | None = None
-        self._planner_view: dict[str, np.ndarray] | None = None
+        self._planner_views: dict[str, dict[str, np.ndarray]] = {}
         info = dict.fromkeys(INFO_KEYS, 0.0)
         info.update(max_rho=float(self._obs.rho.max()), proposal_rho=NOT_PREDICTED,
                     executed_rho=NOT_PREDICTED, failure_code=-1.0)
@@ -224,9 +243,9 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
     def observe(self, agent: str) -> dict[str, np.ndarray]:
         if agent == "shield_0":
             return self._shield_view()
-        if self._planner_view is None:
-            self._planner_view = self._planner_observation()
-        return {k: v.copy() for k, v in self._planner_view.items()}
+        if agent not in self._planner_views:
+            self._planner_views[agent] = self._planner_observation(agent)
+        return {k: v.copy() for k, v in self._planner_views[agent].items()}
 
     def step(self, action: int | None) -> None:
         if not self.agents:
@@ -299,10 +318,10 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             mask = self._shield_view()["action_mask"]
         elif value == 0:  # a planner's 0 is do nothing, legal at every step
             return 0
-        elif self._planner_view is not None:
-            mask = self._planner_view["action_mask"]
+        elif agent in self._planner_views:
+            mask = self._planner_views[agent]["action_mask"]
         else:  # the mask alone: feature rows are built only for those who observe
-            g = self.grounder
+            g = self.grounders[agent]
             mask = (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(self._obs)
         if not mask[value]:
             if self.on_masked == "raise" or agent == "shield_0":
@@ -315,8 +334,8 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             value = 0
         return value
 
-    def _planner_observation(self) -> dict[str, np.ndarray]:
-        g, obs = self.grounder, self._obs
+    def _planner_observation(self, agent: str) -> dict[str, np.ndarray]:
+        g, obs = self.grounders[agent], self._obs
         if self.mode == "hierarchical":
             return {"observation": g.intent_rows(obs), "action_mask": g.intent_mask(obs)}
         return {"observation": g.flat_rows(obs), "action_mask": g.flat_mask(obs)}
@@ -342,10 +361,11 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         proposals = []
         for agent in self.planners:
             choice = self._intents[agent]
+            g = self.grounders[agent]
             if self.mode == "hierarchical":
-                proposals.append(self.grounder.ground(self._obs, INTENTS[choice]))
+                proposals.append(g.ground(self._obs, INTENTS[choice]))
             else:
-                proposals.append(self.grounder.flat_proposal(self._obs, choice))
+                proposals.append(g.flat_proposal(self._obs, choice))
         self._proposal = combine(proposals, self._limits)
         self._verdict = self.shield.check(self._obs, self._proposal)
 
@@ -387,7 +407,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._intents = {}
         self._proposal = None
         self._verdict = None
-        self._planner_view = None
+        self._planner_views = {}
         if self.render_mode == "human":
             self.render()
 

@@ -99,7 +99,9 @@ class Grounder:
     """Builds concrete actions and candidate lists for one grid."""
 
     def __init__(self, action_space: ActionSpace, catalog: Catalog, budget: int = 16,
-                 screen: LineScreen | None = None):
+                 screen: LineScreen | None = None, zone: np.ndarray | None = None):
+        """``zone`` (a mask over substations) confines the candidates and the views to the
+        lines touching it, its substations and its generators (one planner's area)."""
         if budget < 1:
             raise ValueError(f"budget must be >= 1 simulation per step, got {budget}")
         self.space = action_space
@@ -108,9 +110,6 @@ class Grounder:
         self.catalog = catalog
         self.budget = budget
         self._sub_start = np.concatenate([[0], np.cumsum(action_space.sub_info)[:-1]])
-        self._line_pos = np.concatenate(
-            [action_space.line_or_pos_topo_vect, action_space.line_ex_pos_topo_vect]
-        )
         self._topo_sub = np.array([t.sub for t in catalog.topologies], dtype=int)
         width = max((len(t.buses) for t in catalog.topologies), default=0)
         self._topo_idx = np.zeros((len(catalog.topologies), width), dtype=int)
@@ -119,9 +118,15 @@ class Grounder:
             n = len(t.buses)
             self._topo_idx[i, :n] = self._sub_start[t.sub] + np.arange(n)
             self._topo_bus[i, :n] = t.buses
-        self._topo_count = np.bincount(self._topo_sub, minlength=len(action_space.sub_info))
         self._sub_of = np.repeat(np.arange(len(action_space.sub_info)), action_space.sub_info)
-        self._redisp = np.array(catalog.redispatchable, dtype=int)
+        self.zone = np.ones(catalog.n_sub, dtype=bool) if zone is None else np.asarray(zone, bool)
+        self._topo_count = np.bincount(self._topo_sub, minlength=len(action_space.sub_info))
+        self._topo_count[~self.zone] = 0
+        ends = (action_space.line_or_to_subid, action_space.line_ex_to_subid)
+        self._zone_line = self.zone[ends[0]] | self.zone[ends[1]]
+        self._zone_topo = self.zone[self._topo_sub]
+        redisp = np.array(catalog.redispatchable, dtype=int)
+        self._redisp = redisp[self.zone[action_space.gen_to_subid[redisp]]] if redisp.size else redisp
         self._redisp_pmax = float(np.sum(action_space.gen_pmax[self._redisp])) or 1.0
         self._ctx: Context | None = None
         n_line = catalog.n_line
@@ -168,14 +173,15 @@ class Grounder:
     def split_subs(self, obs: BaseObservation) -> np.ndarray:
         on_two = np.zeros(obs.n_sub, dtype=bool)
         on_two[self._sub_of[obs.topo_vect == 2]] = True
-        return np.flatnonzero(on_two & (obs.time_before_cooldown_sub == 0))
+        return np.flatnonzero(on_two & (obs.time_before_cooldown_sub == 0) & self.zone)
 
     def hot_subs(self, obs: BaseObservation) -> list[int]:
         """Substations at the ends of the most loaded lines, off cooldown, hottest first."""
         subs: list[int] = []
-        for line in np.argsort(-obs.rho, kind="stable")[:OVERLOADED_LINES]:
+        lines = np.flatnonzero(self._zone_line)
+        for line in lines[np.argsort(-obs.rho[lines], kind="stable")[:OVERLOADED_LINES]]:
             for s in (obs.line_or_to_subid[line], obs.line_ex_to_subid[line]):
-                if s not in subs and obs.time_before_cooldown_sub[s] == 0:
+                if s not in subs and self.zone[s] and obs.time_before_cooldown_sub[s] == 0:
                     subs.append(int(s))
         return subs
 
@@ -197,10 +203,10 @@ class Grounder:
         free = obs.time_before_cooldown_line == 0
         if kind == "disconnect_line":
             for line in np.argsort(-obs.rho, kind="stable"):
-                if obs.line_status[line] and free[line]:
+                if obs.line_status[line] and free[line] and self._zone_line[line]:
                     yield Candidate(kind, int(line), self.line_action(line, -1))
         elif kind == "reconnect_line":
-            for line in np.flatnonzero(~obs.line_status & free):
+            for line in np.flatnonzero(~obs.line_status & free & self._zone_line):
                 yield Candidate(kind, int(line), self.line_action(line, +1))
         elif kind == "topology":
             for sub in self.hot_subs(obs):
@@ -273,8 +279,8 @@ class Grounder:
         return np.array(
             [
                 True,
-                bool(np.any(obs.line_status & c.free)),
-                bool(np.any(~obs.line_status & c.free)),
+                bool(np.any(obs.line_status & c.free & self._zone_line)),
+                bool(np.any(~obs.line_status & c.free & self._zone_line)),
                 bool(self._topo_count[c.hot].any()) if c.hot else False,
                 bool(c.moves),
                 len(c.split) > 0,
@@ -285,13 +291,14 @@ class Grounder:
     def intent_rows(self, obs: BaseObservation) -> np.ndarray:
         c = self.context(obs)
         g, free, hot, split = c.globals, c.free, c.hot, c.split
-        status = obs.line_status
+        zl = self._zone_line
+        status = obs.line_status[zl]
         n_line = max(status.size, 1)
         out = np.count_nonzero(~status) / n_line
         el = np.zeros((len(INTENTS), F.ELEMENT_DIM), dtype=np.float32)
         el[0, :2] = g[0], 1.0 - g[0]
-        el[1] = c.lines[int(np.argmax(obs.rho))]
-        el[2, :3] = out, np.count_nonzero(~status & free) / n_line, g[0]
+        el[1] = c.lines[zl][int(np.argmax(obs.rho[zl]))]
+        el[2, :3] = out, np.count_nonzero(~status & free[zl]) / n_line, g[0]
         if hot:
             n_hot_topo = int(self._topo_count[hot].sum())
             sub_max, sub_mean = c.sub_loading
@@ -304,7 +311,7 @@ class Grounder:
             g[0],
             len(r) / max(obs.n_gen, 1),
         )
-        el[5, :3] = (len(split) / obs.n_sub,
+        el[5, :3] = (len(split) / max(int(self.zone.sum()), 1),
                      c.sub_loading[0][split].max() if len(split) else 0.0, g[0])
         return F.rows(g, np.arange(len(INTENTS)), el)
 
@@ -325,8 +332,8 @@ class Grounder:
         return Proposal(self.topology_action(obs, t), "topology", self.catalog.topologies[t].sub)
 
     def flat_mask(self, obs: BaseObservation) -> np.ndarray:
-        free = self.context(obs).free
-        sub_free = obs.time_before_cooldown_sub[self._topo_sub] == 0
+        free = self.context(obs).free & self._zone_line
+        sub_free = (obs.time_before_cooldown_sub[self._topo_sub] == 0) & self._zone_topo
         return np.concatenate(
             [[True], obs.line_status & free, ~obs.line_status & free, sub_free]
         ).astype(np.int8)
