@@ -131,8 +131,10 @@ def plot_scenario(scenario: str, groups: dict[str, list[dict[str, Any]]], max_st
 
     names = sorted(groups)
     fig, ax = plt.subplots(figsize=(7, 4))
-    for name in names:
+    styles = ("-", "--", "-.", ":")
+    for i, name in enumerate(names):  # dashes and widths keep identical curves visible
         ax.step(range(max_steps + 1), survival_curve(groups[name], max_steps), where="post",
+                ls=styles[i % len(styles)], lw=2.6 - 1.6 * i / max(len(names) - 1, 1),
                 label=f"{name} (n={len(groups[name])})")
     ax.set(xlabel="step", ylabel="fraction of episodes alive", ylim=(-0.02, 1.02),
            title=f"survival on {scenario}")

@@ -245,3 +245,28 @@ def test_a_failed_write_leaves_the_earlier_file_whole(tmp_path):
     with pytest.raises(OSError):
         evaluate._atomic_write(out, explode)
     assert out.read_text() == "EARLIER RESULTS" and [p.name for p in tmp_path.iterdir()] == ["res.json"]
+
+
+def test_expert_is_bounded_and_quiet_out_of_danger(stress_env):
+    scen, _ = stress_env
+    spec = resolve_controller("expert")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 40}, **spec.env_kwargs())
+    expert = spec.make_planner()
+    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 40))  # 0000@240/L1: rho 1.26
+    acted_in_danger = quiet = 0
+    while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+        obs = env.grid_observation
+        before = expert.simulations
+        action = expert.act(env.observe("planner_0"), env)
+        spent = expert.simulations - before
+        assert spent <= expert.max_simulations
+        reconnectable = np.any(~obs.line_status & (obs.time_before_cooldown_line == 0))
+        if obs.rho.max() <= expert.rho_danger and not reconnectable:
+            assert (spent, action) == (0, 0)
+            quiet += 1
+        elif action != 0:
+            acted_in_danger += 1
+        env.step(action)
+        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
+    assert acted_in_danger > 0 and quiet > 0
+    env.close()
