@@ -131,3 +131,24 @@ def test_grounding_prediction_is_reused_by_the_shield():
     verdict = raw.shield.check(raw.grid_observation, proposal)
     assert verdict.proposal_rho == proposal.prediction.max_rho
     assert verdict.simulations == (1 if verdict.vetoed else 0)
+
+
+def test_projection_corrects_an_unsafe_do_nothing():
+    """Locked outage of line 17 at the start of chronic 0: do nothing overloads the grid."""
+    found = 0
+    for shield in ("projection", "cbf"):
+        env = hierzoo.env(grid=CASE14, mode="hierarchical", shield=shield, locked_outages=True,
+                          max_steps=30)
+        env.reset(seed=0, options={"time serie id": 0, "outage_lines": [17]})
+        raw = env.unwrapped
+        for _ in range(30):
+            env.step(0)  # the planner proposes do nothing
+            verdict = raw.shield_verdict
+            if verdict.vetoed:
+                found += 1
+                assert verdict.replaced and not is_do_nothing(verdict.action)
+                assert verdict.executed_rho < verdict.proposal_rho
+            env.step(int(np.flatnonzero(env.observe("shield_0")["action_mask"])[0]))
+            if not env.agents or raw.terminations["shield_0"] or raw.truncations["shield_0"]:
+                break
+    assert found > 0

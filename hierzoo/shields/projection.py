@@ -3,7 +3,9 @@
 P(s, ã) = argmin over safe a of ‖a − ã‖₀, the number of control settings that differ from
 the proposal, searched over a restricted neighbourhood: do nothing, line switches and the
 executor's candidates (splits near the overload, reverting splits). Ties go to the lowest
-predicted max ρ. At most ``max_simulations`` actions are predicted per step; when none of
+predicted max ρ. A do-nothing proposal is checked like any other: when doing nothing is
+predicted unsafe, the shield steps in with the smallest safe correction (a remedial
+action), which a veto-to-do-nothing shield cannot do. At most ``max_simulations`` actions are predicted per step; when none of
 them is safe, the least loaded prediction seen (the proposal included) is executed, so the
 executed action is never predicted less safe than the proposal (a proposal whose simulation failed gives way
 to do nothing).
@@ -70,9 +72,10 @@ class ProjectionShield(Shield):
 
     def check(self, obs: BaseObservation, proposal: Proposal) -> Verdict:
         pred, sims = self.predict(obs, proposal)
-        if self.is_safe(obs, pred) or is_do_nothing(proposal.action):
+        if self.is_safe(obs, pred):
             return Verdict(proposal.action, False, False, pred.max_rho, pred.max_rho, sims)
-        ranked = sorted(self.neighbourhood(obs), key=lambda c: distance(c.action, proposal.action))
+        ranked = sorted((c for c in self.neighbourhood(obs) if distance(c.action, proposal.action)),
+                        key=lambda c: distance(c.action, proposal.action))
         # A proposal whose simulation failed is never kept: do nothing is the floor.
         best = (proposal.action, pred) if pred.ok else (self.fallback(), pred)
         budget = self.max_simulations
