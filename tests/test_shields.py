@@ -152,3 +152,17 @@ def test_projection_corrects_an_unsafe_do_nothing():
             if not env.agents or raw.terminations["shield_0"] or raw.truncations["shield_0"]:
                 break
     assert found > 0
+
+
+def test_safer_keeps_improvements_and_vetoes_the_rest():
+    def check(raw, proposal, verdict):
+        if not verdict.vetoed and not is_do_nothing(proposal.action):
+            # kept: predicted safe, or predicted less loaded than doing nothing
+            if verdict.proposal_rho > 0.98:
+                noop = predict(raw.grid_observation, raw.grounder.do_nothing())
+                assert verdict.proposal_rho < noop.max_rho
+        if verdict.vetoed:
+            assert is_do_nothing(verdict.action) and verdict.executed_rho <= verdict.proposal_rho
+
+    seen = drive("safer", RandomPlanner(seed=4), 300, check)
+    assert seen["vetoes"] > 10

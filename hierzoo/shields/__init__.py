@@ -3,7 +3,8 @@
 | name | what it does |
 |---|---|
 | ``none`` | pass-through (ablations) |
-| ``simulate`` | one-step simulate, veto to do-nothing above ρ_max |
+| ``simulate`` | one-step simulate, veto to do-nothing above ρ_max (the paper's shield) |
+| ``safer`` | like ``simulate``, but keeps a proposal predicted less loaded than doing nothing |
 | ``projection`` | nearest safe action in a bounded neighbourhood (fewest changes) |
 | ``cbf`` | discrete control-barrier condition h(s') ≥ (1 − α) h(s), then projection |
 """
@@ -16,10 +17,11 @@ from hierzoo.shields.base import NOT_PREDICTED, Shield, Verdict, is_do_nothing
 from hierzoo.shields.cbf import CBFShield
 from hierzoo.shields.none import NoShield
 from hierzoo.shields.projection import ProjectionShield
+from hierzoo.shields.safer import SaferShield
 from hierzoo.shields.simulate import SimulateShield
 
 SHIELDS: dict[str, type[Shield]] = {
-    cls.name: cls for cls in (NoShield, SimulateShield, ProjectionShield, CBFShield)
+    cls.name: cls for cls in (NoShield, SimulateShield, SaferShield, ProjectionShield, CBFShield)
 }
 
 
@@ -39,4 +41,4 @@ def make_shield(spec: str | Shield | None, **kwargs: Any) -> Shield:
 
 
 __all__ = ["NOT_PREDICTED", "SHIELDS", "CBFShield", "NoShield", "ProjectionShield", "Shield",
-           "SimulateShield", "Verdict", "is_do_nothing", "make_shield"]
+           "SaferShield", "SimulateShield", "Verdict", "is_do_nothing", "make_shield"]
