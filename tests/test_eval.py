@@ -12,7 +12,6 @@ import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # the eval package lives at the repository root
 
 import hierzoo  # noqa: E402
 from eval import evaluate  # noqa: E402

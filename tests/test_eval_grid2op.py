@@ -3,14 +3,10 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import pytest
 from grid2op.Agent import BaseAgent
 from grid2op.Runner import Runner
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the eval package
 
 import hierzoo  # noqa: E402
 from eval import evaluate  # noqa: E402
