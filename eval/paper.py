@@ -2,7 +2,9 @@
 
     python eval/paper.py [--quick] [--workers 2] --out DIR [--results-md docs/RESULTS.md]
 
-Every (controller, scenario) run the tables need, plus the baselines the paper left out
+Table VII goes beyond the paper: the stronger shields (``safer``, ``projection``) under the
+same locked outages. Every (controller, scenario) run the tables need, plus the baselines
+the paper left out
 (``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
 processes, one episode per task (longest first, so two cores stay busy). Writes
 ``DIR/paper.json`` (every record and summary, seeds, versions, wall time),
@@ -79,6 +81,14 @@ TABLES: tuple[Table, ...] = (
            ("CBF Only (random + shield)", "random+shield", (200.0, 0.91, 18.8)),
            ("Hierarchy Only", "hier", (200.0, 0.98, 0.0)),
            ("Hierarchy + CBF", "hier+cbf", (200.0, 0.87, 12.4)))),
+    Table("VII", "Beyond the paper: stronger shields under locked outages (stress, 20 episodes)",
+          "stress", ("steps", "max_rho", "vetoes"),
+          (("Random + simulate (the paper's veto)", "random+simulate", ()),
+           ("Random + safer (keeps improvements)", "random+safer", ()),
+           ("Random + projection (nearest safe action)", "random+projection", ()),
+           ("Do-nothing + projection (remedial only)", "donothing+projection", ()),
+           ("Hierarchical + safer", "hier+safer", ()),
+           ("Hierarchical + projection", "hier+projection", ()))),
 )
 
 
@@ -190,7 +200,7 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
         s = summaries[ctrl]
         cells = [label, f"`{ctrl}`"]
         for i, m in enumerate(t.columns):
-            p = paper[i] if paper else None
+            p = paper[i] if paper else None  # rows beyond the paper have no paper value
             cells += [_cell(s, m), "–" if p is None else f"{p:g}",
                       "–" if p is None else _agrees(s, m, p)]
         lo, hi = s["survival_ci95"]

@@ -39,17 +39,23 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict])
         scen = summaries[t["scenario"]]
         for row in t["rows"]:
             s = scen[row["controller"]]
-            for metric, paper in zip(t["columns"], row["paper"], strict=True):
+            for metric, paper in zip(t["columns"], row["paper"], strict=False):
                 stat = s[metric]
                 if stat["mean"] is None:
                     continue
                 total += 1
                 half = (stat["ci95"] or 0.0) + (0.005 if metric == "max_rho" else 1e-9)
                 inside += abs(stat["mean"] - paper) <= half
+    beyond = {row["controller"]: summaries[t["scenario"]][row["controller"]]
+              for t in tables if t["number"] == "VII" for row in t["rows"]}
+    if beyond:
+        best = max(beyond, key=lambda c: (beyond[c]["survival_rate"], beyond[c]["steps"]["mean"]))
+        lines.append(f"- Beyond the paper (Table VII): among the stronger shields under stress, "
+                     f"`{best}` survives best: {_steps(beyond[best])}.")
     lines.append(f"- Of the paper's {total} numbers in Tables I–VI, {inside} lie inside "
                  "hierzoo's 95% interval for the same row (max ρ within 0.005).")
-    full = [(t, row) for t in tables for row in t["rows"]
-            if "steps" in t["columns"] and row["paper"][t["columns"].index("steps")] == 200.0]
+    full = [(t, row) for t in tables for row in t["rows"] if row["paper"]
+            and "steps" in t["columns"] and row["paper"][t["columns"].index("steps")] == 200.0]
     held = [f"`{row['controller']}` on {t['scenario']} (Table {t['number']})" for t, row in full
             if summaries[t["scenario"]][row["controller"]]["survival_rate"] == 1.0]
     lines.append(f"- The paper reports a full 200.0-step survival in {len(full)} rows; "
