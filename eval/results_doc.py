@@ -79,8 +79,9 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict])
     if {"hier+shield", "donothing"} <= set(ic):
         lines.append(f"- Zero-shot on ICAPS 2021 with its opponent: hierarchical + shield "
                      f"{_steps(ic['hier+shield'])}; do-nothing {_steps(ic['donothing'])}. "
-                     "Rewards are hierzoo's L2RPNReward on every grid (the sum over lines of the "
-                     "squared margin), so they scale with the number of lines.")
+                     "Rewards are hierzoo's MarginReward on every grid (L2RPN's sum over lines of "
+                     "the squared margin, open lines scoring 0), so they scale with the number "
+                     "of lines.")
     lines.append("- Every stress outage stays out for the whole episode (an opponent attack "
                  "locks it), so reconnecting is no way out: a 200.0 row under stress is a claim "
                  "about controlling a weakened grid, not about undoing the outage.")

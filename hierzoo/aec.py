@@ -15,7 +15,7 @@ the middle of the cycle, which PettingZoo's ``aec_to_parallel`` does not allow f
 | planner observation | ``{"observation": Box(A, ROW_DIM), "action_mask": Box(A,) int8}``: one row of size-agnostic features per action (:mod:`hierzoo.features`) |
 | shield action | ``Discrete(3)``: 0 accept, 1 veto (execute do-nothing), 2 replace (execute the shield's correction) |
 | shield observation | ``{"observation": Box(SHIELD_DIM,), "action_mask": Box(3,) int8}``: grid context, the proposal's kind and predicted loadings; the mask holds the shield's verdict |
-| rewards | every agent gets the Grid2Op reward of the step (a cooperative team; the shield's reward is informational) |
+| rewards | every agent gets the Grid2Op reward of the step (:class:`hierzoo.rewards.MarginReward` unless ``reward_class`` says otherwise; a cooperative team: the shield's reward is informational) |
 | termination | game over terminates every agent; ``max_steps`` (or the chronic's end) truncates |
 | info (every agent) | numeric, fixed keys :data:`INFO_KEYS` |
 

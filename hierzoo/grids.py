@@ -12,13 +12,16 @@ from typing import Any
 
 import grid2op
 from grid2op.Environment import Environment
-from grid2op.Reward import BaseReward, L2RPNReward
+from grid2op.Reward import BaseReward
 from lightsim2grid import LightSimBackend
 
+from hierzoo.rewards import MarginReward
+
 #: The reward every hierzoo grid uses unless told otherwise. grid2op's own defaults
-#: differ per grid (RedispReward on case14, AlarmReward in [-1, 1] on icaps); L2RPNReward
-#: (sum over lines of the squared thermal margin) means the same thing on every grid.
-DEFAULT_REWARD: type[BaseReward] = L2RPNReward
+#: differ per grid (RedispReward on case14, AlarmReward in [-1, 1] on icaps); the margin
+#: reward (L2RPN's sum of squared thermal margins, open lines scoring 0) means the same
+#: thing on every grid (see :mod:`hierzoo.rewards`).
+DEFAULT_REWARD: type[BaseReward] = MarginReward
 
 
 class UnknownGridError(ValueError):
