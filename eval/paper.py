@@ -233,6 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="base seed of the episode seeds")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--results-md", type=Path, help="also write the generated RESULTS.md here")
+    p.add_argument("--readme", type=Path, help="also refresh this README's headline block")
     p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
                    "(default: the shipped checkpoints/)")
     args = p.parse_args(argv)
@@ -245,6 +246,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                  for ctrls in plan.values() for c in ctrls}
         args.out.mkdir(parents=True, exist_ok=True)
         check_writable(args.out / "paper.json")
+        if args.readme and "<!-- headline:start -->" not in args.readme.read_text():
+            raise ValueError(f"--readme {args.readme} has no <!-- headline:start --> block")
     except (ValueError, CheckpointError, OSError) as exc:
         print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2
@@ -278,6 +281,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         text = results_markdown(doc, tables, figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         _atomic_write(args.results_md, lambda fh: fh.write(text))
+    if args.readme:
+        from eval.results_doc import update_readme
+
+        update_readme(args.readme, doc)
     print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "
           f"{wall:.0f} s; wrote {args.out}/tables.md, paper.json, {len(figures)} figures",
           file=sys.stderr)

@@ -22,8 +22,12 @@ def _checkpoints(folder):
 def test_paper_quick_writes_six_tables_figures_and_json(tmp_path):
     ckpt = _checkpoints(tmp_path / "ck")
     out, md = tmp_path / "paper", tmp_path / "docs" / "RESULTS.md"
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n<!-- headline:start -->\nold\n<!-- headline:end -->\nrest\n")
     assert paper.main(["--quick", "--out", str(out), "--checkpoints", str(ckpt),
-                       "--results-md", str(md)]) == 0
+                       "--results-md", str(md), "--readme", str(readme)]) == 0
+    head = readme.read_text()
+    assert "old" not in head and "`hier+shield`" in head and head.endswith("rest\n")
     tables = (out / "tables.md").read_text()
     for number in ("I", "II", "III", "IV", "V", "VI"):
         assert f"### Table {number}:" in tables
