@@ -161,6 +161,32 @@ def eval_throughput(quick: bool, repeats: int) -> dict[str, float]:
             "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
 
 
+def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float]:
+    """PPO's environment steps per second (2 rollout workers, learning included) against
+    the bare grid2op step rate, alternately; both as seconds per step (wall time)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from train.ppo import Args, train
+
+    steps = 512 if quick else 4096
+    bare = bare_steps(CASE14, 200 if quick else 1000)
+
+    def run_training() -> float:
+        with tempfile.TemporaryDirectory() as out:
+            t = time.perf_counter()
+            train(Args(mode=mode, total_steps=steps, num_envs=2, out=out, progress=False,
+                       save_every=10_000))
+            return (time.perf_counter() - t) / steps
+
+    ta, tb, ratios = [], [], []
+    for _ in range(repeats):
+        a, b = run_training(), bare()
+        ta.append(a)
+        tb.append(b)
+        ratios.append(b / a)  # a throughput ratio: training steps/s over bare steps/s
+    return {"ratio": statistics.median(ratios), "a_ms": 1e3 * statistics.median(ta),
+            "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
+
+
 def measure(quick: bool, repeats: int) -> dict[str, Any]:
     n = 20 if quick else 300
     states = 2 if quick else 25
@@ -181,6 +207,9 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
     for grid, goal in ((CASE14, ">= 20"), (ICAPS, ">= 50")):
         record(f"screen_simulate_vs_batched_{grid}", goal, screening_pair(grid, states, repeats))
     record("evaluation_2_workers_vs_1", ">= 1.7", eval_throughput(quick, max(1, repeats // 3)))
+    for mode in ("flat", "hierarchical"):
+        record(f"training_{mode}_steps_per_s_vs_bare", ">= 0.7",
+               training_throughput(mode, quick, 1 if quick else 2))
     for batched in (True, False):
         tag = "batched" if batched else "unbatched"
         for mode in ("flat", "hierarchical"):
