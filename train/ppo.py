@@ -17,6 +17,12 @@ Choices where the issue is silent (an RL researcher's defaults):
 - Shield in training rollouts (``--shield auto``): ``none`` for flat (the paper's "flat"
   ablation has no shield), ``simulate`` for hierarchical (the planner learns in the loop
   it is deployed in, ``hier+shield``). The reward is always the env's, no safety term.
+- The reward: ``--reward env`` is the env's own (hierzoo's L2RPNReward), which scores an
+  open line as a line with full margin, so disconnecting lines pays: a planner trained on
+  it on case14 learned to keep about 7 of 20 lines open (and lost nominal episodes that
+  do-nothing survives). The default ``--reward margin`` (:class:`ConnectedMarginReward`)
+  is the same sum of squared margins with open lines scoring 0, per line: still no
+  safety term, no veto or overload penalty, only the loophole closed.
 - Rewards are divided by the grid reward's maximum (20 on case14) and multiplied by
   ``--reward-scale`` (0.1): a step is worth at most 0.1 and returns stay below 10, the
   range where PPO's value loss and clipping behave. Constant scaling keeps the optimum.
@@ -60,6 +66,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from grid2op.Reward import BaseReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -142,6 +149,8 @@ class Args:
     """stop the epochs early above this approximate KL (0: never)"""
     hidden: int = 64
     """width of the policy's hidden layers"""
+    reward: str = "margin"
+    """training reward: margin (the env's L2RPN margin, open lines scoring 0) or env"""
     reward_scale: float = 0.1
     """rewards are divided by the grid reward's maximum, then multiplied by this"""
     max_steps: int = 200
@@ -156,6 +165,30 @@ class Args:
     """show a tqdm progress bar"""
     stop_after: int = 0
     """stop after this many updates as if killed (0: run to the end; for tests)"""
+
+
+class ConnectedMarginReward(BaseReward):
+    """L2RPNReward over connected lines: mean over all lines of (1 - min(rho, 1)^2) * status.
+
+    0 on game over (as L2RPNReward); in [0, 1] otherwise, 1 only for an unloaded grid with
+    every line in. An open line carries nothing and scores 0 instead of L2RPNReward's 1.
+    """
+
+    def initialize(self, env: Any) -> None:
+        self.reward_min, self.reward_max = np.float32(0.0), np.float32(1.0)
+
+    def __call__(self, action: Any, env: Any, has_error: bool, is_done: bool, is_illegal: bool,
+                 is_ambiguous: bool) -> float:
+        if is_done or has_error:
+            return self.reward_min
+        flow = np.abs(env.backend.get_line_flow())
+        limit = np.abs(env.get_thermal_limit()) + 0.1  # as L2RPNReward, for stability
+        margin = 1.0 - np.minimum(flow / limit, 1.0) ** 2
+        status = np.asarray(env.backend.get_line_status(), dtype=np.float32)
+        return np.float32(np.sum(margin * status) / len(status))
+
+
+REWARDS: dict[str, type[BaseReward] | None] = {"margin": ConnectedMarginReward, "env": None}
 
 
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
@@ -186,6 +219,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
     args = Args(**given)
     if args.mode not in ("flat", "hierarchical"):
         parser.error(f"--mode must be flat or hierarchical, not {args.mode!r}")
+    if args.reward not in REWARDS:
+        parser.error(f"--reward must be one of {', '.join(REWARDS)}, not {args.reward!r}")
     if args.num_envs < 1 or args.num_steps < 1 or args.total_steps < 1:
         parser.error("--num-envs, --num-steps and --total-steps must be >= 1")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
@@ -300,7 +335,7 @@ class EpisodeRunner:
         self.spec, self.actions = spec, []
         self.stats = {"return": 0.0, "length": 0, "vetoes": 0.0, "simulations": 0.0,
                       "max_rho": float(self.env.unwrapped.grid_observation.rho.max()),
-                      "outage": float(bool(spec["options"]["outage_lines"]))}
+                      "outage": float(bool(spec["options"]["outage_lines"])), "lines_out": 0.0}
 
     def new_episode(self) -> tuple[np.ndarray, np.ndarray]:
         from hierzoo.outages import InfeasibleOutageError
@@ -330,6 +365,8 @@ class EpisodeRunner:
         s["simulations"] += info["simulations"]
         if math.isfinite(info["max_rho"]):
             s["max_rho"] = max(s["max_rho"], info["max_rho"])
+        if not env.terminations["planner_0"]:  # lines open after the step, averaged later
+            s["lines_out"] += float(np.sum(~env.unwrapped.grid_observation.line_status))
         return reward, bool(env.terminations["planner_0"]), bool(env.truncations["planner_0"])
 
     def step(self, action: int) -> tuple:
@@ -337,6 +374,7 @@ class EpisodeRunner:
         final = None
         if term or trunc:
             final = {**self.stats, "game_over": float(term)}
+            final["lines_out"] /= max(final["length"] - term, 1)
             if trunc:  # the learner bootstraps from the final observation's value
                 final["obs"], final["mask"] = self._observe()
             rows, mask = self.new_episode()
@@ -469,7 +507,8 @@ def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[d
 
 SCALARS = (
     "charts/episodic_return", "charts/episodic_length", "charts/survival", "charts/max_rho",
-    "charts/vetoes", "charts/simulations_per_step", "charts/episodes", "charts/learning_rate",
+    "charts/vetoes", "charts/simulations_per_step", "charts/lines_out", "charts/do_nothing_frac",
+    "charts/episodes", "charts/learning_rate",
     "charts/SPS", "losses/value_loss", "losses/policy_loss", "losses/entropy",
     "losses/old_approx_kl", "losses/approx_kl", "losses/clipfrac", "losses/explained_variance",
 )
@@ -544,6 +583,8 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     pool, held_out = training_pool(args.grid)
     env_kwargs = {"grid": args.grid, "mode": args.mode, "shield": shield,
                   "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
+    if REWARDS[args.reward] is not None:
+        env_kwargs["reward_class"] = REWARDS[args.reward]
     envs = VecEnv(env_kwargs, [
         {"seed": args.seed, "index": i, "grid": args.grid, "max_steps": args.max_steps,
          "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
@@ -717,6 +758,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             "charts/episodic_return": mean("return"), "charts/episodic_length": mean("length"),
             "charts/survival": survival, "charts/max_rho": mean("max_rho"),
             "charts/vetoes": mean("vetoes"), "charts/simulations_per_step": sims,
+            "charts/lines_out": mean("lines_out"),
+            "charts/do_nothing_frac": float((actions == 0).float().mean()),
             "charts/episodes": float(episodes), "charts/learning_rate": lr, "charts/SPS": sps,
             "losses/value_loss": v_loss.item(), "losses/policy_loss": pg_loss.item(),
             "losses/entropy": entropy_loss.item(), "losses/old_approx_kl": old_approx_kl.item(),
