@@ -12,6 +12,7 @@ from typing import Any
 
 import grid2op
 from grid2op.Environment import Environment
+from grid2op.Environment._obsEnv import _ObsEnv
 from grid2op.Reward import BaseReward
 from lightsim2grid import LightSimBackend
 
@@ -22,6 +23,19 @@ from hierzoo.rewards import MarginReward
 #: reward (L2RPN's sum of squared thermal margins, open lines scoring 0) means the same
 #: thing on every grid (see :mod:`hierzoo.rewards`).
 DEFAULT_REWARD: type[BaseReward] = MarginReward
+
+
+def _close_once(close):
+    """grid2op 1.12.6 closes a simulation env twice at garbage collection (its owner's close,
+    then its own ``__del__``), printing an ignored ``EnvError`` at every exit."""
+
+    def wrapper(self) -> None:
+        if not getattr(self, "_BaseEnv__closed", False):
+            close(self)
+    return wrapper
+
+
+_ObsEnv.close = _close_once(_ObsEnv.close)
 
 
 class UnknownGridError(ValueError):
