@@ -4,7 +4,7 @@
 |---|---|
 | ``time_limit`` | the step cap or the end of the chronic was reached without a game over |
 | ``overload`` | game over in a step where protections tripped overloaded lines (a thermal cascade) |
-| ``infeasible`` | game over from the power flow (``BackendError``: divergence, islanding, a lost load or generator), no line tripped |
+| ``infeasible`` | game over from the power flow (``BackendError``: divergence, islanding, a lost load or generator) or an infeasible dispatch (``ImpossibleRedispatching``), no line tripped |
 | ``other`` | any other game over |
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from grid2op.Exceptions import BackendError
+from grid2op.Exceptions import BackendError, ImpossibleRedispatching
 
 FAILURE_MODES: tuple[str, ...] = ("time_limit", "overload", "infeasible", "other")
 
@@ -25,6 +25,6 @@ def classify(game_over: bool, info: dict[str, Any]) -> str:
     disc = info.get("disc_lines")
     if disc is not None and np.any(np.asarray(disc) >= 0):
         return "overload"
-    if any(isinstance(e, BackendError) for e in info.get("exception") or []):
+    if any(isinstance(e, (BackendError, ImpossibleRedispatching)) for e in info.get("exception") or []):
         return "infeasible"
     return "other"

@@ -163,6 +163,11 @@ def test_failure_modes_of_constructed_episodes(stress_env):
 def test_classify_other_and_time_limit():
     assert classify(False, {}) == "time_limit"
     assert classify(True, {"disc_lines": np.full(3, -1), "exception": [ValueError("x")]}) == "other"
+    # an accumulated redispatch that the dispatch can no longer meet (seen on icaps)
+    from grid2op.Exceptions import ImpossibleRedispatching
+
+    stuck = {"disc_lines": np.full(3, -1), "exception": [ImpossibleRedispatching("x")]}
+    assert classify(True, stuck) == "infeasible"
 
 
 # ----- controllers, learned checkpoints ---------------------------------------------------------
