@@ -23,6 +23,11 @@ Choices where the issue is silent (an RL researcher's defaults):
   do-nothing survives). The default ``--reward margin`` (:class:`ConnectedMarginReward`)
   is the same sum of squared margins with open lines scoring 0, per line: still no
   safety term, no veto or overload penalty, only the loophole closed.
+- ``--action-cost c`` (default 0) subtracts ``c`` reward maxima from every step whose
+  executed action changes the grid (an operator's cost of acting; vetoed proposals execute
+  do-nothing and cost nothing). Without it, a hierarchical planner redispatches at almost
+  every step for a sliver of margin: harmless on case14, fatal on icaps, where generators
+  end up at their limits (grid2op's ImpossibleRedispatching game over).
 - Rewards are divided by the grid reward's maximum (20 on case14) and multiplied by
   ``--reward-scale`` (0.1): a step is worth at most 0.1 and returns stay below 10, the
   range where PPO's value loss and clipping behave. Constant scaling keeps the optimum.
@@ -70,6 +75,7 @@ from grid2op.Reward import BaseReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from hierzoo.features import KIND_INDEX  # noqa: E402
 from hierzoo.policy import (  # noqa: E402
     CheckpointError,
     RowPolicy,
@@ -95,6 +101,7 @@ else:
 #: Pool outage episodes start this many steps (at most, at least 1) off the pool case.
 START_JITTER = 24
 CHECKPOINT = "checkpoint.pt"
+DO_NOTHING = float(KIND_INDEX["do_nothing"])
 #: Flags that may differ between a run and its resumption; every other one must match.
 RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after"})
 
@@ -131,8 +138,8 @@ class Args:
     """GAE lambda"""
     num_minibatches: int = 4
     """minibatches per epoch"""
-    update_epochs: int = 4
-    """PPO epochs per rollout"""
+    update_epochs: int = 10
+    """PPO epochs per rollout (env steps are expensive here, so reuse each batch more)"""
     norm_adv: bool = True
     """normalise advantages per minibatch"""
     clip_coef: float = 0.2
@@ -151,6 +158,8 @@ class Args:
     """width of the policy's hidden layers"""
     reward: str = "margin"
     """training reward: margin (the env's L2RPN margin, open lines scoring 0) or env"""
+    action_cost: float = 0.0
+    """cost of a step whose executed action changes the grid, in reward maxima (0: none)"""
     reward_scale: float = 0.1
     """rewards are divided by the grid reward's maximum, then multiplied by this"""
     max_steps: int = 200
@@ -288,7 +297,8 @@ class EpisodeSampler:
                 chronic, lines = case["chronic_index"], [case["line"]]
                 start = self._start(chronic, around=case["start"])
             else:
-                chronic, lines = int(rng.integers(self.n_chronics)), [int(rng.integers(self.n_line))]
+                chronic = int(rng.integers(self.n_chronics))
+                lines = [int(rng.integers(self.n_line))]
                 start = self._start(chronic)
         else:
             chronic = int(rng.integers(self.n_chronics))
@@ -307,7 +317,8 @@ class EpisodeSampler:
 class EpisodeRunner:
     """One AEC env in a worker: plays whole cycles, starts episodes, replays one on resume."""
 
-    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: dict[str, Any]):
+    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: dict[str, Any],
+                 action_cost: float = 0.0):
         import hierzoo  # workers import grid2op themselves
 
         self.env = hierzoo.env(**env_kwargs)
@@ -318,6 +329,7 @@ class EpisodeRunner:
             n_line=int(grid_env.n_line), **sampler_kwargs,
         )
         self.reward_max = float(grid_env.reward_range[1]) or 1.0
+        self.action_cost = action_cost
         self.spec: dict[str, Any] = {}
         self.actions: list[int] = []
 
@@ -356,8 +368,10 @@ class EpisodeRunner:
         verdict = env.observe("shield_0")["action_mask"]
         env.step(int(np.flatnonzero(verdict)[0]))
         self.actions.append(int(action))
-        reward = float(env.rewards["planner_0"])
         info = env.infos["planner_0"]
+        reward = float(env.rewards["planner_0"])
+        if info["executed_kind"] != DO_NOTHING and not env.terminations["planner_0"]:
+            reward -= self.action_cost * self.reward_max
         s = self.stats
         s["return"] += reward
         s["length"] += 1
@@ -393,7 +407,8 @@ class EpisodeRunner:
         return self._observe()
 
 
-def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: dict) -> None:
+def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: dict,
+            action_cost: float) -> None:
     parent_remote.close()
     runner = None
     while True:
@@ -403,7 +418,7 @@ def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: d
             return
         try:
             if runner is None:
-                runner = EpisodeRunner(env_kwargs, sampler_kwargs)
+                runner = EpisodeRunner(env_kwargs, sampler_kwargs, action_cost)
             if cmd == "close":
                 remote.send(("ok", None))
                 return
@@ -427,12 +442,14 @@ def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: d
 class VecEnv:
     """``num_envs`` EpisodeRunners in worker processes, stepped in lock-step."""
 
-    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]]):
+    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
+                 action_cost: float = 0.0):
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         self.remotes, self.processes = [], []
         for kw in sampler_kwargs:
             parent, child = ctx.Pipe()
-            p = ctx.Process(target=_worker, args=(child, parent, env_kwargs, kw), daemon=True)
+            p = ctx.Process(target=_worker, args=(child, parent, env_kwargs, kw, action_cost),
+                            daemon=True)
             p.start()
             child.close()
             self.remotes.append(parent)
@@ -508,9 +525,9 @@ def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[d
 SCALARS = (
     "charts/episodic_return", "charts/episodic_length", "charts/survival", "charts/max_rho",
     "charts/vetoes", "charts/simulations_per_step", "charts/lines_out", "charts/do_nothing_frac",
-    "charts/episodes", "charts/learning_rate",
-    "charts/SPS", "losses/value_loss", "losses/policy_loss", "losses/entropy",
-    "losses/old_approx_kl", "losses/approx_kl", "losses/clipfrac", "losses/explained_variance",
+    "charts/episodes", "charts/learning_rate", "charts/SPS", "charts/rollout_SPS",
+    "losses/value_loss", "losses/policy_loss", "losses/entropy", "losses/old_approx_kl",
+    "losses/approx_kl", "losses/clipfrac", "losses/explained_variance",
 )
 
 
@@ -589,7 +606,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         {"seed": args.seed, "index": i, "grid": args.grid, "max_steps": args.max_steps,
          "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
         for i in range(args.num_envs)
-    ])
+    ], action_cost=args.action_cost)
     try:
         return _train(args, resumed, out, shield, envs, gen, batch_size, minibatch_size,
                       num_updates)
@@ -659,7 +676,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         optimizer.param_groups[0]["lr"] = lr
 
         # 2. Roll out num_steps AEC cycles in every worker with the current policy.
-        finished = []
+        finished, t_rollout = [], time.time()
         for step in range(args.num_steps):
             global_step += args.num_envs
             obs[step], masks[step], dones[step] = next_obs, next_mask, next_done
@@ -685,6 +702,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
                     reward[i] += args.gamma * float(v[0])
             rewards[step] = reward
             bar.update(args.num_envs)
+
+        rollout_sps = batch_size / max(time.time() - t_rollout, 1e-9)
 
         # 3. Generalised advantage estimation (lambda-returns as value targets).
         with torch.no_grad():
@@ -745,7 +764,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         # 5. Log the update: episodes finished in this rollout, losses, throughput.
         episodes += len(finished)
         var_y = b_returns.var()
-        explained_var = float("nan") if var_y == 0 else float(1 - (b_returns - b_values).var() / var_y)
+        explained_var = (float("nan") if var_y == 0
+                         else float(1 - (b_returns - b_values).var() / var_y))
         sps = (global_step - step0) / max(time.time() - t0, 1e-9)
 
         def mean(key: str, eps: list[dict] = finished) -> float | None:
@@ -761,6 +781,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             "charts/lines_out": mean("lines_out"),
             "charts/do_nothing_frac": float((actions == 0).float().mean()),
             "charts/episodes": float(episodes), "charts/learning_rate": lr, "charts/SPS": sps,
+            "charts/rollout_SPS": rollout_sps,
             "losses/value_loss": v_loss.item(), "losses/policy_loss": pg_loss.item(),
             "losses/entropy": entropy_loss.item(), "losses/old_approx_kl": old_approx_kl.item(),
             "losses/approx_kl": approx_kl.item(), "losses/clipfrac": float(np.mean(clipfracs)),
