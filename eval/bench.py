@@ -12,6 +12,7 @@ suite) and judges nothing.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import statistics
@@ -163,7 +164,7 @@ def eval_throughput(quick: bool, repeats: int) -> dict[str, float]:
 
 def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float]:
     """PPO's environment steps per second (2 rollout workers, learning included) against
-    the bare grid2op step rate, alternately; both as seconds per step (wall time)."""
+    the bare grid2op step rate of one process, alternately."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from train.ppo import Args, train
 
@@ -171,11 +172,14 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
     bare = bare_steps(CASE14, 200 if quick else 1000)
 
     def run_training() -> float:
+        """Seconds per step from PPO's own steady-state rate (charts/SPS: learning
+        included, the workers' start-up excluded)."""
         with tempfile.TemporaryDirectory() as out:
-            t = time.perf_counter()
             train(Args(mode=mode, total_steps=steps, num_envs=2, out=out, progress=False,
                        save_every=10_000))
-            return (time.perf_counter() - t) / steps
+            with open(Path(out) / "progress.csv") as fh:
+                last = list(csv.DictReader(fh))[-1]
+            return 1.0 / float(last["charts/SPS"])
 
     ta, tb, ratios = [], [], []
     for _ in range(repeats):
