@@ -17,12 +17,12 @@ Choices where the issue is silent (an RL researcher's defaults):
 - Shield in training rollouts (``--shield auto``): ``none`` for flat (the paper's "flat"
   ablation has no shield), ``simulate`` for hierarchical (the planner learns in the loop
   it is deployed in, ``hier+shield``). The reward is always the env's, no safety term.
-- The reward: ``--reward env`` is the env's own (hierzoo's L2RPNReward), which scores an
-  open line as a line with full margin, so disconnecting lines pays: a planner trained on
-  it on case14 learned to keep about 7 of 20 lines open (and lost nominal episodes that
-  do-nothing survives). The default ``--reward margin`` (:class:`ConnectedMarginReward`)
-  is the same sum of squared margins with open lines scoring 0, per line: still no
-  safety term, no veto or overload penalty, only the loophole closed.
+- The reward: ``--reward l2rpn`` is grid2op's L2RPNReward, which scores an open line as a
+  line with full margin, so disconnecting lines pays: a planner trained on it on case14
+  learned to keep about 7 of 20 lines open (and lost nominal episodes that do-nothing
+  survives). The default ``--reward margin`` is the env's own default,
+  :class:`hierzoo.rewards.MarginReward`: the same sum of squared margins with open lines
+  scoring 0; still no safety term, no veto or overload penalty, only the loophole closed.
 - ``--action-cost c`` (default 0) subtracts ``c`` reward maxima from every step whose
   executed action changes the grid (an operator's cost of acting; vetoed proposals execute
   do-nothing and cost nothing). Without it, a hierarchical planner redispatches at almost
@@ -71,7 +71,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from grid2op.Reward import BaseReward  # noqa: E402
+from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -82,6 +82,7 @@ from hierzoo.policy import (  # noqa: E402
     load_checkpoint,
     save_checkpoint,
 )
+from hierzoo.rewards import MarginReward  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # `python train/ppo.py` from anywhere: eval.scenarios is the split
@@ -176,28 +177,10 @@ class Args:
     """stop after this many updates as if killed (0: run to the end; for tests)"""
 
 
-class ConnectedMarginReward(BaseReward):
-    """L2RPNReward over connected lines: mean over all lines of (1 - min(rho, 1)^2) * status.
-
-    0 on game over (as L2RPNReward); in [0, 1] otherwise, 1 only for an unloaded grid with
-    every line in. An open line carries nothing and scores 0 instead of L2RPNReward's 1.
-    """
-
-    def initialize(self, env: Any) -> None:
-        self.reward_min, self.reward_max = np.float32(0.0), np.float32(1.0)
-
-    def __call__(self, action: Any, env: Any, has_error: bool, is_done: bool, is_illegal: bool,
-                 is_ambiguous: bool) -> float:
-        if is_done or has_error:
-            return self.reward_min
-        flow = np.abs(env.backend.get_line_flow())
-        limit = np.abs(env.get_thermal_limit()) + 0.1  # as L2RPNReward, for stability
-        margin = 1.0 - np.minimum(flow / limit, 1.0) ** 2
-        status = np.asarray(env.backend.get_line_status(), dtype=np.float32)
-        return np.float32(np.sum(margin * status) / len(status))
-
-
-REWARDS: dict[str, type[BaseReward] | None] = {"margin": ConnectedMarginReward, "env": None}
+#: ``margin`` is hierzoo's MarginReward (the env's default); ``l2rpn`` grid2op's L2RPNReward,
+#: which pays for open lines; ``env`` whatever the env is built with.
+REWARDS: dict[str, type[BaseReward] | None] = {"margin": MarginReward, "l2rpn": L2RPNReward,
+                                               "env": None}
 
 
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
