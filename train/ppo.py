@@ -1,6 +1,6 @@
 """PPO for hierzoo's planner, in one readable file (after CleanRL's ``ppo.py``).
 
-    python train/ppo.py --mode hierarchical --total-steps 60000 --out runs/hier
+    python train/ppo.py --mode hierarchical --total-steps 90000 --action-cost 0.005 --out runs/hier
     python train/ppo.py --resume runs/hier            # continue a killed run, bit for bit
     tensorboard --logdir runs                         # charts/* and losses/*
 
@@ -27,7 +27,8 @@ Choices where the issue is silent (an RL researcher's defaults):
   executed action changes the grid (an operator's cost of acting; vetoed proposals execute
   do-nothing and cost nothing). Without it, a hierarchical planner redispatches at almost
   every step for a sliver of margin: harmless on case14, fatal on icaps, where generators
-  end up at their limits (grid2op's ImpossibleRedispatching game over).
+  end up at their limits (grid2op's ImpossibleRedispatching game over). The shipped
+  ``checkpoints/hier.pt`` uses 0.005; at 0.02 the planner learned to do nothing at all.
 - Rewards are divided by the grid reward's maximum (20 on case14) and multiplied by
   ``--reward-scale`` (0.1): a step is worth at most 0.1 and returns stay below 10, the
   range where PPO's value loss and clipping behave. Constant scaling keeps the optimum.
