@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 import hierzoo
+from hierzoo.atomic import atomic_write
 from hierzoo.grids import make_grid_env
 from hierzoo.planners import RandomPlanner
 from hierzoo.screening import LineScreen
@@ -234,11 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         print("bench: --repeats must be >= 1", file=sys.stderr)
         return 2
     results = {"quick": args.quick, "cpu_count": os.cpu_count(), "ratios": measure(args.quick, repeats)}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=args.out.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(results, fh, indent=2)
-    os.replace(tmp, args.out)
+    atomic_write(args.out, lambda fh: json.dump(results, fh, indent=2))
     print(f"wrote {args.out}")
     return 0
 

@@ -27,7 +27,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -45,6 +45,7 @@ from eval.scenarios import (  # noqa: E402
     episode_seed,
     get_scenario,
 )
+from hierzoo.atomic import atomic_write  # noqa: E402
 from hierzoo.controllers import (  # noqa: E402
     ControllerSpec,
     UnknownControllerError,
@@ -202,17 +203,6 @@ def versions() -> dict[str, str]:
     return out
 
 
-def _atomic_write(path: Path, write: Callable[[Any], None]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def check_writable(out: Path) -> None:
     """Fail before any episode runs if ``out`` (and its CSV/MD siblings) cannot be written."""
     if out.is_dir():
@@ -229,9 +219,9 @@ def check_writable(out: Path) -> None:
 def write_results(out: Path, document: dict[str, Any]) -> None:
     """JSON at ``out``, CSV and Markdown beside it (same stem), each atomically."""
     records = document["records"]
-    _atomic_write(out.with_suffix(".csv"), lambda fh: report.write_csv(fh, records))
-    _atomic_write(out.with_suffix(".md"), lambda fh: fh.write(report.results_markdown(document)))
-    _atomic_write(out, lambda fh: json.dump(document, fh, indent=1, allow_nan=False))
+    atomic_write(out.with_suffix(".csv"), lambda fh: report.write_csv(fh, records))
+    atomic_write(out.with_suffix(".md"), lambda fh: fh.write(report.results_markdown(document)))
+    atomic_write(out, lambda fh: json.dump(document, fh, indent=1, allow_nan=False))
 
 
 # ----- command line -----------------------------------------------------------------------

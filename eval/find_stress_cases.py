@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import lightsim2grid
 import numpy as np
 from tqdm import tqdm
 
+from hierzoo.atomic import atomic_write
 from hierzoo.grids import make_grid_env
 from hierzoo.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
 
@@ -163,15 +163,7 @@ def choose_eval_cases(cases: list[dict], n_eval: int) -> list[str]:
 
 def write_json_atomically(data: dict, path: Path) -> None:
     """Write to a temp file in the same directory, then rename over ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: (json.dump(data, f, indent=1), f.write("\n")))
 
 
 def summarize(cases: list[dict], eval_ids: list[str], scanned: dict[str, list[dict]]) -> dict:

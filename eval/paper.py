@@ -31,8 +31,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python eval/pap
 from tqdm import tqdm  # noqa: E402
 
 from eval import report  # noqa: E402
-from eval.evaluate import RECORD_FIELDS, _atomic_write, check_writable, run_episode, versions  # noqa: E402
+from eval.evaluate import RECORD_FIELDS, check_writable, run_episode, versions  # noqa: E402
 from eval.scenarios import episode_seed, get_scenario  # noqa: E402
+from hierzoo.atomic import atomic_write  # noqa: E402
 from hierzoo.controllers import LEARNED, ControllerSpec, resolve_controller  # noqa: E402
 from hierzoo.policy import CheckpointError  # noqa: E402
 
@@ -272,15 +273,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }
     tables = tables_markdown(summaries)
-    _atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
-    _atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
+    atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
+    atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
                                                                  allow_nan=False))
     if args.results_md:
         from eval.results_doc import results_markdown
 
         text = results_markdown(doc, tables, figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_write(args.results_md, lambda fh: fh.write(text))
+        atomic_write(args.results_md, lambda fh: fh.write(text))
     if args.readme:
         from eval.results_doc import update_readme
 

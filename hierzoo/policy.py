@@ -12,7 +12,6 @@ Checkpoints are written atomically (temporary file, then rename) and checked on 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from hierzoo.atomic import atomic_write
 from hierzoo.features import ROW_DIM
 from hierzoo.planners import Planner
 
@@ -62,16 +62,8 @@ class RowPolicy(nn.Module):
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
     """Write ``payload`` (must hold ``model`` and ``config``) atomically to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, lambda fh: torch.save({"format": CHECKPOINT_FORMAT, **payload}, fh),
+                 binary=True)
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:

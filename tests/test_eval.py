@@ -24,6 +24,7 @@ from eval.scenarios import (  # noqa: E402
     stress_training_pool,
     training_start_allowed,
 )
+from hierzoo.atomic import atomic_write  # noqa: E402
 from hierzoo.controllers import resolve_controller  # noqa: E402
 from hierzoo.failures import classify  # noqa: E402
 from hierzoo.planners import DoNothingPlanner, Planner  # noqa: E402
@@ -247,7 +248,7 @@ def test_a_failed_write_leaves_the_earlier_file_whole(tmp_path):
         raise OSError("disk full")
 
     with pytest.raises(OSError):
-        evaluate._atomic_write(out, explode)
+        atomic_write(out, explode)
     assert out.read_text() == "EARLIER RESULTS" and [p.name for p in tmp_path.iterdir()] == ["res.json"]
 
 
