@@ -169,23 +169,13 @@ def run_all(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick:
 
 
 # ----- tables -----------------------------------------------------------------------------------
-def _cell(summary: dict[str, Any], metric: str) -> str:
-    digits = COLUMNS[metric][1]
-    stat = summary[metric]
-    if stat["mean"] is None:
-        return "–"
-    ci = f" ± {stat['ci95']:.{digits}f}" if stat["ci95"] is not None else ""
-    return f"{stat['mean']:.{digits}f}{ci}"
+#: A paper's max ρ is printed with two decimals: agreement within half a unit of its last digit.
+RHO_TOL = 0.005
 
 
-def _agrees(summary: dict[str, Any], metric: str, paper: float) -> str:
-    """Whether the paper's value lies in our 95% interval (or equals a degenerate mean)."""
-    stat = summary[metric]
-    if stat["mean"] is None:
-        return "–"
-    half = stat["ci95"] or 0.0
-    tol = 0.005 if metric == "max_rho" else 1e-9
-    return "yes" if abs(stat["mean"] - paper) <= half + tol else "no"
+def agrees(summary: dict[str, Any], metric: str, paper: float) -> bool | None:
+    """Whether the paper's value lies in our 95% interval (None: nothing measured)."""
+    return report.inside_ci(summary[metric], paper, RHO_TOL if metric == "max_rho" else 1e-9)
 
 
 def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
@@ -202,8 +192,9 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
         cells = [label, f"`{ctrl}`"]
         for i, m in enumerate(t.columns):
             p = paper[i] if paper else None  # rows beyond the paper have no paper value
-            cells += [_cell(s, m), "–" if p is None else f"{p:g}",
-                      "–" if p is None else _agrees(s, m, p)]
+            ok = None if p is None else agrees(s, m, p)
+            cells += [report.mean_ci_text(s[m], COLUMNS[m][1]), "–" if p is None else f"{p:g}",
+                      "–" if ok is None else ("yes" if ok else "no")]
         lo, hi = s["survival_ci95"]
         fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
         worst = s["min_margin"]["min"]

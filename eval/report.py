@@ -66,13 +66,22 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def inside_ci(stat: dict[str, float | None], value: float, tol: float = 1e-9) -> bool | None:
+    """Whether ``value`` lies within the 95% interval of ``stat`` widened by ``tol``
+    (None when ``stat`` has no mean)."""
+    if stat["mean"] is None:
+        return None
+    return abs(stat["mean"] - value) <= (stat["ci95"] or 0.0) + tol
+
+
 def write_csv(fh: IO[str], records: Sequence[dict[str, Any]]) -> None:
     writer = csv.DictWriter(fh, fieldnames=list(records[0]) if records else [])
     writer.writeheader()
     writer.writerows(records)
 
 
-def _pm(stat: dict[str, float | None], digits: int) -> str:
+def mean_ci_text(stat: dict[str, float | None], digits: int) -> str:
+    """'mean ± half-width' of a :func:`mean_ci` result ('–' when there is no value)."""
     if stat["mean"] is None:
         return "–"
     ci = f" ± {stat['ci95']:.{digits}f}" if stat["ci95"] is not None else ""
@@ -89,9 +98,9 @@ def summary_row(scenario: str, controller: str, s: dict[str, Any]) -> str:
     fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
     cells = [scenario, controller, str(s["n"]),
              f"{s['survival_rate']:.0%} ({s['survived']}/{s['n']}; {lo:.0%}–{hi:.0%})",
-             _pm(s["steps"], 1), _pm(s["reward"], 1), _pm(s["initial_rho"], 3),
-             _pm(s["max_rho"], 3), _pm(s["min_margin"], 3), _pm(s["vetoes"], 1),
-             _pm(s["replaced"], 1), f"{s['simulations_per_step']:.2f}", _pm(s["wall_s"], 2),
+             mean_ci_text(s["steps"], 1), mean_ci_text(s["reward"], 1), mean_ci_text(s["initial_rho"], 3),
+             mean_ci_text(s["max_rho"], 3), mean_ci_text(s["min_margin"], 3), mean_ci_text(s["vetoes"], 1),
+             mean_ci_text(s["replaced"], 1), f"{s['simulations_per_step']:.2f}", mean_ci_text(s["wall_s"], 2),
              fails]
     return "| " + " | ".join(cells) + " |\n"
 

@@ -12,6 +12,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from eval.paper import agrees
 from eval.scenarios import get_scenario
 
 
@@ -40,12 +41,10 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict])
         for row in t["rows"]:
             s = scen[row["controller"]]
             for metric, paper in zip(t["columns"], row["paper"], strict=False):
-                stat = s[metric]
-                if stat["mean"] is None:
-                    continue
-                total += 1
-                half = (stat["ci95"] or 0.0) + (0.005 if metric == "max_rho" else 1e-9)
-                inside += abs(stat["mean"] - paper) <= half
+                ok = agrees(s, metric, paper)
+                if ok is not None:
+                    total += 1
+                    inside += ok
     beyond = {row["controller"]: summaries[t["scenario"]][row["controller"]]
               for t in tables if t["number"] == "VII" for row in t["rows"]}
     if beyond:
