@@ -48,6 +48,7 @@ from grid2op.Environment import Environment
 from grid2op.Observation import BaseObservation
 from pettingzoo import AECEnv
 from pettingzoo.utils import AgentSelector, wrappers
+from pettingzoo.utils.env_logger import EnvLogger
 
 from hierzoo import features as F
 from hierzoo.catalog import build_catalog
@@ -234,18 +235,17 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._intents: dict[str, int] = {}
         self._proposal: Proposal | None = None
         self._verdict: Verdict | None = None
-        self._planner_views: dict[str, dict[str, np.ndarray]] = {}
+        self._views: dict[str, dict[str, np.ndarray]] = {}  # this phase's, built on demand
         info = dict.fromkeys(INFO_KEYS, 0.0)
         info.update(max_rho=float(self._obs.rho.max()), proposal_rho=NOT_PREDICTED,
                     executed_rho=NOT_PREDICTED, failure_code=-1.0)
         self.infos = {a: dict(info) for a in self.agents}
 
     def observe(self, agent: str) -> dict[str, np.ndarray]:
-        if agent == "shield_0":
-            return self._shield_view()
-        if agent not in self._planner_views:
-            self._planner_views[agent] = self._planner_observation(agent)
-        return {k: v.copy() for k, v in self._planner_views[agent].items()}
+        if agent not in self._views:
+            self._views[agent] = (self._shield_view() if agent == "shield_0"
+                                  else self._planner_observation(agent))
+        return {k: v.copy() for k, v in self._views[agent].items()}
 
     def step(self, action: int | None) -> None:
         if not self.agents:
@@ -315,11 +315,13 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         if value != action or not 0 <= value < space.n:
             raise ValueError(f"{agent}: action {action!r} is outside Discrete({space.n})")
         if agent == "shield_0":
-            mask = self._shield_view()["action_mask"]
+            if agent not in self._views:
+                self._views[agent] = self._shield_view()
+            mask = self._views[agent]["action_mask"]
         elif value == 0:  # a planner's 0 is do nothing, legal at every step
             return 0
-        elif agent in self._planner_views:
-            mask = self._planner_views[agent]["action_mask"]
+        elif agent in self._views:
+            mask = self._views[agent]["action_mask"]
         else:  # the mask alone: feature rows are built only for those who observe
             g = self.grounders[agent]
             mask = (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(self._obs)
@@ -368,6 +370,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
                 proposals.append(g.flat_proposal(self._obs, choice))
         self._proposal = combine(proposals, self._limits)
         self._verdict = self.shield.check(self._obs, self._proposal)
+        self._views.pop("shield_0", None)  # the shield's view now shows the verdict
 
     def _grid_step(self, decision: int) -> None:
         proposal, verdict = self._proposal, self._verdict
@@ -407,13 +410,20 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._intents = {}
         self._proposal = None
         self._verdict = None
-        self._planner_views = {}
+        self._views = {}
         if self.render_mode == "human":
             self.render()
 
 
 class _OrderEnforcing(wrappers.OrderEnforcingWrapper):
     """PettingZoo's order enforcing, but stepping a finished episode is an error, not a log."""
+
+    def last(self, observe: bool = True) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """``AECEnv.last`` of the wrapped env: the same tuple, without a dozen attribute
+        lookups through the wrapper on every call of the agent loop."""
+        if not self._has_reset:
+            EnvLogger.error_observe_before_reset()
+        return self.env.last(observe)
 
     def step(self, action: Any) -> None:
         if self._has_reset and not self.agents:

@@ -75,6 +75,22 @@ def line_features(obs: BaseObservation) -> np.ndarray:
     return out
 
 
+def line_row(obs: BaseObservation, line: int) -> np.ndarray:
+    """``line_features(obs)[line]``, without building the other rows."""
+    rho = obs.rho.astype(np.float32, copy=False)
+    r = rho[line]
+    # rank of a stable sort by decreasing loading: hotter lines, then equal ones before it
+    rank = np.count_nonzero(rho > r) + np.count_nonzero(rho[:line] == r)
+    maint = obs.time_next_maintenance[line]
+    return np.array(
+        [r, 1.0 - r, obs.line_status[line],
+         min(obs.time_before_cooldown_line[line] / TIME_SCALE, 1.0),
+         min(obs.timestep_overflow[line] / TIME_SCALE, 1.0),
+         0 <= maint <= TIME_SCALE, np.float32(rank) / max(obs.n_line - 1, 1), r >= 1.0],
+        dtype=np.float32,
+    )
+
+
 def substation_loading(obs: BaseObservation) -> tuple[np.ndarray, np.ndarray]:
     """Max and mean ρ of the lines touching each substation."""
     order, starts, ends = _incidence(type(obs))

@@ -80,8 +80,11 @@ class Context:
         return self.g.split_subs(self.obs)
 
     @cached_property
-    def moves(self) -> list[tuple[int, float]]:
-        return self.g.redispatch_moves(self.obs)
+    def can_redispatch(self) -> bool:
+        g, space = self.g._redisp, self.g.space
+        up = np.minimum(self.obs.gen_margin_up[g], space.gen_max_ramp_up[g])
+        down = np.minimum(self.obs.gen_margin_down[g], space.gen_max_ramp_down[g])
+        return bool(((up > 1e-3) | (down > 1e-3)).any())
 
     @cached_property
     def sub_loading(self) -> tuple[np.ndarray, np.ndarray]:
@@ -124,6 +127,10 @@ class Grounder:
         self._topo_count[~self.zone] = 0
         ends = (action_space.line_or_to_subid, action_space.line_ex_to_subid)
         self._zone_line = self.zone[ends[0]] | self.zone[ends[1]]
+        self._zone_lines = np.flatnonzero(self._zone_line)
+        self._zone_size = max(int(self.zone.sum()), 1)
+        self._intent_rows = F.rows(np.zeros(F.GLOBAL_DIM, np.float32), np.arange(len(INTENTS)),
+                                   np.zeros((len(INTENTS), F.ELEMENT_DIM), np.float32))
         self._zone_topo = self.zone[self._topo_sub]
         redisp = np.array(catalog.redispatchable, dtype=int)
         self._redisp = redisp[self.zone[action_space.gen_to_subid[redisp]]] if redisp.size else redisp
@@ -276,44 +283,44 @@ class Grounder:
     # ----- the hierarchical mode's view -----------------------------------------------------
     def intent_mask(self, obs: BaseObservation) -> np.ndarray:
         c = self.context(obs)
+        on, free = obs.line_status, c.free
         return np.array(
             [
                 True,
-                bool(np.any(obs.line_status & c.free & self._zone_line)),
-                bool(np.any(~obs.line_status & c.free & self._zone_line)),
-                bool(self._topo_count[c.hot].any()) if c.hot else False,
-                bool(c.moves),
+                (on & free & self._zone_line).any(),
+                (~on & free & self._zone_line).any(),
+                self._topo_count[c.hot].any() if c.hot else False,
+                c.can_redispatch,
                 len(c.split) > 0,
             ],
             dtype=np.int8,
         )
 
     def intent_rows(self, obs: BaseObservation) -> np.ndarray:
+        """One row per intent; built on every step of training, so kept to a few array ops."""
         c = self.context(obs)
-        g, free, hot, split = c.globals, c.free, c.hot, c.split
-        zl = self._zone_line
-        status = obs.line_status[zl]
+        g, hot, split = c.globals, c.hot, c.split
+        g0 = g[0]
+        rho, status = obs.rho, obs.line_status[self._zone_line]
         n_line = max(status.size, 1)
-        out = np.count_nonzero(~status) / n_line
-        el = np.zeros((len(INTENTS), F.ELEMENT_DIM), dtype=np.float32)
-        el[0, :2] = g[0], 1.0 - g[0]
-        el[1] = c.lines[zl][int(np.argmax(obs.rho[zl]))]
-        el[2, :3] = out, np.count_nonzero(~status & free[zl]) / n_line, g[0]
+        rows = self._intent_rows.copy()
+        rows[:, : F.GLOBAL_DIM] = g
+        el = rows[:, F.GLOBAL_DIM + len(F.KINDS) :]
+        el[0, :2] = g0, 1.0 - g0
+        el[1] = F.line_row(obs, self._zone_lines[int(np.argmax(rho[self._zone_lines]))])
+        el[2, :3] = (np.count_nonzero(~status) / n_line,
+                     np.count_nonzero(~status & c.free[self._zone_line]) / n_line, g0)
         if hot:
-            n_hot_topo = int(self._topo_count[hot].sum())
             sub_max, sub_mean = c.sub_loading
-            el[3, :4] = (sub_max[hot].max(), sub_mean[hot].mean(),
-                         min(n_hot_topo / self.budget, 1.0), g[0])
+            mean = sub_mean[hot]
+            el[3, :4] = (sub_max[hot].max(), mean.sum() / mean.size,
+                         min(int(self._topo_count[hot].sum()) / self.budget, 1.0), g0)
         r = self._redisp
-        el[4, :4] = (
-            obs.gen_margin_up[r].sum() / self._redisp_pmax,
-            obs.gen_margin_down[r].sum() / self._redisp_pmax,
-            g[0],
-            len(r) / max(obs.n_gen, 1),
-        )
-        el[5, :3] = (len(split) / max(int(self.zone.sum()), 1),
-                     c.sub_loading[0][split].max() if len(split) else 0.0, g[0])
-        return F.rows(g, np.arange(len(INTENTS)), el)
+        el[4, :4] = (obs.gen_margin_up[r].sum() / self._redisp_pmax,
+                     obs.gen_margin_down[r].sum() / self._redisp_pmax, g0, len(r) / max(obs.n_gen, 1))
+        el[5, :3] = (len(split) / self._zone_size,
+                     c.sub_loading[0][split].max() if len(split) else 0.0, g0)
+        return rows
 
     # ----- the flat mode's view --------------------------------------------------------------
     @property
