@@ -138,10 +138,15 @@ def screening_pair(grid: str, states: int, repeats: int) -> dict[str, float]:
             "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
 
 
-def eval_throughput(quick: bool, repeats: int) -> dict[str, float]:
-    """Episodes per second of eval/evaluate.py's pool with 2 workers over 1 (wall time)."""
+def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
+    """Episodes per second of eval/evaluate.py with 2 workers over 1 (wall time).
+
+    Warm (``cold=False``): the worker pool and its envs are already up, as in every run of a
+    process after its first and in paper.py's single pool: the steady-state throughput.
+    Cold: each run starts its processes and envs from nothing (a lone evaluate.py command).
+    """
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from eval.evaluate import evaluate
+    from eval import evaluate as ev
     from eval.scenarios import get_scenario
     from hierzoo.controllers import resolve_controller
 
@@ -149,10 +154,15 @@ def eval_throughput(quick: bool, repeats: int) -> dict[str, float]:
     n, steps = (2, 10) if quick else (20, 200)
 
     def run(workers: int) -> float:
+        if cold:
+            ev._close_pools()
+            ev._CACHE.clear()
         t = time.perf_counter()
-        evaluate(spec, scenario, n, workers, max_steps=steps, progress=False)
+        ev.evaluate(spec, scenario, n, workers, max_steps=steps, progress=False)
         return (time.perf_counter() - t) / n
 
+    if not cold:
+        run(1), run(2)  # warm up: start the pool, build the envs
     ta, tb, ratios = [], [], []
     for _ in range(repeats):
         one, two = run(1), run(2)
@@ -211,7 +221,10 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
                      bare, repeats))
     for grid, goal in ((CASE14, ">= 20"), (ICAPS, ">= 50")):
         record(f"screen_simulate_vs_batched_{grid}", goal, screening_pair(grid, states, repeats))
-    record("evaluation_2_workers_vs_1", ">= 1.7", eval_throughput(quick, max(1, repeats // 3)))
+    record("evaluation_2_workers_vs_1", ">= 1.7",
+           eval_throughput(quick, max(1, repeats // 3), cold=False))
+    record("evaluation_2_workers_vs_1_cold", "(process start included)",
+           eval_throughput(quick, max(1, repeats // 3), cold=True))
     for mode in ("flat", "hierarchical"):
         record(f"training_{mode}_steps_per_s_vs_bare", ">= 0.7",
                training_throughput(mode, quick, 1 if quick else 2))

@@ -19,6 +19,7 @@ those of them where it executed a corrective action instead of do nothing;
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import multiprocessing as mp
 import os
@@ -137,30 +138,73 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
     return record
 
 
-# ----- workers ------------------------------------------------------------------------------
-_WORKER: dict[str, Any] = {}
+# ----- workers -------------------------------------------------------------------------------
+#: One task: (controller, scenario name, episode index, episode seed, step cap).
+Task = tuple[ControllerSpec, str, int, int, int]
+#: Envs kept per process (one per controller, scenario and cap), least recently used dropped.
+CACHE_SIZE = 4
+_CACHE: dict[tuple[ControllerSpec, str, int], tuple[Any, Planner, Scenario]] = {}
+_POOLS: dict[int, Any] = {}
 
 
-def _init_worker(spec: ControllerSpec, scenario_name: str, max_steps: int) -> None:
-    """Build this process's env and planner once (envs and catalogues are costly)."""
+def _init_worker() -> None:
     import torch
 
     torch.set_num_threads(1)
     warnings.filterwarnings("ignore")
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Play one episode in this process, on the env and planner of its controller, scenario
+    and cap, built on first use and kept (envs and catalogues cost about a second)."""
     import hierzoo
 
-    scenario = get_scenario(scenario_name)
-    kwargs = {**scenario.env_kwargs(), **spec.env_kwargs(), "max_steps": max_steps}
-    _WORKER.update(env=hierzoo.raw_env(**kwargs), planner=spec.make_planner(), spec=spec,
-                   scenario=scenario, max_steps=max_steps)
+    spec, scen_name, index, seed, max_steps = task
+    key = (spec, scen_name, max_steps)
+    if key in _CACHE:
+        _CACHE[key] = _CACHE.pop(key)  # most recently used last
+    else:
+        while len(_CACHE) >= CACHE_SIZE:
+            old_env, _, _ = _CACHE.pop(next(iter(_CACHE)))
+            old_env.close()
+        scenario = get_scenario(scen_name)
+        env = hierzoo.raw_env(**{**scenario.env_kwargs(), **spec.env_kwargs(),
+                                 "max_steps": max_steps})
+        _CACHE[key] = (env, spec.make_planner(), scenario)
+    env, planner, scenario = _CACHE[key]
+    return run_episode(env, planner, scenario, scenario.episodes[index], seed, spec.name,
+                       max_steps)
 
 
-def _run_task(task: tuple[int, int]) -> dict[str, Any]:
-    index, seed = task
-    w = _WORKER
-    ep = w["scenario"].episodes[index]
-    return run_episode(w["env"], w["planner"], w["scenario"], ep, seed, w["spec"].name,
-                       w["max_steps"])
+def worker_pool(workers: int) -> Any:
+    """``workers`` spawned processes, started on first use and reused by every later run of
+    this process: a start costs seconds (imports, envs) that runs of a few episodes, or the
+    many (controller, scenario) runs of the paper's tables, would otherwise pay each time."""
+    if workers not in _POOLS:
+        _POOLS[workers] = mp.get_context("spawn").Pool(workers, _init_worker)
+    return _POOLS[workers]
+
+
+@atexit.register
+def _close_pools() -> None:
+    for pool in _POOLS.values():
+        pool.terminate()
+    _POOLS.clear()
+
+
+def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None) -> list[dict[str, Any]]:
+    """Records of ``tasks`` (in completion order), here or on ``workers`` processes."""
+    records = []
+    if workers == 1:
+        _init_worker()
+        results = map(run_task, tasks)
+    else:
+        results = worker_pool(workers).imap_unordered(run_task, tasks)
+    for rec in results:
+        records.append(rec)
+        if bar is not None:
+            bar.update()
+    return records
 
 
 def evaluate(spec: ControllerSpec, scenario: Scenario, episodes: int, workers: int = 1,
@@ -168,25 +212,10 @@ def evaluate(spec: ControllerSpec, scenario: Scenario, episodes: int, workers: i
              ) -> list[dict[str, Any]]:
     """Records of the first ``episodes`` episodes of ``scenario``, in episode order."""
     steps = max_steps or scenario.max_steps
-    tasks = [(i, episode_seed(seed, i)) for i in range(episodes)]
-    bar = tqdm(total=len(tasks), desc=f"{spec.name} on {scenario.name}", unit="ep",
-               disable=not progress, file=sys.stderr)
-    records: list[dict[str, Any]] = []
-    try:
-        if workers == 1:
-            _init_worker(spec, scenario.name, steps)
-            for task in tasks:
-                records.append(_run_task(task))
-                bar.update()
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, _init_worker, (spec, scenario.name, steps)) as pool:
-                for rec in pool.imap_unordered(_run_task, tasks):
-                    records.append(rec)
-                    bar.update()
-    finally:
-        bar.close()
-        _WORKER.clear()
+    tasks = [(spec, scenario.name, i, episode_seed(seed, i), steps) for i in range(episodes)]
+    with tqdm(total=len(tasks), desc=f"{spec.name} on {scenario.name}", unit="ep",
+              disable=not progress, file=sys.stderr) as bar:
+        records = run_tasks(tasks, workers, bar)
     return sorted(records, key=lambda r: r["episode"])
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import sys
 import time
 import warnings
@@ -31,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python eval/pap
 from tqdm import tqdm  # noqa: E402
 
 from eval import report  # noqa: E402
-from eval.evaluate import RECORD_FIELDS, check_writable, run_episode, versions  # noqa: E402
+from eval.evaluate import RECORD_FIELDS, Task, check_writable, run_tasks, versions  # noqa: E402
 from eval.scenarios import episode_seed, get_scenario  # noqa: E402
 from hierzoo.atomic import atomic_write  # noqa: E402
 from hierzoo.controllers import LEARNED, ControllerSpec, resolve_controller  # noqa: E402
@@ -106,33 +105,7 @@ def runs() -> dict[str, list[str]]:
     return out
 
 
-# ----- workers: one env per (controller, scenario), built on first use ----------------------
-_CACHE: dict[tuple[str, str], tuple[Any, Any, Any]] = {}
-
-
-def _init() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    warnings.filterwarnings("ignore")
-
-
-def _episode(task: tuple[ControllerSpec, str, int, int, int]) -> dict[str, Any]:
-    import hierzoo
-
-    spec, scen_name, index, seed, max_steps = task
-    key = (spec.name, scen_name)
-    if key not in _CACHE:
-        scenario = get_scenario(scen_name)
-        env = hierzoo.raw_env(**{**scenario.env_kwargs(), **spec.env_kwargs(),
-                                 "max_steps": max_steps})
-        _CACHE[key] = (env, spec.make_planner(), scenario)
-    env, planner, scenario = _CACHE[key]
-    return run_episode(env, planner, scenario, scenario.episodes[index], seed, spec.name,
-                       max_steps)
-
-
-def _cost(task: tuple[ControllerSpec, str, int, int, int]) -> float:
+def _cost(task: Task) -> float:
     """Rough relative cost, to start the longest episodes first."""
     spec, scen, *_ = task
     return (3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
@@ -150,19 +123,7 @@ def run_all(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick:
     tasks.sort(key=_cost, reverse=True)
     results: dict[str, dict[str, list[dict[str, Any]]]] = {}
     with tqdm(total=len(tasks), desc="paper", unit="ep", file=sys.stderr) as bar:
-        if workers == 1:
-            _init()
-            records = []
-            for t in tasks:
-                records.append(_episode(t))
-                bar.update()
-            _CACHE.clear()
-        else:
-            with mp.get_context("spawn").Pool(workers, _init) as pool:
-                records = []
-                for rec in pool.imap_unordered(_episode, tasks):
-                    records.append(rec)
-                    bar.update()
+        records = run_tasks(tasks, workers, bar)
     for r in sorted(records, key=lambda r: (r["scenario"], r["controller"], r["episode"])):
         results.setdefault(r["scenario"], {}).setdefault(r["controller"], []).append(r)
     return results
