@@ -26,12 +26,15 @@ from typing import Any
 
 import numpy as np
 
-import hierzoo
-from hierzoo.atomic import atomic_write
-from hierzoo.grids import make_grid_env
-from hierzoo.planners import RandomPlanner
-from hierzoo.screening import LineScreen
-from hierzoo.simulation import predict
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
+
+import hierzoo  # noqa: E402
+from eval.evaluate import versions  # noqa: E402
+from hierzoo.atomic import atomic_write  # noqa: E402
+from hierzoo.grids import make_grid_env  # noqa: E402
+from hierzoo.planners import RandomPlanner  # noqa: E402
+from hierzoo.screening import LineScreen  # noqa: E402
+from hierzoo.simulation import predict  # noqa: E402
 
 warnings.filterwarnings("ignore")
 CASE14, ICAPS = "l2rpn_case14_sandbox", "l2rpn_icaps_2021"
@@ -145,7 +148,6 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
     process after its first and in paper.py's single pool: the steady-state throughput.
     Cold: each run starts its processes and envs from nothing (a lone evaluate.py command).
     """
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from eval import evaluate as ev
     from eval.scenarios import get_scenario
     from hierzoo.controllers import resolve_controller
@@ -176,7 +178,6 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
 def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float]:
     """PPO's environment steps per second (2 rollout workers, learning included) against
     the bare grid2op step rate of one process, alternately."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from train.ppo import Args, train
 
     steps = 512 if quick else 4096
@@ -237,19 +238,52 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
     return out
 
 
+def goal_met(goal: str, ratio: float) -> bool | None:
+    """Whether ``ratio`` meets a goal written ``"<= 1.5"`` or ``">= 20"`` (None: no goal)."""
+    parts = goal.split()
+    if len(parts) < 2 or parts[0] not in ("<=", ">="):
+        return None
+    bound = float(parts[1])
+    return ratio <= bound if parts[0] == "<=" else ratio >= bound
+
+
+def markdown(results: dict[str, Any]) -> str:
+    """The ratios as a Markdown table, with the conditions they were measured in."""
+    lines = [
+        f"Measured by `python eval/bench.py` at {results['git'] or 'an unknown commit'} on "
+        f"{results['cpu_count']} cores (load average {results['load_before']:.2f} before, "
+        f"{results['load_after']:.2f} after); each ratio is the median of alternated repeats.",
+        "",
+        "| ratio | measured | goal | met | A (ms) | B (ms) |",
+        "|---|---:|---|---|---:|---:|",
+    ]
+    for name, r in results["ratios"].items():
+        met = {True: "yes", False: "no", None: ""}[goal_met(r["goal"], r["ratio"])]
+        lines.append(f"| `{name}` | {r['ratio']:.2f} | {r['goal']} | {met} | {r['a_ms']:.3f} | "
+                     f"{r['b_ms']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for the test suite")
     parser.add_argument("--repeats", type=int, default=None, help="alternations per ratio")
     parser.add_argument("--out", type=Path, default=Path("bench.json"))
+    parser.add_argument("--md", type=Path, default=None, help="also write the table here")
     args = parser.parse_args(argv)
     repeats = args.repeats or (2 if args.quick else 7)
     if repeats < 1:
         print("bench: --repeats must be >= 1", file=sys.stderr)
         return 2
-    results = {"quick": args.quick, "cpu_count": os.cpu_count(), "ratios": measure(args.quick, repeats)}
+    results: dict[str, Any] = {"quick": args.quick, "cpu_count": os.cpu_count(),
+                               "git": versions()["git"], "load_before": os.getloadavg()[0]}
+    results["ratios"] = measure(args.quick, repeats)
+    results["load_after"] = os.getloadavg()[0]
     atomic_write(args.out, lambda fh: json.dump(results, fh, indent=2))
     print(f"wrote {args.out}")
+    if args.md is not None:
+        atomic_write(args.md, lambda fh: fh.write(markdown(results)))
+        print(f"wrote {args.md}")
     return 0
 
 

@@ -48,9 +48,17 @@ def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):
 
 
 def test_bench_quick_runs_and_writes_ratios(tmp_path):
-    out = tmp_path / "bench.json"
-    assert bench.main(["--quick", "--out", str(out)]) == 0
+    out, md = tmp_path / "bench.json", tmp_path / "bench.md"
+    assert bench.main(["--quick", "--out", str(out), "--md", str(md)]) == 0
     ratios = json.loads(out.read_text())["ratios"]
     assert {"aec_none_donothing_vs_bare", "screen_simulate_vs_batched_l2rpn_icaps_2021",
-            "evaluation_2_workers_vs_1"} <= set(ratios)
+            "evaluation_2_workers_vs_1", "evaluation_2_workers_vs_1_cold"} <= set(ratios)
     assert all(r["ratio"] > 0 for r in ratios.values())
+    table = md.read_text()
+    assert all(f"| `{name}` |" in table for name in ratios)
+
+
+def test_bench_judges_goals_by_their_direction():
+    assert bench.goal_met("<= 1.10", 1.05) and not bench.goal_met("<= 1.10", 1.2)
+    assert bench.goal_met(">= 20", 25.0) and not bench.goal_met(">= 20", 7.1)
+    assert bench.goal_met("(env overhead alone)", 1.3) is None
