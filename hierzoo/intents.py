@@ -128,6 +128,8 @@ class Grounder:
         ends = (action_space.line_or_to_subid, action_space.line_ex_to_subid)
         self._zone_line = self.zone[ends[0]] | self.zone[ends[1]]
         self._zone_lines = np.flatnonzero(self._zone_line)
+        self._zone_list = self.zone.tolist()
+        self._line_ends = (ends[0].tolist(), ends[1].tolist())  # plain ints: read one by one
         self._zone_size = max(int(self.zone.sum()), 1)
         self._intent_rows = F.rows(np.zeros(F.GLOBAL_DIM, np.float32), np.arange(len(INTENTS)),
                                    np.zeros((len(INTENTS), F.ELEMENT_DIM), np.float32))
@@ -184,12 +186,14 @@ class Grounder:
 
     def hot_subs(self, obs: BaseObservation) -> list[int]:
         """Substations at the ends of the most loaded lines, off cooldown, hottest first."""
+        lines = self._zone_lines
+        top = lines[np.argsort(-obs.rho[lines], kind="stable")[:OVERLOADED_LINES]].tolist()
+        cooldown = obs.time_before_cooldown_sub
         subs: list[int] = []
-        lines = np.flatnonzero(self._zone_line)
-        for line in lines[np.argsort(-obs.rho[lines], kind="stable")[:OVERLOADED_LINES]]:
-            for s in (obs.line_or_to_subid[line], obs.line_ex_to_subid[line]):
-                if s not in subs and self.zone[s] and obs.time_before_cooldown_sub[s] == 0:
-                    subs.append(int(s))
+        for line in top:
+            for s in (self._line_ends[0][line], self._line_ends[1][line]):
+                if s not in subs and self._zone_list[s] and cooldown[s] == 0:
+                    subs.append(s)
         return subs
 
     def redispatch_moves(self, obs: BaseObservation) -> list[tuple[int, float]]:
