@@ -2,8 +2,8 @@
 
     python eval/evaluate.py --controller expert --scenario stress --workers 2 --out stress.json
 
-Episodes run in worker processes (``--workers``, spawned, one env each) and are merged in
-episode order; each is seeded with :func:`eval.scenarios.episode_seed` before its reset,
+Episodes run in worker processes (``--workers``, spawned once per process and reused by
+later runs, each keeping its envs: :func:`run_tasks`) and are merged in episode order; each is seeded with :func:`eval.scenarios.episode_seed` before its reset,
 so the same ``--seed`` gives the same records (``wall_s`` aside) with any worker count.
 The three outputs are written atomically (temporary file, then rename): a failed or
 interrupted run never leaves an earlier results file half-written. Bad inputs are one line
