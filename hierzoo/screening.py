@@ -35,14 +35,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
 from grid2op.Rules import PreventReconnection
 from lightsim2grid.lightsim2grid_cpp import ContingencyAnalysisCPP
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
-from hierzoo.simulation import predict, simulate_step
+from hierzoo.fastbase import (
+    BaseState,
+    FastBase,
+    fast_base_ineligible,
+    fingerprint,
+    results_ok,
+    run_ac,
+)
+from hierzoo.simulation import UNSAFE_RHO, Prediction, predict, simulate_step
 
 #: relative margin around protection thresholds: a flow this close to a trip is simulated.
 TRIP_MARGIN = 1e-6
@@ -68,6 +75,19 @@ class ScreenStats:
 
     batched: int = 0
     simulated: dict[int, str] = field(default_factory=dict)
+
+
+@dataclass
+class BaseStats:
+    """How the do-nothing bases were obtained since the screen was built."""
+
+    fast: int = 0
+    """Built in lightsim directly (:mod:`hierzoo.fastbase`)."""
+    simulated: int = 0
+    """By one do-nothing ``obs.simulate`` (the fast path was not sure, or the state trips)."""
+    reused: int = 0
+    """Served from the cache (same observation)."""
+    ineligible: dict[str, int] = field(default_factory=dict)
 
 
 class LineScreen:
@@ -102,7 +122,13 @@ class LineScreen:
         self._injection_pos = np.concatenate(
             [cls.load_pos_topo_vect, cls.gen_pos_topo_vect, cls.storage_pos_topo_vect]
         ).astype(int)
+        self._shunt_sub = np.asarray(cls.shunt_to_subid if cls.shunts_data_available else [],
+                                     dtype=int)
+        self._use_fast = cls.n_storage == 0
+        self._fast: FastBase | None = None
+        self._cache: tuple[BaseObservation, tuple, _Base | None] | None = None
         self.last = ScreenStats()
+        self.bases = BaseStats()
 
     # -- public API -------------------------------------------------------------------
 
@@ -114,25 +140,137 @@ class LineScreen:
         """Max rho after reconnecting each of ``lines`` at the buses grid2op restores."""
         return self._run(obs, [int(x) for x in lines], reconnect=True)
 
+    def predict(self, obs: BaseObservation, action: BaseAction) -> Prediction:
+        """:func:`hierzoo.simulation.predict`'s answer, from the shared base when it can.
+
+        Pure topology actions (do nothing, one line's status, one substation's buses) are
+        solved on the cached do-nothing base with simulate's rules (illegal, trips,
+        islands, divergence: unsafe or left to simulate). Anything else, and anything the
+        base cannot vouch for, is simulated.
+        """
+        change = self._topology_change(action)
+        try:
+            ctx = self.base(obs) if change is not None else None
+            rho = ctx.judge(change) if ctx is not None else None
+        except Exception:  # noqa: BLE001 - a failing fast path falls back to simulate
+            rho = None
+        if rho is None:
+            return predict(obs, action)
+        if np.isfinite(rho):
+            return Prediction(float(rho), True)
+        return Prediction(UNSAFE_RHO, False, "fast path: illegal, split grid or protection trip")
+
     # -- internals --------------------------------------------------------------------
+
+    def _topology_change(self, action: BaseAction) -> tuple | None:
+        """("noop",), ("line", id, status) or ("sub", id, positions, buses) when that is
+        all ``action`` does; None for anything else."""
+        a = action
+        if (a._modif_inj or a._modif_shunt or a._modif_change_bus or a._modif_change_status
+                or a._modif_redispatch or a._modif_storage or a._modif_curtailment
+                or a._modif_alarm or a._modif_alert or a._modif_detach_load
+                or a._modif_detach_gen or a._modif_detach_storage
+                or a.backend_dependant_callback is not None):
+            return None
+        if a._modif_set_status and a._modif_set_bus:
+            return None
+        if a._modif_set_status:
+            lines = np.flatnonzero(a._set_line_status)
+            if lines.size != 1:
+                return None
+            return ("line", int(lines[0]), int(a._set_line_status[lines[0]]))
+        if a._modif_set_bus:
+            pos = np.flatnonzero(a._set_topo_vect)
+            subs = np.unique(self._sub_of_pos[pos])
+            if subs.size != 1:
+                return None
+            return ("sub", int(subs[0]), pos, np.asarray(a._set_topo_vect[pos], dtype=int))
+        return ("noop",)
+
+    def _global_bus(self, topo: np.ndarray) -> np.ndarray:
+        """lightsim's bus of every element (sub + (bus - 1) * n_sub), -1 when disconnected."""
+        return np.where(topo > 0, self._sub_of_pos + (topo - 1) * self.n_sub, -1)
+
 
     def _run(self, obs: BaseObservation, lines: list[int], reconnect: bool) -> np.ndarray:
         self.last = ScreenStats()
         out = np.full(len(lines), np.nan)
-        todo: dict[int, str] = {}  # candidate index -> why simulate must answer it
-        base_obs, _, done, info = simulate_step(obs, self._do_nothing)
-        if done or info["exception"] or (np.asarray(info["disc_lines"]) >= 0).any():
+        if not lines:
+            return out
+        ctx = self.base(obs)
+        if ctx is None:
             todo = {i: "no usable do-nothing base" for i in range(len(lines))}
         else:
-            # the backend now holds the state one-step simulate works on, solved
-            sim_env = obs._obs_env
-            ctx = _Base(self, obs, base_obs, sim_env)
             solver = ctx.reconnections if reconnect else ctx.outages
             todo = solver(lines, out)
             self.last.batched = len(lines) - len(todo)
         if todo:
             self._simulate(obs, lines, todo, out, reconnect)
         return out
+
+    def base(self, obs: BaseObservation) -> _Base | None:
+        """The solved do-nothing state one-step simulate starts from (None: unusable).
+
+        Cached for the last observation: the key holds the object itself (so its id is
+        not reused) and a fingerprint of what it says, so an observation updated in place
+        (or any other one) gets a fresh base. Built in lightsim directly when
+        :func:`hierzoo.fastbase.fast_base_ineligible` finds nothing simulate's own step
+        would add, else by one do-nothing simulate.
+        """
+        key = fingerprint(obs)
+        cached = self._cache
+        if cached is not None and cached[0] is obs and cached[1] == key:
+            self.bases.reused += 1
+            return cached[2]
+        self._cache = None
+        ctx = self._fast_base(obs)
+        if ctx is None:
+            self.bases.simulated += 1
+            ctx = self._simulated_base(obs)
+        else:
+            self.bases.fast += 1
+        self._cache = (obs, key, ctx)
+        return ctx
+
+    def _fast_base(self, obs: BaseObservation) -> _Base | None:
+        if not self._use_fast:
+            return None
+        if self._fast is None:
+            if getattr(obs, "_obs_env", None) is None:
+                return None
+            self._fast = FastBase(obs)
+        why = fast_base_ineligible(obs, self._fast)
+        if why is None:
+            state = self._fast.solve(obs)
+            if state is None:
+                why = "base power flow failed"
+            else:
+                ctx = _Base(self, obs, state, obs._obs_env)
+                if not ctx.base_trip_or_near():
+                    return ctx
+                why = "base trips or nears a protection"
+        self.bases.ineligible[why] = self.bases.ineligible.get(why, 0) + 1
+        return None
+
+    def _simulated_base(self, obs: BaseObservation) -> _Base | None:
+        base_obs, _, done, info = simulate_step(obs, self._do_nothing)
+        if done or info["exception"] or (np.asarray(info["disc_lines"]) >= 0).any():
+            return None
+        # the backend now holds the state one-step simulate works on, solved: keep a copy
+        sim_env = obs._obs_env
+        backend = sim_env.backend
+        state = BaseState(
+            grid=backend._grid.copy(),
+            V=np.array(backend.V, dtype=complex),
+            topo=np.array(base_obs.topo_vect, dtype=int),
+            status=np.array(base_obs.line_status, dtype=bool),
+            rho_max=float(base_obs.rho.max()),
+            limit=np.asarray(backend.get_thermal_limit(), dtype=float),
+            sh_bus=np.asarray(backend.sh_bus, dtype=int) if type(backend).shunts_data_available
+            else np.zeros(0, dtype=int),
+            last_topo=np.array(sim_env._backend_action.last_topo_registered.values, dtype=int),
+        )
+        return _Base(self, obs, state, sim_env)
 
     def _simulate(
         self,
@@ -154,19 +292,23 @@ class LineScreen:
 
 
 class _Base:
-    """The solved do-nothing state of one simulate call, and the checks made against it."""
+    """A solved do-nothing state of one-step simulate, and the checks made against it."""
 
     def __init__(
-        self, screen: LineScreen, obs: BaseObservation, base_obs: BaseObservation, sim_env: BaseEnv
+        self, screen: LineScreen, obs: BaseObservation, state: BaseState, sim_env: BaseEnv
     ) -> None:
         self.s = screen
         self.obs = obs
-        self.backend = sim_env.backend
-        # copies: simulate_step's observation is overwritten by the next simulation
-        self.topo = np.array(base_obs.topo_vect, dtype=int)
-        self.status = np.array(base_obs.line_status, dtype=bool)
-        self.base_rho = float(base_obs.rho.max())
-        self.limit = np.asarray(self.backend.get_thermal_limit(), dtype=float)
+        self.grid, self.V = state.grid, state.V
+        self.max_it, self.tol = sim_env.backend.max_it, sim_env.backend.tol
+        self.nb_bus = int(sim_env.backend.nb_bus_total)
+        self.initdc = bool(sim_env.backend.initdc)
+        self.topo = state.topo
+        self.status = state.status
+        self.base_rho = state.rho_max
+        self.limit = state.limit
+        self.last_topo = state.last_topo
+        self.amps = state.amps
         self.no_trip = bool(sim_env._no_overflow_disconnection)
         self.hard = np.asarray(sim_env._hard_overflow_threshold, dtype=float)
         self.soft = float(sim_env._parameters.SOFT_OVERFLOW_THRESHOLD)
@@ -176,19 +318,69 @@ class _Base:
         # simulate answers a status change in cooldown with IllegalAction in info (unsafe);
         # maintenance and unknown rules are left to simulate itself
         self.cooldown = np.asarray(obs.time_before_cooldown_line) > 0
+        self.sub_cooldown = np.asarray(obs.time_before_cooldown_sub) > 0
         self.unsure = np.asarray(obs.time_next_maintenance) == 0
         if not screen._known_rules:
             self.unsure[:] = True
         # global bus of every element (lightsim numbering), -1 when disconnected
-        self.bus = np.where(self.topo > 0, screen._sub_of_pos + (self.topo - 1) * screen.n_sub, -1)
+        self.bus = screen._global_bus(self.topo)
         self.used_bus = np.unique(self.bus[self.bus >= 0])
         self.shunt_bus = np.zeros(0, dtype=int)
-        if type(self.backend).shunts_data_available:
-            sh = np.asarray(self.backend.sh_bus, dtype=int)
-            sub = np.asarray(type(self.backend).shunt_to_subid, dtype=int)
-            self.shunt_bus = np.where(sh > 0, sub + (sh - 1) * screen.n_sub, -1)
+        if state.sh_bus.size:
+            sub = screen._shunt_sub
+            self.shunt_bus = np.where(state.sh_bus > 0, sub + (state.sh_bus - 1) * screen.n_sub, -1)
         # lightsim keeps islands as they are (simulate then fails) unless it may disconnect
-        self.islands_fail = not bool(getattr(self.backend, "_automatically_disconnect", True))
+        self.islands_fail = not bool(getattr(sim_env.backend, "_automatically_disconnect", True))
+        self.stops = bool(sim_env.backend._stop_if_load_disco and sim_env.backend._stop_if_gen_disco)
+
+    def base_trip_or_near(self) -> bool:
+        """Whether the do-nothing state itself would (or might) trip a protection."""
+        _, trip, near = self._rho_or_trip(self.amps)
+        return bool(trip or near)
+
+    def judge(self, change: tuple) -> float | None:
+        """Max rho after a pure topology change (NaN: unsafe; None: ask simulate)."""
+        if change[0] == "noop":
+            return self.base_rho
+        out = np.full(1, np.nan)
+        if change[0] == "line":
+            _, line, status = change
+            if status not in (-1, 1):
+                return None
+            todo = (self.outages if status < 0 else self.reconnections)([line], out)
+            return None if todo else float(out[0])
+        return self.split(*change[1:])
+
+    def split(self, sub: int, pos: np.ndarray, buses: np.ndarray) -> float | None:
+        """Max rho after setting the buses of elements ``pos`` of substation ``sub``.
+
+        lightsim puts bus 2 of a substation at global bus ``sub + n_sub``; the solve
+        mirrors ``LightSimBackend.runpf`` (DC start, then Newton) on a copy of the base.
+        """
+        if not self.s._known_rules:
+            return None
+        if self.sub_cooldown[sub]:
+            return np.nan  # IllegalAction (PreventReconnection: substation in cooldown)
+        if (self.topo[pos] < 1).any() or not np.isin(buses, (1, 2)).all():
+            return None  # reconnects or disconnects elements: simulate
+        topo = self.topo.copy()
+        topo[pos] = buses
+        n_islands, _ = self._islands_of(self.s._global_bus(topo), self.status, None)
+        if n_islands > 1:
+            return None  # a split-off island: simulate decides how it fails
+        grid = self.grid.copy()
+        mask = np.zeros(topo.size, dtype=bool)
+        mask[pos] = True
+        grid.update_topo(mask, topo.astype(np.int32))
+        if run_ac(grid, self.nb_bus, self.initdc, self.max_it, self.tol) is None:
+            return None  # diverged: simulate reports it
+        if not results_ok(grid):
+            return None
+        amps = 1e3 * np.concatenate([grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]])
+        rho, trip, near = self._rho_or_trip(amps)
+        if near:
+            return None
+        return np.nan if trip else float(rho)
 
     def _rho_or_trip(self, amps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Max rho of each solved case (rows of ``amps``); whether simulate's protections
@@ -219,13 +411,13 @@ class _Base:
                 rows.append(i)
         if not rows:
             return todo
-        ca = ContingencyAnalysisCPP(self.backend._grid)
-        ca.change_algorithm(self.backend._grid.get_algo_type())
+        ca = ContingencyAnalysisCPP(self.grid)
+        ca.change_algorithm(self.grid.get_algo_type())
         # solve an outage that cuts off injection-free buses on the rest of the grid, as
         # lightsim does in simulate (it drops the buses outside the main component)
         ca.handle_disconnected_grid = True
         ca.add_multiple_n1(sorted({lines[i] for i in rows}))
-        ca.compute(self.backend.V.copy(), self.backend.max_it, self.backend.tol)
+        ca.compute(self.V.copy(), self.max_it, self.tol)
         ca.compute_flows()
         row_of = {tuple(c)[0]: r for r, c in enumerate(ca.my_defaults())}
         order = np.array([row_of[lines[i]] for i in rows])
@@ -252,7 +444,7 @@ class _Base:
 
     def reconnections(self, lines: list[int], out: np.ndarray) -> dict[int, str]:
         todo: dict[int, str] = {}
-        last = self.backend_last_topo()
+        last = self.last_topo
         for i, line in enumerate(lines):
             pos = [self.s._line_or_pos[line], self.s._line_ex_pos[line]]
             if self.unsure[line]:
@@ -267,11 +459,11 @@ class _Base:
             if (last[pos] < 1).any():
                 todo[i] = "no bus to restore"
                 continue
-            grid = self.backend._grid.copy()
+            grid = self.grid.copy()
             mask = np.zeros(self.topo.size, dtype=bool)
             mask[pos] = True
             grid.update_topo(mask, last.astype(np.int32))
-            v = grid.ac_pf(self.backend.V.copy(), self.backend.max_it, self.backend.tol)
+            v = grid.ac_pf(self.V.copy(), self.max_it, self.tol)
             if v.shape[0] == 0:
                 todo[i] = "diverged"
                 continue
@@ -287,10 +479,6 @@ class _Base:
                 out[i] = rho
         return todo
 
-    def backend_last_topo(self) -> np.ndarray:
-        """Bus of every element at its last connection: where grid2op reconnects a line."""
-        return np.asarray(self.obs._obs_env._backend_action.last_topo_registered.values, dtype=int)
-
     def _islands(self, line: int, live: np.ndarray) -> tuple[int, bool]:
         """Islands of occupied buses once ``line`` is out, and whether the contingency
         analysis kept every occupied bus energised.
@@ -300,12 +488,35 @@ class _Base:
         occupied island (even a lone shunt, case14 sub 8 after a bus split) makes the
         admittance matrix singular and simulate fails.
         """
-        s = self.s
         keep = self.status.copy()
         keep[line] = False
-        a, b = self.bus[s._line_or_pos][keep], self.bus[s._line_ex_pos][keep]
-        graph = coo_matrix((np.ones(a.size), (a, b)), shape=(live.size, live.size))
-        _, label = connected_components(graph, directed=False)
-        held = np.concatenate([self.bus[s._injection_pos], self.shunt_bus, a, b])
+        return self._islands_of(self.bus, keep, live)
+
+    def _islands_of(self, bus: np.ndarray, keep: np.ndarray, live: np.ndarray | None
+                    ) -> tuple[int, bool]:
+        """Count islands of the occupied buses when elements sit on ``bus`` and the lines
+        ``keep`` are in; and whether ``live`` (if given) energises every occupied one."""
+        s = self.s
+        a, b = bus[s._line_or_pos][keep], bus[s._line_ex_pos][keep]
+        held = np.concatenate([bus[s._injection_pos], self.shunt_bus, a, b])
         held = np.unique(held[held >= 0])
-        return int(np.unique(label[held]).size), bool(live[held].all())
+        n = _count_components(held, a, b)
+        return n, True if live is None else bool(live[held].all())
+
+
+def _count_components(nodes: np.ndarray, a: np.ndarray, b: np.ndarray) -> int:
+    """Connected components among ``nodes`` joined by edges ``a``-``b`` (union-find: the
+    graphs have a few dozen buses, so this beats building a sparse matrix)."""
+    parent = {int(x): int(x) for x in nodes}
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for u, v in zip(a.tolist(), b.tolist(), strict=True):
+        ru, rv = find(u), find(v)
+        if ru != rv:
+            parent[ru] = rv
+    return len({find(x) for x in parent})

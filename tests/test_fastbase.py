@@ -1,0 +1,102 @@
+"""The fast path (base built in lightsim, one solve per topology candidate) must give
+``obs.simulate``'s verdict on every candidate, and never reuse a base for another state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CASE14, ICAPS
+from test_screening import random_ish_action
+
+from hierzoo.catalog import build_catalog
+from hierzoo.fastbase import fast_base_ineligible
+from hierzoo.grids import make_grid_env
+from hierzoo.intents import Grounder
+from hierzoo.screening import LineScreen
+from hierzoo.simulation import predict
+
+TOL = 1e-6
+
+
+def candidates(g: Grounder, obs) -> list:
+    """Do nothing, every line switched, every catalogued split."""
+    acts = [g.do_nothing()]
+    acts += [g.line_action(line, -1 if obs.line_status[line] else 1) for line in range(obs.n_line)]
+    acts += [g.topology_action(obs, i) for i in range(len(g.catalog.topologies))]
+    return acts
+
+
+def assert_agrees(screen: LineScreen, g: Grounder, obs) -> int:
+    for act in candidates(g, obs):
+        fast, ref = screen.predict(obs, act), predict(obs, act)
+        assert fast.ok == ref.ok, (act.as_dict(), fast, ref)
+        if ref.ok:
+            assert abs(fast.max_rho - ref.max_rho) <= TOL, (act.as_dict(), fast, ref)
+    return len(candidates(g, obs))
+
+
+@pytest.mark.parametrize(("grid", "steps", "seed"), [(CASE14, 12, 5), (ICAPS, 5, 1)])
+def test_fast_predictions_agree_with_simulate(grid: str, steps: int, seed: int) -> None:
+    env = make_grid_env(grid, seed=seed)
+    rng = np.random.default_rng(seed)
+    obs = env.reset(seed=seed, options={"time serie id": 0})
+    screen, g = LineScreen(env), Grounder(env.action_space, build_catalog(env))
+    checked = 0
+    for _ in range(steps):
+        ctx = screen.base(obs)
+        if ctx is not None and ctx.amps is not None:  # built without simulate: check it
+            ref = obs.simulate(env.action_space({}))[0].rho
+            np.testing.assert_allclose(ctx.amps / ctx.limit, ref, atol=TOL, rtol=0)
+        checked += assert_agrees(screen, g, obs)
+        obs, _, done, _ = env.step(random_ish_action(env, obs, rng))
+        if done:
+            obs = env.reset()
+    assert screen.bases.fast >= steps // 2  # the fast base is the common case
+    assert checked > 0
+
+
+def test_a_base_is_never_reused_for_another_state() -> None:
+    env = make_grid_env(CASE14, seed=0)
+    env.reset()
+    screen = LineScreen(env)
+    live = env.current_obs
+    first = screen.base(live)
+    assert screen.base(live) is first and screen.bases.reused == 1
+    env.step(env.action_space({"set_line_status": [(3, -1)]}))
+    live.update(env, with_forecast=True)  # same object, new state
+    second = screen.base(live)
+    assert second is not first and not second.status[3]
+    ref = live.simulate(env.action_space({}))[0].rho
+    assert abs(second.base_rho - float(ref.max())) <= TOL
+    other = live.copy()  # equal content, other object: its own base
+    assert screen.base(other) is not second
+
+
+def test_empty_candidate_lists_cost_nothing() -> None:
+    env = make_grid_env(CASE14, seed=0)
+    obs = env.reset()
+    screen = LineScreen(env)
+    assert screen.screen(obs, []).size == 0 and screen.screen_reconnect(obs, []).size == 0
+    assert screen.bases.fast == screen.bases.simulated == 0
+
+
+def test_redispatch_and_maintenance_fall_back_to_simulate() -> None:
+    env = make_grid_env(CASE14, seed=0)
+    obs = env.reset()
+    screen, g = LineScreen(env), Grounder(env.action_space, build_catalog(env))
+    gen = int(np.flatnonzero(env.gen_redispatchable)[0])
+    obs, _, done, _ = env.step(env.action_space({"redispatch": [(gen, 2.0)]}))
+    assert not done and np.abs(obs.target_dispatch).max() > 0
+    assert "dispatch" in fast_base_ineligible(obs, screen._fast or _fast(screen, obs))
+    assert_agrees(screen, g, obs)
+    assert screen.bases.simulated == 1 and screen.bases.fast == 0
+    maint = env.reset().copy()
+    maint.time_next_maintenance[5] = 1  # a maintenance starting at t+1 cuts line 5
+    assert fast_base_ineligible(maint, screen._fast) == "maintenance at t+1"
+
+
+def _fast(screen: LineScreen, obs):
+    from hierzoo.fastbase import FastBase
+
+    screen._fast = FastBase(obs)
+    return screen._fast
