@@ -227,8 +227,9 @@ class Grounder:
         """One-step predictions of ``cands`` and the power flows they cost.
 
         With a :class:`~hierzoo.screening.LineScreen`, line switches are screened in one
-        batch (same verdicts as ``obs.simulate``, tested); whatever the batch cannot vouch
-        for, and every other kind of candidate, goes through :func:`predict`.
+        batch and the other candidates go through its ``predict`` (one AC solve on the
+        shared do-nothing base for pure topology actions; same verdicts as ``obs.simulate``,
+        tested); without one, everything goes through :func:`predict`.
         """
         preds: list[Prediction | None] = [None] * len(cands)
         flows = 0
@@ -250,9 +251,10 @@ class Grounder:
                     if cands[i].target not in refused:
                         preds[i] = (Prediction(float(r), True) if np.isfinite(r) else
                                     Prediction(UNSAFE_RHO, False, "screened: split, diverged or illegal"))
+        one = self.screen.predict if self.screen is not None else predict
         for i, cand in enumerate(cands):
             if preds[i] is None:
-                preds[i] = predict(obs, cand.action)
+                preds[i] = one(obs, cand.action)  # pure topology: one solve on the shared base
                 flows += 1
         return preds, flows  # type: ignore[return-value]
 

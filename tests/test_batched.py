@@ -9,6 +9,7 @@ from conftest import CASE14, ICAPS
 import hierzoo
 from hierzoo.intents import INTENTS
 from hierzoo.planners import RandomPlanner
+from hierzoo.simulation import RHO_TOL
 
 
 def trace(grid, mode, shield, batched, cycles, seed=3):
@@ -24,8 +25,8 @@ def trace(grid, mode, shield, batched, cycles, seed=3):
             action = int(np.flatnonzero(obs["action_mask"])[0])
             raw = env.unwrapped
             v = raw.shield_verdict
-            out.append((action, v.vetoed, v.replaced, round(v.proposal_rho, 5),
-                        round(v.executed_rho, 5), str(v.action.as_dict())))
+            out.append((action, v.vetoed, v.replaced, v.proposal_rho, v.executed_rho,
+                        str(v.action.as_dict())))
         else:
             action = planner.act(obs, env.unwrapped)
         env.step(action)
@@ -41,7 +42,11 @@ def trace(grid, mode, shield, batched, cycles, seed=3):
 def test_batched_and_simulated_paths_decide_alike(grid, mode, shield, cycles):
     fast, grounder = trace(grid, mode, shield, True, cycles)
     slow, _ = trace(grid, mode, shield, False, cycles)
-    assert fast == slow
+    # same decisions and actions; loadings within RHO_TOL (rounding them would split ties)
+    assert [(f[:3], f[5]) for f in fast] == [(s[:3], s[5]) for s in slow]
+    for f, s in zip(fast, slow, strict=True):
+        for a, b in ((f[3], s[3]), (f[4], s[4])):
+            assert a == b or abs(a - b) <= RHO_TOL, (f, s)
     assert len(fast) >= min(cycles, 20)
     assert grounder.screen is not None
 

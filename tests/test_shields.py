@@ -107,8 +107,10 @@ def test_failing_simulation_counts_as_unsafe(how, cls, monkeypatch):
     # the batched screen solves its own power flows: make those fail the same way
     if how == "raise":
         monkeypatch.setattr(LineScreen, "_run", lambda *a, **k: 1 / 0)
+        monkeypatch.setattr(LineScreen, "base", lambda *a, **k: 1 / 0)
     else:
         monkeypatch.setattr(LineScreen, "_run", lambda self, obs, lines, reco: np.full(len(lines), np.nan))
+        monkeypatch.setattr(LineScreen, "base", lambda self, obs: None)  # no usable base
     env.reset(seed=0)
     raw = env.unwrapped
     shield = cls()

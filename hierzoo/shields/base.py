@@ -61,7 +61,14 @@ class Shield(ABC):
         """The proposal's prediction, reusing the grounding's one (same obs, same action)."""
         if proposal.prediction is not None:
             return proposal.prediction, 0
-        return predict(obs, proposal.action), 1
+        return self.predict_action(obs, proposal.action), 1
+
+    def predict_action(self, obs: BaseObservation, action: BaseAction) -> Prediction:
+        """One-step prediction of ``action``: through the grounder's batched screen when the
+        env is batched (one solve on the step's shared base, simulate's verdict), else by
+        ``obs.simulate``."""
+        screen = getattr(self.grounder, "screen", None)
+        return predict(obs, action) if screen is None else screen.predict(obs, action)
 
     def fallback(self) -> BaseAction:
         """The conservative action executed after a veto: do nothing."""
