@@ -88,6 +88,11 @@ class BaseStats:
     reused: int = 0
     """Served from the cache (same observation)."""
     ineligible: dict[str, int] = field(default_factory=dict)
+    """Why the fast base was not taken, with how often."""
+    predicted: int = 0
+    """Actions :meth:`LineScreen.predict` answered from the base."""
+    predict_simulated: int = 0
+    """Actions it handed to ``obs.simulate``."""
 
 
 class LineScreen:
@@ -155,7 +160,9 @@ class LineScreen:
         except Exception:  # noqa: BLE001 - a failing fast path falls back to simulate
             rho = None
         if rho is None:
+            self.bases.predict_simulated += 1
             return predict(obs, action)
+        self.bases.predicted += 1
         if np.isfinite(rho):
             return Prediction(float(rho), True)
         return Prediction(UNSAFE_RHO, False, "fast path: illegal, split grid or protection trip")
@@ -367,7 +374,8 @@ class _Base:
         topo[pos] = buses
         n_islands, _ = self._islands_of(self.s._global_bus(topo), self.status, None)
         if n_islands > 1:
-            return None  # a split-off island: simulate decides how it fails
+            # a second occupied island: simulate's power flow fails (as in _islands)
+            return np.nan if self.islands_fail else None
         grid = self.grid.copy()
         mask = np.zeros(topo.size, dtype=bool)
         mask[pos] = True
