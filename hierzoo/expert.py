@@ -25,7 +25,7 @@ import numpy as np
 from grid2op.Observation import BaseObservation
 
 from hierzoo.planners import Planner
-from hierzoo.simulation import Prediction, predict
+from hierzoo.simulation import RHO_TOL, Prediction, predict
 
 
 class ExpertPlanner(Planner):
@@ -71,16 +71,20 @@ class ExpertPlanner(Planner):
 
     # ----- helpers ---------------------------------------------------------------------------
     def _simulate(self, obs: BaseObservation, grounder: Any, index: int) -> Prediction:
+        """One power flow: on the step's shared base when the env is batched (simulate's
+        verdict, tested), else ``obs.simulate``."""
         self.simulations += 1
-        return predict(obs, grounder.flat_proposal(obs, index).action)
+        one = predict if grounder.screen is None else grounder.screen.predict
+        return one(obs, grounder.flat_proposal(obs, index).action)
 
     def _best(self, obs: BaseObservation, grounder: Any,
               indices: list[int]) -> tuple[int, Prediction | None]:
-        """The flat index with the lowest predicted max ρ among those that simulate safely."""
+        """The flat index with the lowest predicted max ρ among those that simulate safely
+        (the first of near-ties: batched and simulated loadings differ by ~1e-7)."""
         best, best_pred = 0, None
         for index in indices:
             pred = self._simulate(obs, grounder, index)
-            if pred.ok and (best_pred is None or pred.max_rho < best_pred.max_rho):
+            if pred.ok and (best_pred is None or pred.max_rho < best_pred.max_rho - RHO_TOL):
                 best, best_pred = index, pred
         return best, best_pred
 

@@ -7,15 +7,16 @@ import pytest
 from conftest import CASE14, ICAPS
 
 import hierzoo
+from hierzoo.expert import ExpertPlanner
 from hierzoo.intents import INTENTS
 from hierzoo.planners import RandomPlanner
 from hierzoo.simulation import RHO_TOL
 
 
-def trace(grid, mode, shield, batched, cycles, seed=3):
+def trace(grid, mode, shield, batched, cycles, seed=3, planner=None):
     env = hierzoo.env(grid=grid, mode=mode, shield=shield, batched=batched, max_steps=cycles)
     env.reset(seed=seed)
-    planner = RandomPlanner(seed)
+    planner = planner or RandomPlanner(seed)
     out = []
     for agent in env.agent_iter():
         obs, _r, term, trunc, info = env.last()
@@ -49,6 +50,14 @@ def test_batched_and_simulated_paths_decide_alike(grid, mode, shield, cycles):
             assert a == b or abs(a - b) <= RHO_TOL, (f, s)
     assert len(fast) >= min(cycles, 20)
     assert grounder.screen is not None
+
+
+def test_expert_decides_alike_batched_or_simulated():
+    # always "in danger": up to 30 predictions a step (reconnections, splits, cuts)
+    fast, _ = trace(CASE14, "flat", "none", True, 30, planner=ExpertPlanner(rho_danger=0.0))
+    slow, _ = trace(CASE14, "flat", "none", False, 30, planner=ExpertPlanner(rho_danger=0.0))
+    assert [f[5] for f in fast] == [s[5] for s in slow]
+    assert len(fast) == 30 and sum(f[5] != "{}" for f in fast) >= 3  # it acted (4 here)
 
 
 def test_line_intents_use_the_batch():
