@@ -72,6 +72,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from grid2op.Chronics import MultifolderWithCache  # noqa: E402
 from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -307,6 +308,11 @@ class EpisodeRunner:
 
         self.env = hierzoo.env(**env_kwargs)
         grid_env = self.env.unwrapped.grid_env
+        if isinstance(grid_env.chronics_handler.real_data, MultifolderWithCache):
+            # Every chronic in memory once: an episode's reset no longer reads its CSVs
+            # (27 of a reset's 35 ms on case14, and early flat episodes last ~4 steps).
+            grid_env.chronics_handler.real_data.set_filter(lambda _path: True)
+            grid_env.chronics_handler.reset()
         self.sampler = EpisodeSampler(
             n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
             chronic_len=int(grid_env.chronics_handler.max_timestep()),
@@ -583,7 +589,8 @@ def train(args: Args, given: set[str] | None = None) -> Path:
 
     pool, held_out = training_pool(args.grid)
     env_kwargs = {"grid": args.grid, "mode": args.mode, "shield": shield,
-                  "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
+                  "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True,
+                  "chronics_class": MultifolderWithCache}
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
     envs = VecEnv(env_kwargs, [
