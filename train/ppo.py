@@ -10,7 +10,10 @@ copies of the AEC environment (``hierzoo.env``), each in its own worker process,
 over pipes like gymnasium's ``AsyncVectorEnv``. A worker plays whole AEC cycles: the
 planner's action, then ``shield_0`` follows its mask (which holds exactly the shield's
 verdict), then the grid steps; the worker returns the next planner observation, the
-reward, termination, truncation and the finished episode's statistics.
+reward, termination, truncation and the finished episode's statistics. Workers are not
+stepped in lock-step: each gets its next action as soon as it answers (a hierarchical step
+costs 0 to 16 simulations, a flat reset ~10 steps' time), and each env samples its actions
+from its own generator, so a seed's run does not depend on which worker answered first.
 
 Choices where the issue is silent (an RL researcher's defaults):
 
@@ -60,6 +63,7 @@ import inspect  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import multiprocessing as mp  # noqa: E402
+import multiprocessing.connection  # noqa: E402,F401 - mp.connection.wait
 import random  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -446,13 +450,23 @@ class VecEnv:
             self.processes.append(p)
 
     def call(self, cmd: str, data: list | None = None) -> list:
-        for i, remote in enumerate(self.remotes):
-            remote.send((cmd, None if data is None else data[i]))
-        results = [remote.recv() for remote in self.remotes]
-        for status, out in results:
-            if status == "error":
-                raise RuntimeError(f"worker failed on {cmd!r}:\n{out}")
-        return [out for _, out in results]
+        for i in range(len(self.remotes)):
+            self.send(i, cmd, None if data is None else data[i])
+        return [self.recv(i, cmd) for i in range(len(self.remotes))]
+
+    def send(self, i: int, cmd: str, data: Any = None) -> None:
+        self.remotes[i].send((cmd, data))
+
+    def recv(self, i: int, cmd: str = "step") -> Any:
+        status, out = self.remotes[i].recv()
+        if status == "error":
+            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
+        return out
+
+    def ready(self, busy: set[int]) -> list[int]:
+        """The busy workers whose answer has arrived (blocks until at least one has)."""
+        conns = {self.remotes[i]: i for i in busy}
+        return sorted(conns[c] for c in mp.connection.wait(list(conns)))
 
     def close(self) -> None:
         for remote in self.remotes:
@@ -552,16 +566,27 @@ class Logger:
         self.file.close()
 
 
-def rng_states(gen: torch.Generator) -> dict[str, Any]:
+def sampling_generators(seed: int, n: int) -> list[torch.Generator]:
+    """One action-sampling generator per env, seeded by (seed, index) like its episodes."""
+    return [torch.Generator().manual_seed(int(np.random.SeedSequence([seed, i, 1])
+                                              .generate_state(1, np.uint64)[0] >> 1))
+            for i in range(n)]
+
+
+def rng_states(gen: torch.Generator, env_gens: list[torch.Generator]) -> dict[str, Any]:
     return {"python": random.getstate(), "numpy": np.random.get_state(),
-            "torch": torch.get_rng_state(), "sampling": gen.get_state()}
+            "torch": torch.get_rng_state(), "sampling": gen.get_state(),
+            "env_sampling": [g.get_state() for g in env_gens]}
 
 
-def set_rng_states(states: dict[str, Any], gen: torch.Generator) -> None:
+def set_rng_states(states: dict[str, Any], gen: torch.Generator,
+                   env_gens: list[torch.Generator]) -> None:
     random.setstate(states["python"])
     np.random.set_state(states["numpy"])
     torch.set_rng_state(states["torch"])
     gen.set_state(states["sampling"])
+    for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
+        g.set_state(state)  # absent in checkpoints of the lock-step learner: fresh seeds
 
 
 # ----- training -------------------------------------------------------------------------------
@@ -613,6 +638,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     net = RowPolicy(row_dim=row_dim, hidden=args.hidden)
     optimizer = optim.Adam(net.parameters(), lr=args.learning_rate, eps=1e-5)
     version = code_version()
+    env_gens = sampling_generators(args.seed, args.num_envs)
 
     # Start: fresh episodes, or the killed run's state (workers replay their episodes).
     if resumed is None:
@@ -622,7 +648,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     else:
         net.load_state_dict(resumed["model"])
         optimizer.load_state_dict(resumed["optimizer"])
-        set_rng_states(resumed["rng"], gen)
+        set_rng_states(resumed["rng"], gen, env_gens)
         start_update, global_step = resumed["update"], resumed["global_step"]
         episodes, elapsed = resumed.get("episodes", 0), resumed.get("elapsed", 0.0)
         next_obs, next_mask = stack(envs.call("set_state", resumed["rng"]["workers"]))
@@ -654,11 +680,22 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             "model": net.state_dict(), "config": net.config(), "mode": args.mode,
             "grid": args.grid, "shield": shield, "split": SPLIT, "args": asdict(args),
             "optimizer": optimizer.state_dict(),
-            "rng": {**rng_states(gen), "workers": envs.call("get_state")},
+            "rng": {**rng_states(gen, env_gens), "workers": envs.call("get_state")},
             "global_step": global_step, "update": update, "episodes": episodes,
             "elapsed": elapsed + time.time() - t0, "code_version": version,
             "next_obs": next_obs, "next_mask": next_mask, "next_done": next_done,
         })
+
+    def act(i: int, t: int) -> None:
+        """Store env i's observation as its rollout step t and send it a sampled action."""
+        obs[t, i], masks[t, i], dones[t, i] = next_obs[i], next_mask[i], next_done[i]
+        with torch.no_grad():
+            logits, value = net(next_obs[i:i + 1], next_mask[i:i + 1])
+            action = torch.multinomial(torch.softmax(logits[0], -1), 1,
+                                       generator=env_gens[i])[0]
+            logprobs[t, i] = torch.log_softmax(logits[0], -1)[action]
+        values[t, i], actions[t, i] = value[0], action
+        envs.send(i, "step", int(action))
 
     update = start_update
     for update in range(start_update + 1, num_updates + 1):
@@ -666,33 +703,38 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         lr = args.learning_rate * ((1.0 - (update - 1) / num_updates) if args.anneal_lr else 1.0)
         optimizer.param_groups[0]["lr"] = lr
 
-        # 2. Roll out num_steps AEC cycles in every worker with the current policy.
-        finished, t_rollout = [], time.time()
-        for step in range(args.num_steps):
-            global_step += args.num_envs
-            obs[step], masks[step], dones[step] = next_obs, next_mask, next_done
-            with torch.no_grad():
-                logits, value = net(next_obs, next_mask)
-                probs = torch.softmax(logits, dim=-1)
-                action = torch.multinomial(probs, 1, generator=gen).squeeze(-1)
-                logprobs[step] = torch.log_softmax(logits, -1).gather(1, action[:, None])[:, 0]
-            values[step], actions[step] = value, action
-            results = envs.call("step", action.tolist())
-            next_obs, next_mask = stack([(r[0], r[1]) for r in results])
-            reward = torch.tensor([r[2] for r in results], dtype=torch.float32) * reward_unit
-            next_done = torch.tensor([float(r[3] or r[4]) for r in results])
-            for i, r in enumerate(results):
-                final = r[5]
-                if final is None:
-                    continue
-                finished.append(final)
-                if "obs" in final:  # truncation: bootstrap from the final observation
-                    with torch.no_grad():
-                        _, v = net(torch.as_tensor(final["obs"])[None],
-                                   torch.as_tensor(final["mask"])[None])
-                    reward[i] += args.gamma * float(v[0])
-            rewards[step] = reward
-            bar.update(args.num_envs)
+        # 2. Roll out num_steps AEC cycles in every worker with the current policy. Workers
+        # run unsynchronised: whichever answers first gets its next action, so no worker
+        # idles while another resets. Each env samples from its own generator with a
+        # batch-of-one forward, so its trajectory does not depend on who answered first.
+        finished: list[list[dict]] = [[] for _ in range(args.num_envs)]
+        cursor, t_rollout = [0] * args.num_envs, time.time()
+
+        for i in range(args.num_envs):
+            act(i, 0)
+        busy = set(range(args.num_envs))
+        while busy:
+            for i in envs.ready(busy):
+                rows, mask, reward, term, trunc, final = envs.recv(i)
+                reward = float(np.float32(reward) * np.float32(reward_unit))
+                if final is not None:
+                    finished[i].append(final)
+                    if "obs" in final:  # truncation: bootstrap from the final observation
+                        with torch.no_grad():
+                            _, v = net(torch.as_tensor(final["obs"])[None],
+                                       torch.as_tensor(final["mask"])[None])
+                        reward += args.gamma * float(v[0])
+                rewards[cursor[i], i] = reward
+                next_obs[i], next_mask[i] = torch.from_numpy(rows), torch.from_numpy(mask)
+                next_done[i] = float(term or trunc)
+                cursor[i] += 1
+                global_step += 1
+                if cursor[i] < args.num_steps:
+                    act(i, cursor[i])
+                else:
+                    busy.discard(i)
+            bar.update(global_step - bar.n)
+        finished = [e for env_eps in finished for e in env_eps]  # in env order: same logs
 
         rollout_sps = batch_size / max(time.time() - t_rollout, 1e-9)
 
