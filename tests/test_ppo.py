@@ -157,3 +157,23 @@ def test_episodes_avoid_the_evaluation():
     assert 0.45 < len(outages) / len(specs) < 0.55
     assert all(stress_case_allowed(s["time serie id"], s["init ts"], s["outage_lines"][0])
                for s in outages)
+
+
+def test_train_policy_is_row_policy():
+    """The learner's split-actor forward computes RowPolicy's function, gradients included."""
+    from hierzoo.policy import RowPolicy
+
+    torch.manual_seed(0)
+    ref = RowPolicy(hidden=16)
+    net = ppo.TrainPolicy(hidden=16)
+    net.load_state_dict(ref.state_dict())
+    rows = torch.randn(5, 9, ref.row_dim)
+    mask = torch.rand(5, 9) > 0.4
+    mask[:, 0], mask[3] = True, False  # a sample with no legal row pools to zeros
+    outs = [m(rows, mask) for m in (ref, net)]
+    for a, b in zip(*outs, strict=True):
+        assert torch.allclose(a, b, atol=1e-5)
+    for logits, value in outs:
+        (torch.log_softmax(logits, -1)[:, 0].sum() + value.sum()).backward()
+    for (name, p), q in zip(ref.named_parameters(), net.parameters(), strict=True):
+        assert torch.allclose(p.grad, q.grad, atol=1e-5), name

@@ -189,6 +189,31 @@ REWARDS: dict[str, type[BaseReward] | None] = {"margin": MarginReward, "l2rpn": 
                                                "env": None}
 
 
+class TrainPolicy(RowPolicy):
+    """RowPolicy's function, with the actor's first layer split in two.
+
+    RowPolicy feeds every row ``[h, context]`` to the actor, so the context's 128 inputs are
+    multiplied by the same weights once per row (91 rows on case14 flat). Here that share
+    is computed once per sample and added to each row's: the same weights and outputs (up
+    to float rounding), ~45% fewer multiply-adds in the PPO epochs. Checkpoints hold a
+    plain RowPolicy state dict.
+    """
+
+    def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.encoder(rows)
+        m = mask.unsqueeze(-1)
+        count = m.sum(dim=1).clamp(min=1)
+        mean = (h * m).sum(dim=1) / count
+        hmax = h.masked_fill(~m, float("-inf")).amax(dim=1)
+        hmax = torch.where(torch.isfinite(hmax), hmax, torch.zeros_like(hmax))
+        context = torch.cat([mean, hmax], dim=-1)
+        first, weight = self.actor[0], self.actor[0].weight
+        shared = nn.functional.linear(context, weight[:, self.hidden:], first.bias)
+        z = torch.relu(h @ weight[:, :self.hidden].T + shared.unsqueeze(1))
+        logits = self.actor[2](z).squeeze(-1).masked_fill(~mask, -1e9)
+        return logits, self.critic(context).squeeze(-1)
+
+
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
 def field_docs(cls: type) -> dict[str, str]:
     """The string literal under each field of a dataclass (what tyro shows CleanRL users)."""
@@ -635,7 +660,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
     reward_unit = args.reward_scale / info["reward_max"]
-    net = RowPolicy(row_dim=row_dim, hidden=args.hidden)
+    net = TrainPolicy(row_dim=row_dim, hidden=args.hidden)
     optimizer = optim.Adam(net.parameters(), lr=args.learning_rate, eps=1e-5)
     version = code_version()
     env_gens = sampling_generators(args.seed, args.num_envs)
