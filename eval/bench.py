@@ -164,32 +164,40 @@ def eval_throughput(quick: bool, repeats: int) -> dict[str, float]:
 
 
 def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float]:
-    """PPO's environment steps per second (2 rollout workers, learning included) against
-    the bare grid2op step rate of one process, alternately."""
+    """PPO's rollout steps per second (2 workers) against the bare grid2op step rate of one
+    process, alternately: ``ratio`` counts rollout collection alone (the goal's "training
+    rollout steps"), ``overall_ratio`` everything (charts/SPS, learning included)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from train.ppo import Args, train
 
     steps = 512 if quick else 4096
     bare = bare_steps(CASE14, 200 if quick else 1000)
 
-    def run_training() -> float:
-        """Seconds per step from PPO's own steady-state rate (charts/SPS: learning
-        included, the workers' start-up excluded)."""
+    def run_training() -> tuple[float, float]:
+        """Seconds per step of rollout collection (the updates' charts/rollout_SPS, summed as
+        time) and of the whole run (charts/SPS: the workers' start-up excluded)."""
         with tempfile.TemporaryDirectory() as out:
             train(Args(mode=mode, total_steps=steps, num_envs=2, out=out, progress=False,
                        save_every=10_000))
             with open(Path(out) / "progress.csv") as fh:
-                last = list(csv.DictReader(fh))[-1]
-            return 1.0 / float(last["charts/SPS"])
+                rows = list(csv.DictReader(fh))
+        done, rollout = 0, 0.0
+        for row in rows:
+            n, done = int(row["global_step"]) - done, int(row["global_step"])
+            rollout += n / float(row["charts/rollout_SPS"])
+        return rollout / done, 1.0 / float(rows[-1]["charts/SPS"])
 
-    ta, tb, ratios = [], [], []
+    ta, to, tb, ratios, overall = [], [], [], [], []
     for _ in range(repeats):
-        a, b = run_training(), bare()
+        (a, a_all), b = run_training(), bare()
         ta.append(a)
+        to.append(a_all)
         tb.append(b)
-        ratios.append(b / a)  # a throughput ratio: training steps/s over bare steps/s
+        ratios.append(b / a)  # throughput ratios: training steps/s over bare steps/s
+        overall.append(b / a_all)
     return {"ratio": statistics.median(ratios), "a_ms": 1e3 * statistics.median(ta),
-            "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
+            "b_ms": 1e3 * statistics.median(tb), "overall_ratio": statistics.median(overall),
+            "overall_a_ms": 1e3 * statistics.median(to), "repeats": repeats}
 
 
 def measure(quick: bool, repeats: int) -> dict[str, Any]:
@@ -200,8 +208,10 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
     def record(name: str, goal: str, result: dict[str, float]) -> None:
         result["goal"] = goal
         out[name] = result
+        overall = (f"; overall {result['overall_ratio']:.2f}, {result['overall_a_ms']:.3f} ms"
+                   if "overall_ratio" in result else "")
         print(f"{name:48s} {result['ratio']:7.2f}  (goal {goal}; {result['a_ms']:.3f} ms vs "
-              f"{result['b_ms']:.3f} ms)", flush=True)
+              f"{result['b_ms']:.3f} ms{overall})", flush=True)
 
     bare = bare_steps(CASE14, n)
     record("aec_none_donothing_vs_bare", "<= 1.10",
@@ -213,7 +223,7 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
         record(f"screen_simulate_vs_batched_{grid}", goal, screening_pair(grid, states, repeats))
     record("evaluation_2_workers_vs_1", ">= 1.7", eval_throughput(quick, max(1, repeats // 3)))
     for mode in ("flat", "hierarchical"):
-        record(f"training_{mode}_steps_per_s_vs_bare", ">= 0.7",
+        record(f"training_{mode}_rollout_steps_per_s_vs_bare", ">= 0.7",
                training_throughput(mode, quick, 1 if quick else 2))
     for batched in (True, False):
         tag = "batched" if batched else "unbatched"

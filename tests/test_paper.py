@@ -54,3 +54,5 @@ def test_bench_quick_runs_and_writes_ratios(tmp_path):
     assert {"aec_none_donothing_vs_bare", "screen_simulate_vs_batched_l2rpn_icaps_2021",
             "evaluation_2_workers_vs_1"} <= set(ratios)
     assert all(r["ratio"] > 0 for r in ratios.values())
+    for mode in ("flat", "hierarchical"):  # rollout alone is the goal's ratio, overall beside
+        assert ratios[f"training_{mode}_rollout_steps_per_s_vs_bare"]["overall_ratio"] > 0

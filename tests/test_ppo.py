@@ -63,7 +63,7 @@ def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
         rows = list(csv.DictReader(f))
     assert [int(r["global_step"]) for r in rows] == [256, 512]
     assert {"charts/episodic_return", "charts/max_rho", "charts/vetoes", "losses/entropy",
-            "charts/SPS"} <= set(rows[0])
+            "charts/SPS", "charts/rollout_SPS"} <= set(rows[0])
     assert list(out.glob("events.out.tfevents.*"))
 
     planner = PolicyPlanner.from_checkpoint(out / "checkpoint.pt")

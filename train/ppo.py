@@ -176,7 +176,8 @@ class Args:
     budget: int = 16
     """simulations the hierarchical grounding may spend per intent"""
     torch_threads: int = 1
-    """torch CPU threads of the learner (fixed, for reproducible results)"""
+    """torch CPU threads of the PPO epochs (rollout inference uses 1: the workers need the
+    cores then); a run is reproducible for a fixed value"""
     progress: bool = True
     """show a tqdm progress bar"""
     stop_after: int = 0
@@ -628,7 +629,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     minibatch_size = batch_size // args.num_minibatches
     num_updates = max(1, args.total_steps // batch_size)
 
-    # Seeding: one torch thread and deterministic kernels make the learner reproducible;
+    # Seeding: fixed torch threads and deterministic kernels make the learner reproducible;
     # every worker draws its episodes from its own generator seeded by (seed, index).
     torch.set_num_threads(args.torch_threads)
     torch.use_deterministic_algorithms(True)
@@ -732,6 +733,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         # run unsynchronised: whichever answers first gets its next action, so no worker
         # idles while another resets. Each env samples from its own generator with a
         # batch-of-one forward, so its trajectory does not depend on who answered first.
+        torch.set_num_threads(1)
         finished: list[list[dict]] = [[] for _ in range(args.num_envs)]
         cursor, t_rollout = [0] * args.num_envs, time.time()
 
@@ -779,6 +781,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             returns = advantages + values
 
         # 4. PPO epochs over shuffled minibatches: clipped surrogate, value loss, entropy.
+        torch.set_num_threads(args.torch_threads)  # the workers idle until the next rollout
         b_obs, b_masks = obs.reshape(batch_size, n_act, row_dim), masks.reshape(batch_size, n_act)
         b_actions, b_logprobs = actions.reshape(-1), logprobs.reshape(-1)
         b_advantages, b_returns, b_values = (advantages.reshape(-1), returns.reshape(-1),
