@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from conftest import CASE14, ICAPS, run_cycles
@@ -173,6 +174,11 @@ def test_train_policy_is_row_policy():
     outs = [m(rows, mask) for m in (ref, net)]
     for a, b in zip(*outs, strict=True):
         assert torch.allclose(a, b, atol=1e-5)
+    actor = ppo.RolloutActor(net)  # the rollout's numpy copy, one sample at a time
+    for k in range(len(rows)):
+        logits, value = actor(rows[k].numpy(), mask[k].numpy())
+        assert np.allclose(logits, outs[0][0][k].detach().numpy(), atol=1e-5)
+        assert abs(value - float(outs[0][1][k])) < 1e-5
     for logits, value in outs:
         (torch.log_softmax(logits, -1)[:, 0].sum() + value.sum()).backward()
     for (name, p), q in zip(ref.named_parameters(), net.parameters(), strict=True):

@@ -215,6 +215,54 @@ class TrainPolicy(RowPolicy):
         return logits, self.critic(context).squeeze(-1)
 
 
+class RolloutActor:
+    """TrainPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
+
+    On a batch of one, torch's per-op dispatch (about 20 small ops) costs more than the
+    arithmetic: this is ~4x cheaper per step, which the two workers sharing the learner's
+    cores get back. The weights are copied from the network after every update; the PPO
+    epochs recompute log-probabilities with torch (equal up to float rounding).
+    """
+
+    def __init__(self, net: TrainPolicy):
+        self.hidden = net.hidden
+        self.load(net)
+
+    def load(self, net: TrainPolicy) -> None:
+        w = {k: v.detach().numpy().astype(np.float32) for k, v in net.state_dict().items()}
+        first = w["actor.0.weight"]
+        self.enc = [(w["encoder.0.weight"].T.copy(), w["encoder.0.bias"]),
+                    (w["encoder.2.weight"].T.copy(), w["encoder.2.bias"])]
+        self.row_w, self.ctx_w = first[:, :self.hidden].T.copy(), first[:, self.hidden:].T.copy()
+        self.actor_b, self.out_w, self.out_b = w["actor.0.bias"], w["actor.2.weight"][0], \
+            w["actor.2.bias"][0]
+        self.critic = [(w["critic.0.weight"].T.copy(), w["critic.0.bias"]),
+                       (w["critic.2.weight"][0], w["critic.2.bias"][0])]
+
+    def __call__(self, rows: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, float]:
+        """Masked logits [A] and the value of one observation (``rows`` [A, D], ``mask`` [A])."""
+        h = rows
+        for weight, bias in self.enc:
+            h = np.maximum(h @ weight + bias, 0.0)
+        legal = h[mask]
+        context = (np.concatenate([legal.mean(0), legal.max(0)]) if len(legal)
+                   else np.zeros(2 * self.hidden, np.float32))
+        z = np.maximum(h @ self.row_w + (context @ self.ctx_w + self.actor_b), 0.0)
+        logits = np.where(mask, z @ self.out_w + self.out_b, np.float32(-1e9))
+        v = np.maximum(context @ self.critic[0][0] + self.critic[0][1], 0.0)
+        return logits, float(v @ self.critic[1][0] + self.critic[1][1])
+
+
+def sample(logits: np.ndarray, rng: np.random.Generator) -> tuple[int, float]:
+    """An action drawn from softmax(logits) and its log-probability."""
+    z = logits.astype(np.float64) - logits.max()
+    logp = z - np.log(np.exp(z).sum())
+    action = int(np.searchsorted(np.cumsum(np.exp(logp)), rng.random() * np.exp(logp).sum(),
+                                 side="right"))
+    action = min(action, len(logits) - 1)
+    return action, float(logp[action])
+
+
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
 def field_docs(cls: type) -> dict[str, str]:
     """The string literal under each field of a dataclass (what tyro shows CleanRL users)."""
@@ -592,27 +640,25 @@ class Logger:
         self.file.close()
 
 
-def sampling_generators(seed: int, n: int) -> list[torch.Generator]:
+def sampling_generators(seed: int, n: int) -> list[np.random.Generator]:
     """One action-sampling generator per env, seeded by (seed, index) like its episodes."""
-    return [torch.Generator().manual_seed(int(np.random.SeedSequence([seed, i, 1])
-                                              .generate_state(1, np.uint64)[0] >> 1))
-            for i in range(n)]
+    return [np.random.default_rng(np.random.SeedSequence([seed, i, 1])) for i in range(n)]
 
 
-def rng_states(gen: torch.Generator, env_gens: list[torch.Generator]) -> dict[str, Any]:
+def rng_states(gen: torch.Generator, env_gens: list[np.random.Generator]) -> dict[str, Any]:
     return {"python": random.getstate(), "numpy": np.random.get_state(),
             "torch": torch.get_rng_state(), "sampling": gen.get_state(),
-            "env_sampling": [g.get_state() for g in env_gens]}
+            "env_sampling": [g.bit_generator.state for g in env_gens]}
 
 
 def set_rng_states(states: dict[str, Any], gen: torch.Generator,
-                   env_gens: list[torch.Generator]) -> None:
+                   env_gens: list[np.random.Generator]) -> None:
     random.setstate(states["python"])
     np.random.set_state(states["numpy"])
     torch.set_rng_state(states["torch"])
     gen.set_state(states["sampling"])
     for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
-        g.set_state(state)  # absent in checkpoints of the lock-step learner: fresh seeds
+        g.bit_generator.state = state  # absent in the lock-step learner's: fresh seeds
 
 
 # ----- training -------------------------------------------------------------------------------
@@ -712,16 +758,15 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             "next_obs": next_obs, "next_mask": next_mask, "next_done": next_done,
         })
 
+    actor = RolloutActor(net)  # reloaded after every update
+
     def act(i: int, t: int) -> None:
         """Store env i's observation as its rollout step t and send it a sampled action."""
         obs[t, i], masks[t, i], dones[t, i] = next_obs[i], next_mask[i], next_done[i]
-        with torch.no_grad():
-            logits, value = net(next_obs[i:i + 1], next_mask[i:i + 1])
-            action = torch.multinomial(torch.softmax(logits[0], -1), 1,
-                                       generator=env_gens[i])[0]
-            logprobs[t, i] = torch.log_softmax(logits[0], -1)[action]
-        values[t, i], actions[t, i] = value[0], action
-        envs.send(i, "step", int(action))
+        logits, values[t, i] = actor(next_obs[i].numpy(), next_mask[i].numpy())
+        action, logprobs[t, i] = sample(logits, env_gens[i])
+        actions[t, i] = action
+        envs.send(i, "step", action)
 
     update = start_update
     for update in range(start_update + 1, num_updates + 1):
@@ -732,8 +777,10 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         # 2. Roll out num_steps AEC cycles in every worker with the current policy. Workers
         # run unsynchronised: whichever answers first gets its next action, so no worker
         # idles while another resets. Each env samples from its own generator with a
-        # batch-of-one forward, so its trajectory does not depend on who answered first.
+        # batch-of-one forward (numpy), so its trajectory does not depend on who answered
+        # first.
         torch.set_num_threads(1)
+        actor.load(net)
         finished: list[list[dict]] = [[] for _ in range(args.num_envs)]
         cursor, t_rollout = [0] * args.num_envs, time.time()
 
@@ -747,10 +794,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
                 if final is not None:
                     finished[i].append(final)
                     if "obs" in final:  # truncation: bootstrap from the final observation
-                        with torch.no_grad():
-                            _, v = net(torch.as_tensor(final["obs"])[None],
-                                       torch.as_tensor(final["mask"])[None])
-                        reward += args.gamma * float(v[0])
+                        reward += args.gamma * actor(final["obs"], final["mask"])[1]
                 rewards[cursor[i], i] = reward
                 next_obs[i], next_mask[i] = torch.from_numpy(rows), torch.from_numpy(mask)
                 next_done[i] = float(term or trunc)
