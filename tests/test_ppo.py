@@ -183,3 +183,31 @@ def test_train_policy_is_row_policy():
         (torch.log_softmax(logits, -1)[:, 0].sum() + value.sum()).backward()
     for (name, p), q in zip(ref.named_parameters(), net.parameters(), strict=True):
         assert torch.allclose(p.grad, q.grad, atol=1e-5), name
+
+
+def test_worker_shortcuts_keep_the_episodes():
+    """Cached chronics and skip_rows (the workers' cheaper resets) play the same episodes."""
+    pool, held = ppo.training_pool(CASE14)
+
+    def runner(shortcut: bool):
+        kw = {"grid": CASE14, "mode": "flat", "shield": "none", "max_steps": 200,
+              "locked_outages": True}
+        if shortcut:
+            kw["chronics_class"] = ppo.MultifolderWithCache
+        return ppo.EpisodeRunner(kw, {"seed": 3, "index": 0, "grid": CASE14, "max_steps": 200,
+                                      "outage_frac": 0.5, "pool": pool, "held_out": held})
+
+    plain, fast = runner(False), runner(True)
+    assert all("fast_forward" in vars(d) for d in
+               fast.env.unwrapped.grid_env.chronics_handler.real_data._cached_data)
+    rng, ends = np.random.default_rng(0), 0
+    a, b = (*plain.new_episode(), 0.0, False, False), (*fast.new_episode(), 0.0, False, False)
+    for _ in range(120):
+        assert all(np.array_equal(x, y) for x, y in zip(a[:2], b[:2], strict=True))
+        assert a[2:5] == b[2:5]
+        ends += a[3] or a[4]
+        obs_a, obs_b = (r.env.unwrapped.grid_observation for r in (plain, fast))
+        assert obs_a.current_step == obs_b.current_step and obs_a.hour_of_day == obs_b.hour_of_day
+        action = 0 if rng.random() < 0.5 else int(rng.choice(np.flatnonzero(a[1])))
+        a, b = plain.step(action), fast.step(action)
+    assert ends >= 5  # several resets at random starts were compared

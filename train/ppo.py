@@ -69,6 +69,7 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
+import types  # noqa: E402
 import typing  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -76,7 +77,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from grid2op.Chronics import MultifolderWithCache  # noqa: E402
+from grid2op.Chronics import GridStateFromFile, MultifolderWithCache  # noqa: E402
 from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -377,6 +378,24 @@ class EpisodeSampler:
         self.rng.bit_generator.state = state
 
 
+def skip_rows(self: GridStateFromFile, nb_timestep: int) -> None:
+    """``GridStateFromFile.fast_forward`` for data held in memory, without the loop.
+
+    grid2op starts an episode at "init ts" by calling ``load_next`` once per skipped step
+    and dropping what it builds (~2 ms of a case14 reset at a random start). Moving the
+    row index, step counter and date at once gives the same state; where the loop would
+    stop (the chronic's or max_iter's end), the loop runs and raises as before.
+    """
+    last = self.current_index + nb_timestep
+    if last >= self.tmp_max_index or (self._max_iter > 0
+                                      and self.curr_iter + nb_timestep - 1 > self._max_iter):
+        return GridStateFromFile.fast_forward(self, nb_timestep)
+    self.current_index = last
+    self.curr_iter += nb_timestep
+    self.current_datetime += nb_timestep * self.time_interval
+    return None
+
+
 class EpisodeRunner:
     """One AEC env in a worker: plays whole cycles, starts episodes, replays one on resume."""
 
@@ -391,6 +410,9 @@ class EpisodeRunner:
             # (27 of a reset's 35 ms on case14, and early flat episodes last ~4 steps).
             grid_env.chronics_handler.real_data.set_filter(lambda _path: True)
             grid_env.chronics_handler.reset()
+            for data in grid_env.chronics_handler.real_data._cached_data:  # no public accessor
+                if isinstance(data, GridStateFromFile) and data.chunk_size is None:
+                    data.fast_forward = types.MethodType(skip_rows, data)
         self.sampler = EpisodeSampler(
             n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
             chronic_len=int(grid_env.chronics_handler.max_timestep()),
