@@ -12,8 +12,12 @@ planner's action, then ``shield_0`` follows its mask (which holds exactly the sh
 verdict), then the grid steps; the worker returns the next planner observation, the
 reward, termination, truncation and the finished episode's statistics. Workers are not
 stepped in lock-step: each gets its next action as soon as it answers (a hierarchical step
-costs 0 to 16 simulations, a flat reset ~10 steps' time), and each env samples its actions
-from its own generator, so a seed's run does not depend on which worker answered first.
+costs 0 to 16 simulations, a flat reset several steps' time), and each env samples its
+actions from its own generator, so a seed's run does not depend on which worker answered
+first. Speed (``charts/SPS`` counts everything, ``charts/rollout_SPS`` rollout collection
+alone): workers keep the chronics in memory and jump to an episode's start row, the
+learner's per-step inference runs in numpy (:class:`RolloutActor`), the PPO epochs use
+:class:`TrainPolicy` (RowPolicy's function without its per-row recomputation).
 
 Choices where the issue is silent (an RL researcher's defaults):
 
