@@ -182,7 +182,8 @@ class Args:
     """simulations the hierarchical grounding may spend per intent"""
     torch_threads: int = 1
     """torch CPU threads of the PPO epochs (rollout inference uses 1: the workers need the
-    cores then); a run is reproducible for a fixed value"""
+    cores then); a run is reproducible for a fixed value. 1: with 2 on 2 busy shared cores
+    the epochs ran ~10x slower (OpenMP threads waiting for each other)"""
     progress: bool = True
     """show a tqdm progress bar"""
     stop_after: int = 0
