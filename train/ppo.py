@@ -201,19 +201,16 @@ class TrainPolicy(RowPolicy):
 
     RowPolicy feeds every row ``[h, context]`` to the actor, so the context's 128 inputs are
     multiplied by the same weights once per row (91 rows on case14 flat). Here that share
-    is computed once per sample and added to each row's: the same weights and outputs (up
-    to float rounding), ~45% fewer multiply-adds in the PPO epochs. Checkpoints hold a
-    plain RowPolicy state dict.
+    is computed once per sample and added to each row's, and both poolings share one
+    masked product: the same weights and outputs (up to float rounding), a flat minibatch
+    ~1/3 cheaper. Checkpoints hold a plain RowPolicy state dict.
     """
 
     def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.encoder(rows)
-        m = mask.unsqueeze(-1)
-        count = m.sum(dim=1).clamp(min=1)
-        mean = (h * m).sum(dim=1) / count
-        hmax = h.masked_fill(~m, float("-inf")).amax(dim=1)
-        hmax = torch.where(torch.isfinite(hmax), hmax, torch.zeros_like(hmax))
-        context = torch.cat([mean, hmax], dim=-1)
+        h = self.encoder(rows)  # >= 0 (ReLU last): zeroed illegal rows leave the legal max,
+        hm = h * mask.unsqueeze(-1)  # and no legal row pools to 0 as in RowPolicy
+        count = mask.sum(dim=1, keepdim=True).clamp(min=1)
+        context = torch.cat([hm.sum(dim=1) / count, hm.amax(dim=1)], dim=-1)
         first, weight = self.actor[0], self.actor[0].weight
         shared = nn.functional.linear(context, weight[:, self.hidden:], first.bias)
         z = torch.relu(h @ weight[:, :self.hidden].T + shared.unsqueeze(1))
