@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from conftest import CASE14, ICAPS, run_cycles
@@ -63,7 +64,7 @@ def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
         rows = list(csv.DictReader(f))
     assert [int(r["global_step"]) for r in rows] == [256, 512]
     assert {"charts/episodic_return", "charts/max_rho", "charts/vetoes", "losses/entropy",
-            "charts/SPS"} <= set(rows[0])
+            "charts/SPS", "charts/rollout_SPS"} <= set(rows[0])
     assert list(out.glob("events.out.tfevents.*"))
 
     planner = PolicyPlanner.from_checkpoint(out / "checkpoint.pt")
@@ -157,3 +158,56 @@ def test_episodes_avoid_the_evaluation():
     assert 0.45 < len(outages) / len(specs) < 0.55
     assert all(stress_case_allowed(s["time serie id"], s["init ts"], s["outage_lines"][0])
                for s in outages)
+
+
+def test_train_policy_is_row_policy():
+    """The learner's split-actor forward computes RowPolicy's function, gradients included."""
+    from hierzoo.policy import RowPolicy
+
+    torch.manual_seed(0)
+    ref = RowPolicy(hidden=16)
+    net = ppo.TrainPolicy(hidden=16)
+    net.load_state_dict(ref.state_dict())
+    rows = torch.randn(5, 9, ref.row_dim)
+    mask = torch.rand(5, 9) > 0.4
+    mask[:, 0], mask[3] = True, False  # a sample with no legal row pools to zeros
+    outs = [m(rows, mask) for m in (ref, net)]
+    for a, b in zip(*outs, strict=True):
+        assert torch.allclose(a, b, atol=1e-5)
+    actor = ppo.RolloutActor(net)  # the rollout's numpy copy, one sample at a time
+    for k in range(len(rows)):
+        logits, value = actor(rows[k].numpy(), mask[k].numpy())
+        assert np.allclose(logits, outs[0][0][k].detach().numpy(), atol=1e-5)
+        assert abs(value - float(outs[0][1][k])) < 1e-5
+    for logits, value in outs:
+        (torch.log_softmax(logits, -1)[:, 0].sum() + value.sum()).backward()
+    for (name, p), q in zip(ref.named_parameters(), net.parameters(), strict=True):
+        assert torch.allclose(p.grad, q.grad, atol=1e-5), name
+
+
+def test_worker_shortcuts_keep_the_episodes():
+    """Cached chronics and skip_rows (the workers' cheaper resets) play the same episodes."""
+    pool, held = ppo.training_pool(CASE14)
+
+    def runner(shortcut: bool):
+        kw = {"grid": CASE14, "mode": "flat", "shield": "none", "max_steps": 200,
+              "locked_outages": True}
+        if shortcut:
+            kw["chronics_class"] = ppo.MultifolderWithCache
+        return ppo.EpisodeRunner(kw, {"seed": 3, "index": 0, "grid": CASE14, "max_steps": 200,
+                                      "outage_frac": 0.5, "pool": pool, "held_out": held})
+
+    plain, fast = runner(False), runner(True)
+    assert all("fast_forward" in vars(d) for d in
+               fast.env.unwrapped.grid_env.chronics_handler.real_data._cached_data)
+    rng, ends = np.random.default_rng(0), 0
+    a, b = (*plain.new_episode(), 0.0, False, False), (*fast.new_episode(), 0.0, False, False)
+    for _ in range(120):
+        assert all(np.array_equal(x, y) for x, y in zip(a[:2], b[:2], strict=True))
+        assert a[2:5] == b[2:5]
+        ends += a[3] or a[4]
+        obs_a, obs_b = (r.env.unwrapped.grid_observation for r in (plain, fast))
+        assert obs_a.current_step == obs_b.current_step and obs_a.hour_of_day == obs_b.hour_of_day
+        action = 0 if rng.random() < 0.5 else int(rng.choice(np.flatnonzero(a[1])))
+        a, b = plain.step(action), fast.step(action)
+    assert ends >= 5  # several resets at random starts were compared

@@ -10,7 +10,14 @@ copies of the AEC environment (``hierzoo.env``), each in its own worker process,
 over pipes like gymnasium's ``AsyncVectorEnv``. A worker plays whole AEC cycles: the
 planner's action, then ``shield_0`` follows its mask (which holds exactly the shield's
 verdict), then the grid steps; the worker returns the next planner observation, the
-reward, termination, truncation and the finished episode's statistics.
+reward, termination, truncation and the finished episode's statistics. Workers are not
+stepped in lock-step: each gets its next action as soon as it answers (a hierarchical step
+costs 0 to 16 simulations, a flat reset several steps' time), and each env samples its
+actions from its own generator, so a seed's run does not depend on which worker answered
+first. Speed (``charts/SPS`` counts everything, ``charts/rollout_SPS`` rollout collection
+alone): workers keep the chronics in memory and jump to an episode's start row, the
+learner's per-step inference runs in numpy (:class:`RolloutActor`), the PPO epochs use
+:class:`TrainPolicy` (RowPolicy's function without its per-row recomputation).
 
 Choices where the issue is silent (an RL researcher's defaults):
 
@@ -60,11 +67,13 @@ import inspect  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import multiprocessing as mp  # noqa: E402
+import multiprocessing.connection  # noqa: E402,F401 - mp.connection.wait
 import random  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
+import types  # noqa: E402
 import typing  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -72,6 +81,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from grid2op.Chronics import GridStateFromFile, MultifolderWithCache  # noqa: E402
 from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -171,7 +181,9 @@ class Args:
     budget: int = 16
     """simulations the hierarchical grounding may spend per intent"""
     torch_threads: int = 1
-    """torch CPU threads of the learner (fixed, for reproducible results)"""
+    """torch CPU threads of the PPO epochs (rollout inference uses 1: the workers need the
+    cores then); a run is reproducible for a fixed value. 1: with 2 on 2 busy shared cores
+    the epochs ran ~10x slower (OpenMP threads waiting for each other)"""
     progress: bool = True
     """show a tqdm progress bar"""
     stop_after: int = 0
@@ -182,6 +194,76 @@ class Args:
 #: which pays for open lines; ``env`` whatever the env is built with.
 REWARDS: dict[str, type[BaseReward] | None] = {"margin": MarginReward, "l2rpn": L2RPNReward,
                                                "env": None}
+
+
+class TrainPolicy(RowPolicy):
+    """RowPolicy's function, with the actor's first layer split in two.
+
+    RowPolicy feeds every row ``[h, context]`` to the actor, so the context's 128 inputs are
+    multiplied by the same weights once per row (91 rows on case14 flat). Here that share
+    is computed once per sample and added to each row's, and both poolings share one
+    masked product: the same weights and outputs (up to float rounding), a flat minibatch
+    ~1/3 cheaper. Checkpoints hold a plain RowPolicy state dict.
+    """
+
+    def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.encoder(rows)  # >= 0 (ReLU last): zeroed illegal rows leave the legal max,
+        hm = h * mask.unsqueeze(-1)  # and no legal row pools to 0 as in RowPolicy
+        count = mask.sum(dim=1, keepdim=True).clamp(min=1)
+        context = torch.cat([hm.sum(dim=1) / count, hm.amax(dim=1)], dim=-1)
+        first, weight = self.actor[0], self.actor[0].weight
+        shared = nn.functional.linear(context, weight[:, self.hidden:], first.bias)
+        z = torch.relu(h @ weight[:, :self.hidden].T + shared.unsqueeze(1))
+        logits = self.actor[2](z).squeeze(-1).masked_fill(~mask, -1e9)
+        return logits, self.critic(context).squeeze(-1)
+
+
+class RolloutActor:
+    """TrainPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
+
+    On a batch of one, torch's per-op dispatch (about 20 small ops) costs more than the
+    arithmetic: this is ~4x cheaper per step, which the two workers sharing the learner's
+    cores get back. The weights are copied from the network after every update; the PPO
+    epochs recompute log-probabilities with torch (equal up to float rounding).
+    """
+
+    def __init__(self, net: TrainPolicy):
+        self.hidden = net.hidden
+        self.load(net)
+
+    def load(self, net: TrainPolicy) -> None:
+        w = {k: v.detach().numpy().astype(np.float32) for k, v in net.state_dict().items()}
+        first = w["actor.0.weight"]
+        self.enc = [(w["encoder.0.weight"].T.copy(), w["encoder.0.bias"]),
+                    (w["encoder.2.weight"].T.copy(), w["encoder.2.bias"])]
+        self.row_w, self.ctx_w = first[:, :self.hidden].T.copy(), first[:, self.hidden:].T.copy()
+        self.actor_b, self.out_w, self.out_b = w["actor.0.bias"], w["actor.2.weight"][0], \
+            w["actor.2.bias"][0]
+        self.critic = [(w["critic.0.weight"].T.copy(), w["critic.0.bias"]),
+                       (w["critic.2.weight"][0], w["critic.2.bias"][0])]
+
+    def __call__(self, rows: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, float]:
+        """Masked logits [A] and the value of one observation (``rows`` [A, D], ``mask`` [A])."""
+        h = rows
+        for weight, bias in self.enc:
+            h = np.maximum(h @ weight + bias, 0.0)
+        legal = h[mask]
+        context = (np.concatenate([legal.mean(0), legal.max(0)]) if len(legal)
+                   else np.zeros(2 * self.hidden, np.float32))
+        z = np.maximum(h @ self.row_w + (context @ self.ctx_w + self.actor_b), 0.0)
+        logits = np.where(mask, z @ self.out_w + self.out_b, np.float32(-1e9))
+        v = np.maximum(context @ self.critic[0][0] + self.critic[0][1], 0.0)
+        return logits, float(v @ self.critic[1][0] + self.critic[1][1])
+
+
+def sample(logits: np.ndarray, rng: np.random.Generator) -> tuple[int, float]:
+    """An action drawn from softmax(logits) and its log-probability."""
+    z = logits.astype(np.float64) - logits.max()
+    logp = z - np.log(np.exp(z).sum())
+    action = int(np.searchsorted(np.cumsum(np.exp(logp)), rng.random() * np.exp(logp).sum(),
+                                 side="right"))
+    action = min(action, len(logits) - 1)
+    return action, float(logp[action])
 
 
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
@@ -298,6 +380,24 @@ class EpisodeSampler:
         self.rng.bit_generator.state = state
 
 
+def skip_rows(self: GridStateFromFile, nb_timestep: int) -> None:
+    """``GridStateFromFile.fast_forward`` for data held in memory, without the loop.
+
+    grid2op starts an episode at "init ts" by calling ``load_next`` once per skipped step
+    and dropping what it builds (~2 ms of a case14 reset at a random start). Moving the
+    row index, step counter and date at once gives the same state; where the loop would
+    stop (the chronic's or max_iter's end), the loop runs and raises as before.
+    """
+    last = self.current_index + nb_timestep
+    if last >= self.tmp_max_index or (self._max_iter > 0
+                                      and self.curr_iter + nb_timestep - 1 > self._max_iter):
+        return GridStateFromFile.fast_forward(self, nb_timestep)
+    self.current_index = last
+    self.curr_iter += nb_timestep
+    self.current_datetime += nb_timestep * self.time_interval
+    return None
+
+
 class EpisodeRunner:
     """One AEC env in a worker: plays whole cycles, starts episodes, replays one on resume."""
 
@@ -307,6 +407,14 @@ class EpisodeRunner:
 
         self.env = hierzoo.env(**env_kwargs)
         grid_env = self.env.unwrapped.grid_env
+        if isinstance(grid_env.chronics_handler.real_data, MultifolderWithCache):
+            # Every chronic in memory once: an episode's reset no longer reads its CSVs
+            # (27 of a reset's 35 ms on case14, and early flat episodes last ~4 steps).
+            grid_env.chronics_handler.real_data.set_filter(lambda _path: True)
+            grid_env.chronics_handler.reset()
+            for data in grid_env.chronics_handler.real_data._cached_data:  # no public accessor
+                if isinstance(data, GridStateFromFile) and data.chunk_size is None:
+                    data.fast_forward = types.MethodType(skip_rows, data)
         self.sampler = EpisodeSampler(
             n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
             chronic_len=int(grid_env.chronics_handler.max_timestep()),
@@ -440,13 +548,23 @@ class VecEnv:
             self.processes.append(p)
 
     def call(self, cmd: str, data: list | None = None) -> list:
-        for i, remote in enumerate(self.remotes):
-            remote.send((cmd, None if data is None else data[i]))
-        results = [remote.recv() for remote in self.remotes]
-        for status, out in results:
-            if status == "error":
-                raise RuntimeError(f"worker failed on {cmd!r}:\n{out}")
-        return [out for _, out in results]
+        for i in range(len(self.remotes)):
+            self.send(i, cmd, None if data is None else data[i])
+        return [self.recv(i, cmd) for i in range(len(self.remotes))]
+
+    def send(self, i: int, cmd: str, data: Any = None) -> None:
+        self.remotes[i].send((cmd, data))
+
+    def recv(self, i: int, cmd: str = "step") -> Any:
+        status, out = self.remotes[i].recv()
+        if status == "error":
+            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
+        return out
+
+    def ready(self, busy: set[int]) -> list[int]:
+        """The busy workers whose answer has arrived (blocks until at least one has)."""
+        conns = {self.remotes[i]: i for i in busy}
+        return sorted(conns[c] for c in mp.connection.wait(list(conns)))
 
     def close(self) -> None:
         for remote in self.remotes:
@@ -546,16 +664,25 @@ class Logger:
         self.file.close()
 
 
-def rng_states(gen: torch.Generator) -> dict[str, Any]:
+def sampling_generators(seed: int, n: int) -> list[np.random.Generator]:
+    """One action-sampling generator per env, seeded by (seed, index) like its episodes."""
+    return [np.random.default_rng(np.random.SeedSequence([seed, i, 1])) for i in range(n)]
+
+
+def rng_states(gen: torch.Generator, env_gens: list[np.random.Generator]) -> dict[str, Any]:
     return {"python": random.getstate(), "numpy": np.random.get_state(),
-            "torch": torch.get_rng_state(), "sampling": gen.get_state()}
+            "torch": torch.get_rng_state(), "sampling": gen.get_state(),
+            "env_sampling": [g.bit_generator.state for g in env_gens]}
 
 
-def set_rng_states(states: dict[str, Any], gen: torch.Generator) -> None:
+def set_rng_states(states: dict[str, Any], gen: torch.Generator,
+                   env_gens: list[np.random.Generator]) -> None:
     random.setstate(states["python"])
     np.random.set_state(states["numpy"])
     torch.set_rng_state(states["torch"])
     gen.set_state(states["sampling"])
+    for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
+        g.bit_generator.state = state  # absent in the lock-step learner's: fresh seeds
 
 
 # ----- training -------------------------------------------------------------------------------
@@ -572,7 +699,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     minibatch_size = batch_size // args.num_minibatches
     num_updates = max(1, args.total_steps // batch_size)
 
-    # Seeding: one torch thread and deterministic kernels make the learner reproducible;
+    # Seeding: fixed torch threads and deterministic kernels make the learner reproducible;
     # every worker draws its episodes from its own generator seeded by (seed, index).
     torch.set_num_threads(args.torch_threads)
     torch.use_deterministic_algorithms(True)
@@ -583,7 +710,8 @@ def train(args: Args, given: set[str] | None = None) -> Path:
 
     pool, held_out = training_pool(args.grid)
     env_kwargs = {"grid": args.grid, "mode": args.mode, "shield": shield,
-                  "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
+                  "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True,
+                  "chronics_class": MultifolderWithCache}
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
     envs = VecEnv(env_kwargs, [
@@ -603,9 +731,10 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
     reward_unit = args.reward_scale / info["reward_max"]
-    net = RowPolicy(row_dim=row_dim, hidden=args.hidden)
+    net = TrainPolicy(row_dim=row_dim, hidden=args.hidden)
     optimizer = optim.Adam(net.parameters(), lr=args.learning_rate, eps=1e-5)
     version = code_version()
+    env_gens = sampling_generators(args.seed, args.num_envs)
 
     # Start: fresh episodes, or the killed run's state (workers replay their episodes).
     if resumed is None:
@@ -615,7 +744,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     else:
         net.load_state_dict(resumed["model"])
         optimizer.load_state_dict(resumed["optimizer"])
-        set_rng_states(resumed["rng"], gen)
+        set_rng_states(resumed["rng"], gen, env_gens)
         start_update, global_step = resumed["update"], resumed["global_step"]
         episodes, elapsed = resumed.get("episodes", 0), resumed.get("elapsed", 0.0)
         next_obs, next_mask = stack(envs.call("set_state", resumed["rng"]["workers"]))
@@ -647,11 +776,21 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             "model": net.state_dict(), "config": net.config(), "mode": args.mode,
             "grid": args.grid, "shield": shield, "split": SPLIT, "args": asdict(args),
             "optimizer": optimizer.state_dict(),
-            "rng": {**rng_states(gen), "workers": envs.call("get_state")},
+            "rng": {**rng_states(gen, env_gens), "workers": envs.call("get_state")},
             "global_step": global_step, "update": update, "episodes": episodes,
             "elapsed": elapsed + time.time() - t0, "code_version": version,
             "next_obs": next_obs, "next_mask": next_mask, "next_done": next_done,
         })
+
+    actor = RolloutActor(net)  # reloaded after every update
+
+    def act(i: int, t: int) -> None:
+        """Store env i's observation as its rollout step t and send it a sampled action."""
+        obs[t, i], masks[t, i], dones[t, i] = next_obs[i], next_mask[i], next_done[i]
+        logits, values[t, i] = actor(next_obs[i].numpy(), next_mask[i].numpy())
+        action, logprobs[t, i] = sample(logits, env_gens[i])
+        actions[t, i] = action
+        envs.send(i, "step", action)
 
     update = start_update
     for update in range(start_update + 1, num_updates + 1):
@@ -659,33 +798,38 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         lr = args.learning_rate * ((1.0 - (update - 1) / num_updates) if args.anneal_lr else 1.0)
         optimizer.param_groups[0]["lr"] = lr
 
-        # 2. Roll out num_steps AEC cycles in every worker with the current policy.
-        finished, t_rollout = [], time.time()
-        for step in range(args.num_steps):
-            global_step += args.num_envs
-            obs[step], masks[step], dones[step] = next_obs, next_mask, next_done
-            with torch.no_grad():
-                logits, value = net(next_obs, next_mask)
-                probs = torch.softmax(logits, dim=-1)
-                action = torch.multinomial(probs, 1, generator=gen).squeeze(-1)
-                logprobs[step] = torch.log_softmax(logits, -1).gather(1, action[:, None])[:, 0]
-            values[step], actions[step] = value, action
-            results = envs.call("step", action.tolist())
-            next_obs, next_mask = stack([(r[0], r[1]) for r in results])
-            reward = torch.tensor([r[2] for r in results], dtype=torch.float32) * reward_unit
-            next_done = torch.tensor([float(r[3] or r[4]) for r in results])
-            for i, r in enumerate(results):
-                final = r[5]
-                if final is None:
-                    continue
-                finished.append(final)
-                if "obs" in final:  # truncation: bootstrap from the final observation
-                    with torch.no_grad():
-                        _, v = net(torch.as_tensor(final["obs"])[None],
-                                   torch.as_tensor(final["mask"])[None])
-                    reward[i] += args.gamma * float(v[0])
-            rewards[step] = reward
-            bar.update(args.num_envs)
+        # 2. Roll out num_steps AEC cycles in every worker with the current policy. Workers
+        # run unsynchronised: whichever answers first gets its next action, so no worker
+        # idles while another resets. Each env samples from its own generator with a
+        # batch-of-one forward (numpy), so its trajectory does not depend on who answered
+        # first.
+        torch.set_num_threads(1)
+        actor.load(net)
+        finished: list[list[dict]] = [[] for _ in range(args.num_envs)]
+        cursor, t_rollout = [0] * args.num_envs, time.time()
+
+        for i in range(args.num_envs):
+            act(i, 0)
+        busy = set(range(args.num_envs))
+        while busy:
+            for i in envs.ready(busy):
+                rows, mask, reward, term, trunc, final = envs.recv(i)
+                reward = float(np.float32(reward) * np.float32(reward_unit))
+                if final is not None:
+                    finished[i].append(final)
+                    if "obs" in final:  # truncation: bootstrap from the final observation
+                        reward += args.gamma * actor(final["obs"], final["mask"])[1]
+                rewards[cursor[i], i] = reward
+                next_obs[i], next_mask[i] = torch.from_numpy(rows), torch.from_numpy(mask)
+                next_done[i] = float(term or trunc)
+                cursor[i] += 1
+                global_step += 1
+                if cursor[i] < args.num_steps:
+                    act(i, cursor[i])
+                else:
+                    busy.discard(i)
+            bar.update(global_step - bar.n)
+        finished = [e for env_eps in finished for e in env_eps]  # in env order: same logs
 
         rollout_sps = batch_size / max(time.time() - t_rollout, 1e-9)
 
@@ -705,6 +849,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             returns = advantages + values
 
         # 4. PPO epochs over shuffled minibatches: clipped surrogate, value loss, entropy.
+        torch.set_num_threads(args.torch_threads)  # the workers idle until the next rollout
         b_obs, b_masks = obs.reshape(batch_size, n_act, row_dim), masks.reshape(batch_size, n_act)
         b_actions, b_logprobs = actions.reshape(-1), logprobs.reshape(-1)
         b_advantages, b_returns, b_values = (advantages.reshape(-1), returns.reshape(-1),
