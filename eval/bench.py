@@ -242,7 +242,8 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
     for batched in (True, False):
         tag = "batched" if batched else "unbatched"
         for mode in ("flat", "hierarchical"):
-            record(f"aec_simulate_random_{mode}_{tag}_vs_bare", "<= 1.5 batched",
+            record(f"aec_simulate_random_{mode}_{tag}_vs_bare",
+                   "<= 1.5" if batched else "(simulate alone, for comparison)",
                    alternate(aec_steps(CASE14, n, "simulate", mode, "random", batched), bare,
                              repeats))
     return out
