@@ -27,10 +27,11 @@ own intent and the proposals are merged by :func:`combine`: in planner order, ea
 planner's action is added unless it touches a line, substation or generator already acted
 on, or would exceed the grid's limits on lines and substations changed per step.
 
-Line-switch candidates (of the grounding and of the projecting shields) are screened in
-one batched contingency analysis (:mod:`hierzoo.screening`) unless ``batched=False``; the
-batch reproduces ``obs.simulate``'s verdicts and hands anything it cannot vouch for back to
-``simulate``, so the option changes costs, not decisions.
+Predictions (of the grounding, the shields and the expert) are made on one solved base
+state per step unless ``batched=False`` (:mod:`hierzoo.screening`): line-switch
+candidates in one contingency analysis, bus splits by one AC solve each; they reproduce
+``obs.simulate``'s verdicts and hand anything they cannot vouch for back to ``simulate``,
+so the option changes costs, not decisions.
 
 Shields that simulate need the live Grid2Op observation: :attr:`raw_env.grid_observation`
 (and :attr:`raw_env.grid_env`) give it to them and to anyone else, by design.

@@ -1,32 +1,38 @@
-"""Batched screening of line-switch candidates, with the verdict of one-step ``obs.simulate``.
+"""One-step predictions with the verdict of ``obs.simulate``, without paying a simulate each.
 
 A simulate-based shield judging every single-line disconnection of a step pays one full
-grid2op step per line (about 220 ms for icaps' 59 lines). :class:`LineScreen` answers the
-same question for about the cost of two simulations: one do-nothing ``obs.simulate`` puts
-the observation's simulation backend in exactly the state every one-step simulate starts
-from (forecasted injections for t+1, redispatching, ramps, storage, curtailment, planned
-maintenance, thermal limits), then one lightsim2grid contingency analysis solves all the
-outages on a copy of that grid, and per-candidate AC power flows on copies solve the
-reconnections.
+grid2op step per line (about 65 ms for icaps' 59 lines). :class:`LineScreen` answers the
+same questions from one solved **base**: the state every one-step simulate starts from
+(t+1 forecast injections, the observed topology and shunts, thermal limits). The base is
+built directly in lightsim (:mod:`hierzoo.fastbase`) when nothing else in simulate's step
+could change the power flow, else by one do-nothing ``obs.simulate`` (redispatching,
+curtailment, storage, maintenance in play), and is cached per observation. On it:
 
-The batched numbers are what ``obs.simulate`` would report only when simulate's own step
-adds nothing to the power flow. Whenever that is not certain, the candidate is handed to
+- :meth:`LineScreen.screen` solves every single-line outage in one lightsim2grid
+  contingency analysis (AC); :meth:`LineScreen.screen_reconnect` one AC solve per
+  reconnection;
+- :meth:`LineScreen.predict` answers do-nothing, one line switch or a bus split of one
+  substation by one AC solve on a copy, and anything else (redispatch, …) by simulate.
+
+The answers are what ``obs.simulate`` would report only when simulate's own step adds
+nothing to the power flow. Whenever that is not certain, the candidate is handed to
 ``obs.simulate`` itself (or :class:`ScreenUnavailable` is raised with ``fallback=False``):
 
 - the do-nothing simulation ended the episode, raised, or tripped a line: no usable base;
 - the outcome would trip a protection (hard overflow, or a soft overflow whose counter
-  runs out): simulate then cascades and reports the post-cascade state (on case14, outage
-  of line 9 overloads line 13 to rho 3.3; simulate trips it and reports 1.7);
-- the contingency diverged (simulate starts from another point, it might converge);
+  runs out) or comes within ``TRIP_MARGIN`` of it: simulate then cascades and reports the
+  post-cascade state (on case14, outage of line 9 overloads line 13 to rho 3.3; simulate
+  trips it and reports 1.7), so a sure trip is unsafe and a near one is simulated;
+- the solve diverged (simulate starts from another point, it might converge);
 - the outage islands buses and the analysis did not keep the island lightsim would keep;
 - the line is in maintenance, or the env's rules are not grid2op's default ones.
 
-Values are ``max(rho)`` after the switch. NaN means simulate would flag the action: end
-the episode (the outage splits the grid: simulate's power flow fails) or report
-``IllegalAction`` in ``info`` (the line is in cooldown; simulate then shows do-nothing's
-rho, but the action is not taken). Callers must treat NaN as unsafe. Each call makes one
-``obs.simulate`` of its own (plus one per fallback), which counts against any simulate
-budget of the env.
+Values are ``max(rho)`` after the action. NaN means simulate would flag it: end the
+episode (the grid splits into occupied islands: simulate's power flow fails) or report
+``IllegalAction`` in ``info`` (line or substation in cooldown; simulate then shows
+do-nothing's rho, but the action is not taken). Callers must treat NaN as unsafe.
+Agreement with ``obs.simulate`` is tested on case14 and icaps (``tests/test_screening.py``,
+``tests/test_fastbase.py``, ``tests/test_batched.py``).
 """
 
 from __future__ import annotations
