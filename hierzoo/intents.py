@@ -37,6 +37,8 @@ FLAT_KINDS: tuple[str, ...] = ("do_nothing", "disconnect_line", "reconnect_line"
 
 #: How many of the most loaded lines the topology intent looks around.
 OVERLOADED_LINES = 3
+#: A redispatch move smaller than this (MW) is no move.
+MIN_MW = 1e-3
 
 
 @dataclass
@@ -81,10 +83,8 @@ class Context:
 
     @cached_property
     def can_redispatch(self) -> bool:
-        g, space = self.g._redisp, self.g.space
-        up = np.minimum(self.obs.gen_margin_up[g], space.gen_max_ramp_up[g])
-        down = np.minimum(self.obs.gen_margin_down[g], space.gen_max_ramp_down[g])
-        return bool(((up > 1e-3) | (down > 1e-3)).any())
+        _, up, down = self.g.redispatch_room(self.obs)
+        return bool(((up > MIN_MW) | (down > MIN_MW)).any())
 
     @cached_property
     def sub_loading(self) -> tuple[np.ndarray, np.ndarray]:
@@ -196,16 +196,21 @@ class Grounder:
                     subs.append(s)
         return subs
 
-    def redispatch_moves(self, obs: BaseObservation) -> list[tuple[int, float]]:
-        """(generator, MW) moves: each redispatchable unit up or down as far as it can now."""
+    def redispatch_room(self, obs: BaseObservation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(units, MW up, MW down): how far each redispatchable unit of the zone can move now."""
         g = self._redisp
         up = np.minimum(obs.gen_margin_up[g], self.space.gen_max_ramp_up[g])
         down = np.minimum(obs.gen_margin_down[g], self.space.gen_max_ramp_down[g])
+        return g, up, down
+
+    def redispatch_moves(self, obs: BaseObservation) -> list[tuple[int, float]]:
+        """(generator, MW) moves: each redispatchable unit up or down as far as it can now."""
+        g, up, down = self.redispatch_room(obs)
         moves = []
-        for i in np.flatnonzero((up > 1e-3) | (down > 1e-3)):
-            if up[i] > 1e-3:
+        for i in np.flatnonzero((up > MIN_MW) | (down > MIN_MW)):
+            if up[i] > MIN_MW:
                 moves.append((int(g[i]), float(up[i])))
-            if down[i] > 1e-3:
+            if down[i] > MIN_MW:
                 moves.append((int(g[i]), -float(down[i])))
         return moves
 
