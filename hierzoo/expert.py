@@ -25,7 +25,7 @@ import numpy as np
 from grid2op.Observation import BaseObservation
 
 from hierzoo.planners import Planner
-from hierzoo.simulation import RHO_TOL, Prediction, predict
+from hierzoo.simulation import Prediction, least_loaded
 
 
 class ExpertPlanner(Planner):
@@ -71,22 +71,18 @@ class ExpertPlanner(Planner):
 
     # ----- helpers ---------------------------------------------------------------------------
     def _simulate(self, obs: BaseObservation, grounder: Any, index: int) -> Prediction:
-        """One power flow: on the step's shared base when the env is batched (simulate's
-        verdict, tested), else ``obs.simulate``."""
         self.simulations += 1
-        one = predict if grounder.screen is None else grounder.screen.predict
-        return one(obs, grounder.flat_proposal(obs, index).action)
+        return grounder.predict(obs, grounder.flat_proposal(obs, index).action)
 
     def _best(self, obs: BaseObservation, grounder: Any,
               indices: list[int]) -> tuple[int, Prediction | None]:
         """The flat index with the lowest predicted max ρ among those that simulate safely
-        (the first of near-ties: batched and simulated loadings differ by ~1e-7)."""
-        best, best_pred = 0, None
-        for index in indices:
-            pred = self._simulate(obs, grounder, index)
-            if pred.ok and (best_pred is None or pred.max_rho < best_pred.max_rho - RHO_TOL):
-                best, best_pred = index, pred
-        return best, best_pred
+        (the grounding's rule: near-ties go to the first)."""
+        preds = [(index, self._simulate(obs, grounder, index)) for index in indices]
+        safe = [(index, pred) for index, pred in preds if pred.ok]
+        if not safe:
+            return 0, None
+        return safe[least_loaded([pred for _, pred in safe])]
 
     @staticmethod
     def _hot_topologies(obs: BaseObservation, grounder: Any) -> list[int]:

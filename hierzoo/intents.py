@@ -239,6 +239,12 @@ class Grounder:
             raise ValueError(f"unknown intent {kind!r}: choose one of {', '.join(INTENTS)}")
 
     # ----- grounding ------------------------------------------------------------------------
+    def predict(self, obs: BaseObservation, action: BaseAction) -> Prediction:
+        """One-step prediction of ``action``, for the grounding, the shields and the expert:
+        on the step's shared base when batched (``obs.simulate``'s verdict, tested), else by
+        ``obs.simulate``."""
+        return predict(obs, action) if self.screen is None else self.screen.predict(obs, action)
+
     def predict_many(self, obs: BaseObservation, cands: list[Candidate]) -> tuple[list[Prediction], int]:
         """One-step predictions of ``cands`` and the power flows they cost.
 
@@ -267,10 +273,9 @@ class Grounder:
                     if cands[i].target not in refused:
                         preds[i] = (Prediction(float(r), True) if np.isfinite(r) else
                                     Prediction(UNSAFE_RHO, False, "screened: split, diverged or illegal"))
-        one = self.screen.predict if self.screen is not None else predict
         for i, cand in enumerate(cands):
             if preds[i] is None:
-                preds[i] = one(obs, cand.action)  # pure topology: one solve on the shared base
+                preds[i] = self.predict(obs, cand.action)
                 flows += 1
         return preds, flows  # type: ignore[return-value]
 

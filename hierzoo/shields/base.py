@@ -17,7 +17,7 @@ from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
 from hierzoo.intents import Grounder, Proposal
-from hierzoo.simulation import Prediction, predict
+from hierzoo.simulation import Prediction
 
 #: Reported as predicted max ρ when nothing was simulated (numeric, so infos stay numeric).
 NOT_PREDICTED = -1.0
@@ -61,14 +61,7 @@ class Shield(ABC):
         """The proposal's prediction, reusing the grounding's one (same obs, same action)."""
         if proposal.prediction is not None:
             return proposal.prediction, 0
-        return self.predict_action(obs, proposal.action), 1
-
-    def predict_action(self, obs: BaseObservation, action: BaseAction) -> Prediction:
-        """One-step prediction of ``action``: through the grounder's batched screen when the
-        env is batched (one solve on the step's shared base, simulate's verdict), else by
-        ``obs.simulate``."""
-        screen = getattr(self.grounder, "screen", None)
-        return predict(obs, action) if screen is None else screen.predict(obs, action)
+        return self.grounder.predict(obs, proposal.action), 1
 
     def fallback(self) -> BaseAction:
         """The conservative action executed after a veto: do nothing."""

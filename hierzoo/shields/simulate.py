@@ -27,7 +27,7 @@ class SimulateShield(Shield):
         if (pred.ok and pred.max_rho <= self.rho_max) or is_do_nothing(proposal.action):
             return Verdict(proposal.action, False, False, pred.max_rho, pred.max_rho, sims)
         fallback = self.fallback()
-        executed = self.predict_action(obs, fallback)
+        executed = self.grounder.predict(obs, fallback)
         reason = pred.reason or f"predicted max rho {pred.max_rho:.3f} > {self.rho_max}"
         return Verdict(fallback, True, False, pred.max_rho, executed.max_rho, sims + 1, reason)
 
