@@ -260,8 +260,8 @@ def sample(logits: np.ndarray, rng: np.random.Generator) -> tuple[int, float]:
     """An action drawn from softmax(logits) and its log-probability."""
     z = logits.astype(np.float64) - logits.max()
     logp = z - np.log(np.exp(z).sum())
-    action = int(np.searchsorted(np.cumsum(np.exp(logp)), rng.random() * np.exp(logp).sum(),
-                                 side="right"))
+    p = np.exp(logp)
+    action = int(np.searchsorted(np.cumsum(p), rng.random() * p.sum(), side="right"))
     action = min(action, len(logits) - 1)
     return action, float(logp[action])
 
