@@ -156,19 +156,29 @@ def parse_shard(text: str) -> tuple[int, int]:
     return k, n
 
 
+#: What every shard file holds (written by :func:`_play_shard`).
+SHARD_KEYS = ("shard", "quick", "seed", "workers", "wall_s", "versions", "controllers", "records")
+
+
+def _read_shard(path: Path) -> dict[str, Any]:
+    try:
+        doc = json.loads(Path(path).read_text())
+        ok = (all(k in doc for k in SHARD_KEYS) and {"index", "count"} <= set(doc["shard"])
+              and "git" in doc["versions"])
+    except (OSError, ValueError, TypeError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{path} is not a shard file of paper.py --shard K/N")
+    return doc
+
+
 def merge_shards(paths: Sequence[Path], tasks: list[Task]) -> tuple[list[dict[str, Any]], dict]:
     """Records of shard files written by ``--shard K/N``, checked to be exactly one run:
     the same N, seed, code and checkpoints in every file, each shard once, every planned
     episode present once."""
-    docs = []
-    for path in paths:
-        try:
-            doc = json.loads(Path(path).read_text())
-            docs.append((path, doc, doc["shard"]))
-        except (OSError, ValueError, KeyError, TypeError):
-            raise ValueError(f"{path} is not a shard file of paper.py --shard K/N") from None
+    docs = [(path, _read_shard(path)) for path in paths]
     first = docs[0][1]
-    for path, doc, _ in docs[1:]:
+    for path, doc in docs[1:]:
         for key in ("quick", "seed", "controllers"):
             if doc[key] != first[key]:
                 raise ValueError(f"{path} and {docs[0][0]} differ in {key!r}: rerun the shards "
@@ -177,21 +187,19 @@ def merge_shards(paths: Sequence[Path], tasks: list[Task]) -> tuple[list[dict[st
             raise ValueError(f"{path} and {docs[0][0]} come from different commits "
                              f"({doc['versions']['git']} vs {first['versions']['git']})")
     count = first["shard"]["count"]
-    seen = sorted(d["shard"]["index"] for _, d, _ in docs)
-    if any(d["shard"]["count"] != count for _, d, _ in docs) or seen != list(range(count)):
+    seen = sorted(d["shard"]["index"] for _, d in docs)
+    if any(d["shard"]["count"] != count for _, d in docs) or seen != list(range(count)):
         raise ValueError(f"shards {seen} do not make one run of {count}: give each of "
                          f"0..{count - 1} exactly once")
-    records = [r for _, d, _ in docs for r in d["records"]]
+    records = [r for _, d in docs for r in d["records"]]
     keys = sorted((r["scenario"], r["controller"], r["episode"]) for r in records)
     want = sorted((scen, spec.name, i) for spec, scen, i, _, _ in tasks)
     if keys != want:
         raise ValueError(f"the shards hold {len(keys)} episodes, the plan {len(want)}: were "
                          "they run with these options?")
-    info = {"count": count, "wall_s": [d["wall_s"] for _, d, _ in docs],
-            "workers": [d["workers"] for _, d, _ in docs]}
+    info = {"count": count, "wall_s": [d["wall_s"] for _, d in docs],
+            "workers": [d["workers"] for _, d in docs]}
     return records, info
-
-
 
 
 # ----- tables -----------------------------------------------------------------------------------
