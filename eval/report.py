@@ -96,12 +96,12 @@ SUMMARY_HEADER = ("| scenario | controller | n | survival (95% CI) | steps | rew
 def summary_row(scenario: str, controller: str, s: dict[str, Any]) -> str:
     lo, hi = s["survival_ci95"]
     fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
+    stats = [mean_ci_text(s[key], digits) for key, digits in (
+        ("steps", 1), ("reward", 1), ("initial_rho", 3), ("max_rho", 3), ("min_margin", 3),
+        ("vetoes", 1), ("replaced", 1))]
     cells = [scenario, controller, str(s["n"]),
              f"{s['survival_rate']:.0%} ({s['survived']}/{s['n']}; {lo:.0%}–{hi:.0%})",
-             mean_ci_text(s["steps"], 1), mean_ci_text(s["reward"], 1), mean_ci_text(s["initial_rho"], 3),
-             mean_ci_text(s["max_rho"], 3), mean_ci_text(s["min_margin"], 3), mean_ci_text(s["vetoes"], 1),
-             mean_ci_text(s["replaced"], 1), f"{s['simulations_per_step']:.2f}", mean_ci_text(s["wall_s"], 2),
-             fails]
+             *stats, f"{s['simulations_per_step']:.2f}", mean_ci_text(s["wall_s"], 2), fails]
     return "| " + " | ".join(cells) + " |\n"
 
 
