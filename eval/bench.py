@@ -157,8 +157,7 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
 
     def run(workers: int) -> float:
         if cold:
-            ev._close_pools()
-            ev._CACHE.clear()
+            ev.close_workers()
         t = time.perf_counter()
         ev.evaluate(spec, scenario, n, workers, max_steps=steps, progress=False)
         return (time.perf_counter() - t) / n

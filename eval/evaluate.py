@@ -186,10 +186,14 @@ def worker_pool(workers: int) -> Any:
 
 
 @atexit.register
-def _close_pools() -> None:
+def close_workers() -> None:
+    """Stop the worker pools and drop this process's cached envs (the next run starts cold)."""
     for pool in _POOLS.values():
         pool.terminate()
     _POOLS.clear()
+    for env, _, _ in _CACHE.values():
+        env.close()
+    _CACHE.clear()
 
 
 def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None) -> list[dict[str, Any]]:
