@@ -11,11 +11,13 @@ import warnings
 from typing import Any
 
 import grid2op
+from grid2op.Chronics import MultifolderWithCache
 from grid2op.Environment import Environment
 from grid2op.Environment._obsEnv import _ObsEnv
 from grid2op.Reward import BaseReward
 from lightsim2grid import LightSimBackend
 
+from hierzoo.chronics import cache_chronics
 from hierzoo.rewards import MarginReward
 
 #: The reward every hierzoo grid uses unless told otherwise. grid2op's own defaults
@@ -53,13 +55,16 @@ def make_grid_env(
     seed: int | None = None,
     reward_class: type[BaseReward] | None = None,
     locked_outages: bool = False,
+    cached_chronics: bool = True,
     **make_kwargs: Any,
 ) -> Environment:
     """Build a seeded Grid2Op env for a bundled grid, on LightSimBackend.
 
     ``locked_outages=True`` installs hierzoo's locked-outage opponent (see
     :mod:`hierzoo.outages`) in place of the grid's own opponent, so that a forced outage
-    asked for at reset cannot be undone by a reconnection.
+    asked for at reset cannot be undone by a reconnection. ``cached_chronics`` (the
+    default, unless ``chronics_class`` is given) keeps every chronic in memory, so resets
+    read no file (:mod:`hierzoo.chronics`; same episodes).
     """
     names = available_grids()
     if grid not in names:
@@ -71,10 +76,13 @@ def make_grid_env(
         from hierzoo.outages import locked_outage_make_kwargs
 
         kwargs.update(locked_outage_make_kwargs())
+    if cached_chronics:
+        kwargs["chronics_class"] = MultifolderWithCache
     kwargs.update(make_kwargs)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         env = grid2op.make(grid, test=True, backend=LightSimBackend(), **kwargs)
+    cache_chronics(env)  # before seeding: rebuilding the cache drops the chronics' seeds
     if seed is not None:
         env.seed(int(seed))
     return env

@@ -185,15 +185,16 @@ def test_train_policy_is_row_policy():
         assert torch.allclose(p.grad, q.grad, atol=1e-5), name
 
 
-def test_worker_shortcuts_keep_the_episodes():
-    """Cached chronics and skip_rows (the workers' cheaper resets) play the same episodes."""
+def test_cached_chronics_keep_the_training_episodes():
+    """Cached chronics and skip_rows (hierzoo.chronics: cheaper resets) play the same
+    training episodes, random starts and forced outages included."""
     pool, held = ppo.training_pool(CASE14)
 
     def runner(shortcut: bool):
         kw = {"grid": CASE14, "mode": "flat", "shield": "none", "max_steps": 200,
               "locked_outages": True}
-        if shortcut:
-            kw["chronics_class"] = ppo.MultifolderWithCache
+        if not shortcut:
+            kw["cached_chronics"] = False
         return ppo.EpisodeRunner(kw, {"seed": 3, "index": 0, "grid": CASE14, "max_steps": 200,
                                       "outage_frac": 0.5, "pool": pool, "held_out": held})
 

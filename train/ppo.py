@@ -73,7 +73,6 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
-import types  # noqa: E402
 import typing  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -81,7 +80,6 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from grid2op.Chronics import GridStateFromFile, MultifolderWithCache  # noqa: E402
 from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -380,24 +378,6 @@ class EpisodeSampler:
         self.rng.bit_generator.state = state
 
 
-def skip_rows(self: GridStateFromFile, nb_timestep: int) -> None:
-    """``GridStateFromFile.fast_forward`` for data held in memory, without the loop.
-
-    grid2op starts an episode at "init ts" by calling ``load_next`` once per skipped step
-    and dropping what it builds (~2 ms of a case14 reset at a random start). Moving the
-    row index, step counter and date at once gives the same state; where the loop would
-    stop (the chronic's or max_iter's end), the loop runs and raises as before.
-    """
-    last = self.current_index + nb_timestep
-    if last >= self.tmp_max_index or (self._max_iter > 0
-                                      and self.curr_iter + nb_timestep - 1 > self._max_iter):
-        return GridStateFromFile.fast_forward(self, nb_timestep)
-    self.current_index = last
-    self.curr_iter += nb_timestep
-    self.current_datetime += nb_timestep * self.time_interval
-    return None
-
-
 class EpisodeRunner:
     """One AEC env in a worker: plays whole cycles, starts episodes, replays one on resume."""
 
@@ -406,15 +386,7 @@ class EpisodeRunner:
         import hierzoo  # workers import grid2op themselves
 
         self.env = hierzoo.env(**env_kwargs)
-        grid_env = self.env.unwrapped.grid_env
-        if isinstance(grid_env.chronics_handler.real_data, MultifolderWithCache):
-            # Every chronic in memory once: an episode's reset no longer reads its CSVs
-            # (27 of a reset's 35 ms on case14, and early flat episodes last ~4 steps).
-            grid_env.chronics_handler.real_data.set_filter(lambda _path: True)
-            grid_env.chronics_handler.reset()
-            for data in grid_env.chronics_handler.real_data._cached_data:  # no public accessor
-                if isinstance(data, GridStateFromFile) and data.chunk_size is None:
-                    data.fast_forward = types.MethodType(skip_rows, data)
+        grid_env = self.env.unwrapped.grid_env  # chronics in memory (hierzoo.chronics)
         self.sampler = EpisodeSampler(
             n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
             chronic_len=int(grid_env.chronics_handler.max_timestep()),
@@ -710,8 +682,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
 
     pool, held_out = training_pool(args.grid)
     env_kwargs = {"grid": args.grid, "mode": args.mode, "shield": shield,
-                  "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True,
-                  "chronics_class": MultifolderWithCache}
+                  "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
     envs = VecEnv(env_kwargs, [
