@@ -70,12 +70,30 @@ def bare_steps(grid: str, n: int) -> Callable[[], float]:
 
 def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: bool = True,
               observe: bool = True) -> Callable[[], float]:
-    """Seconds per AEC cycle (one grid step) of the standard PettingZoo loop."""
+    """Seconds per AEC cycle (one grid step) of the standard PettingZoo loop.
+
+    The env's own grid2op ``step`` is timed in place too (``run.grid_step_s``, one value
+    per call): the planner's actions change what grid2op's step costs (a bus split
+    refactorises the solver, an active redispatch runs grid2op's optimiser on every later
+    step), so the cycle minus it is what hierzoo adds.
+    """
     env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched)
     env.reset(seed=0)
     rng = RandomPlanner(seed=0)
+    grid_env, spent = env.unwrapped.grid_env, [0.0]
+    inner_step = grid_env.step
+
+    def timed_step(action: Any) -> Any:
+        t = time.process_time()
+        try:
+            return inner_step(action)
+        finally:
+            spent[0] += time.process_time() - t
+
+    grid_env.step = timed_step
 
     def run() -> float:
+        spent[0] = 0.0
         t = time.process_time()
         cycles = 0
         for agent in env.agent_iter():
@@ -94,8 +112,20 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
                     break
             else:
                 env.step(0 if planner == "donothing" else rng.act(obs, env.unwrapped))
-        return (time.process_time() - t) / n
+        elapsed = time.process_time() - t
+        run.grid_step_s.append(spent[0] / n)
+        return elapsed / n
+
+    run.grid_step_s = []  # type: ignore[attr-defined]
     return run
+
+
+def aec_pair(a: Callable[[], float], bare: Callable[[], float], repeats: int) -> dict[str, float]:
+    """:func:`alternate` for an AEC loop ``a`` of :func:`aec_steps`, with the median time
+    of the grid2op step inside it (the warm-up call left out)."""
+    result = alternate(a, bare, repeats)
+    result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
+    return result
 
 
 def screening_pair(grid: str, states: int, repeats: int) -> dict[str, float]:
@@ -220,15 +250,17 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
         out[name] = result
         overall = (f"; overall {result['overall_ratio']:.2f}, {result['overall_a_ms']:.3f} ms"
                    if "overall_ratio" in result else "")
+        if "grid_step_ms" in result:
+            overall += f"; grid2op's step inside {result['grid_step_ms']:.3f} ms"
         print(f"{name:48s} {result['ratio']:7.2f}  (goal {goal}; {result['a_ms']:.3f} ms vs "
               f"{result['b_ms']:.3f} ms{overall})", flush=True)
 
     bare = bare_steps(CASE14, n)
     record("aec_none_donothing_vs_bare", "<= 1.10",
-           alternate(aec_steps(CASE14, n, "none", "hierarchical", "donothing"), bare, repeats))
+           aec_pair(aec_steps(CASE14, n, "none", "hierarchical", "donothing"), bare, repeats))
     record("aec_none_donothing_no_observe_vs_bare", "(env overhead alone)",
-           alternate(aec_steps(CASE14, n, "none", "hierarchical", "donothing", observe=False),
-                     bare, repeats))
+           aec_pair(aec_steps(CASE14, n, "none", "hierarchical", "donothing", observe=False),
+                    bare, repeats))
     for grid, goal in ((CASE14, ">= 20"), (ICAPS, ">= 50")):
         record(f"screen_simulate_vs_batched_{grid}", goal, screening_pair(grid, states, repeats))
     record("evaluation_2_workers_vs_1", ">= 1.7",
@@ -243,8 +275,8 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
         for mode in ("flat", "hierarchical"):
             record(f"aec_simulate_random_{mode}_{tag}_vs_bare",
                    "<= 1.5" if batched else "(simulate alone, for comparison)",
-                   alternate(aec_steps(CASE14, n, "simulate", mode, "random", batched), bare,
-                             repeats))
+                   aec_pair(aec_steps(CASE14, n, "simulate", mode, "random", batched), bare,
+                            repeats))
     return out
 
 
@@ -264,15 +296,19 @@ def markdown(results: dict[str, Any]) -> str:
         f"{results['cpu_count']} cores (load average {results['load_before']:.2f} before, "
         f"{results['load_after']:.2f} after); each ratio is the median of alternated repeats.",
         "",
-        "| ratio | measured | goal | met | A (ms) | B (ms) |",
-        "|---|---:|---|---|---:|---:|",
+        "A is hierzoo's side, B the baseline; for the AEC loops, \"grid2op in A\" is the",
+        "env's own grid2op step timed inside A (A minus it is what hierzoo adds).",
+        "",
+        "| ratio | measured | goal | met | A (ms) | B (ms) | grid2op in A (ms) |",
+        "|---|---:|---|---|---:|---:|---:|",
     ]
     for name, r in results["ratios"].items():
         met = {True: "yes", False: "no", None: ""}[goal_met(r["goal"], r["ratio"])]
         measured = f"{r['ratio']:.2f}" + (f" (overall {r['overall_ratio']:.2f})"
                                           if "overall_ratio" in r else "")
+        inside = f"{r['grid_step_ms']:.3f}" if "grid_step_ms" in r else ""
         lines.append(f"| `{name}` | {measured} | {r['goal']} | {met} | {r['a_ms']:.3f} | "
-                     f"{r['b_ms']:.3f} |")
+                     f"{r['b_ms']:.3f} | {inside} |")
     return "\n".join(lines) + "\n"
 
 

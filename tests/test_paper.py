@@ -95,6 +95,8 @@ def test_bench_quick_runs_and_writes_ratios(tmp_path):
     assert all(r["ratio"] > 0 for r in ratios.values())
     for mode in ("flat", "hierarchical"):  # rollout alone is the goal's ratio, overall beside
         assert ratios[f"training_{mode}_rollout_steps_per_s_vs_bare"]["overall_ratio"] > 0
+        inside = ratios[f"aec_simulate_random_{mode}_batched_vs_bare"]
+        assert 0 < inside["grid_step_ms"] < inside["a_ms"]  # grid2op's step timed inside A
     table = md.read_text()
     assert all(f"| `{name}` |" in table for name in ratios)
 
