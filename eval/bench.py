@@ -68,29 +68,42 @@ def bare_steps(grid: str, n: int) -> Callable[[], float]:
     return run
 
 
+def time_grid2op(grid_env: Any) -> list[float]:
+    """Make ``grid_env.step`` and ``reset`` add their CPU time to the returned cell (a
+    reset's own steps counted once)."""
+    spent, depth = [0.0], [0]
+
+    def timed(inner: Callable[..., Any]) -> Callable[..., Any]:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            depth[0] += 1
+            t = time.process_time()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                depth[0] -= 1
+                if depth[0] == 0:
+                    spent[0] += time.process_time() - t
+        return call
+
+    grid_env.step, grid_env.reset = timed(grid_env.step), timed(grid_env.reset)
+    return spent
+
+
 def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: bool = True,
               observe: bool = True) -> Callable[[], float]:
-    """Seconds per AEC cycle (one grid step) of the standard PettingZoo loop.
+    """Seconds per AEC cycle (one grid step) of the standard PettingZoo loop, the planners
+    playing ``planner``: ``donothing``, ``random`` or a learned one (``flat``, ``hier``).
 
-    The env's own grid2op ``step`` is timed in place too (``run.grid_step_s``, one value
-    per call): the planner's actions change what grid2op's step costs (a bus split
-    refactorises the solver, an active redispatch runs grid2op's optimiser on every later
-    step), so the cycle minus it is what hierzoo adds.
+    The env's own grid2op ``step`` and ``reset`` are timed in place too
+    (``run.grid_step_s``, one value per call): the planner's actions change what grid2op
+    costs (a bus split refactorises the solver, an active redispatch runs grid2op's
+    optimiser on every later step, a game over costs a reset), so the cycle minus it is
+    what hierzoo adds.
     """
     env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched)
     env.reset(seed=0)
-    rng = RandomPlanner(seed=0)
-    grid_env, spent = env.unwrapped.grid_env, [0.0]
-    inner_step = grid_env.step
-
-    def timed_step(action: Any) -> Any:
-        t = time.process_time()
-        try:
-            return inner_step(action)
-        finally:
-            spent[0] += time.process_time() - t
-
-    grid_env.step = timed_step
+    actor = RandomPlanner(seed=0) if planner in ("random", "donothing") else planner_named(planner)
+    spent = time_grid2op(env.unwrapped.grid_env)
 
     def run() -> float:
         spent[0] = 0.0
@@ -111,7 +124,7 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
                 if cycles >= n:
                     break
             else:
-                env.step(0 if planner == "donothing" else rng.act(obs, env.unwrapped))
+                env.step(0 if planner == "donothing" else actor.act(obs, env.unwrapped))
         elapsed = time.process_time() - t
         run.grid_step_s.append(spent[0] / n)
         return elapsed / n
@@ -120,9 +133,16 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
     return run
 
 
+def planner_named(name: str) -> Any:
+    """A controller's planner by name (``hier``, ``flat``: the shipped checkpoints)."""
+    from hierzoo.controllers import resolve_controller
+
+    return resolve_controller(name).make_planner()
+
+
 def aec_pair(a: Callable[[], float], bare: Callable[[], float], repeats: int) -> dict[str, float]:
     """:func:`alternate` for an AEC loop ``a`` of :func:`aec_steps`, with the median time
-    of the grid2op step inside it (the warm-up call left out)."""
+    grid2op spent inside it (the warm-up call left out)."""
     result = alternate(a, bare, repeats)
     result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
     return result
@@ -251,7 +271,7 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
         overall = (f"; overall {result['overall_ratio']:.2f}, {result['overall_a_ms']:.3f} ms"
                    if "overall_ratio" in result else "")
         if "grid_step_ms" in result:
-            overall += f"; grid2op's step inside {result['grid_step_ms']:.3f} ms"
+            overall += f"; grid2op inside {result['grid_step_ms']:.3f} ms"
         print(f"{name:48s} {result['ratio']:7.2f}  (goal {goal}; {result['a_ms']:.3f} ms vs "
               f"{result['b_ms']:.3f} ms{overall})", flush=True)
 
@@ -277,6 +297,10 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
                    "<= 1.5" if batched else "(simulate alone, for comparison)",
                    aec_pair(aec_steps(CASE14, n, "simulate", mode, "random", batched), bare,
                             repeats))
+    for mode, planner in (("flat", "flat"), ("hierarchical", "hier")):  # as deployed
+        record(f"aec_simulate_{planner}_checkpoint_batched_vs_bare",
+               "(the shipped learned planner)",
+               aec_pair(aec_steps(CASE14, n, "simulate", mode, planner), bare, repeats))
     return out
 
 
@@ -297,7 +321,7 @@ def markdown(results: dict[str, Any]) -> str:
         f"{results['load_after']:.2f} after); each ratio is the median of alternated repeats.",
         "",
         "A is hierzoo's side, B the baseline; for the AEC loops, \"grid2op in A\" is the",
-        "env's own grid2op step timed inside A (A minus it is what hierzoo adds).",
+        "env's own grid2op step and reset timed inside A (A minus it is what hierzoo adds).",
         "",
         "| ratio | measured | goal | met | A (ms) | B (ms) | grid2op in A (ms) |",
         "|---|---:|---|---|---:|---:|---:|",
@@ -319,6 +343,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("bench.json"))
     parser.add_argument("--md", type=Path, default=None, help="also write the table here")
     args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)  # as evaluation workers: idle pool threads spin on CPU time
     repeats = args.repeats or (2 if args.quick else 7)
     if repeats < 1:
         print("bench: --repeats must be >= 1", file=sys.stderr)

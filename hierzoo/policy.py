@@ -101,7 +101,13 @@ def load_policy(path: str | os.PathLike) -> tuple[RowPolicy, dict[str, Any]]:
 
 
 class PolicyPlanner(Planner):
-    """A learned planner: the network's most likely legal action (or a sample)."""
+    """A learned planner: the network's most likely legal action (or a sample).
+
+    One observation at a time gains nothing from torch's thread pool, whose idle threads
+    spin on the CPU the grid needs: a process that only acts should call
+    ``torch.set_num_threads(1)`` (evaluation workers and ``eval/bench.py`` do; with the
+    default pool, a shielded flat step measured 3.6 ms of CPU instead of 1.9).
+    """
 
     name = "policy"
 
