@@ -4,9 +4,15 @@
     env = hierzoo.env(grid="l2rpn_case14_sandbox", shield="simulate", mode="hierarchical")
 """
 
-from hierzoo.aec import env, raw_env
-from hierzoo.grids import available_grids, make_grid_env
-from hierzoo.shields import SHIELDS, Shield, Verdict, make_shield
+import warnings
+
+# grid2op warns at import that pandapower's backend lacks numba; hierzoo always runs on
+# LightSimBackend, so the advice only clutters every process's output.
+warnings.filterwarnings("ignore", message="Numba cannot be loaded", category=UserWarning)
+
+from hierzoo.aec import env, raw_env  # noqa: E402
+from hierzoo.grids import available_grids, make_grid_env  # noqa: E402
+from hierzoo.shields import SHIELDS, Shield, Verdict, make_shield  # noqa: E402
 
 __all__ = ["SHIELDS", "Shield", "Verdict", "available_grids", "env", "make_grid_env",
            "make_shield", "raw_env"]
