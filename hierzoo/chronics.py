@@ -5,14 +5,49 @@ case14 reset, 23 ms on icaps); the grids bundled with grid2op hold two or three 
 a few hundred steps, so keeping them all in a ``MultifolderWithCache`` costs a few MB. A
 reset at ``"init ts"`` then also skips rows by moving an index (:func:`skip_rows`) instead
 of building and dropping every skipped step. The episodes are the same (tested).
+
+Only grids whose chronics are plain files qualify (:func:`cacheable`): grid2op's cache
+seeds generated data (random maintenance, as on l2rpn_idf_2023) differently, and cannot
+hold a multi-mix grid's chronics (l2rpn_neurips_2020_track2).
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import types
+from pathlib import Path
 
-from grid2op.Chronics import GridStateFromFile, MultifolderWithCache
+from grid2op.Chronics import (
+    GridStateFromFile,
+    GridStateFromFileWithForecasts,
+    Multifolder,
+    MultifolderWithCache,
+)
 from grid2op.Environment import BaseEnv
+
+#: Data classes that only read their files (nothing drawn from a seed).
+PLAIN_FILES = (GridStateFromFile, GridStateFromFileWithForecasts)
+
+
+@functools.cache
+def cacheable(grid: str) -> bool:
+    """Whether the bundled ``grid`` reads plain chronic files through a ``Multifolder``
+    (from its ``config.py``; False when that cannot be told)."""
+    from grid2op.MakeEnv.Make import TEST_DEV_ENVS  # where make(test=True) finds the grid
+
+    path = Path(TEST_DEV_ENVS.get(grid, "")) / "config.py"
+    if not path.is_file():
+        return False
+    try:
+        spec = importlib.util.spec_from_file_location(f"_hierzoo_config_{grid}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        config = module.config
+    except Exception:  # noqa: BLE001 - an unreadable config: leave the grid as it is
+        return False
+    return (config.get("chronics_class") is Multifolder
+            and config.get("grid_value_class") in PLAIN_FILES)
 
 
 def cache_chronics(env: BaseEnv) -> bool:
@@ -22,7 +57,7 @@ def cache_chronics(env: BaseEnv) -> bool:
     rebuilt. Returns whether the cache was set up.
     """
     data = env.chronics_handler.real_data
-    if not isinstance(data, MultifolderWithCache):
+    if not isinstance(data, MultifolderWithCache) or data.gridvalueClass not in PLAIN_FILES:
         return False
     data.set_filter(lambda _path: True)
     env.chronics_handler.reset()

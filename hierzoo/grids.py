@@ -17,7 +17,7 @@ from grid2op.Environment._obsEnv import _ObsEnv
 from grid2op.Reward import BaseReward
 from lightsim2grid import LightSimBackend
 
-from hierzoo.chronics import cache_chronics
+from hierzoo.chronics import cache_chronics, cacheable
 from hierzoo.rewards import MarginReward
 
 #: The reward every hierzoo grid uses unless told otherwise. grid2op's own defaults
@@ -63,8 +63,9 @@ def make_grid_env(
     ``locked_outages=True`` installs hierzoo's locked-outage opponent (see
     :mod:`hierzoo.outages`) in place of the grid's own opponent, so that a forced outage
     asked for at reset cannot be undone by a reconnection. ``cached_chronics`` (the
-    default, unless ``chronics_class`` is given) keeps every chronic in memory, so resets
-    read no file (:mod:`hierzoo.chronics`; same episodes).
+    default) keeps every chronic in memory when the grid's are plain files and no
+    ``chronics_class`` is given, so resets read no file (:mod:`hierzoo.chronics`; same
+    episodes).
     """
     names = available_grids()
     if grid not in names:
@@ -76,7 +77,7 @@ def make_grid_env(
         from hierzoo.outages import locked_outage_make_kwargs
 
         kwargs.update(locked_outage_make_kwargs())
-    if cached_chronics:
+    if cached_chronics and cacheable(grid):
         kwargs["chronics_class"] = MultifolderWithCache
     kwargs.update(make_kwargs)
     with warnings.catch_warnings():

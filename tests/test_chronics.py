@@ -43,3 +43,15 @@ def test_past_the_end_start_fails_as_with_files():
             env.reset(options={"time serie id": 0, "init ts": start})
         errors.append(type(info.value))
     assert errors[0] is errors[1]
+
+
+@pytest.mark.parametrize("grid", ["l2rpn_idf_2023", "l2rpn_neurips_2020_track2"])
+def test_grids_with_generated_or_mixed_chronics_keep_grid2ops_own(grid):
+    """Random maintenance (idf 2023) would be seeded differently by grid2op's cache, and a
+    multi-mix grid (track 2) cannot be cached: both are built as grid2op builds them."""
+    from hierzoo.chronics import cacheable
+
+    assert not cacheable(grid)
+    env = make_grid_env(grid, seed=0)
+    assert not isinstance(env.chronics_handler.real_data, MultifolderWithCache)
+    env.reset()
