@@ -1,6 +1,6 @@
 """Speed of hierzoo against bare Grid2Op, as ratios measured side by side in one run.
 
-    python eval/bench.py [--quick] [--repeats 7] --out bench.json
+    python eval/bench.py [--quick] [--repeats 7] [--only screen training] --out bench.json
 
 Each ratio times two things alternately (A, B, A, B, …) in this one process and reports
 the median over repeats of A/B, so a machine that slows down mid-run slows both sides.
@@ -260,12 +260,26 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
             "overall_a_ms": 1e3 * statistics.median(to), "repeats": repeats}
 
 
-def measure(quick: bool, repeats: int) -> dict[str, Any]:
+class NoSuchRatio(ValueError):
+    """``--only`` matched no ratio's name."""
+
+
+def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[str, Any]:
+    """Every ratio (or those whose name holds one of ``only``), measured in this order."""
     n = 20 if quick else 300
     states = 2 if quick else 25
     out: dict[str, Any] = {}
+    lazy_bare: list[Callable[[], float]] = []
 
-    def record(name: str, goal: str, result: dict[str, float]) -> None:
+    def bare() -> float:  # one bare env for every AEC row, built on first use
+        if not lazy_bare:
+            lazy_bare.append(bare_steps(CASE14, n))
+        return lazy_bare[0]()
+
+    def record(name: str, goal: str, measure_it: Callable[[], dict[str, float]]) -> None:
+        if only and not any(part in name for part in only):
+            return
+        result = measure_it()
         result["goal"] = goal
         out[name] = result
         overall = (f"; overall {result['overall_ratio']:.2f}, {result['overall_a_ms']:.3f} ms"
@@ -275,32 +289,32 @@ def measure(quick: bool, repeats: int) -> dict[str, Any]:
         print(f"{name:48s} {result['ratio']:7.2f}  (goal {goal}; {result['a_ms']:.3f} ms vs "
               f"{result['b_ms']:.3f} ms{overall})", flush=True)
 
-    bare = bare_steps(CASE14, n)
-    record("aec_none_donothing_vs_bare", "<= 1.10",
-           aec_pair(aec_steps(CASE14, n, "none", "hierarchical", "donothing"), bare, repeats))
+    def aec(shield: str, mode: str, planner: str, **kw: Any) -> Callable[[], dict[str, float]]:
+        return lambda: aec_pair(aec_steps(CASE14, n, shield, mode, planner, **kw), bare, repeats)
+
+    record("aec_none_donothing_vs_bare", "<= 1.10", aec("none", "hierarchical", "donothing"))
     record("aec_none_donothing_no_observe_vs_bare", "(env overhead alone)",
-           aec_pair(aec_steps(CASE14, n, "none", "hierarchical", "donothing", observe=False),
-                    bare, repeats))
+           aec("none", "hierarchical", "donothing", observe=False))
     for grid, goal in ((CASE14, ">= 20"), (ICAPS, ">= 50")):
-        record(f"screen_simulate_vs_batched_{grid}", goal, screening_pair(grid, states, repeats))
-    record("evaluation_2_workers_vs_1", ">= 1.7",
-           eval_throughput(quick, max(1, repeats // 3), cold=False))
-    record("evaluation_2_workers_vs_1_cold", "(process start included)",
-           eval_throughput(quick, max(1, repeats // 3), cold=True))
+        record(f"screen_simulate_vs_batched_{grid}", goal,
+               lambda grid=grid: screening_pair(grid, states, repeats))
+    for cold, name, goal in ((False, "", ">= 1.7"), (True, "_cold", "(process start included)")):
+        record(f"evaluation_2_workers_vs_1{name}", goal,
+               lambda cold=cold: eval_throughput(quick, max(1, repeats // 3), cold=cold))
     for mode in ("flat", "hierarchical"):
         record(f"training_{mode}_rollout_steps_per_s_vs_bare", ">= 0.7",
-               training_throughput(mode, quick, 1 if quick else 2))
+               lambda mode=mode: training_throughput(mode, quick, 1 if quick else 2))
     for batched in (True, False):
         tag = "batched" if batched else "unbatched"
         for mode in ("flat", "hierarchical"):
             record(f"aec_simulate_random_{mode}_{tag}_vs_bare",
                    "<= 1.5" if batched else "(simulate alone, for comparison)",
-                   aec_pair(aec_steps(CASE14, n, "simulate", mode, "random", batched), bare,
-                            repeats))
+                   aec("simulate", mode, "random", batched=batched))
     for mode, planner in (("flat", "flat"), ("hierarchical", "hier")):  # as deployed
         record(f"aec_simulate_{planner}_checkpoint_batched_vs_bare",
-               "(the shipped learned planner)",
-               aec_pair(aec_steps(CASE14, n, "simulate", mode, planner), bare, repeats))
+               "(the shipped learned planner)", aec("simulate", mode, planner))
+    if only and not out:
+        raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out
 
 
@@ -318,7 +332,8 @@ def markdown(results: dict[str, Any]) -> str:
     lines = [
         f"Measured by `python eval/bench.py` at {results['git'] or 'an unknown commit'} on "
         f"{results['cpu_count']} cores (load average {results['load_before']:.2f} before, "
-        f"{results['load_after']:.2f} after); each ratio is the median of alternated repeats.",
+        f"{results['load_after']:.2f} after); each ratio is the median of alternated repeats"
+        + (f" (only those matching {' '.join(results['only'])})." if results.get("only") else "."),
         "",
         "A is hierzoo's side, B the baseline; for the AEC loops, \"grid2op in A\" is the",
         "env's own grid2op step and reset timed inside A (A minus it is what hierzoo adds).",
@@ -342,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=None, help="alternations per ratio")
     parser.add_argument("--out", type=Path, default=Path("bench.json"))
     parser.add_argument("--md", type=Path, default=None, help="also write the table here")
+    parser.add_argument("--only", nargs="+", default=None, metavar="PART",
+                        help="measure only the ratios whose name holds one of these")
     args = parser.parse_args(argv)
     import torch
 
@@ -351,8 +368,13 @@ def main(argv: list[str] | None = None) -> int:
         print("bench: --repeats must be >= 1", file=sys.stderr)
         return 2
     results: dict[str, Any] = {"quick": args.quick, "cpu_count": os.cpu_count(),
-                               "git": versions()["git"], "load_before": os.getloadavg()[0]}
-    results["ratios"] = measure(args.quick, repeats)
+                               "git": versions()["git"], "load_before": os.getloadavg()[0],
+                               "only": args.only}
+    try:
+        results["ratios"] = measure(args.quick, repeats, args.only)
+    except NoSuchRatio as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return 2
     results["load_after"] = os.getloadavg()[0]
     atomic_write(args.out, lambda fh: json.dump(results, fh, indent=2))
     print(f"wrote {args.out}")

@@ -101,6 +101,17 @@ def test_bench_quick_runs_and_writes_ratios(tmp_path):
     assert all(f"| `{name}` |" in table for name in ratios)
 
 
+def test_bench_only_measures_the_named_ratios(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--quick", "--only", "screen_simulate_vs_batched_l2rpn_case14",
+                       "--out", str(out)]) == 0
+    assert list(json.loads(out.read_text())["ratios"]) == [
+        "screen_simulate_vs_batched_l2rpn_case14_sandbox"]
+    none = tmp_path / "none.json"
+    assert bench.main(["--quick", "--only", "no_such_ratio", "--out", str(none)]) == 2
+    assert "names no ratio" in capsys.readouterr().err and not none.exists()
+
+
 def test_bench_judges_goals_by_their_direction():
     assert bench.goal_met("<= 1.10", 1.05) and not bench.goal_met("<= 1.10", 1.2)
     assert bench.goal_met(">= 20", 25.0) and not bench.goal_met(">= 20", 7.1)
