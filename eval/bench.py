@@ -336,16 +336,18 @@ def markdown(results: dict[str, Any]) -> str:
         + (f" (only those matching {' '.join(results['only'])})." if results.get("only") else "."),
         "",
         "A is hierzoo's side, B the baseline; for the AEC loops, \"grid2op in A\" is the",
-        "env's own grid2op step and reset timed inside A (A minus it is what hierzoo adds).",
+        "env's own grid2op step and reset timed inside A; the rest of A is the AEC turns, the",
+        "planner and the shield's predictions (through simulate or the batched path).",
         "",
-        "| ratio | measured | goal | met | A (ms) | B (ms) | grid2op in A (ms) |",
-        "|---|---:|---|---|---:|---:|---:|",
+        "| ratio | measured | goal | met | A (ms) | B (ms) | grid2op in A (ms) | rest of A (ms) |",
+        "|---|---:|---|---|---:|---:|---:|---:|",
     ]
     for name, r in results["ratios"].items():
         met = {True: "yes", False: "no", None: ""}[goal_met(r["goal"], r["ratio"])]
         measured = f"{r['ratio']:.2f}" + (f" (overall {r['overall_ratio']:.2f})"
                                           if "overall_ratio" in r else "")
-        inside = f"{r['grid_step_ms']:.3f}" if "grid_step_ms" in r else ""
+        inside = (f"{r['grid_step_ms']:.3f} | {r['a_ms'] - r['grid_step_ms']:.3f}"
+                  if "grid_step_ms" in r else " |")
         lines.append(f"| `{name}` | {measured} | {r['goal']} | {met} | {r['a_ms']:.3f} | "
                      f"{r['b_ms']:.3f} | {inside} |")
     return "\n".join(lines) + "\n"
