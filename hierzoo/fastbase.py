@@ -2,13 +2,16 @@
 
 A do-nothing simulate costs about 1 ms, nearly all grid2op bookkeeping (``_ObsEnv.init``
 then ``BaseEnv.step``) around a 0.04 ms AC solve. When nothing in simulate's step would
-change the power flow beyond "this topology, the t+1 forecast injections, the observed
-shunts", :class:`FastBase` sets exactly those on its own copy of the simulation backend's
-``GridModel`` and solves it the way ``LightSimBackend.runpf`` does.
+change the power flow beyond "this topology, the t+1 forecast injections plus the actual
+dispatch, the observed shunts", :class:`FastBase` sets exactly those on its own copy of the
+simulation backend's ``GridModel`` and solves it the way ``LightSimBackend.runpf`` does.
+With redispatching in force, the productions come from :mod:`hierzoo.dispatch` (grid2op's
+own redispatch solver, replayed on the observation's dispatch state).
 
-:func:`fast_base_ineligible` names what would make the shortcut unsure (redispatching or
-curtailment in force, storage, maintenance starting or forced at t+1, detached elements,
-forecasts it does not understand); the caller then pays the do-nothing simulate.
+:func:`fast_base_ineligible` names what would make the shortcut unsure (curtailment,
+storage, maintenance starting or forced at t+1, detached elements, forecasts it does not
+understand, a dispatch step :mod:`hierzoo.dispatch` cannot replay); the caller then pays
+the do-nothing simulate.
 Agreement with ``obs.simulate`` is tested on case14 and icaps (``tests/test_fastbase.py``).
 """
 
@@ -18,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from grid2op.Observation import BaseObservation
+
+from hierzoo.dispatch import dispatch_unsure
 
 #: dispatch, curtailment or storage amounts below this are "none" (grid2op's 1e-7 tests).
 NONE = 1e-7
@@ -48,7 +53,8 @@ class BaseState:
 def fingerprint(obs: BaseObservation) -> tuple:
     """What identifies the content of an observation for one-step simulate (cheap)."""
     return (int(obs.current_step), obs.rho.tobytes(), obs.topo_vect.tobytes(),
-            obs.gen_p.tobytes(), obs.load_p.tobytes(), id(obs._forecasted_inj))
+            obs.gen_p.tobytes(), obs.load_p.tobytes(), obs.target_dispatch.tobytes(),
+            obs.actual_dispatch.tobytes(), id(obs._forecasted_inj))
 
 
 def fast_base_ineligible(obs: BaseObservation, fast: FastBase) -> str | None:
@@ -69,14 +75,19 @@ def fast_base_ineligible(obs: BaseObservation, fast: FastBase) -> str | None:
     state = obs._env_internal_params.get("_dispatch_state")
     if state is None:
         return "unknown dispatch state"
-    # BaseEnv._prepare_redisp / _make_redisp run no solver only when all of these are 0
-    for name in ("target_dispatch", "actual_dispatch", "storage_power", "action_storage"):
+    # redispatching is replayed by hierzoo.dispatch (grid2op's own solver); storage,
+    # curtailment and detachment, which the feasibility guard may clamp, are not
+    why = dispatch_unsure(sim_env)
+    if why is not None:
+        return why
+    for name in ("storage_power", "action_storage"):
         if np.abs(np.asarray(state.get(name, 0.0))).max(initial=0.0) > NONE:
             return f"{name} in force"
     for name in ("sum_curtailment_mw", "detached_elements_mw", "amount_storage"):
         if abs(float(state.get(name, 0.0))) > NONE:
             return f"{name} in force"
-    if (np.asarray(state["limit_curtailment"]) < 1.0).any() or (obs.curtailment_limit < 1.0).any():
+    if ((np.abs(np.asarray(state["limit_curtailment"]) - 1.0) >= NONE).any()
+            or (obs.curtailment_limit < 1.0).any()):
         return "curtailment in force"
     if obs.n_storage:
         return "storage units"
@@ -116,15 +127,23 @@ class FastBase:
         self.n_line = int(cls.n_line)
         self.stops = bool(backend._stop_if_load_disco and backend._stop_if_gen_disco)
 
-    def solve(self, obs: BaseObservation) -> BaseState | None:
-        """The solved state, or None when the power flow fails (simulate must tell)."""
+    @staticmethod
+    def forecast_p(obs: BaseObservation) -> np.ndarray:
+        """The productions ``_ObsEnv.init`` sets (float32): the t+1 forecast, else the
+        observation's; simulate's step then adds the actual dispatch."""
+        inj = obs._forecasted_inj[1][1]["injection"]
+        return np.asarray(inj.get("prod_p", obs._get_gen_p_for_forecasts()), dtype=np.float32)
+
+    def solve(self, obs: BaseObservation, gen_p: np.ndarray) -> BaseState | None:
+        """The solved state with productions ``gen_p`` (MW, from
+        :func:`hierzoo.dispatch.next_setpoints`), or None when the power flow fails
+        (simulate must tell)."""
         grid = self.grid
         # _ObsEnv.init: topology and line status of the observation, injections of the
         # observation (previous values for detached ones) overridden by the t+1 forecast
         topo = np.asarray(obs.topo_vect, dtype=np.int32)
         inj = obs._forecasted_inj[1][1]["injection"]
         f32 = np.float32
-        gen_p = np.asarray(inj.get("prod_p", obs._get_gen_p_for_forecasts()), dtype=f32)
         gen_v = np.asarray(inj.get("prod_v", obs._get_gen_v_for_forecasts()), dtype=f32)
         load_p = np.asarray(inj.get("load_p", obs._get_load_p_for_forecasts()), dtype=f32)
         load_q = np.asarray(inj.get("load_q", obs._get_load_q_for_forecasts()), dtype=f32)

@@ -44,9 +44,10 @@ import numpy as np
 from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
-from grid2op.Rules import PreventReconnection
+from grid2op.Rules import AlwaysLegal, DefaultRules, PreventReconnection
 from lightsim2grid.lightsim2grid_cpp import ContingencyAnalysisCPP
 
+from hierzoo.dispatch import REFUSED, next_setpoints
 from hierzoo.fastbase import (
     BaseState,
     FastBase,
@@ -122,6 +123,8 @@ class LineScreen:
             and env.parameters.MAX_LINE_STATUS_CHANGED >= 1
         )
         self._do_nothing = env.action_space({})
+        # rules under which a pure redispatch is always legal (they look at topology only)
+        self._redisp_rules = env._legalActClass in (DefaultRules, AlwaysLegal)
         self._line_or_pos = cls.line_or_pos_topo_vect
         self._line_ex_pos = cls.line_ex_pos_topo_vect
         self._sub_of_pos = np.empty(cls.dim_topo, dtype=int)
@@ -156,13 +159,18 @@ class LineScreen:
 
         Pure topology actions (do nothing, one line's status, one substation's buses) are
         solved on the cached do-nothing base with simulate's rules (illegal, trips,
-        islands, divergence: unsafe or left to simulate). Anything else, and anything the
-        base cannot vouch for, is simulated.
+        islands, divergence: unsafe or left to simulate), and so is a redispatch of one
+        generator on a base built without simulate (its setpoints by grid2op's own
+        solver, :mod:`hierzoo.dispatch`). Anything else, and anything the base cannot
+        vouch for, is simulated.
         """
         change = self._topology_change(action)
         try:
-            ctx = self.base(obs) if change is not None else None
-            rho = ctx.judge(change) if ctx is not None else None
+            if change is not None:
+                ctx = self.base(obs)
+                rho = ctx.judge(change) if ctx is not None else None
+            else:
+                rho = self._redispatch(obs, action) if self._one_redispatch(action) else None
         except Exception:  # noqa: BLE001 - a failing fast path falls back to simulate
             rho = None
         if rho is None:
@@ -174,6 +182,36 @@ class LineScreen:
         return Prediction(UNSAFE_RHO, False, "fast path: illegal, split grid or protection trip")
 
     # -- internals --------------------------------------------------------------------
+
+    def _one_redispatch(self, action: BaseAction) -> bool:
+        """Whether ``action`` only redispatches one generator (``Grounder``'s moves)."""
+        a = action
+        if (not a._modif_redispatch or a._modif_inj or a._modif_shunt or a._modif_set_bus
+                or a._modif_change_bus or a._modif_set_status or a._modif_change_status
+                or a._modif_storage or a._modif_curtailment or a._modif_alarm
+                or a._modif_alert or a._modif_detach_load or a._modif_detach_gen
+                or a._modif_detach_storage or a.backend_dependant_callback is not None):
+            return False
+        return int(np.count_nonzero(a._redispatch)) == 1
+
+    def _redispatch(self, obs: BaseObservation, action: BaseAction) -> float | None:
+        """Max rho after a one-generator redispatch (NaN: unsafe; None: ask simulate).
+
+        As simulate's step: an ambiguous action (non-redispatchable unit, beyond its
+        ramps, ...) is refused; under grid2op's own rules a redispatch is legal; then
+        the dispatch (refused or a failed solver: unsafe), then one AC solve.
+        """
+        if not self._redisp_rules:
+            return None
+        if action.is_ambiguous()[0]:
+            return np.nan
+        ctx = self.base(obs)
+        if ctx is None or ctx.amps is None:  # the base needed simulate: so does this
+            return None
+        gen_p = next_setpoints(obs, action, self._fast.forecast_p(obs))
+        if isinstance(gen_p, str):
+            return np.nan if gen_p == REFUSED else None
+        return ctx.redispatch(gen_p)
 
     def _topology_change(self, action: BaseAction) -> tuple | None:
         """("noop",), ("line", id, status) or ("sub", id, positions, buses) when that is
@@ -252,18 +290,22 @@ class LineScreen:
             if getattr(obs, "_obs_env", None) is None:
                 return None
             self._fast = FastBase(obs)
-        why = fast_base_ineligible(obs, self._fast)
-        if why is None:
-            state = self._fast.solve(obs)
-            if state is None:
-                why = "base power flow failed"
-            else:
-                ctx = _Base(self, obs, state, obs._obs_env)
-                if not ctx.base_trip_or_near():
-                    return ctx
-                why = "base trips or nears a protection"
+        why = fast_base_ineligible(obs, self._fast) or self._fast_state(obs)
+        if isinstance(why, BaseState):
+            ctx = _Base(self, obs, why, obs._obs_env)
+            if not ctx.base_trip_or_near():
+                return ctx
+            why = "base trips or nears a protection"
         self.bases.ineligible[why] = self.bases.ineligible.get(why, 0) + 1
         return None
+
+    def _fast_state(self, obs: BaseObservation) -> BaseState | str:
+        """The do-nothing state built in lightsim, or why not (an eligible observation)."""
+        gen_p = next_setpoints(obs, self._do_nothing, self._fast.forecast_p(obs))
+        if isinstance(gen_p, str):
+            return f"do-nothing dispatch {gen_p}"
+        state = self._fast.solve(obs, gen_p)
+        return "base power flow failed" if state is None else state
 
     def _simulated_base(self, obs: BaseObservation) -> _Base | None:
         base_obs, _, done, info = simulate_step(obs, self._do_nothing)
@@ -363,6 +405,21 @@ class _Base:
             todo = (self.outages if status < 0 else self.reconnections)([line], out)
             return None if todo else float(out[0])
         return self.split(*change[1:])
+
+    def redispatch(self, gen_p: np.ndarray) -> float | None:
+        """Max rho with the generators at ``gen_p`` (MW) instead of the base's setpoints:
+        one AC solve from simulate's start (NaN: a protection trips; None: ask simulate)."""
+        grid = self.grid.copy()
+        grid.update_gens_p(np.ones(gen_p.size, dtype=bool), gen_p)
+        if run_ac(grid, self.nb_bus, self.initdc, self.max_it, self.tol) is None:
+            return None  # diverged: simulate reports it
+        if not results_ok(grid):
+            return None
+        amps = 1e3 * np.concatenate([grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]])
+        rho, trip, near = self._rho_or_trip(amps)
+        if near:
+            return None
+        return np.nan if trip else float(rho)
 
     def split(self, sub: int, pos: np.ndarray, buses: np.ndarray) -> float | None:
         """Max rho after setting the buses of elements ``pos`` of substation ``sub``.
