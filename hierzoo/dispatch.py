@@ -62,7 +62,7 @@ def dispatch_unsure(sim_env) -> str | None:
     if type(sim_env._redispatch_solver) is not DefaultRedispatchSolver:
         return "another redispatch solver"
     if not sim_env._ignore_min_up_down_times or params.STOP_EP_IF_GEN_BREAK_CONSTRAINTS:
-        return "generator constraints checked"
+        return "generator constraints checked"  # a dispatch may switch a unit on or off
     return None
 
 
@@ -72,14 +72,16 @@ def next_setpoints(obs: BaseObservation, action: BaseAction, forecast_p: np.ndar
     (do-nothing or a pure redispatch) from ``obs``, or :data:`REFUSED` / :data:`UNSURE`.
 
     ``forecast_p`` is the t+1 forecast production ``_ObsEnv.init`` puts in its backend
-    action (float32). The caller has checked :func:`dispatch_unsure` and the observation
-    (no storage, curtailment or detached element in force).
+    action (float32). The caller has checked the observation (no storage, curtailment or
+    detached element in force: :func:`hierzoo.fastbase.fast_base_ineligible`).
     """
     sim_env, cls = obs._obs_env, type(obs)
     saved = obs._env_internal_params["_dispatch_state"]
     redisp = np.asarray(action._redispatch) if action._modif_redispatch else None
     if redisp is None and not _any_dispatch(saved, sim_env._tol_poly):
         return forecast_p.copy()  # _make_redisp runs no solver: the forecast as is
+    if dispatch_unsure(sim_env) is not None:
+        return UNSURE
     if action._modif_curtailment or (np.abs(saved["limit_curtailment"] - 1.0) >= 1e-7).any():
         return UNSURE  # the curtailment module would act (and write the env's action)
     state = sim_env._dispatch_state.copy()  # _ObsEnv.init: reset, then load_from the obs

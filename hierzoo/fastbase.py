@@ -22,8 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 from grid2op.Observation import BaseObservation
 
-from hierzoo.dispatch import dispatch_unsure
-
 #: dispatch, curtailment or storage amounts below this are "none" (grid2op's 1e-7 tests).
 NONE = 1e-7
 _INJECTIONS = frozenset({"load_p", "load_q", "prod_p", "prod_v"})
@@ -77,9 +75,8 @@ def fast_base_ineligible(obs: BaseObservation, fast: FastBase) -> str | None:
         return "unknown dispatch state"
     # redispatching is replayed by hierzoo.dispatch (grid2op's own solver); storage,
     # curtailment and detachment, which the feasibility guard may clamp, are not
-    why = dispatch_unsure(sim_env)
-    if why is not None:
-        return why
+    if sim_env._parameters.STOP_EP_IF_GEN_BREAK_CONSTRAINTS:
+        return "generator constraints checked after the power flow"
     for name in ("storage_power", "action_storage"):
         if np.abs(np.asarray(state.get(name, 0.0))).max(initial=0.0) > NONE:
             return f"{name} in force"

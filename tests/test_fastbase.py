@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from conftest import CASE14, ICAPS
@@ -80,19 +82,52 @@ def test_empty_candidate_lists_cost_nothing() -> None:
     assert screen.bases.fast == screen.bases.simulated == 0
 
 
-def test_redispatch_and_maintenance_fall_back_to_simulate() -> None:
-    env = make_grid_env(CASE14, seed=0)
-    obs = env.reset()
+def redispatch_candidates(g: Grounder, env, obs) -> list:
+    """The grounder's moves, beyond the ramps (ambiguous), on a non-redispatchable unit."""
+    acts = [g.redispatch_action(gen, mw) for gen, mw in g.redispatch_moves(obs)]
+    for gen in np.flatnonzero(env.gen_redispatchable):
+        acts.append(g.redispatch_action(gen, env.gen_max_ramp_up[gen] + 1.0))
+        acts.append(g.redispatch_action(gen, -env.gen_max_ramp_down[gen]))
+    acts.append(g.redispatch_action(int(np.flatnonzero(~env.gen_redispatchable)[0]), 1.0))
+    return acts
+
+
+def test_dispatch_in_force_agrees_with_simulate() -> None:
+    """With redispatching in force, the base and one-unit redispatches go through grid2op's
+    own solver and one AC solve: same verdict and rho as simulate, and the action left as
+    simulate leaves it (checked for ambiguity)."""
+    env = make_grid_env(CASE14, seed=3)
+    obs = env.reset(seed=3, options={"time serie id": 0})
     screen, g = LineScreen(env), Grounder(env.action_space, build_catalog(env))
-    gen = int(np.flatnonzero(env.gen_redispatchable)[0])
-    obs, _, done, _ = env.step(env.action_space({"redispatch": [(gen, 2.0)]}))
-    assert not done and np.abs(obs.target_dispatch).max() > 0
-    assert "dispatch" in fast_base_ineligible(obs, screen._fast or _fast(screen, obs))
-    assert_agrees(screen, g, obs)
-    assert screen.bases.simulated == 1 and screen.bases.fast == 0
+    rng = np.random.default_rng(3)
+    fast_redisp = 0
+    for step in range(8):
+        if step < 6:  # stack targets on unit 0 and 1: dispatch is in force from step 1
+            obs, _, done, _ = env.step(g.redispatch_action(step % 2, 5.0 if step < 4 else -8.0))
+        else:
+            obs, _, done, _ = env.step(random_ish_action(env, obs, rng))
+        assert not done
+        assert np.abs(obs.target_dispatch).max() > 0
+        assert fast_base_ineligible(obs, screen._fast or _fast(screen, obs)) is None
+        for act in redispatch_candidates(g, env, obs) + candidates(g, obs)[:6]:
+            ref_act, before = copy.deepcopy(act), screen.bases.predicted
+            fast, ref = screen.predict(obs, act), predict(obs, ref_act)
+            fast_redisp += act._modif_redispatch and screen.bases.predicted > before
+            assert fast.ok == ref.ok, (step, act.as_dict(), fast, ref)
+            if ref.ok:
+                assert abs(fast.max_rho - ref.max_rho) <= TOL, (step, act.as_dict(), fast, ref)
+            if act._modif_redispatch:
+                assert act._cached_is_not_ambiguous == ref_act._cached_is_not_ambiguous
+    assert screen.bases.fast >= 6  # not when the base nears a protection
+    assert fast_redisp >= 40, screen.bases  # the redispatches, answered without simulate
+
+
+def test_maintenance_falls_back_to_simulate() -> None:
+    env = make_grid_env(CASE14, seed=0)
+    screen = LineScreen(env)
     maint = env.reset().copy()
     maint.time_next_maintenance[5] = 1  # a maintenance starting at t+1 cuts line 5
-    assert fast_base_ineligible(maint, screen._fast) == "maintenance at t+1"
+    assert fast_base_ineligible(maint, _fast(screen, maint)) == "maintenance at t+1"
 
 
 def _fast(screen: LineScreen, obs):
