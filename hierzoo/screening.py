@@ -4,15 +4,18 @@ A simulate-based shield judging every single-line disconnection of a step pays o
 grid2op step per line (about 65 ms for icaps' 59 lines). :class:`LineScreen` answers the
 same questions from one solved **base**: the state every one-step simulate starts from
 (t+1 forecast injections, the observed topology and shunts, thermal limits). The base is
-built directly in lightsim (:mod:`hierzoo.fastbase`) when nothing else in simulate's step
-could change the power flow, else by one do-nothing ``obs.simulate`` (redispatching,
-curtailment, storage, maintenance in play), and is cached per observation. On it:
+built directly in lightsim (:mod:`hierzoo.fastbase`; with redispatching in force, the
+productions from grid2op's own redispatch solver, :mod:`hierzoo.dispatch`) when nothing
+else in simulate's step could change the power flow, else by one do-nothing
+``obs.simulate`` (curtailment, storage, maintenance in play), and is cached per
+observation. On it:
 
 - :meth:`LineScreen.screen` solves every single-line outage in one lightsim2grid
   contingency analysis (AC); :meth:`LineScreen.screen_reconnect` one AC solve per
   reconnection;
-- :meth:`LineScreen.predict` answers do-nothing, one line switch or a bus split of one
-  substation by one AC solve on a copy, and anything else (redispatch, …) by simulate.
+- :meth:`LineScreen.predict` answers do-nothing, one line switch, a bus split of one
+  substation or a redispatch of one generator by one AC solve on a copy, and anything
+  else (several generators, redispatch with topology, …) by simulate.
 
 The answers are what ``obs.simulate`` would report only when simulate's own step adds
 nothing to the power flow. Whenever that is not certain, the candidate is handed to
