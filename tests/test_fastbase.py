@@ -122,6 +122,25 @@ def test_dispatch_in_force_agrees_with_simulate() -> None:
     assert fast_redisp >= 40, screen.bases  # the redispatches, answered without simulate
 
 
+def test_a_target_beyond_pmax_is_refused_as_by_simulate() -> None:
+    """A redispatch whose target would pass pmax - pmin raises IllegalRedispatching in
+    simulate's step (unsafe); answered so without simulate."""
+    env = make_grid_env(CASE14, seed=0)
+    obs = env.reset(seed=0, options={"time serie id": 0})
+    screen, g = LineScreen(env), Grounder(env.action_space, build_catalog(env))
+    gen = 5  # pmax - pmin 100 MW, ramps of 15 MW
+    for _ in range(6):
+        obs, _, done, _ = env.step(g.redispatch_action(gen, 15.0))
+        assert not done
+    assert obs.target_dispatch[gen] == 90.0
+    act, before = g.redispatch_action(gen, 15.0), screen.bases.predicted
+    fast, ref = screen.predict(obs, act), predict(obs, g.redispatch_action(gen, 15.0))
+    assert not ref.ok and not fast.ok and screen.bases.predicted == before + 1
+    fine = g.redispatch_action(gen, -15.0)
+    fast, ref = screen.predict(obs, fine), predict(obs, g.redispatch_action(gen, -15.0))
+    assert ref.ok and fast.ok and abs(fast.max_rho - ref.max_rho) <= TOL
+
+
 def test_maintenance_falls_back_to_simulate() -> None:
     env = make_grid_env(CASE14, seed=0)
     screen = LineScreen(env)
