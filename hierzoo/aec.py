@@ -378,6 +378,9 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         assert proposal is not None and verdict is not None
         executed = proposal.action if decision == 0 else (
             verdict.action if decision == 2 or verdict.vetoed else self.grounder.do_nothing())
+        # grid2op 1.12.6 marks an action "checked, not ambiguous" even when its check found
+        # it ambiguous, so an action simulated once would run unchecked: judge it again
+        executed._cached_is_not_ambiguous = False
         obs, reward, done, info = self._grid_env.step(executed)
         self._obs = obs
         self.steps += 1

@@ -11,7 +11,15 @@ from hierzoo import simulation
 from hierzoo.intents import Proposal
 from hierzoo.planners import Planner, RandomPlanner
 from hierzoo.screening import LineScreen
-from hierzoo.shields import CBFShield, ProjectionShield, SimulateShield, is_do_nothing
+from hierzoo.shields import (
+    NOT_PREDICTED,
+    CBFShield,
+    ProjectionShield,
+    Shield,
+    SimulateShield,
+    Verdict,
+    is_do_nothing,
+)
 from hierzoo.shields.projection import distance
 from hierzoo.simulation import predict
 
@@ -168,3 +176,30 @@ def test_safer_keeps_improvements_and_vetoes_the_rest():
 
     seen = drive("safer", RandomPlanner(seed=4), 300, check)
     assert seen["vetoes"] > 10
+
+
+def test_an_action_simulated_as_ambiguous_is_still_refused_by_the_grid():
+    """grid2op marks an action checked even when its check found it ambiguous; a shield that
+    simulated one and (wrongly) let it through must still see the grid refuse it."""
+
+    class LetsAmbiguousThrough(Shield):
+        name = "lets-ambiguous-through"
+
+        def check(self, obs, proposal):
+            space = self.grounder.space
+            gen = int(np.flatnonzero(space.gen_redispatchable)[0])
+            beyond = self.grounder.redispatch_action(gen, float(space.gen_max_ramp_up[gen]) + 50)
+            pred = predict(obs, beyond)  # simulate finds it ambiguous: unsafe
+            assert not pred.ok
+            return Verdict(beyond, True, True, NOT_PREDICTED, pred.max_rho, 1)
+
+    env = hierzoo.env(grid=CASE14, mode="hierarchical", shield=LetsAmbiguousThrough(),
+                      max_steps=3)
+    env.reset(seed=0)
+    env.step(0)
+    assert env.observe("shield_0")["action_mask"].tolist() == [0, 0, 1]
+    env.step(2)  # the replacement runs
+    raw = env.unwrapped
+    assert raw.last_grid_info["is_ambiguous"]  # refused by grid2op's own check
+    assert env.infos["planner_0"]["illegal"] == 1.0
+    assert not np.abs(raw.grid_observation.actual_dispatch).any()  # nothing redispatched
