@@ -154,7 +154,7 @@ class FastBase:
         V = self._runpf(grid)
         if V is None or not self._read_back_ok(grid):
             return None
-        amps = 1e3 * np.concatenate([grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]])
+        amps = line_amps(grid)
         limit = np.asarray(obs._thermal_limit, dtype=float)  # _reset_to_orig_state sets it
         # grid2op zeroes non-finite flows (LightSimBackend.runpf) and keeps rho in float32
         rho = (np.nan_to_num(amps, nan=0.0, posinf=0.0, neginf=0.0) / limit).astype(f32)
@@ -201,6 +201,11 @@ def run_ac(grid, nb_bus: int, initdc: bool, max_it: int, tol: float) -> np.ndarr
             return None
     V = grid.ac_pf(V.copy(), max_it, tol)
     return None if V.shape[0] == 0 else V
+
+
+def line_amps(grid) -> np.ndarray:
+    """Flows at the origin side of every line then transformer (A), grid2op's order."""
+    return 1e3 * np.concatenate([grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]])
 
 
 def results_ok(grid) -> bool:

@@ -56,6 +56,7 @@ from hierzoo.fastbase import (
     FastBase,
     fast_base_ineligible,
     fingerprint,
+    line_amps,
     results_ok,
     run_ac,
 )
@@ -103,6 +104,12 @@ class BaseStats:
     """Actions :meth:`LineScreen.predict` answered from the base."""
     predict_simulated: int = 0
     """Actions it handed to ``obs.simulate``."""
+
+
+#: Action parts no fast path answers: an action touching one of them is simulated.
+_UNANSWERED = ("_modif_inj", "_modif_shunt", "_modif_change_bus", "_modif_change_status",
+               "_modif_storage", "_modif_curtailment", "_modif_alarm", "_modif_alert",
+               "_modif_detach_load", "_modif_detach_gen", "_modif_detach_storage")
 
 
 class LineScreen:
@@ -167,13 +174,15 @@ class LineScreen:
         solver, :mod:`hierzoo.dispatch`). Anything else, and anything the base cannot
         vouch for, is simulated.
         """
-        change = self._topology_change(action)
+        change = self._change(action)
         try:
-            if change is not None:
+            if change is None:
+                rho = None
+            elif change[0] == "redispatch":
+                rho = self._redispatch(obs, action)
+            else:
                 ctx = self.base(obs)
                 rho = ctx.judge(change) if ctx is not None else None
-            else:
-                rho = self._redispatch(obs, action) if self._one_redispatch(action) else None
         except Exception:  # noqa: BLE001 - a failing fast path falls back to simulate
             rho = None
         if rho is None:
@@ -185,17 +194,6 @@ class LineScreen:
         return Prediction(UNSAFE_RHO, False, "fast path: illegal, split grid or protection trip")
 
     # -- internals --------------------------------------------------------------------
-
-    def _one_redispatch(self, action: BaseAction) -> bool:
-        """Whether ``action`` only redispatches one generator (``Grounder``'s moves)."""
-        a = action
-        if (not a._modif_redispatch or a._modif_inj or a._modif_shunt or a._modif_set_bus
-                or a._modif_change_bus or a._modif_set_status or a._modif_change_status
-                or a._modif_storage or a._modif_curtailment or a._modif_alarm
-                or a._modif_alert or a._modif_detach_load or a._modif_detach_gen
-                or a._modif_detach_storage or a.backend_dependant_callback is not None):
-            return False
-        return int(np.count_nonzero(a._redispatch)) == 1
 
     def _redispatch(self, obs: BaseObservation, action: BaseAction) -> float | None:
         """Max rho after a one-generator redispatch (NaN: unsafe; None: ask simulate).
@@ -216,18 +214,16 @@ class LineScreen:
             return np.nan if gen_p == REFUSED else None
         return ctx.redispatch(gen_p)
 
-    def _topology_change(self, action: BaseAction) -> tuple | None:
-        """("noop",), ("line", id, status) or ("sub", id, positions, buses) when that is
-        all ``action`` does; None for anything else."""
+    def _change(self, action: BaseAction) -> tuple | None:
+        """("noop",), ("line", id, status), ("sub", id, positions, buses) or
+        ("redispatch",) (one generator) when that is all ``action`` does; None otherwise."""
         a = action
-        if (a._modif_inj or a._modif_shunt or a._modif_change_bus or a._modif_change_status
-                or a._modif_redispatch or a._modif_storage or a._modif_curtailment
-                or a._modif_alarm or a._modif_alert or a._modif_detach_load
-                or a._modif_detach_gen or a._modif_detach_storage
-                or a.backend_dependant_callback is not None):
+        if any(getattr(a, flag) for flag in _UNANSWERED) or a.backend_dependant_callback is not None:
             return None
-        if a._modif_set_status and a._modif_set_bus:
+        if a._modif_redispatch + a._modif_set_status + a._modif_set_bus > 1:
             return None
+        if a._modif_redispatch:
+            return ("redispatch",) if np.count_nonzero(a._redispatch) == 1 else None
         if a._modif_set_status:
             lines = np.flatnonzero(a._set_line_status)
             if lines.size != 1:
@@ -414,15 +410,7 @@ class _Base:
         one AC solve from simulate's start (NaN: a protection trips; None: ask simulate)."""
         grid = self.grid.copy()
         grid.update_gens_p(np.ones(gen_p.size, dtype=bool), gen_p)
-        if run_ac(grid, self.nb_bus, self.initdc, self.max_it, self.tol) is None:
-            return None  # diverged: simulate reports it
-        if not results_ok(grid):
-            return None
-        amps = 1e3 * np.concatenate([grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]])
-        rho, trip, near = self._rho_or_trip(amps)
-        if near:
-            return None
-        return np.nan if trip else float(rho)
+        return self._solved(grid)
 
     def split(self, sub: int, pos: np.ndarray, buses: np.ndarray) -> float | None:
         """Max rho after setting the buses of elements ``pos`` of substation ``sub``.
@@ -446,12 +434,17 @@ class _Base:
         mask = np.zeros(topo.size, dtype=bool)
         mask[pos] = True
         grid.update_topo(mask, topo.astype(np.int32))
+        return self._solved(grid)
+
+    def _solved(self, grid) -> float | None:
+        """Max rho of ``grid``, a changed copy of the base, solved as
+        ``LightSimBackend.runpf`` does (NaN: a protection trips; None: diverged, odd results
+        or too near a threshold: simulate must answer)."""
         if run_ac(grid, self.nb_bus, self.initdc, self.max_it, self.tol) is None:
             return None  # diverged: simulate reports it
         if not results_ok(grid):
             return None
-        amps = 1e3 * np.concatenate([grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]])
-        rho, trip, near = self._rho_or_trip(amps)
+        rho, trip, near = self._rho_or_trip(line_amps(grid))
         if near:
             return None
         return np.nan if trip else float(rho)
@@ -541,10 +534,7 @@ class _Base:
             if v.shape[0] == 0:
                 todo[i] = "diverged"
                 continue
-            amps = 1e3 * np.concatenate(
-                [grid.get_line_res1_full()[3], grid.get_trafo_res1_full()[3]]
-            )
-            rho, trip, near = self._rho_or_trip(amps)
+            rho, trip, near = self._rho_or_trip(line_amps(grid))
             if near:
                 todo[i] = "near a protection threshold"
             elif trip:
