@@ -14,6 +14,7 @@ From the endangering cases a fixed set of evaluation cases is chosen determinist
 The result is written atomically to ``eval/stress_cases.json``.
 
     python eval/find_stress_cases.py            # full scan, about a minute on one core
+    python eval/find_stress_cases.py --wide     # the wide set instead (eval/stress_wide.py)
 """
 
 from __future__ import annotations
@@ -199,7 +200,15 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--n-eval", type=int, default=N_EVAL)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--wide", action="store_true", help="build eval/stress_wide.json: "
+                        "100 single and double outages at starts of no other scenario")
     args = parser.parse_args()
+    if args.wide:
+        from eval.stress_wide import OUT as WIDE_OUT
+        from eval.stress_wide import build
+
+        build(args.seed, args.out if args.out != OUT else WIDE_OUT)
+        return
 
     env = make_grid_env(GRID, seed=args.seed, locked_outages=True)
     names = chronic_names(env)

@@ -10,6 +10,7 @@ scenario are spread over all of them.
 |---|---|---|---|
 | ``nominal`` | ``l2rpn_case14_sandbox`` | 30 | 3 chronics × starts 0, 36, …, 324 |
 | ``stress`` | ``l2rpn_case14_sandbox`` | 20 | the committed cases of ``stress_cases.json`` (``eval: true``): one line forced out at the first step and locked all episode |
+| ``stress_wide`` | ``l2rpn_case14_sandbox`` | 100 | the committed cases of ``stress_wide.json``: 70 single and 30 double locked outages at start points of no other scenario (``eval/stress_wide.py``) |
 | ``unseen`` | ``l2rpn_case14_sandbox_diff_grid`` | 20 | 3 chronics × starts 18, 72, …, 342 (zero-shot: other line parameters) |
 | ``icaps`` | ``l2rpn_icaps_2021`` | 20 | 2 chronics × starts 0, 8, …, 72, with the grid's own GeometricOpponent, seeded per episode (zero-shot) |
 
@@ -41,6 +42,7 @@ EPISODE_STEPS = 200
 SEED_STRIDE = 1000
 MAX_BASE_SEED = 4_000_000  # keeps every episode seed below 2**32, as grid2op requires
 STRESS_FILE = Path(__file__).with_name("stress_cases.json")
+WIDE_FILE = Path(__file__).with_name("stress_wide.json")
 
 CASE14 = "l2rpn_case14_sandbox"
 UNSEEN = "l2rpn_case14_sandbox_diff_grid"
@@ -71,6 +73,8 @@ class EpisodeSpec:
     start: int
     outage_line: int | None = None
     case_id: str | None = None
+    outage_lines: tuple[int, ...] = ()
+    """All the locked lines when there are several (``outage_line`` is then the first)."""
 
 
 @dataclass(frozen=True)
@@ -95,7 +99,9 @@ class Scenario:
                                 "max step": max_steps or self.max_steps}
         if ep.start > 0:  # grid2op refuses "init ts": 0 (no fast-forward is the default)
             opts["init ts"] = ep.start
-        if ep.outage_line is not None:
+        if ep.outage_lines:
+            opts["outage_lines"] = list(ep.outage_lines)
+        elif ep.outage_line is not None:
             opts["outage_lines"] = [ep.outage_line]
         return opts
 
@@ -127,6 +133,17 @@ def _stress_episodes() -> tuple[EpisodeSpec, ...]:
 
 
 @cache
+def _wide_episodes() -> tuple[EpisodeSpec, ...]:
+    if not WIDE_FILE.is_file():
+        return ()
+    data = json.loads(WIDE_FILE.read_text())
+    by_id = {c["id"]: c for c in data["cases"]}
+    cases = [by_id[i] for i in data["eval_ids"]]
+    return tuple(EpisodeSpec(i, c["chronic"], c["chronic_index"], c["start"], c["lines"][0],
+                             c["id"], tuple(c["lines"])) for i, c in enumerate(cases))
+
+
+@cache
 def scenarios() -> dict[str, Scenario]:
     """All scenarios by name."""
     return {
@@ -134,6 +151,9 @@ def scenarios() -> dict[str, Scenario]:
                             _interleaved(CASE14, NOMINAL_STARTS, 30)),
         "stress": Scenario("stress", CASE14, "case14, one endangering line outage locked "
                            "from the first step", _stress_episodes(), locked_outages=True),
+        "stress_wide": Scenario("stress_wide", CASE14, "case14, one or two endangering lines "
+                                "locked out from the first step, at starts no other scenario "
+                                "or training uses", _wide_episodes(), locked_outages=True),
         "unseen": Scenario("unseen", UNSEEN, "case14 with other line parameters, zero-shot",
                            _interleaved(UNSEEN, UNSEEN_STARTS, 20)),
         "icaps": Scenario("icaps", ICAPS, "icaps 2021 (36 subs) with its GeometricOpponent, "
@@ -187,5 +207,6 @@ def stress_training_pool() -> list[dict[str, Any]]:
 def stress_case_allowed(chronic: str | int, start: int, line: int) -> bool:
     """May training use the locked outage of ``line`` at (chronic, start)?"""
     name = _chronic_name(CASE14, chronic)
-    return all((ep.chronic, ep.start, ep.outage_line) != (name, start, line)
-               for ep in scenarios()["stress"].episodes)
+    return all((ep.chronic, ep.start) != (name, start) or line not in
+               (ep.outage_lines or (ep.outage_line,))
+               for s in ("stress", "stress_wide") for ep in scenarios()[s].episodes)

@@ -50,12 +50,13 @@ def _no_wall(records: list[dict]) -> list[dict]:
 # ----- scenarios and the split ------------------------------------------------------------------
 def test_scenarios_are_fixed_and_fit_their_chronics():
     sizes = {name: len(s.episodes) for name, s in scenarios().items()}
-    assert sizes == {"nominal": 30, "stress": 20, "unseen": 20, "icaps": 20}
+    assert sizes == {"nominal": 30, "stress": 20, "stress_wide": 100, "unseen": 20, "icaps": 20}
     lengths = {"l2rpn_case14_sandbox": 575, "l2rpn_case14_sandbox_diff_grid": 575,
                "l2rpn_icaps_2021": 287}
     for s in scenarios().values():
         assert [ep.index for ep in s.episodes] == list(range(len(s.episodes)))
-        assert len({(ep.chronic, ep.start, ep.outage_line) for ep in s.episodes}) == len(s.episodes)
+        assert len({(ep.chronic, ep.start, ep.outage_line, ep.outage_lines)
+                    for ep in s.episodes}) == len(s.episodes)
         assert {ep.chronic for ep in s.episodes} == set(CHRONICS[s.grid])
         assert all(ep.start + s.max_steps <= lengths[s.grid] for ep in s.episodes)
     committed = json.loads((ROOT / "eval" / "stress_cases.json").read_text())["eval_ids"]
@@ -199,7 +200,7 @@ def test_learned_controllers_run_from_a_checkpoint(tmp_path):
 @pytest.mark.parametrize("args,message", [
     (["--controller", "nope"], "unknown controller 'nope'"),
     (["--controller", "random+wall"], "no shield 'wall'"),
-    (["--scenario", "mars"], "known scenarios are nominal, stress, unseen, icaps"),
+    (["--scenario", "mars"], "known scenarios are nominal, stress, stress_wide, unseen, icaps"),
     (["--controller", "hier", "--checkpoint", "/nonexistent/hier.pt"], "does not exist"),
     (["--controller", "flat", "--checkpoint", "CORRUPT"], "corrupt"),
     (["--episodes", "0"], "--episodes must be between 1 and 20"),
