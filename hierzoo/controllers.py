@@ -2,7 +2,8 @@
 
 A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing``,
 ``reconnect`` (grid2op's RecoPowerlineAgent: reconnect a line whenever one can be),
-``random`` (uniform over the flat mask) and ``expert`` (:mod:`hierzoo.expert`), and the
+``random`` (uniform over the flat mask), ``expert`` (:mod:`hierzoo.expert`) and ``teacher``
+(:mod:`hierzoo.teacher`, the only scripted one that plays intents), and the
 learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
 (or ``checkpoint=``) by :meth:`hierzoo.policy.PolicyPlanner.from_checkpoint`. Shields: any
 of :data:`hierzoo.shields.SHIELDS`; ``shield`` means ``simulate`` (so ``random+shield`` is
@@ -24,6 +25,7 @@ from hierzoo.expert import ExpertPlanner
 from hierzoo.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
 from hierzoo.policy import CheckpointError, PolicyPlanner, load_checkpoint
 from hierzoo.shields import SHIELDS
+from hierzoo.teacher import SearchTeacher
 
 #: Scripted planners and the layout they play in (flat: concrete actions, no grounding).
 SCRIPTED: dict[str, Callable[[], Planner]] = {
@@ -31,6 +33,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "reconnect": ReconnectPlanner,
     "random": RandomPlanner,
     "expert": ExpertPlanner,
+    "teacher": SearchTeacher,
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical"}
@@ -105,7 +108,8 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None) -> Contr
         if checkpoint is not None:
             raise UnknownControllerError(f"controller {name!r} is scripted: it takes no "
                                          "checkpoint")
-        return ControllerSpec(name, planner, shield, "flat")
+        mode = getattr(SCRIPTED[planner], "mode", "flat")  # the teacher chooses intents
+        return ControllerSpec(name, planner, shield, mode)
     path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{planner}.pt"
     data = load_checkpoint(path)
     mode = data.get("mode", LEARNED[planner])

@@ -2,6 +2,7 @@
 
     python train/ppo.py --mode hierarchical --total-steps 90000 --action-cost 0.005 --out runs/hier
     python train/ppo.py --resume runs/hier            # continue a killed run, bit for bit
+    python train/ppo.py --init-from runs/imitate --out runs/ft   # fine-tune imitated weights
     tensorboard --logdir runs                         # charts/* and losses/*
 
 The planner is :class:`hierzoo.policy.RowPolicy`: one logit per action row and a value from
@@ -136,6 +137,8 @@ class Args:
     """run directory: checkpoint.pt, progress.csv, TensorBoard events"""
     resume: str = ""
     """run directory (or .pt file) of a killed run to continue exactly"""
+    init_from: str = ""
+    """policy checkpoint (or run directory) whose weights start the run, with a fresh optimiser"""
     save_every: int = 10
     """write the checkpoint every this many updates (and at the end)"""
     learning_rate: float = 3e-4
@@ -596,6 +599,21 @@ def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[d
     return data, merged
 
 
+def load_initial_weights(net: nn.Module, path: Path, args: Args) -> None:
+    """``--init-from``: the weights of a policy checkpoint (e.g. ``train/imitate.py``'s), whose
+    mode and width must be this run's; the optimiser and everything else start fresh."""
+    if path.is_dir():
+        path = path / CHECKPOINT
+    data = load_checkpoint(path)
+    if data.get("mode", "hierarchical") != args.mode:
+        raise CheckpointError(f"--init-from {path} holds a {data.get('mode')} policy, this run "
+                              f"trains a {args.mode} one")
+    if data["config"].get("hidden") != args.hidden:
+        raise CheckpointError(f"--init-from {path} has hidden {data['config'].get('hidden')}, "
+                              f"this run --hidden {args.hidden}")
+    net.load_state_dict(data["model"])
+
+
 SCALARS = (
     "charts/episodic_return", "charts/episodic_length", "charts/survival", "charts/max_rho",
     "charts/vetoes", "charts/simulations_per_step", "charts/lines_out", "charts/do_nothing_frac",
@@ -708,6 +726,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     env_gens = sampling_generators(args.seed, args.num_envs)
 
     # Start: fresh episodes, or the killed run's state (workers replay their episodes).
+    if resumed is None and args.init_from:
+        load_initial_weights(net, Path(args.init_from), args)
     if resumed is None:
         start_update, global_step, episodes, elapsed = 0, 0, 0, 0.0
         next_obs, next_mask = stack(envs.call("reset"))

@@ -1,0 +1,87 @@
+"""The search teacher and the imitation script: bounded, quiet out of danger, loadable output."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import hierzoo
+from eval.scenarios import get_scenario
+from hierzoo.controllers import resolve_controller
+from hierzoo.intents import INTENTS
+from hierzoo.policy import CheckpointError, PolicyPlanner, load_checkpoint
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load(name: str) -> object:
+    spec = importlib.util.spec_from_file_location(f"hierzoo_train_{name}",
+                                                  REPO / "train" / f"{name}.py")
+    module = sys.modules[spec.name] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_teacher_plays_intents_quietly_out_of_danger_and_acts_in_danger():
+    spec = resolve_controller("teacher")
+    assert spec.mode == "hierarchical"
+    teacher = spec.make_planner()
+    quiet = acted = 0
+    for name, index in (("nominal", 0), ("stress", 4)):  # stress 4: 0000@240/L1, rho 1.26
+        scen = get_scenario(name)
+        env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 20}, **spec.env_kwargs())
+        env.reset(seed=0, options=scen.reset_options(scen.episodes[index], 20))
+        while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+            obs, ob = env.grid_observation, env.observe("planner_0")
+            before = teacher.simulations
+            action = teacher.act(ob, env)
+            assert ob["action_mask"][action]
+            reconnectable = np.any(~obs.line_status & (obs.time_before_cooldown_line == 0))
+            split = ob["action_mask"][INTENTS.index("revert_topology")]
+            if obs.rho.max() <= teacher.rho_danger and not reconnectable and not split:
+                assert (teacher.simulations - before, action) == (0, 0)
+                quiet += 1
+            elif obs.rho.max() > teacher.rho_danger:
+                assert teacher.simulations > before
+                acted += action != 0
+            env.step(action)
+            env.step(int(env.observe("shield_0")["action_mask"].argmax()))
+        env.close()
+    assert quiet > 0 and acted > 0
+
+
+def test_teacher_refuses_the_flat_layout():
+    env = hierzoo.raw_env(mode="flat", max_steps=5)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="hierarchical"):
+        resolve_controller("teacher").make_planner().act(env.observe("planner_0"), env)
+    env.close()
+
+
+def test_imitation_writes_a_policy_that_evaluates_and_fine_tunes(tmp_path):
+    imitate, ppo = _load("imitate"), _load("ppo")
+    out = tmp_path / "bc"
+    assert imitate.main(["--out", str(out), "--workers", "1", "--teacher-episodes", "1",
+                         "--dagger-rounds", "1", "--dagger-episodes", "1", "--epochs", "1",
+                         "--max-steps", "12"]) == 0
+    data = load_checkpoint(out / "checkpoint.pt")
+    assert data["mode"] == "hierarchical" and data["round"] == 1
+    assert (out / "progress.csv").read_text().count("\n") == 3  # header and two rounds
+    spec = resolve_controller("hier+shield", out / "checkpoint.pt")
+    assert isinstance(spec.make_planner(), PolicyPlanner)
+
+    ft = tmp_path / "ft"
+    assert ppo.main(["--init-from", str(out), "--out", str(ft), "--num-envs", "1",
+                     "--num-steps", "8", "--num-minibatches", "1", "--total-steps", "8",
+                     "--update-epochs", "1", "--learning-rate", "0", "--no-progress"]) == 0
+    for k, v in load_checkpoint(ft / "checkpoint.pt")["model"].items():
+        assert torch.allclose(v, data["model"][k]), k  # lr 0: the imitated weights, unchanged
+    with pytest.raises(CheckpointError, match="hidden"):
+        ppo.train(ppo.Args(init_from=str(out), hidden=32, out=str(tmp_path / "bad"),
+                           num_envs=1, num_steps=8, num_minibatches=1, total_steps=8,
+                           progress=False))
