@@ -102,6 +102,9 @@ class Args:
     """Adam learning rate"""
     hidden: int = 64
     """width of the policy's hidden layers (as train/ppo.py)"""
+    label_temperature: float = 0.0
+    """soft labels: the target puts exp(-(score - best) / T) on each intent the teacher
+    scored (near-ties share the mass); 0 = the teacher's choice only"""
     danger_weight: float = 4.0
     """loss weight of states with max rho above danger_rho (the rest weigh 1)"""
     danger_rho: float = 0.95
@@ -164,14 +167,15 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
         except InfeasibleOutageError:
             continue
     reward_max = float(grid_env.reward_range[1]) or 1.0
-    rows, masks, labels, acted, rewards, danger = [], [], [], [], [], []
+    rows, masks, labels, targets, acted, rewards, danger = [], [], [], [], [], [], []
     sims0 = teacher.simulations
     while True:
         ob = env.observe("planner_0")
-        label = teacher.act(ob, env)
-        rows.append(ob["observation"])
         masks.append(ob["action_mask"].astype(bool))
+        label, target = teacher_target(teacher, env, masks[-1], args["label_temperature"])
+        rows.append(ob["observation"])
         labels.append(label)
+        targets.append(target)
         danger.append(float(env.grid_observation.rho.max()) > args["danger_rho"])
         action = label
         if student is not None and rng.random() >= beta:
@@ -190,10 +194,30 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
         if env.terminations["planner_0"] or env.truncations["planner_0"]:
             break
     return {"rows": np.stack(rows).astype(np.float32), "masks": np.stack(masks),
-            "labels": np.array(labels), "acted": np.array(acted),
+            "labels": np.array(labels), "targets": np.stack(targets), "acted": np.array(acted),
             "rewards": np.array(rewards, np.float32), "danger": np.array(danger),
             "game_over": bool(env.terminations["planner_0"]), "length": len(rows),
             "options": spec["options"], "teacher_simulations": teacher.simulations - sims0}
+
+
+def teacher_target(teacher: Any, env: Any, mask: np.ndarray,
+                   temperature: float) -> tuple[int, np.ndarray]:
+    """The teacher's intent and the target distribution over the intents (one-hot at T=0)."""
+    target = np.zeros(len(mask), np.float32)
+    if not hasattr(teacher, "intent_scores"):  # a teacher without scores: its choice only
+        label = teacher.act({"action_mask": mask}, env)
+        target[label] = 1.0
+        return label, target
+    scores = teacher.intent_scores(env.grid_observation, env.grounder, mask)
+    label = int(min(scores, key=lambda k: (scores[k], k)))
+    finite = {k: v for k, v in scores.items() if np.isfinite(v)}
+    if temperature <= 0 or len(finite) < 2:
+        target[label] = 1.0
+        return label, target
+    best = scores[label]
+    for k, v in finite.items():
+        target[k] = np.exp(-(v - best) / temperature)
+    return label, target / target.sum()
 
 
 def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -220,6 +244,7 @@ def to_arrays(episodes: list[dict[str, Any]], gamma: float) -> dict[str, np.ndar
         "rows": np.concatenate([e["rows"] for e in episodes]),
         "masks": np.concatenate([e["masks"] for e in episodes]),
         "labels": np.concatenate([e["labels"] for e in episodes]),
+        "targets": np.concatenate([e["targets"] for e in episodes]),
         "danger": np.concatenate([e["danger"] for e in episodes]),
         "returns": np.concatenate([discounted(e["rewards"], gamma) for e in episodes]),
     }
@@ -230,6 +255,7 @@ def fit(net: RowPolicy, data: dict[str, np.ndarray], args: Args, gen: torch.Gene
     """``epochs`` passes of weighted cross-entropy on the labels plus the critic's regression."""
     rows, masks = torch.as_tensor(data["rows"]), torch.as_tensor(data["masks"])
     labels, returns = torch.as_tensor(data["labels"]).long(), torch.as_tensor(data["returns"])
+    targets = torch.as_tensor(data["targets"])
     weights = torch.where(torch.as_tensor(data["danger"]), args.danger_weight, 1.0)
     n = len(labels)
     for _ in range(args.epochs):
@@ -237,7 +263,7 @@ def fit(net: RowPolicy, data: dict[str, np.ndarray], args: Args, gen: torch.Gene
         for start in range(0, n, args.batch_size):
             mb = order[start:start + args.batch_size]
             logits, value = net(rows[mb], masks[mb])
-            ce = nn.functional.cross_entropy(logits, labels[mb], reduction="none")
+            ce = nn.functional.cross_entropy(logits, targets[mb], reduction="none")
             loss = (ce * weights[mb]).sum() / weights[mb].sum()
             loss = loss + args.value_coef * ((value - returns[mb]) ** 2).mean()
             optimizer.zero_grad()
