@@ -5,7 +5,8 @@ A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing`
 ``random`` (uniform over the flat mask), ``expert`` (:mod:`hierzoo.expert`) and ``teacher``
 (:mod:`hierzoo.teacher`, the only scripted one that plays intents), and the
 learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
-(or ``checkpoint=``) by :meth:`hierzoo.policy.PolicyPlanner.from_checkpoint`. Shields: any
+(or ``checkpoint=``) by :meth:`hierzoo.policy.PolicyPlanner.from_checkpoint`, and
+``guided`` (:mod:`hierzoo.guided`: a hierarchical policy ranks, a bounded search decides). Shields: any
 of :data:`hierzoo.shields.SHIELDS`; ``shield`` means ``simulate`` (so ``random+shield`` is
 the paper's "Random Safe" / "CBF-only" baseline). No shield means ``none``.
 
@@ -36,7 +37,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "teacher": SearchTeacher,
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
-LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical"}
+LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}
 SHIELD_ALIASES: dict[str, str] = {"shield": "simulate"}
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
 
@@ -59,6 +60,10 @@ class ControllerSpec:
         if self.planner in SCRIPTED:
             return SCRIPTED[self.planner]()
         assert self.checkpoint is not None
+        if self.planner == "guided":  # the policy ranks, a bounded search decides
+            from hierzoo.guided import GuidedPlanner
+
+            return GuidedPlanner.from_checkpoint(self.checkpoint)
         return PolicyPlanner.from_checkpoint(self.checkpoint)
 
     def env_kwargs(self) -> dict[str, Any]:
@@ -110,7 +115,8 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None) -> Contr
                                          "checkpoint")
         mode = getattr(SCRIPTED[planner], "mode", "flat")  # the teacher chooses intents
         return ControllerSpec(name, planner, shield, mode)
-    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{planner}.pt"
+    default = "hier" if planner == "guided" else planner
+    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{default}.pt"
     data = load_checkpoint(path)
     mode = data.get("mode", LEARNED[planner])
     if mode != LEARNED[planner]:

@@ -138,6 +138,7 @@ class Grounder:
         self._redisp = redisp[self.zone[action_space.gen_to_subid[redisp]]] if redisp.size else redisp
         self._redisp_pmax = float(np.sum(action_space.gen_pmax[self._redisp])) or 1.0
         self._ctx: Context | None = None
+        self._grounded: tuple[BaseObservation | None, dict[str, Proposal]] = (None, {})
         n_line = catalog.n_line
         self._flat_kinds = np.concatenate([
             [F.KIND_INDEX["do_nothing"]],
@@ -288,6 +289,15 @@ class Grounder:
         """
         if kind == "do_nothing":
             return Proposal(self.do_nothing(), kind)
+        if self._grounded[0] is obs and kind in self._grounded[1]:  # a planner searched it
+            done = self._grounded[1][kind]  # already this step: the same answer, paid once
+            return Proposal(done.action, done.kind, done.target, done.prediction, 0)
+        if self._grounded[0] is not obs:
+            self._grounded = (obs, {})
+        self._grounded[1][kind] = proposal = self._ground(obs, kind)
+        return proposal
+
+    def _ground(self, obs: BaseObservation, kind: str) -> Proposal:
         cands = list(islice(self.candidates(obs, kind), self.budget))
         preds, sims = self.predict_many(obs, cands)
         ok = [i for i, p in enumerate(preds) if p.ok]

@@ -85,19 +85,23 @@ class SearchTeacher(Planner):
                 if p is not None and p.max_rho < self.revert_below:
                     return {REVERT: 0.0}
             return {0: 0.0}
+        return self.danger_scores(obs, grounder, [int(k) for k in np.flatnonzero(mask) if k])
+
+    def danger_scores(self, obs: BaseObservation, grounder: Any,
+                      intents: list[int]) -> dict[int, float]:
+        """{intent: look-ahead score} of do nothing and of each of ``intents`` grounded
+        (an intent with nothing safe to ground is left out); acting pays ``min_gain``."""
         sim = obs.get_simulator()
         flows = self._injections(obs)
         self._protections(obs)
         noop = grounder.do_nothing()
         scores = {0: self._look_ahead(sim, noop, noop, flows)}
-        for k in np.flatnonzero(mask):
-            if k == 0:
-                continue
+        for k in intents:
             proposal = grounder.ground(obs, INTENTS[k])
             self.simulations += proposal.simulations
             if proposal.kind == "do_nothing":  # nothing safe in this intent
                 continue
-            scores[int(k)] = self._look_ahead(sim, proposal.action, noop, flows) + self.min_gain
+            scores[k] = self._look_ahead(sim, proposal.action, noop, flows) + self.min_gain
         return scores
 
     # ----- helpers -----------------------------------------------------------------------

@@ -85,3 +85,47 @@ def test_imitation_writes_a_policy_that_evaluates_and_fine_tunes(tmp_path):
         ppo.train(ppo.Args(init_from=str(out), hidden=32, out=str(tmp_path / "bad"),
                            num_envs=1, num_steps=8, num_minibatches=1, total_steps=8,
                            progress=False))
+
+
+def test_a_second_grounding_of_the_same_step_is_free_and_the_same():
+    scen = get_scenario("stress")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 5}, mode="hierarchical")
+    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 5))
+    obs = env.grid_observation
+    first = env.grounder.ground(obs, "topology")
+    again = env.grounder.ground(obs, "topology")
+    assert first.simulations > 0 and again.simulations == 0
+    assert again.action == first.action and again.prediction == first.prediction
+    env.close()
+
+
+def test_guided_planner_searches_only_its_top_intents_in_danger(tmp_path):
+    from hierzoo.guided import GuidedPlanner
+    from hierzoo.policy import RowPolicy, save_checkpoint
+
+    torch.manual_seed(0)
+    net = RowPolicy()
+    save_checkpoint(tmp_path / "p.pt", {"model": net.state_dict(), "config": net.config(),
+                                        "mode": "hierarchical"})
+    spec = resolve_controller("guided+safer", tmp_path / "p.pt")
+    planner = spec.make_planner()
+    assert isinstance(planner, GuidedPlanner) and planner.top_k == 2
+    scen = get_scenario("stress")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 15}, **spec.env_kwargs())
+    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 15))
+    in_danger = 0
+    while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+        obs, ob = env.grid_observation, env.observe("planner_0")
+        before = planner.simulations
+        action = planner.act(ob, env)
+        spent = planner.simulations - before
+        assert ob["action_mask"][action]
+        if obs.rho.max() <= planner.scorer.rho_danger:
+            assert spent == 0
+        else:
+            in_danger += 1
+            assert 0 < spent <= 2 * (env.grounder.budget + 1) + 3
+        env.step(action)
+        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
+    assert in_danger > 0
+    env.close()

@@ -107,6 +107,9 @@ class Args:
     scored (near-ties share the mass); 0 = the teacher's choice only"""
     danger_weight: float = 4.0
     """loss weight of states with max rho above danger_rho (the rest weigh 1)"""
+    act_weight: float = 1.0
+    """extra loss weight (a factor) of states where the teacher acts: missing an action in
+    danger costs more than an action the shield can still refuse"""
     danger_rho: float = 0.95
     """max rho above which a state counts as in danger"""
     value_coef: float = 0.5
@@ -257,6 +260,7 @@ def fit(net: RowPolicy, data: dict[str, np.ndarray], args: Args, gen: torch.Gene
     labels, returns = torch.as_tensor(data["labels"]).long(), torch.as_tensor(data["returns"])
     targets = torch.as_tensor(data["targets"])
     weights = torch.where(torch.as_tensor(data["danger"]), args.danger_weight, 1.0)
+    weights = weights * torch.where(labels != 0, args.act_weight, 1.0)
     n = len(labels)
     for _ in range(args.epochs):
         order = torch.randperm(n, generator=gen)
