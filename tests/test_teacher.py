@@ -129,3 +129,18 @@ def test_guided_planner_searches_only_its_top_intents_in_danger(tmp_path):
         env.step(int(env.observe("shield_0")["action_mask"].argmax()))
     assert in_danger > 0
     env.close()
+
+
+def test_imitation_resumes_to_the_same_weights(tmp_path):
+    imitate = _load("imitate")
+    tiny = ["--workers", "1", "--teacher-episodes", "1", "--dagger-rounds", "1",
+            "--dagger-episodes", "1", "--epochs", "2", "--max-steps", "10"]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert imitate.main([*tiny, "--out", str(full)]) == 0
+    assert imitate.main([*tiny, "--out", str(cut), "--stop-after", "0"]) == 0
+    assert load_checkpoint(cut / "checkpoint.pt")["round"] == 0
+    assert imitate.main(["--resume", str(cut)]) == 0
+    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(cut / "checkpoint.pt")
+    assert b["round"] == 1
+    for k, v in a["model"].items():
+        assert torch.equal(v, b["model"][k]), k

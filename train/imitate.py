@@ -122,6 +122,8 @@ class Args:
     """reward maxima subtracted per step that changes the grid (as train/ppo.py's shipped run)"""
     torch_threads: int = 1
     """torch threads of the training epochs"""
+    stop_after: int = -1
+    """stop after this round as if killed (-1: run to the end; for tests)"""
 
 
 # ----- workers: play one episode, label every state with the teacher --------------------------
@@ -327,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     data: list[dict[str, np.ndarray]] = []
     if args.resume:
         saved = load_checkpoint(out / CHECKPOINT)
-        args = Args(**{**saved["args"], "resume": args.resume})
+        args = Args(**{**saved["args"], "resume": args.resume, "stop_after": args.stop_after})
         net.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
         start = saved["round"] + 1
@@ -366,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
                                      "acted_frac", "teacher_sims_per_step", "accuracy",
                                      "danger_accuracy", "value_mse", "wall_s"], row,
                                     strict=True)), flush=True)
+            if rnd == args.stop_after:
+                break
     finally:
         log.close()
         if pool is not None:
