@@ -16,6 +16,7 @@ import csv
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -26,15 +27,14 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
-
-import hierzoo  # noqa: E402
-from eval.evaluate import versions  # noqa: E402
-from hierzoo.atomic import atomic_write  # noqa: E402
-from hierzoo.grids import make_grid_env  # noqa: E402
-from hierzoo.planners import RandomPlanner  # noqa: E402
-from hierzoo.screening import LineScreen  # noqa: E402
-from hierzoo.simulation import predict  # noqa: E402
+import hierzoo
+from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner
+from hierzoo.atomic import atomic_write
+from hierzoo.cycle import play_cycle
+from hierzoo.evaluation.outputs import REPO, versions
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.predict.screening import LineScreen
+from hierzoo.predict.simulation import predict
 
 warnings.filterwarnings("ignore")
 CASE14, ICAPS = "l2rpn_case14_sandbox", "l2rpn_icaps_2021"
@@ -91,7 +91,7 @@ def time_grid2op(grid_env: Any) -> list[float]:
 
 def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: bool = True,
               observe: bool = True) -> Callable[[], float]:
-    """Seconds per AEC cycle (one grid step) of the standard PettingZoo loop, the planners
+    """Seconds per AEC cycle (one grid step, driven by :func:`hierzoo.cycle.play_cycle`), the planners
     playing ``planner``: ``donothing``, ``random`` or a learned one (``flat``, ``hier``).
 
     The env's own grid2op ``step`` and ``reset`` are timed in place too
@@ -102,29 +102,21 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
     """
     env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched)
     env.reset(seed=0)
-    actor = RandomPlanner(seed=0) if planner in ("random", "donothing") else planner_named(planner)
+    actor = {"random": RandomPlanner(seed=0), "donothing": DoNothingPlanner()}.get(planner) \
+        or planner_named(planner)
     spent = time_grid2op(env.unwrapped.grid_env)
+
+    raw = env.unwrapped
+    # without observing, every planner plays do nothing and nothing builds its view
+    chooser = actor if observe else dict.fromkeys(raw.planners, 0)
 
     def run() -> float:
         spent[0] = 0.0
         t = time.process_time()
-        cycles = 0
-        for agent in env.agent_iter():
-            if observe:
-                obs, _, term, trunc, _ = env.last()
-            else:
-                term, trunc = env.terminations[agent], env.truncations[agent]
-            if term or trunc:
+        for _ in range(n):
+            if raw.terminations["shield_0"] or raw.truncations["shield_0"]:
                 env.reset()
-                continue
-            if agent == "shield_0":
-                mask = obs["action_mask"] if observe else env.observe(agent)["action_mask"]
-                env.step(int(np.flatnonzero(mask)[0]))
-                cycles += 1
-                if cycles >= n:
-                    break
-            else:
-                env.step(0 if planner == "donothing" else actor.act(obs, env.unwrapped))
+            play_cycle(env, chooser)
         elapsed = time.process_time() - t
         run.grid_step_s.append(spent[0] / n)
         return elapsed / n
@@ -135,7 +127,7 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
 
 def planner_named(name: str) -> Any:
     """A controller's planner by name (``hier``, ``flat``: the shipped checkpoints)."""
-    from hierzoo.controllers import resolve_controller
+    from hierzoo.agents.controllers import resolve_controller
 
     return resolve_controller(name).make_planner()
 
@@ -198,9 +190,9 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
     process after its first and in paper.py's single pool: the steady-state throughput.
     Cold: each run starts its processes and envs from nothing (a lone evaluate.py command).
     """
-    from eval import evaluate as ev
-    from eval.scenarios import get_scenario
-    from hierzoo.controllers import resolve_controller
+    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.evaluation import episodes as ev
+    from hierzoo.evaluation.scenarios import get_scenario
 
     spec, scenario = resolve_controller("expert"), get_scenario("stress")
     n, steps = (2, 10) if quick else (20, 200)
@@ -228,8 +220,6 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
     """PPO's rollout steps per second (2 workers) against the bare grid2op step rate of one
     process, alternately: ``ratio`` counts rollout collection alone (the goal's "training
     rollout steps"), ``overall_ratio`` everything (charts/SPS, learning included)."""
-    from train.ppo import Args, train
-
     steps = 512 if quick else 4096
     bare = bare_steps(CASE14, 200 if quick else 1000)
 
@@ -237,8 +227,10 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
         """Seconds per step of rollout collection (the updates' charts/rollout_SPS, summed as
         time) and of the whole run (charts/SPS: the workers' start-up excluded)."""
         with tempfile.TemporaryDirectory() as out:
-            train(Args(mode=mode, total_steps=steps, num_envs=2, out=out, progress=False,
-                       save_every=10_000))
+            subprocess.run([sys.executable, str(REPO / "train" / "ppo.py"), "--mode", mode,
+                            "--total-steps", str(steps), "--num-envs", "2", "--out", out,
+                            "--no-progress", "--save-every", "10000"], check=True,
+                           stdout=subprocess.DEVNULL)
             with open(Path(out) / "progress.csv") as fh:
                 rows = list(csv.DictReader(fh))
         done, rollout = 0, 0.0

@@ -1,7 +1,7 @@
 """Find case14's stress cases: locked single-line outages that endanger the grid.
 
 Scans every (chronic, start offset, line) of ``l2rpn_case14_sandbox`` with the line locked
-out for a 200-step episode (:func:`hierzoo.outages.reset_with_outage`) and runs do-nothing.
+out for a 200-step episode (:func:`hierzoo.grid.outages.reset_with_outage`) and runs do-nothing.
 A case is kept ("endangering") if, under do-nothing, the episode ends in game over or max ρ
 reaches 1 at some step (the first observation included). Outages that make reset itself
 fail (islanding) are infeasible and listed apart: they say nothing about a controller.
@@ -31,8 +31,8 @@ import numpy as np
 from tqdm import tqdm
 
 from hierzoo.atomic import atomic_write
-from hierzoo.grids import make_grid_env
-from hierzoo.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.grid.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
 
 GRID = "l2rpn_case14_sandbox"
 STARTS = (48, 144, 240, 336)
@@ -225,7 +225,7 @@ def main() -> None:
         "episode_steps": EPISODE_STEPS,
         "starts": list(STARTS),
         "chronics": names,
-        "outage": "single line, locked for the whole episode (hierzoo.outages.reset_with_outage)",
+        "outage": "single line, locked for the whole episode (hierzoo.grid.outages.reset_with_outage)",
         "endangering": "under do-nothing: game over within episode_steps, or max rho >= 1 at "
         "some step (first observation included)",
         "do_nothing_steps": "env.step calls until done; episode_steps means the whole episode",

@@ -31,16 +31,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python eval/paper.py`
+from tqdm import tqdm
 
-from tqdm import tqdm  # noqa: E402
-
-from eval import report  # noqa: E402
-from eval.evaluate import RECORD_FIELDS, Task, check_writable, run_tasks, versions  # noqa: E402
-from eval.scenarios import episode_seed, get_scenario  # noqa: E402
-from hierzoo.atomic import atomic_write  # noqa: E402
-from hierzoo.controllers import LEARNED, ControllerSpec, resolve_controller  # noqa: E402
-from hierzoo.policy import CheckpointError  # noqa: E402
+from hierzoo.agents.controllers import LEARNED, ControllerSpec, resolve_controller
+from hierzoo.agents.policy import CheckpointError
+from hierzoo.atomic import atomic_write
+from hierzoo.evaluation import report
+from hierzoo.evaluation.episodes import RECORD_FIELDS, Task, run_tasks
+from hierzoo.evaluation.outputs import check_writable, versions
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
 BASELINES = ("donothing", "reconnect", "expert", "random+shield")
@@ -203,15 +202,6 @@ def merge_shards(paths: Sequence[Path], tasks: list[Task]) -> tuple[list[dict[st
 
 
 # ----- tables -----------------------------------------------------------------------------------
-#: A paper's max ρ is printed with two decimals: agreement within half a unit of its last digit.
-RHO_TOL = 0.005
-
-
-def agrees(summary: dict[str, Any], metric: str, paper: float) -> bool | None:
-    """Whether the paper's value lies in our 95% interval (None: nothing measured)."""
-    return report.inside_ci(summary[metric], paper, RHO_TOL if metric == "max_rho" else 1e-9)
-
-
 def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     head = ["row (paper)", "controller"]
     for m in t.columns:
@@ -226,7 +216,7 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
         cells = [label, f"`{ctrl}`"]
         for i, m in enumerate(t.columns):
             p = paper[i] if paper else None  # rows beyond the paper have no paper value
-            ok = None if p is None else agrees(s, m, p)
+            ok = None if p is None else report.agrees(s, m, p)
             cells += [report.mean_ci_text(s[m], COLUMNS[m][1]), "–" if p is None else f"{p:g}",
                       "–" if ok is None else ("yes" if ok else "no")]
         lo, hi = s["survival_ci95"]
@@ -320,13 +310,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
                                                                  allow_nan=False))
     if args.results_md:
-        from eval.results_doc import results_markdown
+        from hierzoo.evaluation.results_doc import results_markdown
 
         text = results_markdown(doc, tables, figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.results_md, lambda fh: fh.write(text))
     if args.readme:
-        from eval.results_doc import update_readme
+        from hierzoo.evaluation.results_doc import update_readme
 
         update_readme(args.readme, doc)
     print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "

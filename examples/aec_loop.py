@@ -13,8 +13,8 @@ import argparse
 import numpy as np
 
 import hierzoo
-from hierzoo.intents import INTENTS
-from hierzoo.planners import RandomPlanner
+from hierzoo.actions.intents import INTENTS
+from hierzoo.agents.planners import RandomPlanner
 
 
 def main() -> None:
@@ -45,7 +45,7 @@ def main() -> None:
                   f"predicted max rho {i['proposal_rho']:6.3f} -> executed {i['executed_rho']:6.3f}"
                   f"  now {i['max_rho']:.3f}  sims {int(i['simulations']):2d}")
         else:
-            action = planner.act(obs, env.unwrapped)
+            action = planner.act(obs, env.unwrapped.planner_context(agent))
             intent = INTENTS[action] if args.mode == "hierarchical" else f"action {action}"
             env.step(action)
     raw = env.unwrapped

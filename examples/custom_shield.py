@@ -7,8 +7,8 @@ and never disconnect a line that carries little flow (it would not relieve anyth
 import numpy as np
 
 import hierzoo
+from hierzoo.predict.simulation import predict
 from hierzoo.shields import Shield, Verdict, is_do_nothing
-from hierzoo.simulation import predict
 
 
 class CautiousShield(Shield):

@@ -10,8 +10,13 @@ import warnings
 # LightSimBackend, so the advice only clutters every process's output.
 warnings.filterwarnings("ignore", message="Numba cannot be loaded", category=UserWarning)
 
+from hierzoo.predict import grid2op_private  # noqa: E402
+
+grid2op_private.check_versions()
+grid2op_private.close_simulation_env_once()
+
 from hierzoo.aec import env, raw_env  # noqa: E402
-from hierzoo.grids import available_grids, make_grid_env  # noqa: E402
+from hierzoo.grid.grids import available_grids, make_grid_env  # noqa: E402
 from hierzoo.shields import SHIELDS, Shield, Verdict, make_shield  # noqa: E402
 
 __all__ = ["SHIELDS", "Shield", "Verdict", "available_grids", "env", "make_grid_env",

@@ -12,26 +12,33 @@ the middle of the cycle, which PettingZoo's ``aec_to_parallel`` does not allow f
 |---|---|
 | agents | ``planner_0`` … ``planner_{n-1}``, then ``shield_0`` |
 | planner action | ``Discrete(A)``: an intent (``mode="hierarchical"``, A = 6 on every grid) or a concrete action (``mode="flat"``: do nothing, each line off/on, catalogued splits) |
-| planner observation | ``{"observation": Box(A, ROW_DIM), "action_mask": Box(A,) int8}``: one row of size-agnostic features per action (:mod:`hierzoo.features`) |
+| planner observation | ``{"observation": Box(A, ROW_DIM), "action_mask": Box(A,) int8}``: one row of size-agnostic features per action (:mod:`hierzoo.actions.features`) |
 | shield action | ``Discrete(3)``: 0 accept, 1 veto (execute do-nothing), 2 replace (execute the shield's correction) |
 | shield observation | ``{"observation": Box(SHIELD_DIM,), "action_mask": Box(3,) int8}``: grid context, the proposal's kind and predicted loadings; the mask holds the shield's verdict |
-| rewards | every agent gets the Grid2Op reward of the step (:class:`hierzoo.rewards.MarginReward` unless ``reward_class`` says otherwise; a cooperative team: the shield's reward is informational) |
+| rewards | every agent gets the Grid2Op reward of the step (:class:`hierzoo.grid.rewards.MarginReward` unless ``reward_class`` says otherwise; a cooperative team: the shield's reward is informational) |
 | termination | game over terminates every agent; ``max_steps`` (or the chronic's end) truncates |
 | info (every agent) | numeric, fixed keys :data:`INFO_KEYS` |
 
 With several planners (``zones="auto"``, the default), the grid is split into connected
-zones (:mod:`hierzoo.zones`), one per planner: each planner sees and acts on the lines
+zones (:mod:`hierzoo.grid.zones`), one per planner: each planner sees and acts on the lines
 touching its zone, its substations and its generators (``raw_env.zones`` maps substations
 to planners); with ``zones="shared"`` every planner sees the whole grid. Each grounds its
-own intent and the proposals are merged by :func:`combine`: in planner order, each
+own intent and the proposals are merged by :func:`hierzoo.cycle.combine`: in planner order, each
 planner's action is added unless it touches a line, substation or generator already acted
 on, or would exceed the grid's limits on lines and substations changed per step.
 
 Predictions (of the grounding, the shields and the expert) are made on one solved base
-state per step unless ``batched=False`` (:mod:`hierzoo.screening`): line-switch
+state per step unless ``batched=False`` (:mod:`hierzoo.predict.screening`): line-switch
 candidates in one contingency analysis, bus splits by one AC solve each; they reproduce
 ``obs.simulate``'s verdicts and hand anything they cannot vouch for back to ``simulate``,
 so the option changes costs, not decisions.
+
+What happens between the planners' choices and ``env.step`` (grounding, merging, the
+shield's verdict, the executed action) is :class:`hierzoo.cycle.DecisionCycle`'s job, the
+same object grid2op's Runner path uses. A shield that raises or breaks its contract fails
+safe (do nothing, ``shield_failures`` counted in the infos, one warning), or raises with
+``strict=True``; ``shield_deadline`` (seconds, off by default) counts a slow verdict as a
+failure too.
 
 Shields that simulate need the live Grid2Op observation: :attr:`raw_env.grid_observation`
 (and :attr:`raw_env.grid_env`) give it to them and to anyone else, by design.
@@ -44,28 +51,24 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from grid2op.Action import BaseAction
 from grid2op.Environment import Environment
 from grid2op.Observation import BaseObservation
 from pettingzoo import AECEnv
 from pettingzoo.utils import AgentSelector, wrappers
 from pettingzoo.utils.env_logger import EnvLogger
 
-from hierzoo import features as F
-from hierzoo.catalog import build_catalog
-from hierzoo.failures import FAILURE_MODES, classify
-from hierzoo.grids import make_grid_env
-from hierzoo.intents import INTENTS, Grounder, Proposal
-from hierzoo.screening import LineScreen
-from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
-from hierzoo.zones import split_zones
+from hierzoo.actions import features as F
+from hierzoo.actions.intents import Grounder, Proposal, kind_of
+from hierzoo.agents.planners import PlannerContext
+from hierzoo.cycle import SHIELD_ACTIONS, Decision, DecisionCycle
+from hierzoo.grid.failures import FAILURE_MODES, classify
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.shields import NOT_PREDICTED, Shield, Verdict
 
-MODES = ("hierarchical", "flat")
-SHIELD_ACTIONS = ("accept", "veto", "replace")
 SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
 INFO_KEYS: tuple[str, ...] = (
     "step", "max_rho", "proposal_rho", "executed_rho", "vetoed", "replaced", "simulations",
-    "kind", "executed_kind", "illegal", "game_over", "failure_code",
+    "kind", "executed_kind", "illegal", "game_over", "failure_code", "shield_failures",
 )
 #: Predicted loadings in observations are clipped here (a failed simulation is inf).
 RHO_CLIP = 5.0
@@ -73,41 +76,6 @@ RHO_CLIP = 5.0
 
 class MaskedActionError(ValueError):
     """A planner or the shield chose an action its mask forbids."""
-
-
-def _kind_of(action: BaseAction) -> str:
-    if not action.can_affect_something():
-        return "do_nothing"
-    if np.any(action.redispatch):
-        return "redispatch"
-    status = action.line_set_status
-    if np.any(status < 0):
-        return "disconnect_line"
-    if np.any(status > 0):
-        return "reconnect_line"
-    return "topology"
-
-
-def combine(proposals: list[Proposal], limits: tuple[int, int]) -> Proposal:
-    """Merge planners' proposals in order, skipping conflicts and moves over the limits."""
-    active = [p for p in proposals if p.action.can_affect_something()]
-    sims = sum(p.simulations for p in proposals)
-    if len(active) <= 1:
-        chosen = active[0] if active else proposals[0]
-        return Proposal(chosen.action, chosen.kind, chosen.target, chosen.prediction, sims)
-    max_lines, max_subs = limits
-    merged = active[0].action.copy()
-    lines, subs = (x.copy() for x in merged.get_topological_impact())
-    gens = merged.redispatch != 0
-    for p in active[1:]:
-        p_lines, p_subs = p.action.get_topological_impact()
-        p_gens = p.action.redispatch != 0
-        conflict = np.any(lines & p_lines) or np.any(subs & p_subs) or np.any(gens & p_gens)
-        if conflict or (lines | p_lines).sum() > max_lines or (subs | p_subs).sum() > max_subs:
-            continue
-        merged += p.action
-        lines, subs, gens = lines | p_lines, subs | p_subs, gens | p_gens
-    return Proposal(merged, _kind_of(merged), -1, None, sims)
 
 
 class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
@@ -130,18 +98,14 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         batched: bool = True,
         zones: str = "auto",
         shield_options: dict[str, Any] | None = None,
+        strict: bool = False,
+        shield_deadline: float | None = None,
         render_mode: str | None = None,
         **grid_options: Any,
     ):
         super().__init__()
-        if not isinstance(planners, int) or planners < 1:
-            raise ValueError(f"planners must be an integer >= 1, got {planners!r}")
-        if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r}: use one of {', '.join(MODES)}")
         if max_steps is not None and max_steps < 1:
             raise ValueError(f"max_steps must be >= 1 or None, got {max_steps}")
-        if zones not in ("auto", "shared"):
-            raise ValueError(f"zones must be 'auto' or 'shared', got {zones!r}")
         if on_masked not in ("raise", "noop"):
             raise ValueError(f"on_masked must be 'raise' or 'noop', got {on_masked!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -154,35 +118,17 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._grid_env: Environment = make_grid_env(
             grid, seed=seed, locked_outages=locked_outages, **grid_options
         )
-        params = self._grid_env.parameters
-        self._limits = (int(params.MAX_LINE_STATUS_CHANGED), int(params.MAX_SUB_CHANGED))
-        self.grounder = Grounder(
-            self._grid_env.action_space,
-            build_catalog(self._grid_env, topologies_per_sub=topologies_per_sub),
-            budget=budget,
-            screen=LineScreen(self._grid_env, fallback=False) if batched else None,
+        self.cycle = DecisionCycle(
+            self._grid_env, mode=mode, shield=shield, planners=planners, zones=zones,
+            budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
+            shield_options=shield_options, strict=strict, deadline=shield_deadline,
         )
-        self.possible_agents = [f"planner_{i}" for i in range(planners)] + ["shield_0"]
-        self.planners = self.possible_agents[:-1]
-        cls = type(self._grid_env)
-        if planners > 1 and zones == "auto":
-            self.zones = split_zones(cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid,
-                                     planners)
-            self.grounders = {
-                a: Grounder(self._grid_env.action_space, self.grounder.catalog, budget,
-                            self.grounder.screen, zone=self.zones == i)
-                for i, a in enumerate(self.planners)
-            }
-        else:
-            self.zones = np.zeros(cls.n_sub, dtype=int)
-            self.grounders = dict.fromkeys(self.planners, self.grounder)
-        self.shield = make_shield(shield, **(shield_options or {}))
-        self.shield.bind(self.grounder)
-
-        n_act = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
+        self.possible_agents = [*self.cycle.planners, "shield_0"]
+        self.planners = self.cycle.planners
         planner_obs = gym.spaces.Dict({
-            "observation": gym.spaces.Box(-np.inf, np.inf, (n_act, F.ROW_DIM), np.float32),
-            "action_mask": gym.spaces.Box(0, 1, (n_act,), np.int8),
+            "observation": gym.spaces.Box(-np.inf, np.inf, (self.cycle.n_actions, F.ROW_DIM),
+                                          np.float32),
+            "action_mask": gym.spaces.Box(0, 1, (self.cycle.n_actions,), np.int8),
         })
         shield_obs = gym.spaces.Dict({
             "observation": gym.spaces.Box(-np.inf, np.inf, (SHIELD_DIM,), np.float32),
@@ -190,7 +136,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         })
         self.observation_spaces = {a: planner_obs for a in self.planners}
         self.observation_spaces["shield_0"] = shield_obs
-        self.action_spaces = {a: gym.spaces.Discrete(n_act) for a in self.planners}
+        self.action_spaces = {a: gym.spaces.Discrete(self.cycle.n_actions) for a in self.planners}
         self.action_spaces["shield_0"] = gym.spaces.Discrete(len(SHIELD_ACTIONS))
         self._obs: BaseObservation | None = None
         self.agents: list[str] = []
@@ -217,7 +163,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
                           "hierzoo adds 'outage_lines'", stacklevel=2)
             options = {k: v for k, v in options.items() if k in known}
         if outage is not None:
-            from hierzoo.outages import reset_with_outage
+            from hierzoo.grid.outages import reset_with_outage
 
             self._obs = reset_with_outage(self._grid_env, list(outage), options)
         else:
@@ -234,8 +180,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self.last_grid_info: dict[str, Any] = {}
         self.failure_mode = ""
         self._intents: dict[str, int] = {}
-        self._proposal: Proposal | None = None
-        self._verdict: Verdict | None = None
+        self._decision: Decision | None = None
         self._views: dict[str, dict[str, np.ndarray]] = {}  # this phase's, built on demand
         info = dict.fromkeys(INFO_KEYS, 0.0)
         info.update(max_rho=float(self._obs.rho.max()), proposal_rho=NOT_PREDICTED,
@@ -245,7 +190,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
     def observe(self, agent: str) -> dict[str, np.ndarray]:
         if agent not in self._views:
             self._views[agent] = (self._shield_view() if agent == "shield_0"
-                                  else self._planner_observation(agent))
+                                  else self.cycle.view(agent, self._obs))
         return {k: v.copy() for k, v in self._views[agent].items()}
 
     def step(self, action: int | None) -> None:
@@ -273,7 +218,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         text = f"step {self.steps:4d}  max rho {self._obs.rho.max():.3f}"
         if v is not None:
             verdict = "replaced" if v.replaced else "vetoed" if v.vetoed else "accepted"
-            text += (f"  executed {_kind_of(v.action):15s} {verdict:8s}"
+            text += (f"  executed {kind_of(v.action):15s} {verdict:8s}"
                      f" predicted {v.proposal_rho:.3f} -> {v.executed_rho:.3f}")
         if self.render_mode == "human":
             print(text)
@@ -297,21 +242,50 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         return self._obs
 
     @property
+    def grounder(self) -> Grounder:
+        """The grid's grounding executor (the whole grid; shields are bound to it)."""
+        return self.cycle.grounder
+
+    @property
+    def grounders(self) -> dict[str, Grounder]:
+        """Each planner's grounding executor (its zone's)."""
+        return self.cycle.grounders
+
+    @property
+    def shield(self) -> Shield:
+        return self.cycle.shield
+
+    @property
+    def zones(self) -> np.ndarray:
+        """The planner index of every substation."""
+        return self.cycle.zones
+
+    @property
+    def decision(self) -> Decision | None:
+        """This cycle's decision (proposal, verdict, executed action), once every planner
+        has acted and before the grid steps."""
+        return self._decision
+
+    @property
     def proposal(self) -> Proposal | None:
         """The merged proposal of this cycle, once every planner has acted."""
-        return self._proposal
+        return self._decision.proposal if self._decision else None
 
     @property
     def shield_verdict(self) -> Verdict | None:
         """The shield's verdict on this cycle's proposal (before the grid steps)."""
-        return self._verdict
+        return self._decision.verdict if self._decision else None
+
+    def planner_context(self, agent: str) -> PlannerContext:
+        """What ``agent`` may read beside its observation (for scripted planners)."""
+        return self.cycle.context(agent, self.grid_observation)
 
     # ----- internals -------------------------------------------------------------------------
     def _checked(self, agent: str, action: Any) -> int:
         space = self.action_spaces[agent]
         try:
             value = int(action)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ValueError(f"{agent}: action {action!r} is not an integer in [0, {space.n})") from None
         if value != action or not 0 <= value < space.n:
             raise ValueError(f"{agent}: action {action!r} is outside Discrete({space.n})")
@@ -324,8 +298,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         elif agent in self._views:
             mask = self._views[agent]["action_mask"]
         else:  # the mask alone: feature rows are built only for those who observe
-            g = self.grounders[agent]
-            mask = (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(self._obs)
+            mask = self.cycle.mask(agent, self._obs)
         if not mask[value]:
             if self.on_masked == "raise" or agent == "shield_0":
                 names = SHIELD_ACTIONS if agent == "shield_0" else None
@@ -337,50 +310,28 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             value = 0
         return value
 
-    def _planner_observation(self, agent: str) -> dict[str, np.ndarray]:
-        g, obs = self.grounders[agent], self._obs
-        if self.mode == "hierarchical":
-            return {"observation": g.intent_rows(obs), "action_mask": g.intent_mask(obs)}
-        return {"observation": g.flat_rows(obs), "action_mask": g.flat_mask(obs)}
-
     def _shield_view(self) -> dict[str, np.ndarray]:
         out = np.zeros(SHIELD_DIM, dtype=np.float32)
         out[: F.GLOBAL_DIM] = self.grounder.context(self._obs).globals
         mask = np.array([1, 0, 0], dtype=np.int8)
-        if self._proposal is not None and self._verdict is not None:
-            v = self._verdict
-            out[F.GLOBAL_DIM + F.KIND_INDEX[self._proposal.kind]] = 1.0
+        if self._decision is not None:
+            v = self._decision.verdict
+            out[F.GLOBAL_DIM + F.KIND_INDEX[self._decision.proposal.kind]] = 1.0
             out[-4:] = (min(v.proposal_rho, RHO_CLIP), min(v.executed_rho, RHO_CLIP),
                         v.vetoed, v.replaced)
             mask[:] = 0
-            mask[self._decision(v)] = 1
+            mask[self._decision.code] = 1
         return {"observation": out, "action_mask": mask}
 
-    @staticmethod
-    def _decision(v: Verdict) -> int:
-        return 2 if v.replaced else 1 if v.vetoed else 0
-
     def _propose(self) -> None:
-        proposals = []
-        for agent in self.planners:
-            choice = self._intents[agent]
-            g = self.grounders[agent]
-            if self.mode == "hierarchical":
-                proposals.append(g.ground(self._obs, INTENTS[choice]))
-            else:
-                proposals.append(g.flat_proposal(self._obs, choice))
-        self._proposal = combine(proposals, self._limits)
-        self._verdict = self.shield.check(self._obs, self._proposal)
+        self._decision = self.cycle.decide(self._obs, self._intents)
         self._views.pop("shield_0", None)  # the shield's view now shows the verdict
 
-    def _grid_step(self, decision: int) -> None:
-        proposal, verdict = self._proposal, self._verdict
-        assert proposal is not None and verdict is not None
-        executed = proposal.action if decision == 0 else (
-            verdict.action if decision == 2 or verdict.vetoed else self.grounder.do_nothing())
-        # grid2op 1.12.6 marks an action "checked, not ambiguous" even when its check found
-        # it ambiguous, so an action simulated once would run unchecked: judge it again
-        executed._cached_is_not_ambiguous = False
+    def _grid_step(self, code: int) -> None:
+        decision = self._decision
+        assert decision is not None and code == decision.code  # the mask allows nothing else
+        proposal, verdict = decision.proposal, decision.verdict
+        executed = self.cycle.executable(decision)
         obs, reward, done, info = self._grid_env.step(executed)
         self._obs = obs
         self.steps += 1
@@ -396,14 +347,15 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             "max_rho": float(obs.rho.max()) if not game_over else float("inf"),
             "proposal_rho": float(verdict.proposal_rho),
             "executed_rho": float(verdict.executed_rho),
-            "vetoed": float(decision != 0),
-            "replaced": float(decision == 2),
+            "vetoed": float(code != 0),
+            "replaced": float(code == 2),
             "simulations": float(proposal.simulations + verdict.simulations),
             "kind": float(F.KIND_INDEX[proposal.kind]),
-            "executed_kind": float(F.KIND_INDEX[proposal.kind if decision == 0 else _kind_of(executed)]),
+            "executed_kind": float(F.KIND_INDEX[proposal.kind if code == 0 else kind_of(executed)]),
             "illegal": float(bool(info.get("is_illegal") or info.get("is_ambiguous"))),
             "game_over": float(game_over),
             "failure_code": float(FAILURE_MODES.index(self.failure_mode)) if self.failure_mode else -1.0,
+            "shield_failures": float(bool(decision.failure)),
         }
         for a in self.agents:
             self.rewards[a] = float(reward)
@@ -412,8 +364,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             self.truncations[a] = not game_over and (done or capped)
         self._accumulate_rewards()
         self._intents = {}
-        self._proposal = None
-        self._verdict = None
+        self._decision = None
         self._views = {}
         if self.render_mode == "human":
             self.render()

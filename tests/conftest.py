@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import warnings
 
-import numpy as np
 import pytest
 
 import hierzoo
-from hierzoo.planners import Planner
+from hierzoo.agents.planners import Planner
+from hierzoo.cycle import play_cycle
 
 warnings.filterwarnings("ignore")
 
@@ -22,22 +22,12 @@ def run_cycles(env, planner: Planner, cycles: int, on_cycle=None) -> int:
 
     ``on_cycle(raw_env, proposal, verdict, shield_action)`` runs before each grid step.
     """
+    hook = None if on_cycle is None else (
+        lambda raw, d: on_cycle(raw, d.proposal, d.verdict, d.code))
     done = 0
-    for agent in env.agent_iter():
-        obs, _r, term, trunc, _info = env.last()
-        if term or trunc:  # the episode is over; dead agents are left for the caller
-            break
-        if agent == "shield_0":
-            action = int(np.flatnonzero(obs["action_mask"])[0])
-            raw = env.unwrapped
-            if on_cycle is not None:  # before the grid steps: the observation is still live
-                on_cycle(raw, raw.proposal, raw.shield_verdict, action)
-            env.step(action)
-            done += 1
-            if done >= cycles:
-                break
-        else:
-            env.step(planner.act(obs, env.unwrapped))
+    while done < cycles and not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+        play_cycle(env, planner, hook)
+        done += 1
     return done
 
 

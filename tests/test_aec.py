@@ -7,10 +7,11 @@ import pytest
 from conftest import CASE14, ICAPS, run_cycles
 
 import hierzoo
-from hierzoo.aec import INFO_KEYS, MaskedActionError, combine
-from hierzoo.grids import UnknownGridError
-from hierzoo.intents import INTENTS, Proposal
-from hierzoo.planners import DoNothingPlanner, RandomPlanner, ReconnectPlanner
+from hierzoo.actions.intents import INTENTS, Proposal
+from hierzoo.aec import INFO_KEYS, MaskedActionError
+from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner, ReconnectPlanner
+from hierzoo.cycle import combine
+from hierzoo.grid.grids import UnknownGridError
 
 
 def test_one_cycle_is_one_grid_step_and_infos_are_numeric(case14_env):
@@ -50,8 +51,8 @@ def test_same_features_on_every_grid():
         for mode in ("hierarchical", "flat"):
             e = hierzoo.env(grid=grid, mode=mode)
             shapes[grid, mode] = e.observation_space("planner_0")["observation"].shape
-    assert {s[1] for s in shapes.values()} == {hierzoo.features.ROW_DIM}
-    assert shapes[CASE14, "hierarchical"] == shapes[ICAPS, "hierarchical"] == (len(INTENTS), hierzoo.features.ROW_DIM)
+    assert {s[1] for s in shapes.values()} == {hierzoo.actions.features.ROW_DIM}
+    assert shapes[CASE14, "hierarchical"] == shapes[ICAPS, "hierarchical"] == (len(INTENTS), hierzoo.actions.features.ROW_DIM)
     assert shapes[ICAPS, "flat"][0] > shapes[CASE14, "flat"][0]
 
 

@@ -7,10 +7,10 @@ import pytest
 from conftest import CASE14, ICAPS
 
 import hierzoo
-from hierzoo.expert import ExpertPlanner
-from hierzoo.intents import INTENTS
-from hierzoo.planners import RandomPlanner
-from hierzoo.simulation import RHO_TOL
+from hierzoo.actions.intents import INTENTS
+from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.planners import RandomPlanner
+from hierzoo.predict.simulation import RHO_TOL
 
 
 def trace(grid, mode, shield, batched, cycles, seed=3, planner=None):
@@ -29,7 +29,7 @@ def trace(grid, mode, shield, batched, cycles, seed=3, planner=None):
             out.append((action, v.vetoed, v.replaced, v.proposal_rho, v.executed_rho,
                         str(v.action.as_dict())))
         else:
-            action = planner.act(obs, env.unwrapped)
+            action = planner.act(obs, env.unwrapped.planner_context(agent))
         env.step(action)
     return out, env.unwrapped.grounder
 
@@ -71,8 +71,8 @@ def test_line_intents_use_the_batch():
 
 
 def test_copy_free_simulation_matches_grid2op_simulate():
-    from hierzoo.grids import make_grid_env
-    from hierzoo.simulation import simulate_step
+    from hierzoo.grid.grids import make_grid_env
+    from hierzoo.predict.simulation import simulate_step
 
     for grid in (CASE14, ICAPS):
         env = make_grid_env(grid, seed=0)

@@ -1,4 +1,4 @@
-"""Chronics in memory (hierzoo.chronics, on by default) play the episodes files would."""
+"""Chronics in memory (hierzoo.grid.chronics, on by default) play the episodes files would."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ import pytest
 from conftest import CASE14, ICAPS
 from grid2op.Chronics import Multifolder, MultifolderWithCache
 
-from hierzoo.grids import make_grid_env
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.predict import grid2op_private
 
 
 @pytest.mark.parametrize("grid", [CASE14, ICAPS])
@@ -17,7 +18,7 @@ def test_cached_chronics_play_the_same_episodes(grid):
     assert type(plain.chronics_handler.real_data) is Multifolder
     assert isinstance(cached.chronics_handler.real_data, MultifolderWithCache)
     n = len(plain.chronics_handler.real_data.subpaths)
-    assert len(cached.chronics_handler.real_data._cached_data) == n  # every chronic held
+    assert len(grid2op_private.cached_chronics(cached.chronics_handler.real_data)) == n  # every chronic held
     last = int(plain.chronics_handler.max_timestep())
     resets = [None, None, None, {"time serie id": n - 1, "init ts": 7},
               {"time serie id": 0, "init ts": 1}, {"time serie id": 0, "init ts": last - 3}]
@@ -49,7 +50,7 @@ def test_past_the_end_start_fails_as_with_files():
 def test_grids_with_generated_or_mixed_chronics_keep_grid2ops_own(grid):
     """Random maintenance (idf 2023) would be seeded differently by grid2op's cache, and a
     multi-mix grid (track 2) cannot be cached: both are built as grid2op builds them."""
-    from hierzoo.chronics import cacheable
+    from hierzoo.grid.chronics import cacheable
 
     assert not cacheable(grid)
     env = make_grid_env(grid, seed=0)

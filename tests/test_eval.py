@@ -15,7 +15,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import hierzoo  # noqa: E402
 from eval import evaluate  # noqa: E402
-from eval.scenarios import (  # noqa: E402
+from hierzoo.agents.controllers import resolve_controller  # noqa: E402
+from hierzoo.agents.planners import DoNothingPlanner, Planner  # noqa: E402
+from hierzoo.agents.policy import CheckpointError, RowPolicy, save_checkpoint  # noqa: E402
+from hierzoo.atomic import atomic_write  # noqa: E402
+from hierzoo.evaluation.episodes import RECORD_FIELDS, run_episode  # noqa: E402
+from hierzoo.evaluation.scenarios import (  # noqa: E402
     CHRONICS,
     EVAL_STARTS,
     get_scenario,
@@ -24,11 +29,7 @@ from eval.scenarios import (  # noqa: E402
     stress_training_pool,
     training_start_allowed,
 )
-from hierzoo.atomic import atomic_write  # noqa: E402
-from hierzoo.controllers import resolve_controller  # noqa: E402
-from hierzoo.failures import classify  # noqa: E402
-from hierzoo.planners import DoNothingPlanner, Planner  # noqa: E402
-from hierzoo.policy import CheckpointError, RowPolicy, save_checkpoint  # noqa: E402
+from hierzoo.grid.failures import classify  # noqa: E402
 
 ISSUE_FIELDS = ["controller", "scenario", "grid", "episode", "seed", "chronic", "start",
                 "outage_line", "steps", "max_steps", "reward", "max_rho", "mean_margin",
@@ -83,7 +84,7 @@ def test_results_files_fields_and_summary(tmp_path):
     assert _run(["--controller", "reconnect+simulate", "--scenario", "stress", "--episodes", "2",
                  "--max-steps", "30", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert list(evaluate.RECORD_FIELDS[: len(ISSUE_FIELDS)]) == ISSUE_FIELDS
+    assert list(RECORD_FIELDS[: len(ISSUE_FIELDS)]) == ISSUE_FIELDS
     for r in doc["records"]:
         assert set(ISSUE_FIELDS) <= set(r)
         assert r["controller"] == "reconnect+simulate" and r["scenario"] == "stress"
@@ -116,7 +117,7 @@ def test_icaps_episode_does_not_depend_on_the_previous_one():
     ep = scen.episodes[2]  # starts at "init ts" 8: the fast-forward runs with the opponent
 
     def run(e):
-        return evaluate.run_episode(env, DoNothingPlanner(), scen, e, 2, "donothing", 60)
+        return run_episode(env, DoNothingPlanner(), scen, e, 2, "donothing", 60)
 
     first = run(ep)
     run(scen.episodes[5])
@@ -148,15 +149,15 @@ def test_failure_modes_of_constructed_episodes(stress_env):
     nominal = get_scenario("nominal")
     ep = nominal.episodes[0]
     # time limit: do nothing on a quiet start for 10 steps
-    rec = evaluate.run_episode(env, DoNothingPlanner(), nominal, ep, 0, "donothing", 10)
+    rec = run_episode(env, DoNothingPlanner(), nominal, ep, 0, "donothing", 10)
     assert (rec["failure_mode"], rec["steps"], rec["survived"]) == ("time_limit", 10, True)
     # overload: line 17 locked out at 0001@48, do nothing: protections trip lines in 3 steps
     case = next(e for e in scen.episodes if e.case_id == "0001@48/L17")
-    rec = evaluate.run_episode(env, DoNothingPlanner(), scen, case, 0, "donothing", 200)
+    rec = run_episode(env, DoNothingPlanner(), scen, case, 0, "donothing", 200)
     assert (rec["failure_mode"], rec["steps"]) == ("overload", 3)
     assert rec["max_rho"] > 1.0
     # infeasible: switching off line 18 islands the grid, the power flow fails
-    rec = evaluate.run_episode(env, _Disconnect(18), nominal, ep, 0, "cut18", 200)
+    rec = run_episode(env, _Disconnect(18), nominal, ep, 0, "cut18", 200)
     assert (rec["failure_mode"], rec["steps"]) == ("infeasible", 1)
     assert "disc_lines" in env.last_grid_info and env.last_grid_info["exception"]
 
@@ -262,7 +263,7 @@ def test_expert_is_bounded_and_quiet_out_of_danger(stress_env):
     while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
         obs = env.grid_observation
         before = expert.simulations
-        action = expert.act(env.observe("planner_0"), env)
+        action = expert.act(env.observe("planner_0"), env.planner_context("planner_0"))
         spent = expert.simulations - before
         assert spent <= expert.max_simulations
         reconnectable = np.any(~obs.line_status & (obs.time_before_cooldown_line == 0))

@@ -9,11 +9,11 @@ from grid2op.Agent import BaseAgent
 from grid2op.Runner import Runner
 
 import hierzoo  # noqa: E402
-from eval import evaluate  # noqa: E402
-from eval.scenarios import episode_seed, get_scenario  # noqa: E402
-from hierzoo.controllers import resolve_controller  # noqa: E402
-from hierzoo.grid2op_agent import HierzooAgent, l2rpn_score  # noqa: E402
-from hierzoo.grids import make_grid_env  # noqa: E402
+from hierzoo.agents.controllers import resolve_controller  # noqa: E402
+from hierzoo.agents.grid2op_agent import HierzooAgent, l2rpn_score  # noqa: E402
+from hierzoo.evaluation.episodes import run_episode  # noqa: E402
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario  # noqa: E402
+from hierzoo.grid.grids import make_grid_env  # noqa: E402
 
 
 def _runner(scenario: str, controller: str, episodes: list[int], max_steps: int) -> list[int]:
@@ -37,7 +37,7 @@ def _hierzoo(scenario: str, controller: str, episodes: list[int], max_steps: int
     spec = resolve_controller(controller)
     env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": max_steps}, **spec.env_kwargs())
     planner = spec.make_planner()
-    steps = [evaluate.run_episode(env, planner, scen, scen.episodes[i], episode_seed(0, i),
+    steps = [run_episode(env, planner, scen, scen.episodes[i], episode_seed(0, i),
                                   controller, max_steps)["steps"] for i in episodes]
     env.close()
     return steps
@@ -48,7 +48,7 @@ def _hierzoo(scenario: str, controller: str, episodes: list[int], max_steps: int
     ("nominal", "random+shield", [0, 1], 40),
     ("nominal", "expert", [0, 1], 60),
     # icaps' opponent attacks here; only starts 0 are compared: with "init ts", grid2op's
-    # own reset lets the previous episode shape the opponent (eval.evaluate.canonical_opponent)
+    # own reset lets the previous episode shape the opponent (hierzoo.predict.grid2op_private.canonical_opponent)
     ("icaps", "reconnect", [0, 1], 100),
 ])
 def test_runner_and_hierzoo_loop_agree_on_survival(scenario, controller, episodes, max_steps):

@@ -8,19 +8,20 @@ from pathlib import Path
 import pytest
 
 from eval import evaluate, report  # noqa: E402
+from hierzoo.evaluation import report as stats  # noqa: E402
 
 
 def test_mean_ci_and_wilson():
-    s = report.mean_ci([1.0, 2.0, 3.0])
+    s = stats.mean_ci([1.0, 2.0, 3.0])
     assert s["mean"] == 2.0 and s["ci95"] == pytest.approx(4.302653 * 1.0 / 3 ** 0.5, rel=1e-5)
-    assert report.mean_ci([5.0])["ci95"] is None and report.mean_ci([None])["mean"] is None
-    lo, hi = report.wilson(0, 20)
+    assert stats.mean_ci([5.0])["ci95"] is None and stats.mean_ci([None])["mean"] is None
+    lo, hi = stats.wilson(0, 20)
     assert lo == 0.0 and 0.15 < hi < 0.17
 
 
 def test_survival_curve_counts_the_failing_step_as_dead():
     recs = [{"survived": True, "steps": 10}, {"survived": False, "steps": 3}]
-    curve = report.survival_curve(recs, 10)
+    curve = stats.survival_curve(recs, 10)
     assert curve[:3] == [1.0, 1.0, 1.0] and curve[3:] == [0.5] * 8
 
 
@@ -39,7 +40,7 @@ def test_report_from_result_files(tmp_path):
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
         assert f"]({png})" in md
     doc = json.loads(Path(files[1]).read_text())
-    assert report.summarize(doc["records"]) == doc["summary"]
+    assert stats.summarize(doc["records"]) == doc["summary"]
 
 
 def test_report_bad_file_is_one_line(tmp_path, capsys):

@@ -10,12 +10,13 @@ import pytest
 from conftest import CASE14, ICAPS
 from test_screening import random_ish_action
 
-from hierzoo.catalog import build_catalog
-from hierzoo.fastbase import fast_base_ineligible
-from hierzoo.grids import make_grid_env
-from hierzoo.intents import Grounder
-from hierzoo.screening import LineScreen
-from hierzoo.simulation import predict
+from hierzoo.actions.catalog import build_catalog
+from hierzoo.actions.intents import Grounder
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.predict.fastbase import fast_base_ineligible
+from hierzoo.predict.grid2op_private import ambiguity_checked
+from hierzoo.predict.screening import LineScreen
+from hierzoo.predict.simulation import predict
 
 TOL = 1e-6
 
@@ -108,16 +109,16 @@ def test_dispatch_in_force_agrees_with_simulate() -> None:
             obs, _, done, _ = env.step(random_ish_action(env, obs, rng))
         assert not done
         assert np.abs(obs.target_dispatch).max() > 0
-        assert fast_base_ineligible(obs, screen._fast or _fast(screen, obs)) is None
+        assert fast_base_ineligible(obs, screen.fast_base(obs)) is None
         for act in redispatch_candidates(g, env, obs) + candidates(g, obs)[:6]:
             ref_act, before = copy.deepcopy(act), screen.bases.predicted
             fast, ref = screen.predict(obs, act), predict(obs, ref_act)
-            fast_redisp += act._modif_redispatch and screen.bases.predicted > before
+            fast_redisp += bool(act.redispatch.any()) and screen.bases.predicted > before
             assert fast.ok == ref.ok, (step, act.as_dict(), fast, ref)
             if ref.ok:
                 assert abs(fast.max_rho - ref.max_rho) <= TOL, (step, act.as_dict(), fast, ref)
-            if act._modif_redispatch:
-                assert act._cached_is_not_ambiguous == ref_act._cached_is_not_ambiguous
+            if act.redispatch.any():
+                assert ambiguity_checked(act) == ambiguity_checked(ref_act)
     assert screen.bases.fast >= 6  # not when the base nears a protection
     assert fast_redisp >= 40, screen.bases  # the redispatches, answered without simulate
 
@@ -146,11 +147,5 @@ def test_maintenance_falls_back_to_simulate() -> None:
     screen = LineScreen(env)
     maint = env.reset().copy()
     maint.time_next_maintenance[5] = 1  # a maintenance starting at t+1 cuts line 5
-    assert fast_base_ineligible(maint, _fast(screen, maint)) == "maintenance at t+1"
+    assert fast_base_ineligible(maint, screen.fast_base(maint)) == "maintenance at t+1"
 
-
-def _fast(screen: LineScreen, obs):
-    from hierzoo.fastbase import FastBase
-
-    screen._fast = FastBase(obs)
-    return screen._fast

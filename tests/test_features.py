@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hierzoo import features as F
-from hierzoo.grids import make_grid_env
+from hierzoo.actions import features as F
+from hierzoo.grid.grids import make_grid_env
 from tests.conftest import CASE14
 
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from eval import bench, paper
-from hierzoo.policy import RowPolicy, save_checkpoint
+from hierzoo.agents.policy import RowPolicy, save_checkpoint
 
 
 def _checkpoints(folder):

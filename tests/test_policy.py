@@ -7,7 +7,13 @@ import torch
 from conftest import CASE14, ICAPS
 
 import hierzoo
-from hierzoo.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy, save_checkpoint
+from hierzoo.agents.policy import (
+    CheckpointError,
+    PolicyPlanner,
+    RowPolicy,
+    load_policy,
+    save_checkpoint,
+)
 
 
 @pytest.mark.parametrize("mode", ["hierarchical", "flat"])

@@ -17,7 +17,8 @@ import torch
 from conftest import CASE14, ICAPS, run_cycles
 
 import hierzoo
-from hierzoo.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.predict import grid2op_private
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train" / "ppo.py"
@@ -143,7 +144,11 @@ def test_bad_checkpoints_are_one_line_errors(tmp_path, capsys):
 
 
 def test_episodes_avoid_the_evaluation():
-    from eval.scenarios import stress_case_allowed, training_start_allowed
+    from hierzoo.evaluation.scenarios import (
+        get_scenario,
+        stress_case_allowed,
+        training_start_allowed,
+    )
 
     pool, held = ppo.training_pool(CASE14)
     assert len(held) == 20 and pool and all(not c["eval"] for c in pool)
@@ -153,40 +158,44 @@ def test_episodes_avoid_the_evaluation():
     specs = [sampler.sample()["options"] for _ in range(2000)]
     points = {(s["time serie id"], s["init ts"]) for s in specs}
     assert all(training_start_allowed(c, t) and 1 <= t <= 375 for c, t in points)
-    assert not {t for _, t in points} & ppo.RESERVED_STARTS
+    stress_starts = {ep.start for ep in get_scenario("stress").episodes}
+    assert stress_starts and not {t for _, t in points} & stress_starts
     outages = [s for s in specs if s["outage_lines"]]
     assert 0.45 < len(outages) / len(specs) < 0.55
     assert all(stress_case_allowed(s["time serie id"], s["init ts"], s["outage_lines"][0])
                for s in outages)
 
 
-def test_train_policy_is_row_policy():
-    """The learner's split-actor forward computes RowPolicy's function, gradients included."""
-    from hierzoo.policy import RowPolicy
+def test_row_policy_and_rollout_actor_compute_the_definition():
+    """RowPolicy's forward (the context's share computed once) and the rollout's numpy copy
+    both compute the definition: logit = actor([h_row, mean(h_legal), max(h_legal)])."""
+    from hierzoo.agents.policy import RowPolicy
 
     torch.manual_seed(0)
-    ref = RowPolicy(hidden=16)
-    net = ppo.TrainPolicy(hidden=16)
-    net.load_state_dict(ref.state_dict())
-    rows = torch.randn(5, 9, ref.row_dim)
+    net = RowPolicy(hidden=16)
+    rows = torch.randn(5, 9, net.row_dim)
     mask = torch.rand(5, 9) > 0.4
     mask[:, 0], mask[3] = True, False  # a sample with no legal row pools to zeros
-    outs = [m(rows, mask) for m in (ref, net)]
-    for a, b in zip(*outs, strict=True):
-        assert torch.allclose(a, b, atol=1e-5)
+    logits, values = net(rows, mask)
+    with torch.no_grad():
+        for k in range(len(rows)):
+            h = net.encoder(rows[k])
+            legal = h[mask[k]]
+            context = (torch.cat([legal.mean(0), legal.max(0).values]) if len(legal)
+                       else torch.zeros(2 * net.hidden))
+            want = net.actor(torch.cat([h, context.expand(len(h), -1)], -1)).squeeze(-1)
+            want = want.masked_fill(~mask[k], -1e9)
+            assert torch.allclose(logits[k], want, atol=1e-5)
+            assert abs(float(values[k]) - float(net.critic(context))) < 1e-5
     actor = ppo.RolloutActor(net)  # the rollout's numpy copy, one sample at a time
     for k in range(len(rows)):
-        logits, value = actor(rows[k].numpy(), mask[k].numpy())
-        assert np.allclose(logits, outs[0][0][k].detach().numpy(), atol=1e-5)
-        assert abs(value - float(outs[0][1][k])) < 1e-5
-    for logits, value in outs:
-        (torch.log_softmax(logits, -1)[:, 0].sum() + value.sum()).backward()
-    for (name, p), q in zip(ref.named_parameters(), net.parameters(), strict=True):
-        assert torch.allclose(p.grad, q.grad, atol=1e-5), name
+        got, value = actor(rows[k].numpy(), mask[k].numpy())
+        assert np.allclose(got, logits[k].detach().numpy(), atol=1e-5)
+        assert abs(value - float(values[k])) < 1e-5
 
 
 def test_cached_chronics_keep_the_training_episodes():
-    """Cached chronics and skip_rows (hierzoo.chronics: cheaper resets) play the same
+    """Cached chronics and skip_rows (hierzoo.grid.chronics: cheaper resets) play the same
     training episodes, random starts and forced outages included."""
     pool, held = ppo.training_pool(CASE14)
 
@@ -200,7 +209,7 @@ def test_cached_chronics_keep_the_training_episodes():
 
     plain, fast = runner(False), runner(True)
     assert all("fast_forward" in vars(d) for d in
-               fast.env.unwrapped.grid_env.chronics_handler.real_data._cached_data)
+               grid2op_private.cached_chronics(fast.env.unwrapped.grid_env.chronics_handler.real_data))
     rng, ends = np.random.default_rng(0), 0
     a, b = (*plain.new_episode(), 0.0, False, False), (*fast.new_episode(), 0.0, False, False)
     for _ in range(120):

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from grid2op.Parameters import Parameters
 
-from hierzoo.grids import make_grid_env
-from hierzoo.screening import LineScreen
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.predict.screening import LineScreen
 
 THRESHOLD = 0.98
 TOL = 1e-6  # simulate reports rho in float32: about 2e-7 is rounding

@@ -7,10 +7,11 @@ import pytest
 from conftest import CASE14, run_cycles
 
 import hierzoo
-from hierzoo import simulation
-from hierzoo.intents import Proposal
-from hierzoo.planners import Planner, RandomPlanner
-from hierzoo.screening import LineScreen
+from hierzoo.actions.intents import Proposal
+from hierzoo.agents.planners import Planner, RandomPlanner
+from hierzoo.predict import simulation
+from hierzoo.predict.screening import LineScreen
+from hierzoo.predict.simulation import predict
 from hierzoo.shields import (
     NOT_PREDICTED,
     CBFShield,
@@ -21,18 +22,16 @@ from hierzoo.shields import (
     is_do_nothing,
 )
 from hierzoo.shields.projection import distance
-from hierzoo.simulation import predict
 
 
 class OverloadSeeker(Planner):
     """Adversary: always switches off the most loaded line it may switch off."""
 
-    def act(self, observation, env):
-        mask = observation["action_mask"]
-        rho = env.grid_observation.rho
-        for line in np.argsort(-rho):
-            if mask[1 + line]:
-                return int(1 + line)
+    def act(self, observation, context):
+        mask, layout = observation["action_mask"], context.layout
+        for line in np.argsort(-context.observation.rho):
+            if mask[layout.disconnect(line)]:
+                return layout.disconnect(line)
         return 0
 
 

@@ -7,7 +7,7 @@ import pytest
 from conftest import CASE14, ICAPS
 
 import hierzoo
-from hierzoo.zones import split_zones
+from hierzoo.grid.zones import split_zones
 
 
 def _connected(subs: set[int], line_or, line_ex) -> bool:

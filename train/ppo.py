@@ -4,7 +4,7 @@
     python train/ppo.py --resume runs/hier            # continue a killed run, bit for bit
     tensorboard --logdir runs                         # charts/* and losses/*
 
-The planner is :class:`hierzoo.policy.RowPolicy`: one logit per action row and a value from
+The planner is :class:`hierzoo.agents.policy.RowPolicy`: one logit per action row and a value from
 the pooled rows, so the same weights run on any grid. Rollouts come from ``--num-envs``
 copies of the AEC environment (``hierzoo.env``), each in its own worker process, talking
 over pipes like gymnasium's ``AsyncVectorEnv``. A worker plays whole AEC cycles: the
@@ -16,8 +16,8 @@ costs 0 to 16 simulations, a flat reset several steps' time), and each env sampl
 actions from its own generator, so a seed's run does not depend on which worker answered
 first. Speed (``charts/SPS`` counts everything, ``charts/rollout_SPS`` rollout collection
 alone): workers keep the chronics in memory and jump to an episode's start row, the
-learner's per-step inference runs in numpy (:class:`RolloutActor`), the PPO epochs use
-:class:`TrainPolicy` (RowPolicy's function without its per-row recomputation).
+learner's per-step inference runs in numpy (:class:`RolloutActor`, RowPolicy's function for
+a batch of one, tested equal to it), the PPO epochs run RowPolicy itself.
 
 Choices where the issue is silent (an RL researcher's defaults):
 
@@ -28,7 +28,7 @@ Choices where the issue is silent (an RL researcher's defaults):
   line with full margin, so disconnecting lines pays: a planner trained on it on case14
   learned to keep about 7 of 20 lines open (and lost nominal episodes that do-nothing
   survives). The default ``--reward margin`` is the env's own default,
-  :class:`hierzoo.rewards.MarginReward`: the same sum of squared margins with open lines
+  :class:`hierzoo.grid.rewards.MarginReward`: the same sum of squared margins with open lines
   scoring 0; still no safety term, no veto or overload penalty, only the loophole closed.
 - ``--action-cost c`` (default 0) subtracts ``c`` reward maxima from every step whose
   executed action changes the grid (an operator's cost of acting; vetoed proposals execute
@@ -43,7 +43,7 @@ Choices where the issue is silent (an RL researcher's defaults):
   ``--outage-frac`` (0.5) of episodes start with a locked single-line outage drawn from the
   training pool of ``eval/stress_cases.json`` (cases with ``eval: false``), its start moved
   by 1 to 24 steps; other grids draw a random line. No case14 episode starts at a point
-  the evaluation reserves (``eval.scenarios.training_start_allowed``: the nominal, stress
+  the evaluation reserves (``hierzoo.evaluation.scenarios.training_start_allowed``: the nominal, stress
   and unseen starts), so none is an evaluation stress case either.
 - A step cap or the chronic's end is a truncation: its reward is bootstrapped with the
   value of the final observation; a game over is a termination (no bootstrap).
@@ -69,7 +69,6 @@ import math  # noqa: E402
 import multiprocessing as mp  # noqa: E402
 import multiprocessing.connection  # noqa: E402,F401 - mp.connection.wait
 import random  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
@@ -84,30 +83,21 @@ from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from hierzoo.features import KIND_INDEX  # noqa: E402
-from hierzoo.policy import (  # noqa: E402
+from hierzoo.actions.features import KIND_INDEX  # noqa: E402
+from hierzoo.agents.policy import (  # noqa: E402
     CheckpointError,
     RowPolicy,
     load_checkpoint,
     save_checkpoint,
 )
-from hierzoo.rewards import MarginReward  # noqa: E402
+from hierzoo.cycle import play_cycle  # noqa: E402
+from hierzoo.evaluation.outputs import git_version  # noqa: E402
+from hierzoo.evaluation.scenarios import STRESS_FILE, training_start_allowed  # noqa: E402
+from hierzoo.grid.rewards import MarginReward  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))  # `python train/ppo.py` from anywhere: eval.scenarios is the split
-STRESS_CASES = REPO / "eval" / "stress_cases.json"
 CASE14 = "l2rpn_case14_sandbox"
-#: The stress evaluation's start offsets (every chronic): the split's minimum without
-#: eval.scenarios, which also reserves the nominal and unseen evaluation's starts.
-RESERVED_STARTS = frozenset({48, 144, 240, 336})
-try:
-    from eval.scenarios import training_start_allowed as _split_start_allowed
-except ImportError:  # the evaluation package is absent: keep off the stress starts only
-    def _split_start_allowed(chronic: int, start: int, grid: str = CASE14) -> bool:
-        return start not in RESERVED_STARTS
-    SPLIT = "local rule: starts 48, 144, 240, 336 reserved"
-else:
-    SPLIT = "eval.scenarios.training_start_allowed"
+#: Where the split comes from (recorded in every checkpoint).
+SPLIT = "hierzoo.evaluation.scenarios.training_start_allowed"
 #: Pool outage episodes start this many steps (at most, at least 1) off the pool case.
 START_JITTER = 24
 CHECKPOINT = "checkpoint.pt"
@@ -194,30 +184,8 @@ REWARDS: dict[str, type[BaseReward] | None] = {"margin": MarginReward, "l2rpn": 
                                                "env": None}
 
 
-class TrainPolicy(RowPolicy):
-    """RowPolicy's function, with the actor's first layer split in two.
-
-    RowPolicy feeds every row ``[h, context]`` to the actor, so the context's 128 inputs are
-    multiplied by the same weights once per row (91 rows on case14 flat). Here that share
-    is computed once per sample and added to each row's, and both poolings share one
-    masked product: the same weights and outputs (up to float rounding), a flat minibatch
-    ~1/3 cheaper. Checkpoints hold a plain RowPolicy state dict.
-    """
-
-    def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.encoder(rows)  # >= 0 (ReLU last): zeroed illegal rows leave the legal max,
-        hm = h * mask.unsqueeze(-1)  # and no legal row pools to 0 as in RowPolicy
-        count = mask.sum(dim=1, keepdim=True).clamp(min=1)
-        context = torch.cat([hm.sum(dim=1) / count, hm.amax(dim=1)], dim=-1)
-        first, weight = self.actor[0], self.actor[0].weight
-        shared = nn.functional.linear(context, weight[:, self.hidden:], first.bias)
-        z = torch.relu(h @ weight[:, :self.hidden].T + shared.unsqueeze(1))
-        logits = self.actor[2](z).squeeze(-1).masked_fill(~mask, -1e9)
-        return logits, self.critic(context).squeeze(-1)
-
-
 class RolloutActor:
-    """TrainPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
+    """RowPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
 
     On a batch of one, torch's per-op dispatch (about 20 small ops) costs more than the
     arithmetic: this is ~4x cheaper per step, which the two workers sharing the learner's
@@ -225,11 +193,11 @@ class RolloutActor:
     epochs recompute log-probabilities with torch (equal up to float rounding).
     """
 
-    def __init__(self, net: TrainPolicy):
+    def __init__(self, net: RowPolicy):
         self.hidden = net.hidden
         self.load(net)
 
-    def load(self, net: TrainPolicy) -> None:
+    def load(self, net: RowPolicy) -> None:
         w = {k: v.detach().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         first = w["actor.0.weight"]
         self.enc = [(w["encoder.0.weight"].T.copy(), w["encoder.0.bias"]),
@@ -311,19 +279,19 @@ def shield_of(args: Args) -> str:
 def start_allowed(grid: str, chronic: int, start: int) -> bool:
     """May a training episode start at (chronic, start)? The evaluation's points are not.
 
-    case14 is split by eval.scenarios; other grids have no reserved points here (they are
+    case14 is split by hierzoo.evaluation.scenarios; other grids have no reserved points here (they are
     the evaluation's zero-shot grids: training on them is the user's own experiment).
     """
     if grid != CASE14:
         return start >= 1
-    return start >= 1 and _split_start_allowed(chronic, start, grid)
+    return start >= 1 and training_start_allowed(chronic, start, grid)
 
 
 def training_pool(grid: str) -> tuple[list[dict], set[tuple[int, int, int]]]:
     """Locked-outage cases free for training on ``grid``, and the evaluation's cases."""
-    if not STRESS_CASES.is_file():
+    if not STRESS_FILE.is_file():
         return [], set()
-    data = json.loads(STRESS_CASES.read_text())
+    data = json.loads(STRESS_FILE.read_text())
     if data.get("grid") != grid:
         return [], set()
     pool = [c for c in data["cases"] if not c["eval"]]
@@ -386,7 +354,7 @@ class EpisodeRunner:
         import hierzoo  # workers import grid2op themselves
 
         self.env = hierzoo.env(**env_kwargs)
-        grid_env = self.env.unwrapped.grid_env  # chronics in memory (hierzoo.chronics)
+        grid_env = self.env.unwrapped.grid_env  # chronics in memory (hierzoo.grid.chronics)
         self.sampler = EpisodeSampler(
             n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
             chronic_len=int(grid_env.chronics_handler.max_timestep()),
@@ -414,7 +382,7 @@ class EpisodeRunner:
                       "outage": float(bool(spec["options"]["outage_lines"])), "lines_out": 0.0}
 
     def new_episode(self) -> tuple[np.ndarray, np.ndarray]:
-        from hierzoo.outages import InfeasibleOutageError
+        from hierzoo.grid.outages import InfeasibleOutageError
 
         while True:
             spec = self.sampler.sample()
@@ -427,12 +395,8 @@ class EpisodeRunner:
     def cycle(self, action: int) -> tuple[float, bool, bool]:
         """One AEC cycle: the planner acts, the shield follows its one-hot mask, grid steps."""
         env = self.env
-        assert env.agent_selection == "planner_0"
-        env.step(int(action))
-        verdict = env.observe("shield_0")["action_mask"]
-        env.step(int(np.flatnonzero(verdict)[0]))
+        info = play_cycle(env, {"planner_0": int(action)})
         self.actions.append(int(action))
-        info = env.infos["planner_0"]
         reward = float(env.rewards["planner_0"])
         if info["executed_kind"] != DO_NOTHING and not env.terminations["planner_0"]:
             reward -= self.action_cost * self.reward_max
@@ -504,7 +468,7 @@ def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: d
 
 
 class VecEnv:
-    """``num_envs`` EpisodeRunners in worker processes, stepped in lock-step."""
+    """``num_envs`` EpisodeRunners in worker processes, each stepped as soon as it answers."""
 
     def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
                  action_cost: float = 0.0):
@@ -560,14 +524,7 @@ def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, tor
 # ----- checkpoints and logs -----------------------------------------------------------------
 def code_version() -> str:
     """The git commit of this code (``-dirty`` when tracked files differ from it)."""
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
-                                text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=REPO, capture_output=True, text=True, check=True).stdout
-        return commit + ("-dirty" if dirty.strip() else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    return git_version(short=False) or "unknown"
 
 
 def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[dict, Args]:
@@ -654,7 +611,7 @@ def set_rng_states(states: dict[str, Any], gen: torch.Generator,
     torch.set_rng_state(states["torch"])
     gen.set_state(states["sampling"])
     for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
-        g.bit_generator.state = state  # absent in the lock-step learner's: fresh seeds
+        g.bit_generator.state = state  # absent in checkpoints of the older synchronised learner: fresh seeds
 
 
 # ----- training -------------------------------------------------------------------------------
@@ -702,7 +659,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
     reward_unit = args.reward_scale / info["reward_max"]
-    net = TrainPolicy(row_dim=row_dim, hidden=args.hidden)
+    net = RowPolicy(row_dim=row_dim, hidden=args.hidden)
     optimizer = optim.Adam(net.parameters(), lr=args.learning_rate, eps=1e-5)
     version = code_version()
     env_gens = sampling_generators(args.seed, args.num_envs)

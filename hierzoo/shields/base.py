@@ -1,7 +1,7 @@
 """The shield protocol: take the live observation and a proposal, return what to execute.
 
 A shield is deterministic and owns one method, :meth:`Shield.check`. The environment
-calls :meth:`Shield.bind` once with the grid's :class:`~hierzoo.intents.Grounder`, which
+calls :meth:`Shield.bind` once with the grid's :class:`~hierzoo.actions.intents.Grounder`, which
 gives the shield the action space and the bounded candidate lists (for fallbacks and
 projections). Writing a new shield is one short file: subclass, set ``name``, implement
 ``check`` (see ``examples/custom_shield.py``).
@@ -16,8 +16,8 @@ from typing import ClassVar
 from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
-from hierzoo.intents import Grounder, Proposal
-from hierzoo.simulation import Prediction
+from hierzoo.actions.intents import Grounder, Proposal
+from hierzoo.predict.simulation import Prediction
 
 #: Reported as predicted max ρ when nothing was simulated (numeric, so infos stay numeric).
 NOT_PREDICTED = -1.0

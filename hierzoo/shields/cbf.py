@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from grid2op.Observation import BaseObservation
 
+from hierzoo.predict.simulation import Prediction
 from hierzoo.shields.projection import ProjectionShield
-from hierzoo.simulation import Prediction
 
 
 class CBFShield(ProjectionShield):

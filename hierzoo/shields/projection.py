@@ -19,9 +19,9 @@ import numpy as np
 from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
-from hierzoo.intents import Candidate, Proposal
+from hierzoo.actions.intents import Candidate, Proposal
+from hierzoo.predict.simulation import RHO_TOL, Prediction, least_loaded
 from hierzoo.shields.base import Shield, Verdict, is_do_nothing
-from hierzoo.simulation import RHO_TOL, Prediction, least_loaded
 
 NEIGHBOURHOOD = ("reconnect_line", "disconnect_line", "topology", "revert_topology")
 

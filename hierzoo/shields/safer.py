@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from grid2op.Observation import BaseObservation
 
-from hierzoo.intents import Proposal
+from hierzoo.actions.intents import Proposal
+from hierzoo.predict.simulation import RHO_TOL
 from hierzoo.shields.base import Verdict
 from hierzoo.shields.simulate import SimulateShield
-from hierzoo.simulation import RHO_TOL
 
 
 class SaferShield(SimulateShield):

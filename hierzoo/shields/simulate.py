@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from grid2op.Observation import BaseObservation
 
-from hierzoo.intents import Proposal
+from hierzoo.actions.intents import Proposal
 from hierzoo.shields.base import Shield, Verdict, is_do_nothing
 
 

@@ -1,17 +1,17 @@
 """Any hierzoo controller as a ``grid2op.Agent.BaseAgent``, for grid2op's Runner and scores.
 
 L2RPN tooling (``grid2op.Runner``, ``ScoreL2RPN2020``, ``ScoreICAPS2021``) drives agents,
-not PettingZoo envs. :class:`HierzooAgent` walks the same data path as one AEC cycle of
-:class:`hierzoo.raw_env` (planner observation → planner → grounding → shield → executed
-action) with the same grounder bounds, so the Runner and hierzoo's own loop play the same
-episodes the same way::
+not PettingZoo envs. :class:`HierzooAgent` decides through the same
+:class:`~hierzoo.cycle.DecisionCycle` as :class:`hierzoo.raw_env` (planner views → planner
+→ grounding → shield → executed action), with the same bounds, so the Runner and hierzoo's
+own loop execute the same action at every step (tested, for every built-in shield and a
+custom one)::
 
-    agent = HierzooAgent(env, "expert")
+    agent = HierzooAgent(env, "expert", shield="projection")   # or shield=MyShield()
     Runner(**env.get_params_for_runner(), agentClass=None, agentInstance=agent).run(2)
 
-The agent also stands in for the raw env that scripted planners look at (``mode``,
-``grounder``, ``grid_observation``). Power flows it computes are counted in
-``simulations``.
+A planner's masked choice executes do nothing (the env's ``on_masked="noop"``). Power
+flows it computes are counted in ``simulations``.
 
 :func:`l2rpn_score` scores an agent with the competition score of its grid:
 ``ScoreL2RPN2020`` (case14 family) or ``ScoreICAPS2021`` (icaps). Both work offline on
@@ -32,68 +32,60 @@ from grid2op.Agent import BaseAgent
 from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
 
-from hierzoo.catalog import build_catalog
-from hierzoo.controllers import ControllerSpec, resolve_controller
-from hierzoo.intents import INTENTS, Grounder, Proposal
-from hierzoo.shields import Verdict, make_shield
+from hierzoo.agents.controllers import ControllerSpec, resolve_controller
+from hierzoo.cycle import Decision, DecisionCycle
+from hierzoo.shields import Shield, Verdict
 
 
 class HierzooAgent(BaseAgent):
-    """A hierzoo planner and shield acting through grid2op's agent interface."""
+    """A hierzoo planner and shield acting through grid2op's agent interface.
+
+    ``shield`` (a name or any :class:`~hierzoo.shields.Shield`) replaces the controller
+    name's shield; naming a shield in both places is an error.
+    """
 
     def __init__(self, env: BaseEnv, controller: str | ControllerSpec,
-                 checkpoint: str | Path | None = None, budget: int = 16,
-                 topologies_per_sub: int = 8, shield_options: dict[str, Any] | None = None):
+                 checkpoint: str | Path | None = None, *, shield: str | Shield | None = None,
+                 budget: int = 16, topologies_per_sub: int = 8, batched: bool = True,
+                 shield_options: dict[str, Any] | None = None, strict: bool = False):
         super().__init__(env.action_space)
         self.spec = (controller if isinstance(controller, ControllerSpec)
                      else resolve_controller(controller, checkpoint))
+        if shield is not None and self.spec.shield != "none":
+            raise ValueError(f"controller {self.spec.name!r} already names shield "
+                             f"{self.spec.shield!r}: drop it from the name or from shield=")
+        self.cycle = DecisionCycle(
+            env, mode=self.spec.mode, shield=self.spec.shield if shield is None else shield,
+            budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
+            shield_options=shield_options, strict=strict)
         self.mode = self.spec.mode
-        self.grounder = Grounder(env.action_space,
-                                 build_catalog(env, topologies_per_sub=topologies_per_sub),
-                                 budget=budget)
-        self.shield = make_shield(self.spec.shield, **(shield_options or {}))
-        self.shield.bind(self.grounder)
+        self.shield = self.cycle.shield
         self.planner = self.spec.make_planner()
         self.simulations = 0
-        self.last_verdict: Verdict | None = None
-        self._obs: BaseObservation | None = None
+        self.last_decision: Decision | None = None
 
     @property
-    def grid_observation(self) -> BaseObservation:
-        """The observation being acted on (what scripted planners simulate from)."""
-        if self._obs is None:
-            raise RuntimeError("no observation yet: act() has not been called")
-        return self._obs
+    def last_verdict(self) -> Verdict | None:
+        return self.last_decision.verdict if self.last_decision else None
 
     def seed(self, seed: int) -> tuple:
         """grid2op seeds agents per episode (``agent_seeds``): the planner is seeded too."""
         self.planner.reset(int(seed))
         return super().seed(seed)
 
-    def reset(self, obs: BaseObservation) -> None:
-        self._obs = obs
-
     def act(self, observation: BaseObservation, reward: float, done: bool = False) -> BaseAction:
-        self._obs = observation
-        g = self.grounder
-        if self.mode == "hierarchical":
-            view = {"observation": g.intent_rows(observation),
-                    "action_mask": g.intent_mask(observation)}
-        else:
-            view = {"observation": g.flat_rows(observation),
-                    "action_mask": g.flat_mask(observation)}
+        cycle = self.cycle
         before = getattr(self.planner, "simulations", 0)
-        choice = int(self.planner.act(view, self))
-        if not view["action_mask"][choice]:
-            choice = 0  # like the AEC env with on_masked="noop"
-        proposal: Proposal = (g.ground(observation, INTENTS[choice]) if self.mode == "hierarchical"
-                              else g.flat_proposal(observation, choice))
-        verdict = self.shield.check(observation, proposal)
-        self.last_verdict = verdict
-        self.simulations += (proposal.simulations + verdict.simulations
+        choices = {}
+        for agent in cycle.planners:
+            view = cycle.view(agent, observation)
+            choice = int(self.planner.act(view, cycle.context(agent, observation)))
+            choices[agent] = choice if view["action_mask"][choice] else 0
+        decision = cycle.decide(observation, choices)
+        self.last_decision = decision
+        self.simulations += (decision.proposal.simulations + decision.verdict.simulations
                              + getattr(self.planner, "simulations", 0) - before)
-        decision = 2 if verdict.replaced else 1 if verdict.vetoed else 0  # as the AEC shield
-        return (proposal.action, g.do_nothing(), verdict.action)[decision]
+        return cycle.executable(decision)
 
     def __repr__(self) -> str:
         return f"HierzooAgent({self.spec.name!r})"

@@ -4,7 +4,7 @@ A planner sees one *row* per action it can take. Each row is
 
     [ global context (GLOBAL_DIM) | action kind one-hot (len(KINDS)) | element (ELEMENT_DIM) ]
 
-so the same network scores the 5 intents of the hierarchical mode, or the hundreds of
+so the same network scores the 6 intents of the hierarchical mode, or the hundreds of
 concrete actions of the flat mode, on a grid of any size: nothing in a row depends on how
 many lines or substations the grid has. Loadings, margins and cooldowns are used as they
 are (ρ is already relative to the thermal limit); counts are turned into fractions.

@@ -23,6 +23,8 @@ UNSAFE_RHO = math.inf
 
 #: Loadings closer than this are a tie (batched screening and simulate differ by ~2e-7).
 RHO_TOL = 1e-6
+#: Dispatch, curtailment or storage amounts below this are none (grid2op's own 1e-7 tests).
+ZERO_TOL = 1e-7
 
 
 @dataclass(frozen=True)

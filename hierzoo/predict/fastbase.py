@@ -5,12 +5,12 @@ then ``BaseEnv.step``) around a 0.04 ms AC solve. When nothing in simulate's ste
 change the power flow beyond "this topology, the t+1 forecast injections plus the actual
 dispatch, the observed shunts", :class:`FastBase` sets exactly those on its own copy of the
 simulation backend's ``GridModel`` and solves it the way ``LightSimBackend.runpf`` does.
-With redispatching in force, the productions come from :mod:`hierzoo.dispatch` (grid2op's
+With redispatching in force, the productions come from :mod:`hierzoo.predict.dispatch` (grid2op's
 own redispatch solver, replayed on the observation's dispatch state).
 
 :func:`fast_base_ineligible` names what would make the shortcut unsure (curtailment,
 storage, maintenance starting or forced at t+1, detached elements, forecasts it does not
-understand, a dispatch step :mod:`hierzoo.dispatch` cannot replay); the caller then pays
+understand, a dispatch step :mod:`hierzoo.predict.dispatch` cannot replay); the caller then pays
 the do-nothing simulate.
 Agreement with ``obs.simulate`` is tested on case14 and icaps (``tests/test_fastbase.py``).
 """
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from grid2op.Observation import BaseObservation
 
-#: dispatch, curtailment or storage amounts below this are "none" (grid2op's 1e-7 tests).
-NONE = 1e-7
+from hierzoo.predict.simulation import ZERO_TOL
+
 _INJECTIONS = frozenset({"load_p", "load_q", "prod_p", "prod_v"})
 
 
@@ -73,17 +73,17 @@ def fast_base_ineligible(obs: BaseObservation, fast: FastBase) -> str | None:
     state = obs._env_internal_params.get("_dispatch_state")
     if state is None:
         return "unknown dispatch state"
-    # redispatching is replayed by hierzoo.dispatch (grid2op's own solver); storage,
+    # redispatching is replayed by hierzoo.predict.dispatch (grid2op's own solver); storage,
     # curtailment and detachment, which the feasibility guard may clamp, are not
     if sim_env._parameters.STOP_EP_IF_GEN_BREAK_CONSTRAINTS:
         return "generator constraints checked after the power flow"
     for name in ("storage_power", "action_storage"):
-        if np.abs(np.asarray(state.get(name, 0.0))).max(initial=0.0) > NONE:
+        if np.abs(np.asarray(state.get(name, 0.0))).max(initial=0.0) > ZERO_TOL:
             return f"{name} in force"
     for name in ("sum_curtailment_mw", "detached_elements_mw", "amount_storage"):
-        if abs(float(state.get(name, 0.0))) > NONE:
+        if abs(float(state.get(name, 0.0))) > ZERO_TOL:
             return f"{name} in force"
-    if ((np.abs(np.asarray(state["limit_curtailment"]) - 1.0) >= NONE).any()
+    if ((np.abs(np.asarray(state["limit_curtailment"]) - 1.0) >= ZERO_TOL).any()
             or (obs.curtailment_limit < 1.0).any()):
         return "curtailment in force"
     if obs.n_storage:
@@ -133,7 +133,7 @@ class FastBase:
 
     def solve(self, obs: BaseObservation, gen_p: np.ndarray) -> BaseState | None:
         """The solved state with productions ``gen_p`` (MW, from
-        :func:`hierzoo.dispatch.next_setpoints`), or None when the power flow fails
+        :func:`hierzoo.predict.dispatch.next_setpoints`), or None when the power flow fails
         (simulate must tell)."""
         grid = self.grid
         # _ObsEnv.init: topology and line status of the observation, injections of the

@@ -1,6 +1,6 @@
 """The planner's network: one set of weights that scores actions on a grid of any size.
 
-Each action arrives as a row of size-agnostic features (:mod:`hierzoo.features`). A shared
+Each action arrives as a row of size-agnostic features (:mod:`hierzoo.actions.features`). A shared
 encoder (two hidden ReLU layers, as in the paper's appendix) embeds every row; masked mean
 and max pooling over the legal rows give the global context; each row's logit comes from
 its embedding beside that context, and the value from the context alone. Nothing depends
@@ -19,9 +19,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from hierzoo.actions.features import ROW_DIM
+from hierzoo.agents.planners import Planner
 from hierzoo.atomic import atomic_write
-from hierzoo.features import ROW_DIM
-from hierzoo.planners import Planner
 
 CHECKPOINT_FORMAT = "hierzoo-policy-v1"
 
@@ -43,17 +43,19 @@ class RowPolicy(nn.Module):
         self.critic = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
 
     def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``rows`` [B, A, row_dim], ``mask`` [B, A] (bool) → masked logits [B, A], value [B]."""
-        h = self.encoder(rows)
-        m = mask.unsqueeze(-1)
-        count = m.sum(dim=1).clamp(min=1)
-        mean = (h * m).sum(dim=1) / count
-        hmax = h.masked_fill(~m, float("-inf")).amax(dim=1)
-        hmax = torch.where(torch.isfinite(hmax), hmax, torch.zeros_like(hmax))
-        context = torch.cat([mean, hmax], dim=-1)
-        ctx_rows = context.unsqueeze(1).expand(-1, h.shape[1], -1)
-        logits = self.actor(torch.cat([h, ctx_rows], dim=-1)).squeeze(-1)
-        logits = logits.masked_fill(~mask, -1e9)
+        """``rows`` [B, A, row_dim], ``mask`` [B, A] (bool) → masked logits [B, A], value [B].
+
+        Every row's logit is ``actor([h_row, context])``; the context's share of the first
+        actor layer is computed once per sample, not once per row (91 rows on case14 flat).
+        """
+        h = self.encoder(rows)  # >= 0 (ReLU last): zeroed illegal rows leave the legal max,
+        hm = h * mask.unsqueeze(-1)  # and no legal row pools to 0
+        count = mask.sum(dim=1, keepdim=True).clamp(min=1)
+        context = torch.cat([hm.sum(dim=1) / count, hm.amax(dim=1)], dim=-1)
+        first, weight = self.actor[0], self.actor[0].weight
+        shared = nn.functional.linear(context, weight[:, self.hidden:], first.bias)
+        z = torch.relu(h @ weight[:, :self.hidden].T + shared.unsqueeze(1))
+        logits = self.actor[2](z).squeeze(-1).masked_fill(~mask, -1e9)
         return logits, self.critic(context).squeeze(-1)
 
     def config(self) -> dict[str, int]:
@@ -105,8 +107,8 @@ class PolicyPlanner(Planner):
 
     One observation at a time gains nothing from torch's thread pool, whose idle threads
     spin on the CPU the grid needs: a process that only acts should call
-    ``torch.set_num_threads(1)`` (evaluation workers and ``eval/bench.py`` do; with the
-    default pool, a shielded flat step measured 3.6 ms of CPU instead of 1.9).
+    ``torch.set_num_threads(1)``, as evaluation workers and ``eval/bench.py`` do (the
+    README's speed notes give the measured cost of the default pool).
     """
 
     name = "policy"

@@ -28,8 +28,10 @@ from grid2op.Environment.dispatch import (
 from grid2op.Environment.dispatch.dispatchTypes import dispatch_contributions
 from grid2op.Observation import BaseObservation
 
+from hierzoo.predict.simulation import ZERO_TOL
+
 #: outcome: simulate would append an exception to ``info`` (refused redispatch, solver
-#: failed: a game over), which :func:`hierzoo.simulation.predict` calls unsafe.
+#: failed: a game over), which :func:`hierzoo.predict.simulation.predict` calls unsafe.
 REFUSED = "refused"
 #: outcome: this replay cannot tell; simulate must answer.
 UNSURE = "unsure"
@@ -73,7 +75,7 @@ def next_setpoints(obs: BaseObservation, action: BaseAction, forecast_p: np.ndar
 
     ``forecast_p`` is the t+1 forecast production ``_ObsEnv.init`` puts in its backend
     action (float32). The caller has checked the observation (no storage, curtailment or
-    detached element in force: :func:`hierzoo.fastbase.fast_base_ineligible`).
+    detached element in force: :func:`hierzoo.predict.fastbase.fast_base_ineligible`).
     """
     sim_env, cls = obs._obs_env, type(obs)
     saved = obs._env_internal_params["_dispatch_state"]
@@ -82,7 +84,7 @@ def next_setpoints(obs: BaseObservation, action: BaseAction, forecast_p: np.ndar
         return forecast_p.copy()  # _make_redisp runs no solver: the forecast as is
     if dispatch_unsure(sim_env) is not None:
         return UNSURE
-    if action._modif_curtailment or (np.abs(saved["limit_curtailment"] - 1.0) >= 1e-7).any():
+    if action._modif_curtailment or (np.abs(saved["limit_curtailment"] - 1.0) >= ZERO_TOL).any():
         return UNSURE  # the curtailment module would act (and write the env's action)
     state = sim_env._dispatch_state.copy()  # _ObsEnv.init: reset, then load_from the obs
     state.load_from(saved)
@@ -102,7 +104,7 @@ def next_setpoints(obs: BaseObservation, action: BaseAction, forecast_p: np.ndar
     if isinstance(outcome, str):
         return outcome
     out = forecast_p.copy()  # _BackendAction.set_redispatch: ValueStore._change_val_float
-    moved = np.abs(state.actual_dispatch) >= 1e-7
+    moved = np.abs(state.actual_dispatch) >= ZERO_TOL
     out[moved] += state.actual_dispatch[moved]
     return out
 
@@ -119,7 +121,7 @@ def _any_dispatch(saved: dict, tol: float) -> bool:
 
 def _apply_request(state: RedispatchState, redisp: np.ndarray) -> None:
     """``BaseEnv._get_already_modified_gen``: the request joins the target dispatch."""
-    is_redisped = np.abs(redisp) > 1e-7
+    is_redisped = np.abs(redisp) > ZERO_TOL
     already = state.already_modified_gen
     state.target_dispatch[already] += redisp[already]
     first = (~already) & is_redisped
@@ -133,12 +135,12 @@ def _prepare_ok(sim_env, state: RedispatchState, redisp: np.ndarray | None,
     in ``info["exception"]``)."""
     cls = type(sim_env)
     target = state.target_dispatch
-    if (redisp is not None and (np.abs(redisp) <= 1e-7).all()
-            and (np.abs(target) <= 1e-7).all() and (np.abs(state.actual_dispatch) <= 1e-7).all()):
+    if (redisp is not None and (np.abs(redisp) <= ZERO_TOL).all()
+            and (np.abs(target) <= ZERO_TOL).all() and (np.abs(state.actual_dispatch) <= ZERO_TOL).all()):
         return True
     if (target > cls.gen_pmax - cls.gen_pmin).any() or (target < cls.gen_pmin - cls.gen_pmax).any():
         return False
-    if redisp is not None and sim_env._forbid_dispatch_off and redisp[np.abs(new_p) <= 1e-7].any():
+    if redisp is not None and sim_env._forbid_dispatch_off and redisp[np.abs(new_p) <= ZERO_TOL].any():
         return False
     return True
 

@@ -37,14 +37,9 @@ class Catalog:
     n_line: int
     n_sub: int
     topologies: tuple[Topology, ...]
-    sub_lines: tuple[tuple[int, ...], ...]
-    """Lines touching each substation."""
     redispatchable: tuple[int, ...]
     """Generators that accept redispatching."""
 
-    def topologies_at(self, sub: int) -> list[int]:
-        """Indices in ``topologies`` of the splits of substation ``sub``."""
-        return [i for i, t in enumerate(self.topologies) if t.sub == sub]
 
 
 def _sub_topologies(env: BaseEnv, sub: int, keep: int) -> list[Topology]:
@@ -75,16 +70,10 @@ def _build(env: BaseEnv, topologies_per_sub: int, max_sub_elements: int) -> Cata
     for sub in range(env.n_sub):
         if 3 < env.sub_info[sub] <= max_sub_elements:
             topologies.extend(_sub_topologies(env, sub, topologies_per_sub))
-    ends = (env.line_or_to_subid, env.line_ex_to_subid)
-    sub_lines = tuple(
-        tuple(int(i) for i in np.flatnonzero((ends[0] == s) | (ends[1] == s)))
-        for s in range(env.n_sub)
-    )
     return Catalog(
         grid=env.env_name,
         n_line=int(env.n_line),
         n_sub=int(env.n_sub),
         topologies=tuple(topologies),
-        sub_lines=sub_lines,
         redispatchable=tuple(int(g) for g in np.flatnonzero(env.gen_redispatchable)),
     )

@@ -27,13 +27,13 @@ import numpy as np
 from grid2op.Action import ActionSpace, BaseAction
 from grid2op.Observation import BaseObservation
 
-from hierzoo import features as F
-from hierzoo.catalog import Catalog
-from hierzoo.screening import LineScreen, ScreenUnavailable
-from hierzoo.simulation import UNSAFE_RHO, Prediction, least_loaded, predict
+from hierzoo.actions import features as F
+from hierzoo.actions.catalog import Catalog
+from hierzoo.actions.layout import FlatLayout
+from hierzoo.predict.screening import LineScreen, ScreenUnavailable
+from hierzoo.predict.simulation import UNSAFE_RHO, Prediction, least_loaded, predict
 
 INTENTS: tuple[str, ...] = F.KINDS
-FLAT_KINDS: tuple[str, ...] = ("do_nothing", "disconnect_line", "reconnect_line", "topology")
 
 #: How many of the most loaded lines the topology intent looks around.
 OVERLOADED_LINES = 3
@@ -55,11 +55,25 @@ class Proposal:
     """Simulations spent while grounding."""
 
 
+def kind_of(action: BaseAction) -> str:
+    """The kind (:data:`INTENTS`) of a concrete action, from what it sets."""
+    if not action.can_affect_something():
+        return "do_nothing"
+    if np.any(action.redispatch):
+        return "redispatch"
+    status = action.line_set_status
+    if np.any(status < 0):
+        return "disconnect_line"
+    if np.any(status > 0):
+        return "reconnect_line"
+    return "topology"
+
+
 class Context:
     """What masks and feature rows of one observation share, each computed on first use."""
 
     def __init__(self, grounder: Grounder, obs: BaseObservation):
-        self.g, self.obs = grounder, obs
+        self.grounder, self.obs = grounder, obs
 
     @cached_property
     def globals(self) -> np.ndarray:
@@ -75,15 +89,15 @@ class Context:
 
     @cached_property
     def hot(self) -> list[int]:
-        return self.g.hot_subs(self.obs)
+        return self.grounder.hot_subs(self.obs)
 
     @cached_property
     def split(self) -> np.ndarray:
-        return self.g.split_subs(self.obs)
+        return self.grounder.split_subs(self.obs)
 
     @cached_property
     def can_redispatch(self) -> bool:
-        _, up, down = self.g.redispatch_room(self.obs)
+        _, up, down = self.grounder.redispatch_room(self.obs)
         return bool(((up > MIN_MW) | (down > MIN_MW)).any())
 
     @cached_property
@@ -138,6 +152,7 @@ class Grounder:
         self._redisp = redisp[self.zone[action_space.gen_to_subid[redisp]]] if redisp.size else redisp
         self._redisp_pmax = float(np.sum(action_space.gen_pmax[self._redisp])) or 1.0
         self._ctx: Context | None = None
+        self.layout = FlatLayout(catalog.n_line, len(catalog.topologies))
         n_line = catalog.n_line
         self._flat_kinds = np.concatenate([
             [F.KIND_INDEX["do_nothing"]],
@@ -198,20 +213,20 @@ class Grounder:
 
     def redispatch_room(self, obs: BaseObservation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(units, MW up, MW down): how far each redispatchable unit of the zone can move now."""
-        g = self._redisp
-        up = np.minimum(obs.gen_margin_up[g], self.space.gen_max_ramp_up[g])
-        down = np.minimum(obs.gen_margin_down[g], self.space.gen_max_ramp_down[g])
-        return g, up, down
+        units = self._redisp
+        up = np.minimum(obs.gen_margin_up[units], self.space.gen_max_ramp_up[units])
+        down = np.minimum(obs.gen_margin_down[units], self.space.gen_max_ramp_down[units])
+        return units, up, down
 
     def redispatch_moves(self, obs: BaseObservation) -> list[tuple[int, float]]:
         """(generator, MW) moves: each redispatchable unit up or down as far as it can now."""
-        g, up, down = self.redispatch_room(obs)
+        units, up, down = self.redispatch_room(obs)
         moves = []
         for i in np.flatnonzero((up > MIN_MW) | (down > MIN_MW)):
             if up[i] > MIN_MW:
-                moves.append((int(g[i]), float(up[i])))
+                moves.append((int(units[i]), float(up[i])))
             if down[i] > MIN_MW:
-                moves.append((int(g[i]), -float(down[i])))
+                moves.append((int(units[i]), -float(down[i])))
         return moves
 
     def candidates(self, obs: BaseObservation, kind: str) -> Iterator[Candidate]:
@@ -229,8 +244,8 @@ class Grounder:
                 for i in np.flatnonzero(self._topo_sub == sub):
                     yield Candidate(kind, int(sub), self.topology_action(obs, int(i)))
         elif kind == "redispatch":
-            for g, amount in self.redispatch_moves(obs):
-                yield Candidate(kind, g, self.redispatch_action(g, amount))
+            for gen, amount in self.redispatch_moves(obs):
+                yield Candidate(kind, gen, self.redispatch_action(gen, amount))
         elif kind == "revert_topology":
             max_rho, _ = F.substation_loading(obs)
             for sub in sorted(self.split_subs(obs), key=lambda s: -max_rho[s]):
@@ -248,7 +263,7 @@ class Grounder:
     def predict_many(self, obs: BaseObservation, cands: list[Candidate]) -> tuple[list[Prediction], int]:
         """One-step predictions of ``cands`` and the power flows they cost.
 
-        With a :class:`~hierzoo.screening.LineScreen`, line switches are screened in one
+        With a :class:`~hierzoo.predict.screening.LineScreen`, line switches are screened in one
         batch and the other candidates go through its ``predict`` (one AC solve on the
         shared do-nothing base for pure topology actions; same verdicts as ``obs.simulate``,
         tested); without one, everything goes through :func:`predict`.
@@ -315,44 +330,43 @@ class Grounder:
     def intent_rows(self, obs: BaseObservation) -> np.ndarray:
         """One row per intent; built on every step of training, so kept to a few array ops."""
         c = self.context(obs)
-        g, hot, split = c.globals, c.hot, c.split
-        g0 = g[0]
+        glob, hot, split = c.globals, c.hot, c.split
+        max_rho = glob[0]
         rho, status = obs.rho, obs.line_status[self._zone_line]
         n_line = max(status.size, 1)
         rows = self._intent_rows.copy()
-        rows[:, : F.GLOBAL_DIM] = g
+        rows[:, : F.GLOBAL_DIM] = glob
         el = rows[:, F.GLOBAL_DIM + len(F.KINDS) :]
-        el[0, :2] = g0, 1.0 - g0
+        el[0, :2] = max_rho, 1.0 - max_rho
         el[1] = F.line_row(obs, self._zone_lines[int(np.argmax(rho[self._zone_lines]))])
         el[2, :3] = (np.count_nonzero(~status) / n_line,
-                     np.count_nonzero(~status & c.free[self._zone_line]) / n_line, g0)
+                     np.count_nonzero(~status & c.free[self._zone_line]) / n_line, max_rho)
         if hot:
             sub_max, sub_mean = c.sub_loading
             mean = sub_mean[hot]
             el[3, :4] = (sub_max[hot].max(), mean.sum() / mean.size,
-                         min(int(self._topo_count[hot].sum()) / self.budget, 1.0), g0)
+                         min(int(self._topo_count[hot].sum()) / self.budget, 1.0), max_rho)
         r = self._redisp
         el[4, :4] = (obs.gen_margin_up[r].sum() / self._redisp_pmax,
-                     obs.gen_margin_down[r].sum() / self._redisp_pmax, g0, len(r) / max(obs.n_gen, 1))
+                     obs.gen_margin_down[r].sum() / self._redisp_pmax, max_rho, len(r) / max(obs.n_gen, 1))
         el[5, :3] = (len(split) / self._zone_size,
-                     c.sub_loading[0][split].max() if len(split) else 0.0, g0)
+                     c.sub_loading[0][split].max() if len(split) else 0.0, max_rho)
         return rows
 
     # ----- the flat mode's view --------------------------------------------------------------
     @property
     def n_flat(self) -> int:
-        return 1 + 2 * self.catalog.n_line + len(self.catalog.topologies)
+        return self.layout.size
 
     def flat_proposal(self, obs: BaseObservation, index: int) -> Proposal:
-        n_line = self.catalog.n_line
-        if index == 0:
-            return Proposal(self.do_nothing(), "do_nothing")
-        if index <= n_line:
-            return Proposal(self.line_action(index - 1, -1), "disconnect_line", index - 1)
-        if index <= 2 * n_line:
-            return Proposal(self.line_action(index - 1 - n_line, +1), "reconnect_line", index - 1 - n_line)
-        t = index - 1 - 2 * n_line
-        return Proposal(self.topology_action(obs, t), "topology", self.catalog.topologies[t].sub)
+        kind, target = self.layout.decode(index)
+        if kind == "do_nothing":
+            return Proposal(self.do_nothing(), kind)
+        if kind == "disconnect_line":
+            return Proposal(self.line_action(target, -1), kind, target)
+        if kind == "reconnect_line":
+            return Proposal(self.line_action(target, +1), kind, target)
+        return Proposal(self.topology_action(obs, target), kind, self.catalog.topologies[target].sub)
 
     def flat_mask(self, obs: BaseObservation) -> np.ndarray:
         free = self.context(obs).free & self._zone_line
@@ -363,21 +377,21 @@ class Grounder:
 
     def flat_rows(self, obs: BaseObservation) -> np.ndarray:
         c = self.context(obs)
-        g, lines = c.globals, c.lines
-        n_line, n_topo = self.catalog.n_line, len(self.catalog.topologies)
-        el = np.zeros((self.n_flat, F.ELEMENT_DIM), dtype=np.float32)
-        el[0, :2] = g[0], 1.0 - g[0]
-        el[1 : 1 + n_line] = lines
-        el[1 + n_line : 1 + 2 * n_line] = lines
-        if n_topo:
+        glob, lines = c.globals, c.lines
+        layout = self.layout
+        el = np.zeros((layout.size, F.ELEMENT_DIM), dtype=np.float32)
+        el[0, :2] = glob[0], 1.0 - glob[0]
+        layout.disconnections(el)[:] = lines
+        layout.reconnections(el)[:] = lines
+        if layout.n_topologies:
             max_sub, mean_sub = c.sub_loading
             current = obs.topo_vect[self._topo_idx]
             same = np.all((current == self._topo_bus) | (self._topo_bus == 0), axis=1)
-            t = el[1 + 2 * n_line :]
+            t = layout.topologies(el)
             t[:, 0] = max_sub[self._topo_sub]
             t[:, 1] = mean_sub[self._topo_sub]
             t[:, 2] = self._topo_moved
             t[:, 3] = self._topo_size
             t[:, 4] = np.minimum(obs.time_before_cooldown_sub[self._topo_sub] / F.TIME_SCALE, 1.0)
             t[:, 5] = same
-        return F.rows(g, self._flat_kinds, el)
+        return F.rows(glob, self._flat_kinds, el)

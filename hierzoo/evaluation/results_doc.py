@@ -12,8 +12,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from eval.paper import agrees
-from eval.scenarios import get_scenario
+from hierzoo.evaluation.report import agrees
+from hierzoo.evaluation.scenarios import get_scenario
 
 
 def _steps(s: dict[str, Any]) -> str:

@@ -13,31 +13,17 @@ from typing import Any
 import grid2op
 from grid2op.Chronics import MultifolderWithCache
 from grid2op.Environment import Environment
-from grid2op.Environment._obsEnv import _ObsEnv
 from grid2op.Reward import BaseReward
 from lightsim2grid import LightSimBackend
 
-from hierzoo.chronics import cache_chronics, cacheable
-from hierzoo.rewards import MarginReward
+from hierzoo.grid.chronics import cache_chronics, cacheable
+from hierzoo.grid.rewards import MarginReward
 
 #: The reward every hierzoo grid uses unless told otherwise. grid2op's own defaults
 #: differ per grid (RedispReward on case14, AlarmReward in [-1, 1] on icaps); the margin
 #: reward (L2RPN's sum of squared thermal margins, open lines scoring 0) means the same
-#: thing on every grid (see :mod:`hierzoo.rewards`).
+#: thing on every grid (see :mod:`hierzoo.grid.rewards`).
 DEFAULT_REWARD: type[BaseReward] = MarginReward
-
-
-def _close_once(close):
-    """grid2op 1.12.6 closes a simulation env twice at garbage collection (its owner's close,
-    then its own ``__del__``), printing an ignored ``EnvError`` at every exit."""
-
-    def wrapper(self) -> None:
-        if not getattr(self, "_BaseEnv__closed", False):
-            close(self)
-    return wrapper
-
-
-_ObsEnv.close = _close_once(_ObsEnv.close)
 
 
 class UnknownGridError(ValueError):
@@ -61,10 +47,10 @@ def make_grid_env(
     """Build a seeded Grid2Op env for a bundled grid, on LightSimBackend.
 
     ``locked_outages=True`` installs hierzoo's locked-outage opponent (see
-    :mod:`hierzoo.outages`) in place of the grid's own opponent, so that a forced outage
+    :mod:`hierzoo.grid.outages`) in place of the grid's own opponent, so that a forced outage
     asked for at reset cannot be undone by a reconnection. ``cached_chronics`` (the
     default) keeps every chronic in memory when the grid's are plain files and no
-    ``chronics_class`` is given, so resets read no file (:mod:`hierzoo.chronics`; same
+    ``chronics_class`` is given, so resets read no file (:mod:`hierzoo.grid.chronics`; same
     episodes).
     """
     names = available_grids()
@@ -74,7 +60,7 @@ def make_grid_env(
         )
     kwargs: dict[str, Any] = {"reward_class": reward_class or DEFAULT_REWARD}
     if locked_outages:
-        from hierzoo.outages import locked_outage_make_kwargs
+        from hierzoo.grid.outages import locked_outage_make_kwargs
 
         kwargs.update(locked_outage_make_kwargs())
     if cached_chronics and cacheable(grid):

@@ -4,8 +4,8 @@ A simulate-based shield judging every single-line disconnection of a step pays o
 grid2op step per line (about 65 ms for icaps' 59 lines). :class:`LineScreen` answers the
 same questions from one solved **base**: the state every one-step simulate starts from
 (t+1 forecast injections, the observed topology and shunts, thermal limits). The base is
-built directly in lightsim (:mod:`hierzoo.fastbase`; with redispatching in force, the
-productions from grid2op's own redispatch solver, :mod:`hierzoo.dispatch`) when nothing
+built directly in lightsim (:mod:`hierzoo.predict.fastbase`; with redispatching in force, the
+productions from grid2op's own redispatch solver, :mod:`hierzoo.predict.dispatch`) when nothing
 else in simulate's step could change the power flow, else by one do-nothing
 ``obs.simulate`` (curtailment, storage, maintenance in play), and is cached per
 observation. On it:
@@ -50,8 +50,8 @@ from grid2op.Observation import BaseObservation
 from grid2op.Rules import AlwaysLegal, DefaultRules, PreventReconnection
 from lightsim2grid.lightsim2grid_cpp import ContingencyAnalysisCPP
 
-from hierzoo.dispatch import REFUSED, next_setpoints
-from hierzoo.fastbase import (
+from hierzoo.predict.dispatch import REFUSED, next_setpoints
+from hierzoo.predict.fastbase import (
     BaseState,
     FastBase,
     fast_base_ineligible,
@@ -60,7 +60,7 @@ from hierzoo.fastbase import (
     results_ok,
     run_ac,
 )
-from hierzoo.simulation import UNSAFE_RHO, Prediction, predict, simulate_step
+from hierzoo.predict.simulation import UNSAFE_RHO, Prediction, predict, simulate_step
 
 #: relative margin around protection thresholds: a flow this close to a trip is simulated.
 TRIP_MARGIN = 1e-6
@@ -75,7 +75,6 @@ class ScreenUnavailable(RuntimeError):
 
     def __init__(self, reason: str, lines: Sequence[int], partial: np.ndarray) -> None:
         super().__init__(f"{reason}: lines {list(lines)}")
-        self.reason = reason
         self.lines = list(lines)
         self.partial = partial
 
@@ -93,7 +92,7 @@ class BaseStats:
     """How the do-nothing bases were obtained since the screen was built."""
 
     fast: int = 0
-    """Built in lightsim directly (:mod:`hierzoo.fastbase`)."""
+    """Built in lightsim directly (:mod:`hierzoo.predict.fastbase`)."""
     simulated: int = 0
     """By one do-nothing ``obs.simulate`` (the fast path was not sure, or the state trips)."""
     reused: int = 0
@@ -165,13 +164,13 @@ class LineScreen:
         return self._run(obs, [int(x) for x in lines], reconnect=True)
 
     def predict(self, obs: BaseObservation, action: BaseAction) -> Prediction:
-        """:func:`hierzoo.simulation.predict`'s answer, from the shared base when it can.
+        """:func:`hierzoo.predict.simulation.predict`'s answer, from the shared base when it can.
 
         Pure topology actions (do nothing, one line's status, one substation's buses) are
         solved on the cached do-nothing base with simulate's rules (illegal, trips,
         islands, divergence: unsafe or left to simulate), and so is a redispatch of one
         generator on a base built without simulate (its setpoints by grid2op's own
-        solver, :mod:`hierzoo.dispatch`). Anything else, and anything the base cannot
+        solver, :mod:`hierzoo.predict.dispatch`). Anything else, and anything the base cannot
         vouch for, is simulated.
         """
         change = self._change(action)
@@ -181,8 +180,8 @@ class LineScreen:
             elif change[0] == "redispatch":
                 rho = self._redispatch(obs, action)
             else:
-                ctx = self.base(obs)
-                rho = ctx.judge(change) if ctx is not None else None
+                base = self.base(obs)
+                rho = base.judge(change) if base is not None else None
         except Exception:  # noqa: BLE001 - a failing fast path falls back to simulate
             rho = None
         if rho is None:
@@ -206,13 +205,13 @@ class LineScreen:
             return None
         if action.is_ambiguous()[0]:
             return np.nan
-        ctx = self.base(obs)
-        if ctx is None or ctx.amps is None:  # the base needed simulate: so does this
+        base = self.base(obs)
+        if base is None or base.amps is None:  # the base needed simulate: so does this
             return None
         gen_p = next_setpoints(obs, action, self._fast.forecast_p(obs))
         if isinstance(gen_p, str):
             return np.nan if gen_p == REFUSED else None
-        return ctx.redispatch(gen_p)
+        return base.redispatch(gen_p)
 
     def _change(self, action: BaseAction) -> tuple | None:
         """("noop",), ("line", id, status), ("sub", id, positions, buses) or
@@ -247,16 +246,22 @@ class LineScreen:
         out = np.full(len(lines), np.nan)
         if not lines:
             return out
-        ctx = self.base(obs)
-        if ctx is None:
+        base = self.base(obs)
+        if base is None:
             todo = {i: "no usable do-nothing base" for i in range(len(lines))}
         else:
-            solver = ctx.reconnections if reconnect else ctx.outages
+            solver = base.reconnections if reconnect else base.outages
             todo = solver(lines, out)
             self.last.batched = len(lines) - len(todo)
         if todo:
             self._simulate(obs, lines, todo, out, reconnect)
         return out
+
+    def fast_base(self, obs: BaseObservation) -> FastBase:
+        """The lightsim grid the fast bases are built on (made from ``obs`` on first use)."""
+        if self._fast is None:
+            self._fast = FastBase(obs)
+        return self._fast
 
     def base(self, obs: BaseObservation) -> _Base | None:
         """The solved do-nothing state one-step simulate starts from (None: unusable).
@@ -264,7 +269,7 @@ class LineScreen:
         Cached for the last observation: the key holds the object itself (so its id is
         not reused) and a fingerprint of what it says, so an observation updated in place
         (or any other one) gets a fresh base. Built in lightsim directly when
-        :func:`hierzoo.fastbase.fast_base_ineligible` finds nothing simulate's own step
+        :func:`hierzoo.predict.fastbase.fast_base_ineligible` finds nothing simulate's own step
         would add, else by one do-nothing simulate.
         """
         key = fingerprint(obs)
@@ -273,27 +278,25 @@ class LineScreen:
             self.bases.reused += 1
             return cached[2]
         self._cache = None
-        ctx = self._fast_base(obs)
-        if ctx is None:
+        base = self._fast_base(obs)
+        if base is None:
             self.bases.simulated += 1
-            ctx = self._simulated_base(obs)
+            base = self._simulated_base(obs)
         else:
             self.bases.fast += 1
-        self._cache = (obs, key, ctx)
-        return ctx
+        self._cache = (obs, key, base)
+        return base
 
     def _fast_base(self, obs: BaseObservation) -> _Base | None:
         if not self._use_fast:
             return None
-        if self._fast is None:
-            if getattr(obs, "_obs_env", None) is None:
-                return None
-            self._fast = FastBase(obs)
-        why = fast_base_ineligible(obs, self._fast) or self._fast_state(obs)
+        if self._fast is None and getattr(obs, "_obs_env", None) is None:
+            return None
+        why = fast_base_ineligible(obs, self.fast_base(obs)) or self._fast_state(obs)
         if isinstance(why, BaseState):
-            ctx = _Base(self, obs, why, obs._obs_env)
-            if not ctx.base_trip_or_near():
-                return ctx
+            base = _Base(self, obs, why, obs._obs_env)
+            if not base.base_trip_or_near():
+                return base
             why = "base trips or nears a protection"
         self.bases.ineligible[why] = self.bases.ineligible.get(why, 0) + 1
         return None
@@ -385,7 +388,6 @@ class _Base:
             self.shunt_bus = np.where(state.sh_bus > 0, sub + (state.sh_bus - 1) * screen.n_sub, -1)
         # lightsim keeps islands as they are (simulate then fails) unless it may disconnect
         self.islands_fail = not bool(getattr(sim_env.backend, "_automatically_disconnect", True))
-        self.stops = bool(sim_env.backend._stop_if_load_disco and sim_env.backend._stop_if_gen_disco)
 
     def base_trip_or_near(self) -> bool:
         """Whether the do-nothing state itself would (or might) trip a protection."""

@@ -19,13 +19,10 @@ stay until another split of the same substation is chosen; the hierarchical inte
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from grid2op.Observation import BaseObservation
 
-from hierzoo.planners import Planner
-from hierzoo.simulation import Prediction, least_loaded
+from hierzoo.agents.planners import Planner, PlannerContext
+from hierzoo.predict.simulation import Prediction, least_loaded
 
 
 class ExpertPlanner(Planner):
@@ -46,52 +43,48 @@ class ExpertPlanner(Planner):
         self.simulations = 0
         """Power flows computed so far (read by the evaluation loop, never reset)."""
 
-    def act(self, observation: dict[str, np.ndarray], env: Any) -> int:
-        obs: BaseObservation = env.grid_observation
-        grounder = env.grounder
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
+        assert context is not None, "the expert simulates: it needs the planner context"
+        obs, layout = context.observation, context.layout
         mask = observation["action_mask"].astype(bool)
-        n_line = grounder.catalog.n_line
-        reco = [1 + n_line + int(li) for li in np.flatnonzero(mask[1 + n_line: 1 + 2 * n_line])]
+        reco = [layout.reconnect(li) for li in np.flatnonzero(layout.reconnections(mask))]
         reco = reco[: self.max_reconnections]
         if float(obs.rho.max()) <= self.rho_danger:
             if not reco:
                 return 0
-            best, pred = self._best(obs, grounder, reco)
+            best, pred = self._best(context, reco)
             return best if pred is not None and pred.max_rho < self.rho_safe else 0
-        base = self._simulate(obs, grounder, 0)
+        base = self._simulate(context, 0)
         base_rho = base.max_rho if base.ok else np.inf
         room = self.max_simulations - 1 - len(reco)
-        disc = [1 + int(li) for li in np.argsort(-obs.rho, kind="stable")
-                if mask[1 + li]][: min(self.max_disconnections, room // 2)]
-        topo = [i for i in self._hot_topologies(obs, grounder) if mask[i]][: room - len(disc)]
-        best, pred = self._best(obs, grounder, reco + topo + disc)
+        disc = [layout.disconnect(li) for li in np.argsort(-obs.rho, kind="stable")
+                if mask[layout.disconnect(li)]][: min(self.max_disconnections, room // 2)]
+        topo = [i for i in self._hot_topologies(context) if mask[i]][: room - len(disc)]
+        best, pred = self._best(context, reco + topo + disc)
         if pred is not None and pred.max_rho < base_rho - self.min_gain:
             return best
         return 0
 
     # ----- helpers ---------------------------------------------------------------------------
-    def _simulate(self, obs: BaseObservation, grounder: Any, index: int) -> Prediction:
+    def _simulate(self, context: PlannerContext, index: int) -> Prediction:
         self.simulations += 1
-        return grounder.predict(obs, grounder.flat_proposal(obs, index).action)
+        return context.predict(context.flat_action(index))
 
-    def _best(self, obs: BaseObservation, grounder: Any,
-              indices: list[int]) -> tuple[int, Prediction | None]:
+    def _best(self, context: PlannerContext, indices: list[int]) -> tuple[int, Prediction | None]:
         """The flat index with the lowest predicted max ρ among those that simulate safely
         (the grounding's rule: near-ties go to the first)."""
-        preds = [(index, self._simulate(obs, grounder, index)) for index in indices]
+        preds = [(index, self._simulate(context, index)) for index in indices]
         safe = [(index, pred) for index, pred in preds if pred.ok]
         if not safe:
             return 0, None
         return safe[least_loaded([pred for _, pred in safe])]
 
     @staticmethod
-    def _hot_topologies(obs: BaseObservation, grounder: Any) -> list[int]:
+    def _hot_topologies(context: PlannerContext) -> list[int]:
         """Flat indices of the catalogued splits around the most loaded lines, hottest first."""
-        catalog = grounder.catalog
-        offset = 1 + 2 * catalog.n_line
-        subs = grounder.hot_subs(obs)
+        subs = context.hot_subs()
         by_sub: dict[int, list[int]] = {s: [] for s in subs}
-        for i, t in enumerate(catalog.topologies):
-            if t.sub in by_sub:
-                by_sub[t.sub].append(offset + i)
+        for i, sub in enumerate(context.topology_subs):
+            if sub in by_sub:
+                by_sub[sub].append(context.layout.topology(i))
         return [i for s in subs for i in by_sub[s]]

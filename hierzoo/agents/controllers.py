@@ -2,9 +2,9 @@
 
 A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing``,
 ``reconnect`` (grid2op's RecoPowerlineAgent: reconnect a line whenever one can be),
-``random`` (uniform over the flat mask) and ``expert`` (:mod:`hierzoo.expert`), and the
+``random`` (uniform over the flat mask) and ``expert`` (:mod:`hierzoo.agents.expert`), and the
 learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
-(or ``checkpoint=``) by :meth:`hierzoo.policy.PolicyPlanner.from_checkpoint`. Shields: any
+(or ``checkpoint=``) by :meth:`hierzoo.agents.policy.PolicyPlanner.from_checkpoint`. Shields: any
 of :data:`hierzoo.shields.SHIELDS`; ``shield`` means ``simulate`` (so ``random+shield`` is
 the paper's "Random Safe" / "CBF-only" baseline). No shield means ``none``.
 
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hierzoo.expert import ExpertPlanner
-from hierzoo.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
-from hierzoo.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
+from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
 from hierzoo.shields import SHIELDS
 
 #: Scripted planners and the layout they play in (flat: concrete actions, no grounding).
@@ -35,7 +35,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical"}
 SHIELD_ALIASES: dict[str, str] = {"shield": "simulate"}
-CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
+CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
 
 
 class UnknownControllerError(ValueError):
@@ -72,13 +72,6 @@ class ControllerSpec:
         return out
 
 
-def known_controllers() -> list[str]:
-    """The names to show users (every PLANNER+SHIELD combination is also accepted)."""
-    shields = [s for s in SHIELDS if s != "none"]
-    singles = [*SCRIPTED, *LEARNED]
-    return [*singles, "random+shield", *(f"{p}+{s}" for p in singles for s in shields)]
-
-
 def _unknown(name: str, why: str) -> UnknownControllerError:
     planners = ", ".join([*SCRIPTED, *LEARNED])
     shields = ", ".join([*SHIELDS, *SHIELD_ALIASES])
@@ -90,7 +83,7 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None) -> Contr
     """Parse and validate a controller name; a learned one's checkpoint is checked here.
 
     Raises :class:`UnknownControllerError` for a bad name and
-    :class:`~hierzoo.policy.CheckpointError` for a missing, corrupt or mismatched checkpoint.
+    :class:`~hierzoo.agents.policy.CheckpointError` for a missing, corrupt or mismatched checkpoint.
     """
     parts = name.split("+")
     if len(parts) > 2 or not all(parts):

@@ -40,7 +40,8 @@ from typing import Any
 EPISODE_STEPS = 200
 SEED_STRIDE = 1000
 MAX_BASE_SEED = 4_000_000  # keeps every episode seed below 2**32, as grid2op requires
-STRESS_FILE = Path(__file__).with_name("stress_cases.json")
+#: The committed stress cases (data beside the scripts that find them: eval/).
+STRESS_FILE = Path(__file__).resolve().parents[2] / "eval" / "stress_cases.json"
 
 CASE14 = "l2rpn_case14_sandbox"
 UNSEEN = "l2rpn_case14_sandbox_diff_grid"

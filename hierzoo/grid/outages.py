@@ -7,7 +7,7 @@ out) and an opponent attack on the same lines, lasting until the end of the epis
 it out: grid2op puts attacked lines on a reconnection cooldown covering the attack, so a
 reconnection is illegal, and the attack is re-applied at every step anyway.
 
-Two traps this module avoids (see DESIGN.md): grid2op resets the opponent only after the
+Two traps this module avoids (measured on grid2op 1.12.6): grid2op resets the opponent only after the
 ``"init ts"`` fast-forward, so an attack still running from the previous episode would be
 replayed during the fast-forward; and an opponent that attacks "at its first call" would
 fire during that fast-forward. So the opponent space drops any running attack at the very
@@ -25,6 +25,8 @@ from grid2op.Environment import BaseEnv
 from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 from grid2op.Opponent import BaseActionBudget, BaseOpponent, OpponentSpace
+
+from hierzoo.predict import grid2op_private
 
 #: Upper bound on an attack's duration (steps). It only has to exceed any episode length:
 #: the attack itself lasts exactly the episode's remaining steps.
@@ -156,7 +158,7 @@ def locked_outage_make_kwargs() -> dict[str, Any]:
 
 
 def _opponent(env: BaseEnv) -> LockedOutageOpponent:
-    opponent = env._opponent  # grid2op has no public accessor for the opponent
+    opponent = grid2op_private.opponent(env)
     if not isinstance(opponent, LockedOutageOpponent):
         raise TypeError(
             "this env has no locked-outage opponent: build it with "
@@ -194,7 +196,7 @@ def reset_with_outage(
     if "init state" in opts:
         raise ValueError('reset_with_outage sets "init state" itself; do not pass it')
     opponent.disarm()
-    env._oppSpace.reset()  # belt and braces: no attack survives into the next reset
+    grid2op_private.reset_opponent(env)  # belt and braces: no attack survives a reset
     if lines:
         opts["init state"] = {"set_line_status": [(line, -1) for line in lines]}
     try:
@@ -219,7 +221,4 @@ def reset_with_outage(
         )
     remaining = int(np.clip(obs.max_step - obs.current_step, 1, MAX_ATTACK_DURATION))
     opponent.arm(lines, remaining)
-    cooldown = env._times_before_line_status_actionable
-    cooldown[lines] = np.maximum(cooldown[lines], remaining)
-    env._last_obs = None  # regenerate the first observation with the cooldown in it
-    return env.get_obs()
+    return grid2op_private.lock_line_cooldowns(env, lines, remaining)

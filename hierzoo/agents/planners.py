@@ -1,0 +1,111 @@
+"""The planner protocol, what a planner sees, and the scripted planners.
+
+A planner maps one planner view (``{"observation", "action_mask"}``) to an action index.
+Beside the view it gets a :class:`PlannerContext`: the live grid observation, the action
+layout and the few queries a scripted operator needs (predict an action, build a flat
+action, the substations around the overload). Learned planners read the view alone; no
+planner sees the environment.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+from grid2op.Action import BaseAction
+from grid2op.Observation import BaseObservation
+
+from hierzoo.actions.intents import INTENTS, Grounder, Proposal
+from hierzoo.actions.layout import FlatLayout
+from hierzoo.predict.simulation import Prediction
+
+
+class PlannerContext:
+    """Read-only context of one planner at one step: the observation and its queries."""
+
+    __slots__ = ("_grounder", "mode", "observation")
+
+    def __init__(self, observation: BaseObservation, mode: str, grounder: Grounder):
+        self.observation = observation
+        """The live grid2op observation (do not modify it)."""
+        self.mode = mode
+        """``hierarchical`` (intents) or ``flat`` (concrete actions)."""
+        self._grounder = grounder
+
+    @property
+    def layout(self) -> FlatLayout:
+        """Which flat index means what on this grid (in ``flat`` mode)."""
+        return self._grounder.layout
+
+    @property
+    def topology_subs(self) -> tuple[int, ...]:
+        """The substation of each catalogued split (``layout.topology(i)``'s substation)."""
+        return tuple(t.sub for t in self._grounder.catalog.topologies)
+
+    def flat_action(self, index: int) -> BaseAction:
+        """The concrete action of flat index ``index`` in this state."""
+        return self._grounder.flat_proposal(self.observation, index).action
+
+    def predict(self, action: BaseAction) -> Prediction:
+        """One-step prediction of ``action`` (batched base or ``obs.simulate``)."""
+        return self._grounder.predict(self.observation, action)
+
+    def ground(self, intent: str) -> Proposal:
+        """What the executor would make of ``intent`` now (bounded search, counted)."""
+        return self._grounder.ground(self.observation, intent)
+
+    def hot_subs(self) -> list[int]:
+        """Substations at the ends of the most loaded lines of the planner's zone."""
+        return self._grounder.hot_subs(self.observation)
+
+
+class Planner(ABC):
+    """Chooses one planner action per AEC cycle."""
+
+    name = "planner"
+
+    def reset(self, seed: int | None = None) -> None:  # noqa: B027 - optional hook
+        """Called at the start of each episode; seed any randomness here."""
+
+    @abstractmethod
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
+        """An action allowed by ``observation["action_mask"]``."""
+
+
+class DoNothingPlanner(Planner):
+    name = "donothing"
+
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
+        return 0
+
+
+class RandomPlanner(Planner):
+    """Uniform over the currently legal actions (the paper's "random" planner)."""
+
+    name = "random"
+
+    def __init__(self, seed: int | None = None):
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
+        return int(self.rng.choice(np.flatnonzero(observation["action_mask"])))
+
+
+class ReconnectPlanner(Planner):
+    """Reconnect a line whenever one can be (grid2op's RecoPowerlineAgent), else do nothing."""
+
+    name = "reconnect"
+
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
+        assert context is not None, "the reconnect planner reads the action layout"
+        mask = observation["action_mask"]
+        if context.mode == "hierarchical":
+            reco = INTENTS.index("reconnect_line")
+            return reco if mask[reco] else 0
+        legal = np.flatnonzero(context.layout.reconnections(mask))
+        return context.layout.reconnect(legal[0]) if len(legal) else 0
+

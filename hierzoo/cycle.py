@@ -1,0 +1,248 @@
+"""The decision cycle: the one place where planners' choices become the executed action.
+
+    planner views ─► choices ─► grounding (a proposal each) ─► combine ─► shield verdict
+                 ─► executed action (what grid2op's ``env.step`` gets)
+
+:class:`DecisionCycle` owns these steps for one grid. The PettingZoo environment
+(:class:`hierzoo.aec.raw_env`) calls them between its agents' turns, grid2op's Runner calls
+them through :class:`hierzoo.agents.grid2op_agent.HierzooAgent`, and nothing else decides
+what a grid executes. :func:`play_cycle` drives one whole AEC cycle of an env (every
+planner acts, then the shield follows its mask): the loop of the evaluation, the training
+rollouts, the bench and the tests.
+
+**A shield that fails, fails safe.** A shield that raises, returns something that is not a
+:class:`~hierzoo.shields.Verdict`, returns an action that is ambiguous or illegal here
+(other grid, lines or substations in cooldown, more changes than the rules allow), or takes
+longer than ``deadline`` seconds: the cycle executes do nothing, counts the failure
+(:attr:`Decision.failure`, ``shield_failures`` in the env's infos) and warns once naming
+the shield. ``strict=True`` raises :class:`ShieldFailure` instead. The deadline is off by
+default: a decision that depends on the wall clock is not reproducible.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from grid2op.Action import BaseAction
+from grid2op.Environment import BaseEnv
+from grid2op.Observation import BaseObservation
+
+from hierzoo.actions.catalog import build_catalog
+from hierzoo.actions.intents import INTENTS, Grounder, Proposal, kind_of
+from hierzoo.agents.planners import Planner, PlannerContext
+from hierzoo.grid.zones import split_zones
+from hierzoo.predict import grid2op_private
+from hierzoo.predict.screening import LineScreen
+from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
+
+MODES = ("hierarchical", "flat")
+ZONES = ("auto", "shared")
+#: The shield agent's actions; the index is the decision a verdict stands for.
+SHIELD_ACTIONS = ("accept", "veto", "replace")
+
+
+class ShieldFailure(RuntimeError):
+    """A shield broke its contract (raised only with ``strict=True``)."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One cycle's outcome: the merged proposal, the shield's verdict, what is executed."""
+
+    proposal: Proposal
+    verdict: Verdict
+    failure: str = ""
+    """Why the shield failed ("" when it did not); the verdict is then do nothing."""
+
+    @property
+    def code(self) -> int:
+        """The shield agent's action for this verdict (an index of :data:`SHIELD_ACTIONS`)."""
+        return 2 if self.verdict.replaced else 1 if self.verdict.vetoed else 0
+
+    @property
+    def action(self) -> BaseAction:
+        """The action the grid executes: the proposal when accepted, else the verdict's."""
+        return self.proposal.action if self.code == 0 else self.verdict.action
+
+
+def combine(proposals: list[Proposal], limits: tuple[int, int]) -> Proposal:
+    """Merge planners' proposals in order, skipping conflicts and moves over the limits."""
+    active = [p for p in proposals if p.action.can_affect_something()]
+    sims = sum(p.simulations for p in proposals)
+    if len(active) <= 1:
+        chosen = active[0] if active else proposals[0]
+        return Proposal(chosen.action, chosen.kind, chosen.target, chosen.prediction, sims)
+    max_lines, max_subs = limits
+    merged = active[0].action.copy()
+    lines, subs = (x.copy() for x in merged.get_topological_impact())
+    gens = merged.redispatch != 0
+    for p in active[1:]:
+        p_lines, p_subs = p.action.get_topological_impact()
+        p_gens = p.action.redispatch != 0
+        conflict = np.any(lines & p_lines) or np.any(subs & p_subs) or np.any(gens & p_gens)
+        if conflict or (lines | p_lines).sum() > max_lines or (subs | p_subs).sum() > max_subs:
+            continue
+        merged += p.action
+        lines, subs, gens = lines | p_lines, subs | p_subs, gens | p_gens
+    return Proposal(merged, kind_of(merged), -1, None, sims)
+
+
+class DecisionCycle:
+    """Grounding, merging and shielding for one grid: views in, the executed action out."""
+
+    def __init__(self, grid_env: BaseEnv, *, mode: str = "hierarchical",
+                 shield: str | Shield | None = "simulate", planners: int = 1,
+                 zones: str = "auto", budget: int = 16, topologies_per_sub: int = 8,
+                 batched: bool = True, shield_options: dict[str, Any] | None = None,
+                 strict: bool = False, deadline: float | None = None):
+        if not isinstance(planners, int) or isinstance(planners, bool) or planners < 1:
+            raise ValueError(f"planners must be an integer >= 1, got {planners!r}")
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}: use one of {', '.join(MODES)}")
+        if zones not in ZONES:
+            raise ValueError(f"zones must be 'auto' or 'shared', got {zones!r}")
+        if deadline is not None and not deadline > 0:
+            raise ValueError(f"deadline must be a positive number of seconds or None, got {deadline!r}")
+        self.mode, self.strict, self.deadline = mode, strict, deadline
+        params = grid_env.parameters
+        self.limits = (int(params.MAX_LINE_STATUS_CHANGED), int(params.MAX_SUB_CHANGED))
+        self.grounder = Grounder(
+            grid_env.action_space, build_catalog(grid_env, topologies_per_sub=topologies_per_sub),
+            budget=budget, screen=LineScreen(grid_env, fallback=False) if batched else None,
+        )
+        self.planners = [f"planner_{i}" for i in range(planners)]
+        cls = type(grid_env)
+        if planners > 1 and zones == "auto":
+            self.zones = split_zones(cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid,
+                                     planners)
+            self.grounders = {
+                a: Grounder(grid_env.action_space, self.grounder.catalog, budget,
+                            self.grounder.screen, zone=self.zones == i)
+                for i, a in enumerate(self.planners)
+            }
+        else:
+            self.zones = np.zeros(cls.n_sub, dtype=int)
+            self.grounders = dict.fromkeys(self.planners, self.grounder)
+        self.shield = make_shield(shield, **(shield_options or {}))
+        self.shield.bind(self.grounder)
+        self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
+        self._warned: set[str] = set()
+
+    # ----- what planners see ------------------------------------------------------------------
+    def view(self, agent: str, obs: BaseObservation) -> dict[str, np.ndarray]:
+        """A planner's observation: one feature row per action, and the action mask."""
+        g = self.grounders[agent]
+        if self.mode == "hierarchical":
+            return {"observation": g.intent_rows(obs), "action_mask": g.intent_mask(obs)}
+        return {"observation": g.flat_rows(obs), "action_mask": g.flat_mask(obs)}
+
+    def mask(self, agent: str, obs: BaseObservation) -> np.ndarray:
+        """A planner's action mask alone (no feature rows)."""
+        g = self.grounders[agent]
+        return (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(obs)
+
+    def context(self, agent: str, obs: BaseObservation) -> PlannerContext:
+        return PlannerContext(obs, self.mode, self.grounders[agent])
+
+    # ----- from choices to the executed action ------------------------------------------------
+    def propose(self, obs: BaseObservation, choices: Mapping[str, int]) -> Proposal:
+        """Ground every planner's choice in its zone and merge them within the grid's limits."""
+        proposals = []
+        for agent in self.planners:
+            g, choice = self.grounders[agent], int(choices[agent])
+            proposals.append(g.ground(obs, INTENTS[choice]) if self.mode == "hierarchical"
+                             else g.flat_proposal(obs, choice))
+        return combine(proposals, self.limits)
+
+    def check(self, obs: BaseObservation, proposal: Proposal) -> Decision:
+        """The shield's verdict on ``proposal``, or do nothing if the shield fails."""
+        t0 = time.perf_counter()
+        try:
+            verdict = self.shield.check(obs, proposal)
+        except Exception as exc:  # noqa: BLE001 - any error of a plug-in fails safe
+            if self.strict:
+                raise
+            return self._failed(proposal, f"raised {type(exc).__name__}: {exc}".splitlines()[0])
+        problem = self._broken(obs, proposal, verdict)
+        elapsed = time.perf_counter() - t0
+        if not problem and self.deadline is not None and elapsed > self.deadline:
+            problem = f"took {elapsed:.3f} s, over the {self.deadline} s deadline"
+        if problem:
+            if self.strict:
+                raise ShieldFailure(f"shield {self.shield!r} {problem}")
+            return self._failed(proposal, problem)
+        return Decision(proposal, verdict)
+
+    def decide(self, obs: BaseObservation, choices: Mapping[str, int]) -> Decision:
+        return self.check(obs, self.propose(obs, choices))
+
+    @staticmethod
+    def executable(decision: Decision) -> BaseAction:
+        """The decision's action, ready for ``env.step`` (grid2op judges it afresh)."""
+        return grid2op_private.forget_ambiguity_check(decision.action)
+
+    # ----- the shield contract ----------------------------------------------------------------
+    def _broken(self, obs: BaseObservation, proposal: Proposal, verdict: Any) -> str:
+        """Why ``verdict`` breaks the shield contract ("" when it does not)."""
+        if not isinstance(verdict, Verdict):
+            return f"returned {type(verdict).__name__}, not a Verdict"
+        action = verdict.action
+        if not (verdict.vetoed or verdict.replaced) or action is proposal.action:
+            return ""  # accepted: the proposal itself is executed
+        if not isinstance(action, type(self.grounder.do_nothing())):
+            return f"returned a {type(action).__name__}, not an action of this grid"
+        if not action.can_affect_something():
+            return ""
+        ambiguous, exc = action.is_ambiguous()
+        if ambiguous:
+            return f"returned an ambiguous action ({str(exc).splitlines()[0][:80]})"
+        lines, subs = action.get_topological_impact(obs.line_status)
+        max_lines, max_subs = self.limits
+        if lines.sum() > max_lines or subs.sum() > max_subs:
+            return "returned an action changing more lines or substations than the rules allow"
+        if (obs.time_before_cooldown_line[lines] > 0).any() or (
+                obs.time_before_cooldown_sub[subs] > 0).any():
+            return "returned an illegal action (a line or substation in cooldown)"
+        return ""
+
+    def _failed(self, proposal: Proposal, problem: str) -> Decision:
+        if problem not in self._warned:
+            self._warned.add(problem)
+            warnings.warn(f"shield {self.shield!r} {problem}: executing do nothing "
+                          "(strict=True raises instead)", RuntimeWarning, stacklevel=3)
+        noop = self.grounder.do_nothing()
+        verdict = Verdict(noop, True, False, NOT_PREDICTED, NOT_PREDICTED, 0,
+                          f"shield failed: {problem}")
+        return Decision(proposal, verdict, problem)
+
+
+Choose = Callable[[str, dict[str, np.ndarray], PlannerContext], int]
+
+
+def play_cycle(env: Any, planners: Planner | Mapping[str, int] | Choose,
+               before_grid_step: Callable[[Any, Decision], None] | None = None) -> dict[str, float]:
+    """Play one AEC cycle of a hierzoo env (raw or wrapped); returns the shield's infos.
+
+    ``planners``: one :class:`Planner` for every planner agent, the actions to play by agent,
+    or a function ``(agent, view, context) -> action``. The shield follows its mask (which
+    holds exactly the verdict). ``before_grid_step(raw_env, decision)`` runs after the
+    verdict and before the grid steps, while the observation is still live.
+    """
+    raw = env.unwrapped
+    for agent in raw.planners:
+        if isinstance(planners, Mapping):
+            action = planners[agent]
+        elif isinstance(planners, Planner):
+            action = planners.act(env.observe(agent), raw.planner_context(agent))
+        else:
+            action = planners(agent, env.observe(agent), raw.planner_context(agent))
+        env.step(action)
+    if before_grid_step is not None:
+        before_grid_step(raw, raw.decision)
+    env.step(int(np.flatnonzero(env.observe("shield_0")["action_mask"])[0]))
+    return raw.infos["shield_0"]

@@ -1,0 +1,188 @@
+"""Playing evaluation episodes: one episode's record, and many episodes on worker processes.
+
+Episodes run in worker processes (spawned once per process and reused by later runs, each
+keeping its envs: :func:`run_tasks`) and are merged in episode order; each is seeded with
+:func:`hierzoo.evaluation.scenarios.episode_seed` before its reset, so the same seed gives
+the same records (``wall_s`` aside) with any worker count.
+
+Per-episode fields (:data:`RECORD_FIELDS`): max ρ and the margins m = 1 − max ρ include
+the state before the first action (``initial_rho``) and exclude the state after a game
+over; ``vetoes`` counts steps whose proposal the shield did not execute, ``replaced``
+those of them where it executed a corrective action instead of do nothing;
+``simulations`` counts power flows computed by grounding, shield and planner (the expert);
+``shield_failures`` the steps where the shield broke its contract and do nothing ran
+(:mod:`hierzoo.cycle`); ``error`` the planner's error when ``failure_mode`` is ``error``.
+"""
+
+from __future__ import annotations
+
+import atexit
+import multiprocessing as mp
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+from tqdm import tqdm
+
+from hierzoo.agents.controllers import ControllerSpec
+from hierzoo.agents.planners import Planner
+from hierzoo.cycle import play_cycle
+from hierzoo.evaluation.scenarios import EpisodeSpec, Scenario, episode_seed, get_scenario
+from hierzoo.grid.outages import InfeasibleOutageError
+from hierzoo.predict import grid2op_private
+
+RECORD_FIELDS: tuple[str, ...] = (
+    "controller", "scenario", "grid", "episode", "seed", "chronic", "start", "outage_line",
+    "steps", "max_steps", "reward", "max_rho", "mean_margin", "min_margin", "vetoes",
+    "failure_mode", "simulations", "wall_s",
+    # additions beyond the issue's list
+    "case_id", "initial_rho", "replaced", "illegal", "survived", "shield_failures", "error",
+)
+
+
+def _empty(t0: float) -> dict[str, Any]:
+    """The fields of an episode that played no step."""
+    return dict(steps=0, reward=0.0, initial_rho=None, max_rho=None, mean_margin=None,
+                min_margin=None, vetoes=0, replaced=0, illegal=0, simulations=0,
+                survived=False, shield_failures=0, error="",
+                wall_s=round(time.perf_counter() - t0, 4))
+
+
+def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec, seed: int,
+                controller: str, max_steps: int) -> dict[str, Any]:
+    """Play one episode of ``scenario`` in the raw AEC env; the shield follows its mask.
+
+    A planner that raises ends its episode with ``failure_mode="error"`` and the error in
+    the record, not the run."""
+    t0 = time.perf_counter()
+    grid2op_private.canonical_opponent(env.grid_env, seed, max_steps)
+    planner.reset(seed)
+    record: dict[str, Any] = {
+        "controller": controller, "scenario": scenario.name, "grid": scenario.grid,
+        "episode": ep.index, "seed": seed, "chronic": ep.chronic, "start": ep.start,
+        "outage_line": ep.outage_line, "case_id": ep.case_id, "max_steps": max_steps,
+    }
+    try:
+        env.reset(seed=seed, options=scenario.reset_options(ep, max_steps))
+    except InfeasibleOutageError:
+        record.update(_empty(t0), failure_mode="infeasible")
+        return record
+    rhos = [float(env.grid_observation.rho.max())]
+    sims0 = getattr(planner, "simulations", 0)
+    reward, vetoes, replaced, illegal, sims, failures = 0.0, 0, 0, 0, 0, 0
+    while True:
+        try:
+            info = play_cycle(env, planner)
+        except Exception as exc:  # noqa: BLE001 - a broken planner fails its episode, not the run
+            record.update(_empty(t0), steps=env.steps, failure_mode="error",
+                          error=f"{type(exc).__name__}: {exc}".splitlines()[0][:200])
+            return record
+        reward += float(env.rewards["shield_0"])
+        vetoes += int(info["vetoed"])
+        replaced += int(info["replaced"])
+        illegal += int(info["illegal"])
+        sims += int(info["simulations"])
+        failures += int(info["shield_failures"])
+        if not info["game_over"]:
+            rhos.append(float(env.grid_observation.rho.max()))
+        if env.terminations["shield_0"] or env.truncations["shield_0"]:
+            break
+    margins = [1.0 - r for r in rhos]
+    record.update(
+        steps=env.steps, reward=round(reward, 6), initial_rho=round(rhos[0], 6),
+        max_rho=round(max(rhos), 6), mean_margin=round(sum(margins) / len(margins), 6),
+        min_margin=round(min(margins), 6), vetoes=vetoes, replaced=replaced, illegal=illegal,
+        simulations=sims + getattr(planner, "simulations", 0) - sims0,
+        failure_mode=env.failure_mode, survived=env.failure_mode == "time_limit",
+        shield_failures=failures, error="", wall_s=round(time.perf_counter() - t0, 4),
+    )
+    return record
+
+
+# ----- workers -------------------------------------------------------------------------------
+#: One task: (controller, scenario name, episode index, episode seed, step cap).
+Task = tuple[ControllerSpec, str, int, int, int]
+#: Envs kept per process (one per controller, scenario and cap), least recently used dropped.
+CACHE_SIZE = 4
+_CACHE: dict[tuple[ControllerSpec, str, int], tuple[Any, Planner, Scenario]] = {}
+_POOLS: dict[int, Any] = {}
+
+
+def _init_worker() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    warnings.filterwarnings("ignore")
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Play one episode in this process, on the env and planner of its controller, scenario
+    and cap, built on first use and kept (envs and catalogues cost about a second)."""
+    import hierzoo
+
+    spec, scen_name, index, seed, max_steps = task
+    key = (spec, scen_name, max_steps)
+    if key in _CACHE:
+        _CACHE[key] = _CACHE.pop(key)  # most recently used last
+    else:
+        while len(_CACHE) >= CACHE_SIZE:
+            old_env, _, _ = _CACHE.pop(next(iter(_CACHE)))
+            old_env.close()
+        scenario = get_scenario(scen_name)
+        env = hierzoo.raw_env(**{**scenario.env_kwargs(), **spec.env_kwargs(),
+                                 "max_steps": max_steps})
+        _CACHE[key] = (env, spec.make_planner(), scenario)
+    env, planner, scenario = _CACHE[key]
+    return run_episode(env, planner, scenario, scenario.episodes[index], seed, spec.name,
+                       max_steps)
+
+
+def worker_pool(workers: int) -> Any:
+    """``workers`` spawned processes, started on first use and reused by every later run of
+    this process: a start costs seconds (imports, envs) that runs of a few episodes, or the
+    many (controller, scenario) runs of the paper's tables, would otherwise pay each time."""
+    if workers not in _POOLS:
+        _POOLS[workers] = mp.get_context("spawn").Pool(workers, _init_worker)
+    return _POOLS[workers]
+
+
+@atexit.register
+def close_workers() -> None:
+    """Stop the worker pools and drop this process's cached envs (the next run starts cold)."""
+    for pool in _POOLS.values():
+        pool.terminate()
+    _POOLS.clear()
+    for env, _, _ in _CACHE.values():
+        env.close()
+    _CACHE.clear()
+
+
+def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None) -> list[dict[str, Any]]:
+    """Records of ``tasks`` (in completion order), here or on ``workers`` processes."""
+    records = []
+    if workers == 1:
+        _init_worker()
+        results = map(run_task, tasks)
+    else:
+        results = worker_pool(workers).imap_unordered(run_task, tasks)
+    for rec in results:
+        records.append(rec)
+        if bar is not None:
+            bar.update()
+    return records
+
+
+def evaluate(spec: ControllerSpec, scenario: Scenario, episodes: int, workers: int = 1,
+             seed: int = 0, max_steps: int | None = None, progress: bool = True
+             ) -> list[dict[str, Any]]:
+    """Records of the first ``episodes`` episodes of ``scenario``, in episode order."""
+    steps = max_steps or scenario.max_steps
+    tasks = [(spec, scenario.name, i, episode_seed(seed, i), steps) for i in range(episodes)]
+    with tqdm(total=len(tasks), desc=f"{spec.name} on {scenario.name}", unit="ep",
+              disable=not progress, file=sys.stderr) as bar:
+        records = run_tasks(tasks, workers, bar)
+    return sorted(records, key=lambda r: r["episode"])
+
+

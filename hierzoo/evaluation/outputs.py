@@ -1,0 +1,64 @@
+"""What an evaluation writes: versions of everything, and results files written atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+from hierzoo.atomic import atomic_write
+from hierzoo.evaluation import report
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class EvaluationError(ValueError):
+    """A bad input, reported as one line and exit code 2."""
+
+
+def git_version(short: bool = True) -> str:
+    """The repository's commit (``-dirty`` when tracked files differ), or "" outside git."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", *(["--short"] if short else []), "HEAD"],
+                                cwd=REPO, capture_output=True, text=True, check=True,
+                                timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=REPO, capture_output=True, text=True, check=True,
+                               timeout=5).stdout
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return commit + ("-dirty" if dirty.strip() and not short else "")
+
+
+def versions() -> dict[str, str]:
+    out = {p: version(p) for p in ("hierzoo", "grid2op", "lightsim2grid", "pettingzoo",
+                                   "torch", "numpy")}
+    out["python"] = sys.version.split()[0]
+    out["git"] = git_version()
+    return out
+
+
+def check_writable(out: Path) -> None:
+    """Fail before any episode runs if ``out`` (and its CSV/MD siblings) cannot be written."""
+    if out.is_dir():
+        raise EvaluationError(f"--out {out} is a directory: give a file name like results.json")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".probe")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise EvaluationError(f"cannot write --out {out}: {exc.strerror or exc}") from None
+
+
+def write_results(out: Path, document: dict[str, Any]) -> None:
+    """JSON at ``out``, CSV and Markdown beside it (same stem), each atomically."""
+    records = document["records"]
+    atomic_write(out.with_suffix(".csv"), lambda fh: report.write_csv(fh, records))
+    atomic_write(out.with_suffix(".md"), lambda fh: fh.write(report.results_markdown(document)))
+    atomic_write(out, lambda fh: json.dump(document, fh, indent=1, allow_nan=False))

@@ -1,0 +1,200 @@
+"""Results into numbers readers trust: summaries with 95% intervals, tables, plots.
+
+``python eval/report.py results/*.json --out report/`` (:func:`build_report`) writes ``report.md`` (one summary row per scenario and controller) and, per scenario,
+``survival_<scenario>.png`` (fraction of episodes alive vs step) and
+``max_rho_<scenario>.png`` (distribution of episode max ρ, initial ρ marked).
+
+Means carry a two-sided 95% Student-t interval (half-width t₀.₉₇₅,ₙ₋₁ · s / √n);
+survival rates a 95% Wilson score interval, which stays inside [0, 1] for small n.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from scipy import stats
+
+METRICS = ("steps", "reward", "initial_rho", "max_rho", "mean_margin", "min_margin", "vetoes",
+           "replaced", "illegal", "simulations", "wall_s")
+
+
+def mean_ci(values: Sequence[float]) -> dict[str, float | None]:
+    """Mean, 95% t-interval half-width, std, min and max (None where undefined)."""
+    xs = [float(v) for v in values if v is not None]
+    if not xs:
+        return {"mean": None, "ci95": None, "std": None, "min": None, "max": None}
+    n = len(xs)
+    mean = sum(xs) / n
+    std = math.sqrt(sum((x - mean) ** 2 for x in xs) / (n - 1)) if n > 1 else None
+    ci = float(stats.t.ppf(0.975, n - 1)) * std / math.sqrt(n) if std is not None else None
+    return {"mean": mean, "ci95": ci, "std": std, "min": min(xs), "max": max(xs)}
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval of a proportion."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Survival and per-metric statistics of one controller on one scenario."""
+    n = len(records)
+    survived = sum(bool(r["survived"]) for r in records)
+    modes: dict[str, int] = {}
+    for r in records:
+        modes[r["failure_mode"]] = modes.get(r["failure_mode"], 0) + 1
+    steps = sum(r["steps"] for r in records)
+    out: dict[str, Any] = {
+        "n": n, "survived": survived, "survival_rate": survived / n if n else 0.0,
+        "survival_ci95": list(wilson(survived, n)), "failure_modes": modes,
+        "simulations_per_step": sum(r["simulations"] for r in records) / steps if steps else 0.0,
+    }
+    out.update({m: mean_ci([r.get(m) for r in records]) for m in METRICS})
+    return out
+
+
+def inside_ci(stat: dict[str, float | None], value: float, tol: float = 1e-9) -> bool | None:
+    """Whether ``value`` lies within the 95% interval of ``stat`` widened by ``tol``
+    (None when ``stat`` has no mean)."""
+    if stat["mean"] is None:
+        return None
+    return abs(stat["mean"] - value) <= (stat["ci95"] or 0.0) + tol
+
+
+def write_csv(fh: IO[str], records: Sequence[dict[str, Any]]) -> None:
+    writer = csv.DictWriter(fh, fieldnames=list(records[0]) if records else [])
+    writer.writeheader()
+    writer.writerows(records)
+
+
+def mean_ci_text(stat: dict[str, float | None], digits: int) -> str:
+    """'mean ± half-width' of a :func:`mean_ci` result ('–' when there is no value)."""
+    if stat["mean"] is None:
+        return "–"
+    ci = f" ± {stat['ci95']:.{digits}f}" if stat["ci95"] is not None else ""
+    return f"{stat['mean']:.{digits}f}{ci}"
+
+
+SUMMARY_HEADER = ("| scenario | controller | n | survival (95% CI) | steps | reward | initial ρ "
+                  "| max ρ | min margin | vetoes | replaced | sims/step | wall s/ep | failures |\n"
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+
+
+def summary_row(scenario: str, controller: str, s: dict[str, Any]) -> str:
+    lo, hi = s["survival_ci95"]
+    fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
+    stats = [mean_ci_text(s[key], digits) for key, digits in (
+        ("steps", 1), ("reward", 1), ("initial_rho", 3), ("max_rho", 3), ("min_margin", 3),
+        ("vetoes", 1), ("replaced", 1))]
+    cells = [scenario, controller, str(s["n"]),
+             f"{s['survival_rate']:.0%} ({s['survived']}/{s['n']}; {lo:.0%}–{hi:.0%})",
+             *stats, f"{s['simulations_per_step']:.2f}", mean_ci_text(s["wall_s"], 2), fails]
+    return "| " + " | ".join(cells) + " |\n"
+
+
+def results_markdown(document: dict[str, Any]) -> str:
+    """The Markdown beside one results JSON: its summary row, then every episode."""
+    ctrl, scen = document["controller"], document["scenario"]
+    text = (f"# {ctrl['name']} on {scen['name']} ({scen['grid']})\n\n"
+            f"{scen['description']}; {scen['episodes']} episodes of at most {scen['max_steps']} "
+            f"steps, base seed {document['seeds']['base']}; grid2op "
+            f"{document['versions']['grid2op']}, hierzoo {document['versions']['hierzoo']}.\n\n")
+    text += SUMMARY_HEADER + summary_row(scen["name"], ctrl["name"], document["summary"])
+    cols = ("episode", "chronic", "start", "outage_line", "seed", "steps", "failure_mode",
+            "reward", "initial_rho", "max_rho", "min_margin", "vetoes", "replaced",
+            "simulations", "wall_s")
+    text += "\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
+    for r in document["records"]:
+        text += "| " + " | ".join("–" if r[c] is None else str(r[c]) for c in cols) + " |\n"
+    return text
+
+
+# ----- plots ------------------------------------------------------------------------------------
+def survival_curve(records: Sequence[dict[str, Any]], max_steps: int) -> list[float]:
+    """Fraction of episodes still alive after each step 0..max_steps."""
+    n = len(records)
+    return [sum(bool(r["survived"]) or r["steps"] > t for r in records) / n
+            for t in range(max_steps + 1)]
+
+
+def plot_scenario(scenario: str, groups: dict[str, list[dict[str, Any]]], max_steps: int,
+                  out: Path) -> list[Path]:
+    """Survival curves and the max-ρ distribution of every controller on one scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = sorted(groups)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    styles = ("-", "--", "-.", ":")
+    for i, name in enumerate(names):  # dashes and widths keep identical curves visible
+        ax.step(range(max_steps + 1), survival_curve(groups[name], max_steps), where="post",
+                ls=styles[i % len(styles)], lw=2.6 - 1.6 * i / max(len(names) - 1, 1),
+                label=f"{name} (n={len(groups[name])})")
+    ax.set(xlabel="step", ylabel="fraction of episodes alive", ylim=(-0.02, 1.02),
+           title=f"survival on {scenario}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    survival = out / f"survival_{scenario}.png"
+    fig.tight_layout()
+    fig.savefig(survival, dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(names) + 2), 4))
+    data = [[r["max_rho"] for r in groups[n] if r["max_rho"] is not None] for n in names]
+    ax.boxplot(data, showfliers=False)
+    ax.set_xticks(range(1, len(names) + 1), names, rotation=20, fontsize=8)
+    for i, (name, values) in enumerate(zip(names, data, strict=True), start=1):
+        ax.plot([i] * len(values), values, "o", alpha=0.5, ms=4, color="C0")
+        init = [r["initial_rho"] for r in groups[name] if r["initial_rho"] is not None]
+        ax.plot([i + 0.25] * len(init), init, "x", alpha=0.5, ms=4, color="C3")
+    ax.axhline(1.0, ls="--", color="grey", lw=1)
+    ax.set(ylabel="episode max ρ (o), initial ρ (x)", title=f"max ρ on {scenario}")
+    max_rho = out / f"max_rho_{scenario}.png"
+    fig.tight_layout()
+    fig.savefig(max_rho, dpi=120)
+    plt.close(fig)
+    return [survival, max_rho]
+
+
+def build_report(paths: Sequence[Path], out: Path) -> Path:
+    """Read result files, write ``report.md`` and the plots into ``out``; returns the MD."""
+    docs = [json.loads(Path(p).read_text()) for p in paths]
+    out.mkdir(parents=True, exist_ok=True)
+    by_scenario: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    max_steps: dict[str, int] = {}
+    for d in docs:
+        scen = d["scenario"]["name"]
+        by_scenario.setdefault(scen, {}).setdefault(d["controller"]["name"], []).extend(
+            d["records"])
+        max_steps[scen] = max(max_steps.get(scen, 0), d["scenario"]["max_steps"])
+    text = "# Evaluation report\n\n" + SUMMARY_HEADER
+    for scen in sorted(by_scenario):
+        for ctrl in sorted(by_scenario[scen]):
+            text += summary_row(scen, ctrl, summarize(by_scenario[scen][ctrl]))
+    text += "\n"
+    for scen in sorted(by_scenario):
+        for png in plot_scenario(scen, by_scenario[scen], max_steps[scen], out):
+            text += f"![{png.stem}]({png.name})\n"
+    md = out / "report.md"
+    md.write_text(text)
+    return md
+
+
+#: A paper's max ρ is printed with two decimals: agreement within half a unit of its last digit.
+PRINTED_RHO_TOL = 0.005
+
+
+def agrees(summary: dict[str, Any], metric: str, paper: float) -> bool | None:
+    """Whether the paper's value lies in our 95% interval (None: nothing measured)."""
+    return inside_ci(summary[metric], paper, PRINTED_RHO_TOL if metric == "max_rho" else 1e-9)

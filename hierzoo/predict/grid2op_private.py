@@ -1,0 +1,136 @@
+"""hierzoo's boundary with grid2op's internals: every private name used outside the
+prediction engine, every patch and every workaround of a grid2op behaviour, in one file.
+
+The prediction engine beside this file (``simulation``, ``screening``, ``fastbase``,
+``dispatch``) re-implements part of ``obs.simulate``'s step and so reads grid2op's private
+state itself; nothing else in hierzoo does. Upgrading grid2op means reading this folder.
+hierzoo was checked against the versions of :data:`CHECKED`: importing it with others is a
+one-line error, unless ``HIERZOO_IGNORE_VERSIONS=1`` is set (at your own risk).
+"""
+
+from __future__ import annotations
+
+import os
+import types
+from typing import Any
+
+import grid2op
+import lightsim2grid
+from grid2op.Action import BaseAction
+from grid2op.Chronics import GridStateFromFile
+from grid2op.Environment import BaseEnv
+from grid2op.Environment._obsEnv import _ObsEnv
+
+#: The versions whose internals this folder was written against.
+CHECKED = {"grid2op": "1.12.6", "lightsim2grid": "1.2.0"}
+OPT_OUT = "HIERZOO_IGNORE_VERSIONS"
+
+
+class UnsupportedVersionError(ImportError):
+    """grid2op or lightsim2grid is not the version hierzoo's internals were checked against."""
+
+
+def check_versions() -> None:
+    """Refuse other grid2op / lightsim2grid versions (opt out with ``HIERZOO_IGNORE_VERSIONS=1``)."""
+    if os.environ.get(OPT_OUT) == "1":
+        return
+    found = {"grid2op": grid2op.__version__, "lightsim2grid": lightsim2grid.__version__}
+    for name, want in CHECKED.items():
+        if found[name] != want:
+            raise UnsupportedVersionError(
+                f"hierzoo was checked against {name} {want}, found {name} {found[name]}: "
+                f"pip install {name}=={want}, or set {OPT_OUT}=1 to try anyway")
+
+
+def close_simulation_env_once() -> None:
+    """Works around grid2op 1.12.6 closing a simulation env twice at garbage collection
+    (its owner's close, then its own ``__del__``), which prints an ignored ``EnvError``."""
+    if getattr(_ObsEnv.close, "hierzoo_once", False):
+        return
+    close = _ObsEnv.close
+
+    def close_once(self: _ObsEnv) -> None:
+        if not getattr(self, "_BaseEnv__closed", False):
+            close(self)
+
+    close_once.hierzoo_once = True  # type: ignore[attr-defined]
+    _ObsEnv.close = close_once
+
+
+def forget_ambiguity_check(action: BaseAction) -> BaseAction:
+    """Works around grid2op 1.12.6 marking an action "checked, not ambiguous" even when its
+    check found it ambiguous: an action simulated once would then run unchecked."""
+    action._cached_is_not_ambiguous = False
+    return action
+
+
+def ambiguity_checked(action: BaseAction) -> bool:
+    """Whether grid2op has marked ``action`` "checked, not ambiguous" (see above)."""
+    return bool(action._cached_is_not_ambiguous)
+
+
+# ----- opponents ---------------------------------------------------------------------------------
+def opponent(env: BaseEnv) -> Any:
+    """The env's opponent (grid2op has no public accessor)."""
+    return env._opponent
+
+
+def reset_opponent(env: BaseEnv) -> None:
+    """Stop any running attack, so that none carries into the next reset."""
+    env._oppSpace.reset()
+
+
+def canonical_opponent(env: BaseEnv, seed: int, duration: int) -> None:
+    """Make the opponent's state before a reset a function of the seed alone.
+
+    Works around two grid2op 1.12.6 behaviours: its reset fast-forwards ``"init ts"`` steps
+    with the previous episode's opponent still active, and ``GeometricOpponent.reset``
+    samples its attack schedule with the *previous* episode's duration (it updates
+    ``_episode_max_time`` only afterwards), so an icaps episode otherwise depends on the
+    episode the process ran before (measured: another attacked line at step 19).
+    """
+    adversary = opponent(env)
+    env.seed(seed)
+    if hasattr(adversary, "_episode_max_time"):
+        adversary._episode_max_time = duration
+    reset_opponent(env)
+    if hasattr(adversary, "_episode_max_time"):
+        adversary._episode_max_time = duration
+
+
+def lock_line_cooldowns(env: BaseEnv, lines: list[int], steps: int) -> Any:
+    """Put ``lines`` on cooldown for ``steps`` and return the regenerated observation, so the
+    first observation of a locked outage shows the lock (grid2op has no public setter)."""
+    cooldown = env._times_before_line_status_actionable
+    cooldown[lines] = cooldown[lines].clip(min=steps)
+    env._last_obs = None
+    return env.get_obs()
+
+
+# ----- chronics ----------------------------------------------------------------------------------
+def cached_chronics(data: Any) -> list[Any]:
+    """The chronics a ``MultifolderWithCache`` holds (grid2op has no public accessor)."""
+    return data._cached_data
+
+
+def jump_on_fast_forward(chronic: GridStateFromFile) -> None:
+    """Replace this chronic's ``fast_forward`` by :func:`skip_rows` (same state, no loop)."""
+    chronic.fast_forward = types.MethodType(skip_rows, chronic)
+
+
+def skip_rows(self: GridStateFromFile, nb_timestep: int) -> None:
+    """``GridStateFromFile.fast_forward`` for data held in memory, without the loop.
+
+    grid2op starts an episode at "init ts" by calling ``load_next`` once per skipped step
+    and dropping what it builds (~2 ms of a case14 reset at a random start). Moving the
+    row index, step counter and date at once gives the same state; where the loop would
+    stop (the chronic's or max_iter's end), the loop runs and raises as before.
+    """
+    last = self.current_index + nb_timestep
+    if last >= self.tmp_max_index or (self._max_iter > 0
+                                      and self.curr_iter + nb_timestep - 1 > self._max_iter):
+        return GridStateFromFile.fast_forward(self, nb_timestep)
+    self.current_index = last
+    self.curr_iter += nb_timestep
+    self.current_datetime += nb_timestep * self.time_interval
+    return None

@@ -1,0 +1,185 @@
+"""One decision cycle: grid2op's Runner (HierzooAgent) and the AEC env execute the same
+action at every step, for every shield, and a broken shield fails safe."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from grid2op.Runner import Runner
+
+import hierzoo
+from hierzoo.agents.controllers import resolve_controller
+from hierzoo.agents.grid2op_agent import HierzooAgent
+from hierzoo.cycle import DecisionCycle, ShieldFailure
+from hierzoo.evaluation.episodes import run_episode
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.shields import SHIELDS, Shield, Verdict, is_do_nothing
+
+EPISODES, STEPS = [0, 1], 30
+
+
+class RedispatchInstead(Shield):
+    """Vetoes every move and executes a redispatch instead: a veto that is not do nothing."""
+
+    name = "redispatch_instead"
+
+    def check(self, obs, proposal):
+        if is_do_nothing(proposal.action):
+            return Verdict(proposal.action, False)
+        moves = self.grounder.redispatch_moves(obs)
+        if not moves:
+            return Verdict(self.fallback(), True)
+        gen, amount = moves[0]
+        return Verdict(self.grounder.redispatch_action(gen, amount / 2), True, False)
+
+
+def _shield(name: str) -> Shield:
+    return RedispatchInstead() if name == RedispatchInstead.name else SHIELDS[name]()
+
+
+def _recording(step, out: list):
+    def wrapped(action, *args, **kwargs):
+        out.append(action.to_vect().copy())
+        return step(action, *args, **kwargs)
+    return wrapped
+
+
+def _runner_actions(shield: str) -> list[np.ndarray]:
+    scen = get_scenario("nominal")
+    env = make_grid_env(scen.grid)
+    agent = HierzooAgent(env, "random", shield=_shield(shield))
+    actions: list[np.ndarray] = []
+    agent.act = _recording(agent.act, actions)
+    eps = [scen.episodes[i] for i in EPISODES]
+    opts = [{k: v for k, v in scen.reset_options(ep, STEPS).items()
+             if k not in ("time serie id", "max step")} for ep in eps]
+    seeds = [episode_seed(0, i) for i in EPISODES]
+    Runner(**env.get_params_for_runner(), agentClass=None, agentInstance=agent).run(
+        len(eps), episode_id=[ep.chronic_index for ep in eps], max_iter=STEPS,
+        env_seeds=seeds, agent_seeds=seeds, reset_options=opts)
+    env.close()
+    return actions
+
+
+def _aec_actions(shield: str) -> tuple[list[np.ndarray], int]:
+    scen = get_scenario("nominal")
+    spec = resolve_controller("random")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": STEPS, "mode": spec.mode,
+                                                 "shield": _shield(shield)})
+    actions: list[np.ndarray] = []
+    env.grid_env.step = _recording(env.grid_env.step, actions)
+    planner, vetoes = spec.make_planner(), 0
+    for i in EPISODES:
+        record = run_episode(env, planner, scen, scen.episodes[i], episode_seed(0, i), "random",
+                             STEPS)
+        vetoes += record["vetoes"]
+    env.close()
+    return actions, vetoes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shield", [*SHIELDS, RedispatchInstead.name])
+def test_runner_and_aec_execute_the_same_action_at_every_step(shield):
+    runner = _runner_actions(shield)
+    aec, vetoes = _aec_actions(shield)
+    assert len(runner) == len(aec) >= STEPS  # both played the same steps...
+    for step, (a, b) in enumerate(zip(runner, aec, strict=True)):
+        assert np.array_equal(a, b, equal_nan=True), f"step {step} differs"  # ...the same way
+    if shield != "none":
+        assert vetoes > 0  # the comparison covers vetoes, not only accepted proposals
+
+
+# ----- a shield that fails, fails safe -------------------------------------------------------
+class Raises(Shield):
+    name = "raises"
+
+    def check(self, obs, proposal):
+        raise RuntimeError("plug-in bug")
+
+
+class NotAVerdict(Shield):
+    name = "not_a_verdict"
+
+    def check(self, obs, proposal):
+        return "accept"
+
+
+class Ambiguous(Shield):
+    """Vetoes and executes an action that sets a line both on and off."""
+
+    name = "ambiguous"
+
+    def check(self, obs, proposal):
+        action = self.grounder.space({"set_line_status": [(0, -1)], "change_line_status": [0]})
+        return Verdict(action, True, True)
+
+
+class InCooldown(Shield):
+    """Vetoes and executes a switch of a line that is in cooldown."""
+
+    name = "in_cooldown"
+
+    def check(self, obs, proposal):
+        line = int(np.argmax(obs.time_before_cooldown_line))
+        if obs.time_before_cooldown_line[line] == 0:
+            return Verdict(proposal.action, False)
+        return Verdict(self.grounder.line_action(line, +1), True, True)
+
+
+class Slow(Shield):
+    name = "slow"
+
+    def check(self, obs, proposal):
+        time.sleep(0.05)
+        return Verdict(proposal.action, False)
+
+
+def _always_move(agent, view, context):
+    """The hottest line off first (then the lines are in cooldown), else the first legal move."""
+    legal = np.flatnonzero(view["action_mask"])
+    return int(legal[1]) if len(legal) > 1 else 0
+
+
+@pytest.mark.parametrize("broken", [Raises, NotAVerdict, Ambiguous, InCooldown, Slow])
+def test_a_broken_shield_executes_do_nothing_and_is_counted(broken):
+    from hierzoo.cycle import play_cycle
+
+    env = hierzoo.env(mode="flat", shield=broken(), max_steps=6, shield_deadline=0.01)
+    env.reset(seed=0)
+    raw = env.unwrapped
+    executed = []
+    failures = 0
+    with pytest.warns(RuntimeWarning, match=broken.name) as warned:
+        for _ in range(6):
+            info = play_cycle(env, _always_move,
+                              lambda r, d: executed.append((d.failure, d.action)))
+            failures += int(info["shield_failures"])
+            if env.terminations["shield_0"] or env.truncations["shield_0"]:
+                break
+    failed = [action for failure, action in executed if failure]
+    assert failed and failures == len(failed)  # every failure counted in the infos
+    assert all(is_do_nothing(a) for a in failed)  # and do nothing executed
+    assert len([w for w in warned if broken.name in str(w.message)]) == 1  # warned once
+    assert raw.failure_mode in ("", "time_limit")
+
+
+def test_strict_raises_instead():
+    env = make_grid_env("l2rpn_case14_sandbox", seed=0)
+    cycle = DecisionCycle(env, mode="flat", shield=NotAVerdict(), strict=True)
+    obs = env.reset()
+    with pytest.raises(ShieldFailure, match="not a Verdict"):
+        cycle.decide(obs, {"planner_0": 1})
+    cycle = DecisionCycle(env, mode="flat", shield=Raises(), strict=True)
+    with pytest.raises(RuntimeError, match="plug-in bug"):
+        cycle.decide(obs, {"planner_0": 1})
+    env.close()
+
+
+def test_agent_refuses_two_shields():
+    env = make_grid_env("l2rpn_case14_sandbox")
+    with pytest.raises(ValueError, match="already names shield"):
+        HierzooAgent(env, "expert+projection", shield=Raises())
+    env.close()
