@@ -1,5 +1,6 @@
-"""hierzoo's evaluation: scenarios (and the train/eval split), the scripted loops, reports.
+"""hierzoo's evaluation scripts (evaluate, paper, report, bench, find_stress_cases).
 
-Importable as ``hierzoo.evaluation.scenarios`` etc. from the repository root; the scripts put the root on
-``sys.path`` themselves so that ``python eval/evaluate.py`` works from anywhere.
+They import the installed package (:mod:`hierzoo.evaluation` holds the scenarios, episode
+loops, reports), never each other; this file only lets the tests import them as
+``eval.evaluate`` etc.
 """

@@ -109,7 +109,7 @@ def _failing(how):
 @pytest.mark.parametrize("how", ["raise", "diverge", "nan"])
 @pytest.mark.parametrize("cls", [SimulateShield, ProjectionShield, CBFShield])
 def test_failing_simulation_counts_as_unsafe(how, cls, monkeypatch):
-    env = hierzoo.env(grid=CASE14, mode="flat", shield="none", batched=True)
+    env = hierzoo.env(grid=CASE14, mode="flat", shield=cls(), batched=True)
     monkeypatch.setattr(simulation, "simulate_step", _failing(how))
     # the batched screen solves its own power flows: make those fail the same way
     if how == "raise":
@@ -120,13 +120,12 @@ def test_failing_simulation_counts_as_unsafe(how, cls, monkeypatch):
         monkeypatch.setattr(LineScreen, "base", lambda self, obs: None)  # no usable base
     env.reset(seed=0)
     raw = env.unwrapped
-    shield = cls()
-    shield.bind(raw.grounder)
     obs = raw.grid_observation
     assert not predict(obs, raw.grounder.line_action(0, -1)).ok
     proposal = Proposal(raw.grounder.line_action(0, -1), "disconnect_line", 0)
-    verdict = shield.check(obs, proposal)
-    assert verdict.vetoed and verdict.proposal_rho == float("inf")
+    decision = raw.cycle.check(obs, proposal)
+    verdict = decision.verdict
+    assert not decision.failure and verdict.vetoed and verdict.proposal_rho == float("inf")
     assert is_do_nothing(verdict.action)
 
 
@@ -137,7 +136,7 @@ def test_grounding_prediction_is_reused_by_the_shield():
     proposal = raw.grounder.ground(raw.grid_observation, "disconnect_line")
     # 16 candidates at most, plus the batched screen's own do-nothing base power flow
     assert proposal.prediction is not None and 1 <= proposal.simulations <= 16 + 1
-    verdict = raw.shield.check(raw.grid_observation, proposal)
+    verdict = raw.cycle.check(raw.grid_observation, proposal).verdict
     assert verdict.proposal_rho == proposal.prediction.max_rho
     assert verdict.simulations == (1 if verdict.vetoed else 0)
 

@@ -1,0 +1,51 @@
+"""One grid2op boundary: versions checked at import, private names in one folder, scripts
+that import the package and never edit ``sys.path``."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import grid2op
+import pytest
+
+from hierzoo.predict import grid2op_private
+
+ROOT = Path(__file__).resolve().parents[1]
+#: ``obj._name`` on anything but ``self``/``cls`` (comments and strings aside).
+PRIVATE = re.compile(r"(?<![\w.])(?!self\b|cls\b)[A-Za-z_][\w\])]*\._[a-zA-Z]\w*")
+
+
+def _code_lines(path: Path):
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        code = re.sub(r"(\"[^\"]*\"|'[^']*')", '""', line.split("#", 1)[0])
+        yield number, code
+
+
+def test_another_grid2op_version_is_a_one_line_error(monkeypatch):
+    monkeypatch.delenv(grid2op_private.OPT_OUT, raising=False)
+    monkeypatch.setattr(grid2op, "__version__", "9.9.9")
+    with pytest.raises(grid2op_private.UnsupportedVersionError) as err:
+        grid2op_private.check_versions()
+    message = str(err.value)
+    assert "\n" not in message and "9.9.9" in message and "1.12.6" in message
+    assert grid2op_private.OPT_OUT in message
+    monkeypatch.setenv(grid2op_private.OPT_OUT, "1")
+    grid2op_private.check_versions()  # the opt-out lets it through
+
+
+def test_private_names_live_in_one_folder():
+    offenders = []
+    for folder in ("hierzoo", "eval", "train", "examples", "tests"):
+        for path in (ROOT / folder).rglob("*.py"):
+            if path.parent == ROOT / "hierzoo" / "predict" or path.name == Path(__file__).name:
+                continue
+            offenders += [f"{path.relative_to(ROOT)}:{n}" for n, code in _code_lines(path)
+                          if PRIVATE.search(code)]
+    assert not offenders
+
+
+def test_scripts_never_edit_sys_path():
+    scripts = [p for folder in ("eval", "train", "examples") for p in (ROOT / folder).rglob("*.py")]
+    assert scripts
+    assert not [p.name for p in scripts if "sys.path.insert" in p.read_text()]
