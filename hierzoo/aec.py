@@ -65,7 +65,7 @@ SHIELD_ACTIONS = ("accept", "veto", "replace")
 SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
 INFO_KEYS: tuple[str, ...] = (
     "step", "max_rho", "proposal_rho", "executed_rho", "vetoed", "replaced", "simulations",
-    "kind", "executed_kind", "illegal", "game_over", "failure_code",
+    "kind", "executed_kind", "illegal", "game_over", "failure_code", "n1_violations",
 )
 #: Predicted loadings in observations are clipped here (a failed simulation is inf).
 RHO_CLIP = 5.0
@@ -239,7 +239,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._views: dict[str, dict[str, np.ndarray]] = {}  # this phase's, built on demand
         info = dict.fromkeys(INFO_KEYS, 0.0)
         info.update(max_rho=float(self._obs.rho.max()), proposal_rho=NOT_PREDICTED,
-                    executed_rho=NOT_PREDICTED, failure_code=-1.0)
+                    executed_rho=NOT_PREDICTED, failure_code=-1.0, n1_violations=-1.0)
         self.infos = {a: dict(info) for a in self.agents}
 
     def observe(self, agent: str) -> dict[str, np.ndarray]:
@@ -404,6 +404,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             "illegal": float(bool(info.get("is_illegal") or info.get("is_ambiguous"))),
             "game_over": float(game_over),
             "failure_code": float(FAILURE_MODES.index(self.failure_mode)) if self.failure_mode else -1.0,
+            "n1_violations": float(verdict.contingencies_violated),
         }
         for a in self.agents:
             self.rewards[a] = float(reward)

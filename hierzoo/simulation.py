@@ -64,6 +64,11 @@ def predict(obs: BaseObservation, action: BaseAction) -> Prediction:
         sim_obs, _reward, done, info = simulate_step(obs, action)
     except Exception as exc:  # noqa: BLE001 - any failure of the simulator is unsafe
         return Prediction(UNSAFE_RHO, False, f"simulate raised {type(exc).__name__}")
+    return summarise(sim_obs, done, info)
+
+
+def summarise(sim_obs: BaseObservation, done: bool, info: dict) -> Prediction:
+    """The :class:`Prediction` of one simulated step's outcome (``simulate``'s returns)."""
     if info.get("is_illegal") or info.get("is_ambiguous"):
         return Prediction(UNSAFE_RHO, False, "action refused by the rules")
     if info.get("exception"):

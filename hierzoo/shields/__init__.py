@@ -7,6 +7,8 @@
 | ``safer`` | like ``simulate``, but keeps a proposal predicted less loaded than doing nothing |
 | ``projection`` | nearest safe action in a bounded neighbourhood (fewest changes) |
 | ``cbf`` | discrete control-barrier condition h(s') ≥ (1 − α) h(s), then projection |
+| ``lookahead`` | K forecast steps of the proposal then do-nothing (chained simulate) must stay safe |
+| ``n1`` | the predicted state must survive every single-line outage of a bounded list (ρ ≤ 1) |
 """
 
 from __future__ import annotations
@@ -15,13 +17,16 @@ from typing import Any
 
 from hierzoo.shields.base import NOT_PREDICTED, Shield, Verdict, is_do_nothing
 from hierzoo.shields.cbf import CBFShield
+from hierzoo.shields.lookahead import LookaheadShield
+from hierzoo.shields.n1 import N1Shield
 from hierzoo.shields.none import NoShield
 from hierzoo.shields.projection import ProjectionShield
 from hierzoo.shields.safer import SaferShield
 from hierzoo.shields.simulate import SimulateShield
 
 SHIELDS: dict[str, type[Shield]] = {
-    cls.name: cls for cls in (NoShield, SimulateShield, SaferShield, ProjectionShield, CBFShield)
+    cls.name: cls for cls in (NoShield, SimulateShield, SaferShield, ProjectionShield, CBFShield,
+                              LookaheadShield, N1Shield)
 }
 
 
@@ -40,5 +45,6 @@ def make_shield(spec: str | Shield | None, **kwargs: Any) -> Shield:
     )
 
 
-__all__ = ["NOT_PREDICTED", "SHIELDS", "CBFShield", "NoShield", "ProjectionShield", "Shield",
-           "SaferShield", "SimulateShield", "Verdict", "is_do_nothing", "make_shield"]
+__all__ = ["NOT_PREDICTED", "SHIELDS", "CBFShield", "LookaheadShield", "N1Shield", "NoShield",
+           "ProjectionShield", "SaferShield", "Shield", "SimulateShield", "Verdict",
+           "is_do_nothing", "make_shield"]

@@ -40,6 +40,9 @@ class Verdict:
     simulations: int = 0
     """Simulations this check spent."""
     reason: str = ""
+    contingencies_violated: int = -1
+    """Single-line outages of the contingency list the executed action's predicted state
+    does not survive under the N-1 limit (-1: not computed, as by one-step shields)."""
 
 
 class Shield(ABC):
