@@ -7,18 +7,21 @@ and no failed power flow (:func:`hierzoo.simulation.summarise`, as the one-step 
 Cooldowns, maintenance (from the observation's schedule) and soft-overflow counters carry
 from one simulated step to the next, as in ``env.step``; an opponent's attacks do not.
 
-**What the forecasts are on the bundled grids** (measured by ``eval/forecasts.py``): case14
-and icaps ship forecasts one step (5 min) ahead only, so ``simulate(time_step=2)`` raises
-``NoForecastAvailable`` and a chain stops after one step. They are noisy: over 200
-do-nothing steps the t+1 forecast missed the realised loads by 0.8% of total load on both
-grids, and one-step simulate's max ρ missed the realised one by 0.010 on average on case14,
-0.047 on icaps. Beyond the grid's horizon this shield holds the last forecast (grid2op's
-own rule for a forecast row it lacks, ``BaseObservation._get_array_from_forecast``), so on
-these grids steps 2..K replay the t+1 injections. The shield therefore promises only this:
-the proposal, then K - 1 steps of doing nothing, stays safe if the injections stay at their
-t+1 forecast, which catches what grid2op's dynamics add after the first step (a maintenance
-starting, an overflow counter running out), not a load that keeps rising. On a grid whose
-chronics carry K-step forecasts the rollout uses them as they are.
+**What the forecasts are on the bundled grids** (``python eval/forecasts.py``, 200
+do-nothing steps from reset): case14 and icaps ship forecasts one step (5 min) ahead only,
+so ``simulate(time_step=2)`` raises ``NoForecastAvailable`` and a plain chain stops after
+one step. They are noisy, not perfect: the t+1 forecast misses the realised total load by
+0.37% (case14) and 0.20% (icaps), each generator by 0.48 and 1.2 MW on average, and
+one-step simulate's max ρ misses the realised one by 0.003 on average (at most 0.012) on
+case14, 0.008 (at most 0.069) on icaps. Beyond the grid's horizon this shield holds the last
+forecast (grid2op's own rule for a forecast row it lacks,
+``BaseObservation._get_array_from_forecast``): held, the t+1 forecast misses the total load
+of t+2 and t+3 by 0.40% and 0.50% on case14, by 1.8% and 3.3% on icaps. So on these grids
+the shield promises only this: the proposal, then K - 1 steps of doing nothing, stays
+safe if the injections stay at their t+1 forecast. It catches what grid2op's own dynamics
+add after the first step (a maintenance starting, an overflow counter running out, a
+cooldown that forbids the undo), not a load that keeps rising; on a grid whose chronics
+carry K-step forecasts the rollout uses them as they are.
 
 When the proposal fails, do nothing and up to ``search`` neighbours are rolled out
 (:class:`~hierzoo.shields.search.SearchShield`); when none passes, the action whose rollout
