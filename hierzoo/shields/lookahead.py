@@ -19,8 +19,8 @@ forecast (grid2op's own rule for a forecast row it lacks,
 of t+2 and t+3 by 0.40% and 0.50% on case14, by 1.8% and 3.3% on icaps. So on these grids
 the shield promises only this: the proposal, then K - 1 steps of doing nothing, stays
 safe if the injections stay at their t+1 forecast. It catches what grid2op's own dynamics
-add after the first step (a maintenance starting, an overflow counter running out, a
-cooldown that forbids the undo), not a load that keeps rising; on a grid whose chronics
+add after the first step (a scheduled maintenance starting within K steps, a redispatch
+still ramping towards its target), not a load that keeps rising; on a grid whose chronics
 carry K-step forecasts the rollout uses them as they are.
 
 When the proposal fails, do nothing and up to ``search`` neighbours are rolled out
