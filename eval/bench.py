@@ -104,6 +104,16 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
     env.reset(seed=0)
     actor = RandomPlanner(seed=0) if planner in ("random", "donothing") else planner_named(planner)
     spent = time_grid2op(env.unwrapped.grid_env)
+    shield, check = env.unwrapped.shield, env.unwrapped.shield.check
+
+    def timed_check(*args: Any) -> Any:
+        t = time.process_time()
+        try:
+            return check(*args)
+        finally:
+            run.shield_s[0] += time.process_time() - t
+
+    shield.check = timed_check
 
     def run() -> float:
         spent[0] = 0.0
@@ -127,9 +137,11 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
                 env.step(0 if planner == "donothing" else actor.act(obs, env.unwrapped))
         elapsed = time.process_time() - t
         run.grid_step_s.append(spent[0] / n)
+        run.cycles[0] += n
         return elapsed / n
 
     run.grid_step_s = []  # type: ignore[attr-defined]
+    run.shield_s, run.cycles = [0.0], [0]  # type: ignore[attr-defined]  # the shield's check
     return run
 
 
@@ -286,6 +298,9 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
                    if "overall_ratio" in result else "")
         if "grid_step_ms" in result:
             overall += f"; grid2op inside {result['grid_step_ms']:.3f} ms"
+        if "a_shield_ms" in result:
+            overall += (f"; shield check {result['a_shield_ms']:.3f} ms vs "
+                        f"{result['b_shield_ms']:.3f} ms")
         print(f"{name:48s} {result['ratio']:7.2f}  (goal {goal}; {result['a_ms']:.3f} ms vs "
               f"{result['b_ms']:.3f} ms{overall})", flush=True)
 
@@ -313,6 +328,22 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
     for mode, planner in (("flat", "flat"), ("hierarchical", "hier")):  # as deployed
         record(f"aec_simulate_{planner}_checkpoint_batched_vs_bare",
                "(the shipped learned planner)", aec("simulate", mode, planner))
+    def against_simulate(shield: str, grid: str) -> Callable[[], dict[str, float]]:
+        def run() -> dict[str, float]:  # the same random hierarchical planner on both sides
+            a = aec_steps(grid, n, shield, "hierarchical", "random")
+            b = aec_steps(grid, n, "simulate", "hierarchical", "random")
+            result = alternate(a, b, repeats)
+            result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
+            # the shields' own check, per step (the warm-up call included: a mean over all)
+            result["a_shield_ms"] = 1e3 * a.shield_s[0] / a.cycles[0]  # type: ignore[attr-defined]
+            result["b_shield_ms"] = 1e3 * b.shield_s[0] / b.cycles[0]  # type: ignore[attr-defined]
+            return result
+        return run
+
+    for grid in (CASE14, ICAPS):  # shields beyond one step: their cost per AEC step
+        record(f"aec_n1_vs_simulate_random_hierarchical_{grid}", "<= 3", against_simulate("n1", grid))
+        record(f"aec_lookahead_vs_simulate_random_hierarchical_{grid}",
+               "(3 chained simulates per action judged)", against_simulate("lookahead", grid))
     if only and not out:
         raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out

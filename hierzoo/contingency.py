@@ -1,10 +1,11 @@
 """N-1 analysis of the state an action leads to: every listed single-line outage, one batch.
 
-The predicted state is the one one-step ``obs.simulate`` solves: for do nothing the
-screen's cached base (:meth:`hierzoo.screening.LineScreen.base`, no extra power flow), for
-anything else the simulation env's backend right after ``simulate`` of the action. On it,
-lightsim2grid's contingency analysis solves every outage of the list in one call (about
-40 µs an outage on case14 and icaps). Flows are taken before any protection acts: an
+The predicted state is the one one-step ``obs.simulate`` solves: with a screen, the grid
+of the screen's cached base changed as the action changes it (do nothing, one line switch,
+one bus split, one generator's redispatch: :meth:`hierzoo.screening.LineScreen.post_grid`,
+no extra power flow), else the simulation env's backend right after ``simulate`` of the
+action. On it, lightsim2grid's contingency analysis solves every outage of the list in one
+call, each from the base's voltages (about 40 µs an outage on case14 and icaps). Flows are taken before any protection acts: an
 outage's ``max ρ`` is the loading the grid would see the moment the line is lost (grid2op's
 simulate would trip lines above the hard threshold and report the post-cascade state,
 which can look lower: on case14 outage of line 9 loads line 13 to ρ 3.1, and simulate
@@ -44,10 +45,10 @@ def post_state(obs: BaseObservation, action: BaseAction, screen: LineScreen | No
                ) -> PostState | None:
     """The state one-step simulate predicts for ``action`` (None: simulate finds it unsafe)."""
     be = obs._obs_env.backend
-    if screen is not None and not action.can_affect_something():
-        ctx = screen.base(obs)
-        if ctx is not None:
-            return PostState(ctx.grid, ctx.V, ctx.topo, ctx.limit, ctx.max_it, ctx.tol, False)
+    built = screen.post_grid(obs, action) if screen is not None else None
+    if built is not None:
+        grid, topo, ctx = built
+        return PostState(grid, ctx.V, topo, ctx.limit, ctx.max_it, ctx.tol, False)
     try:
         sim_obs, _, done, info = simulate_step(obs, action)
     except Exception:  # noqa: BLE001 - a failing simulation is no state to analyse

@@ -193,6 +193,45 @@ class LineScreen:
             return Prediction(float(rho), True)
         return Prediction(UNSAFE_RHO, False, "fast path: illegal, split grid or protection trip")
 
+    def post_grid(self, obs: BaseObservation, action: BaseAction
+                  ) -> tuple[object, np.ndarray, _Base] | None:
+        """The grid (not solved) and topology one-step simulate of ``action`` would solve,
+        built on the cached base, with the base it came from; None when the fast paths of
+        :meth:`predict` would not answer for it (ask simulate). For the N-1 analysis of an
+        action already predicted safe (:mod:`hierzoo.contingency`)."""
+        change = self._change(action)
+        ctx = self.base(obs) if change is not None else None
+        if ctx is None:
+            return None
+        topo, grid = ctx.topo.copy(), ctx.grid.copy()
+        if change[0] == "redispatch":
+            if ctx.amps is None or not self._redisp_rules or action.is_ambiguous()[0]:
+                return None
+            gen_p = next_setpoints(obs, action, self._fast.forecast_p(obs))
+            if isinstance(gen_p, str):
+                return None
+            grid.update_gens_p(np.ones(gen_p.size, dtype=bool), gen_p)
+            return grid, topo, ctx
+        if change[0] == "line":
+            _, line, status = change
+            pos = np.array([self._line_or_pos[line], self._line_ex_pos[line]])
+            if status not in (-1, 1) or ctx.unsure[line] or ctx.cooldown[line]:
+                return None
+            buses = np.full(2, -1) if status < 0 else ctx.last_topo[pos]
+            if status > 0 and (buses < 1).any():
+                return None
+        elif change[0] == "sub":
+            _, sub, pos, buses = change
+            if not self._known_rules or ctx.sub_cooldown[sub] or (topo[pos] < 1).any():
+                return None
+        else:
+            return grid, topo, ctx
+        topo[pos] = buses
+        mask = np.zeros(topo.size, dtype=bool)
+        mask[pos] = True
+        grid.update_topo(mask, topo.astype(np.int32))
+        return grid, topo, ctx
+
     # -- internals --------------------------------------------------------------------
 
     def _redispatch(self, obs: BaseObservation, action: BaseAction) -> float | None:
