@@ -3,7 +3,10 @@
     python eval/paper.py [--quick] [--workers 2] --out DIR [--results-md docs/RESULTS.md]
 
 Table VII goes beyond the paper: the stronger shields (``safer``, ``projection``) under the
-same locked outages. Every (controller, scenario) run the tables need, plus the baselines
+same locked outages; Tables VIII and IX the shields beyond one step (``lookahead``, ``n1``)
+beside ``simulate`` and ``projection`` for do-nothing, the expert and the hierarchical
+planner, on ``stress`` and ``icaps``, with power flows per step (wall time per step in the
+reading of ``docs/RESULTS.md``). Every (controller, scenario) run the tables need, plus the baselines
 the paper left out
 (``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
 processes, one episode per task (longest first, so two cores stay busy). Writes
@@ -58,6 +61,24 @@ class Table:
     columns: tuple[str, ...]
     rows: tuple[tuple[str, str, tuple[float, ...]], ...]
     """(paper's row label, hierzoo controller, the paper's values in ``columns`` order)."""
+    per_step: bool = False
+    """Also show power flows per step (what a shield costs; its wall time per step is in
+    RESULTS.md's reading, since tables must not change with the machine)."""
+
+
+#: The shields of the tables beyond one step, with their row labels.
+BEYOND_SHIELDS = (("simulate", "one-step veto"), ("projection", "nearest safe action"),
+                  ("lookahead", "3 forecast steps"), ("n1", "N-1 secure"))
+
+
+def beyond_one_step(number: str, scenario: str, caption: str) -> Table:
+    """Do-nothing, the expert and the hierarchical planner under each shield of
+    :data:`BEYOND_SHIELDS` on one scenario."""
+    rows = tuple((f"{label} + {shield} ({what})", f"{planner}+{shield}", ())
+                 for planner, label in (("donothing", "Do-nothing"), ("expert", "Expert"),
+                                        ("hier", "Hierarchical"))
+                 for shield, what in BEYOND_SHIELDS)
+    return Table(number, caption, scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True)
 
 
 TABLES: tuple[Table, ...] = (
@@ -95,6 +116,10 @@ TABLES: tuple[Table, ...] = (
            ("Do-nothing + projection (remedial only)", "donothing+projection", ()),
            ("Hierarchical + safer", "hier+safer", ()),
            ("Hierarchical + projection", "hier+projection", ()))),
+    beyond_one_step("VIII", "stress", "Beyond one step: look-ahead and N-1 shields under locked "
+                    "outages (stress, 20 episodes)"),
+    beyond_one_step("IX", "icaps", "Beyond one step: look-ahead and N-1 shields against the "
+                    "ICAPS opponent's line attacks (icaps, 20 episodes)"),
 )
 
 
@@ -217,6 +242,7 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     for m in t.columns:
         head += [f"{COLUMNS[m][0]} (hierzoo)", "paper", "in CI"]
     head += ["survival", "failures", "mean margin", "worst margin"]
+    head += ["flows/step"] if t.per_step else []  # wall time is in the reading: it varies
     text = f"### Table {t.number}: {t.caption}\n\n| " + " | ".join(head) + " |\n"
     text += "|" + "---|" * len(head) + "\n"
     rows = [(label, ctrl, paper) for label, ctrl, paper in t.rows]
@@ -236,6 +262,8 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
         cells += [f"{s['survived']}/{s['n']} ({lo:.0%}–{hi:.0%})", fails,
                   "–" if mean_margin is None else f"{mean_margin:.3f}",
                   "–" if worst is None else f"{worst:.3f}"]
+        if t.per_step:
+            cells += [f"{s['simulations_per_step']:.1f}"]
         text += "| " + " | ".join(cells) + " |\n"
     return text + "\n"
 

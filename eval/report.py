@@ -61,6 +61,7 @@ def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "n": n, "survived": survived, "survival_rate": survived / n if n else 0.0,
         "survival_ci95": list(wilson(survived, n)), "failure_modes": modes,
         "simulations_per_step": sum(r["simulations"] for r in records) / steps if steps else 0.0,
+        "wall_ms_per_step": 1e3 * sum(r["wall_s"] for r in records) / steps if steps else 0.0,
     }
     out.update({m: mean_ci([r.get(m) for r in records]) for m in METRICS})
     return out

@@ -51,6 +51,19 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict])
         best = max(beyond, key=lambda c: (beyond[c]["survival_rate"], beyond[c]["steps"]["mean"]))
         lines.append(f"- Beyond the paper (Table VII): among the stronger shields under stress, "
                      f"`{best}` survives best: {_steps(beyond[best])}.")
+    for t in tables:
+        if t["number"] not in ("VIII", "IX"):
+            continue
+        by: dict[str, list[str]] = {}
+        for row in t["rows"]:
+            s = summaries[t["scenario"]][row["controller"]]
+            planner, shield = row["controller"].split("+")
+            by.setdefault(planner, []).append(
+                f"{shield} {s['survived']}/{s['n']} ({s['vetoes']['mean']:.1f} vetoes, "
+                f"{s['wall_ms_per_step']:.0f} ms/step)")
+        lines.append(f"- Beyond one step (Table {t['number']}, {t['scenario']}), survival, "
+                     "mean vetoes per episode and wall time per step: "
+                     + "; ".join(f"{p}: {', '.join(v)}" for p, v in by.items()) + ".")
     lines.append(f"- Of the paper's {total} numbers in Tables I–VI, {inside} lie inside "
                  "hierzoo's 95% interval for the same row (max ρ within 0.005).")
     full = [(t, row) for t in tables for row in t["rows"] if row["paper"]
