@@ -6,7 +6,7 @@ Over a do-nothing run from reset, for each step: how many steps ahead the observ
 forecasts; the t+1 forecast's error on total load (relative) and on each load and
 generator (MW); the error of one-step ``simulate``'s max ρ against the realised one; and
 the error of *holding* the t+1 forecast for t+2 and t+3 (what the ``lookahead`` shield does
-past a one-step horizon). Prints one JSON document; the ``lookahead`` docstring quotes it.
+past a one-step horizon) and of extrapolating its change from t instead. Prints one JSON document; the ``lookahead`` docstring quotes it.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ def measure(grid: str, steps: int) -> dict[str, float]:
     obs, noop = env.reset(), env.action_space({})
     horizons, load_rel, load_mw, gen_mw, rho_err = [], [], [], [], []
     held: dict[int, list[float]] = {2: [], 3: []}
-    past: list[np.ndarray] = []  # t+1 load forecasts made 1, 2 steps ago
+    trend: dict[int, list[float]] = {2: [], 3: []}
+    past: list[tuple[np.ndarray, np.ndarray]] = []  # (load then, its t+1 forecast), 1-2 steps ago
     for _ in range(steps):
         horizons.append(len(obs._forecasted_inj) - 1)
         inj = obs._forecasted_inj[1][1]["injection"]
@@ -44,9 +45,11 @@ def measure(grid: str, steps: int) -> dict[str, float]:
         if "prod_p" in inj:
             gen_mw.append(float(np.abs(np.asarray(inj["prod_p"]) - nxt.gen_p).mean()))
         rho_err.append(abs(float(sim.rho.max()) - float(nxt.rho.max())))
-        for k, f in zip((2, 3), past[::-1], strict=False):  # the t+1 forecast held k steps
-            held[k].append(abs(f.sum() - nxt.load_p.sum()) / nxt.load_p.sum())
-        past = (past + [f_load])[-2:]
+        total = nxt.load_p.sum()
+        for k, (then, f) in zip((2, 3), past[::-1], strict=False):  # forecast made k steps ago
+            held[k].append(abs(f.sum() - total) / total)
+            trend[k].append(abs((f + (k - 1) * (f - then)).sum() - total) / total)
+        past = (past + [(obs.load_p.astype(float), f_load)])[-2:]
         obs = nxt
     out = {"steps": len(load_rel), "forecast_horizon_steps": int(min(horizons)),
            "load_total_rel_err_t1": float(np.mean(load_rel)),
@@ -54,8 +57,9 @@ def measure(grid: str, steps: int) -> dict[str, float]:
            "gen_mw_err_t1": float(np.mean(gen_mw)) if gen_mw else None,
            "simulate_max_rho_err_mean": float(np.mean(rho_err)),
            "simulate_max_rho_err_max": float(np.max(rho_err))}
-    for k, errs in held.items():
-        out[f"load_total_rel_err_held_t{k}"] = float(np.mean(errs))
+    for k in held:
+        out[f"load_total_rel_err_held_t{k}"] = float(np.mean(held[k]))
+        out[f"load_total_rel_err_trend_t{k}"] = float(np.mean(trend[k]))
     return out
 
 
