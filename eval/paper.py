@@ -68,7 +68,8 @@ class Table:
 
 #: The shields of the tables beyond one step, with their row labels.
 BEYOND_SHIELDS = (("simulate", "one-step veto"), ("projection", "nearest safe action"),
-                  ("lookahead", "3 forecast steps"), ("n1", "N-1 secure"))
+                  ("lookahead", "3 forecast steps"), ("lookahead_projection", "3 steps, searched"),
+                  ("n1", "N-1 secure"), ("n1_projection", "N-1, searched"))
 
 
 def beyond_one_step(number: str, scenario: str, caption: str) -> Table:

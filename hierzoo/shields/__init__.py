@@ -9,6 +9,7 @@
 | ``cbf`` | discrete control-barrier condition h(s') ≥ (1 − α) h(s), then projection |
 | ``lookahead`` | K forecast steps of the proposal then do-nothing (chained simulate) must stay safe |
 | ``n1`` | the predicted state must survive every single-line outage of a bounded list (ρ ≤ 1) |
+| ``lookahead_projection``, ``n1_projection`` | the same tests, searched over the projection neighbourhood too |
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ from typing import Any
 
 from hierzoo.shields.base import NOT_PREDICTED, Shield, Verdict, is_do_nothing
 from hierzoo.shields.cbf import CBFShield
-from hierzoo.shields.lookahead import LookaheadShield
-from hierzoo.shields.n1 import N1Shield
+from hierzoo.shields.lookahead import LookaheadProjectionShield, LookaheadShield
+from hierzoo.shields.n1 import N1ProjectionShield, N1Shield
 from hierzoo.shields.none import NoShield
 from hierzoo.shields.projection import ProjectionShield
 from hierzoo.shields.safer import SaferShield
@@ -26,7 +27,8 @@ from hierzoo.shields.simulate import SimulateShield
 
 SHIELDS: dict[str, type[Shield]] = {
     cls.name: cls for cls in (NoShield, SimulateShield, SaferShield, ProjectionShield, CBFShield,
-                              LookaheadShield, N1Shield)
+                              LookaheadShield, LookaheadProjectionShield, N1Shield,
+                              N1ProjectionShield)
 }
 
 
@@ -45,6 +47,7 @@ def make_shield(spec: str | Shield | None, **kwargs: Any) -> Shield:
     )
 
 
-__all__ = ["NOT_PREDICTED", "SHIELDS", "CBFShield", "LookaheadShield", "N1Shield", "NoShield",
+__all__ = ["NOT_PREDICTED", "SHIELDS", "CBFShield", "LookaheadProjectionShield", "LookaheadShield",
+           "N1ProjectionShield", "N1Shield", "NoShield",
            "ProjectionShield", "SaferShield", "Shield", "SimulateShield", "Verdict",
            "is_do_nothing", "make_shield"]

@@ -91,3 +91,13 @@ class LookaheadShield(SearchShield):
     def __repr__(self) -> str:
         return (f"LookaheadShield(rho_max={self.rho_max}, horizon={self.horizon}, "
                 f"search={self.search})")
+
+
+class LookaheadProjectionShield(LookaheadShield):
+    """``lookahead_projection``: the rollout test over do nothing and 16 nearest neighbours of
+    the proposal (the projection shield's neighbourhood), not do nothing alone."""
+
+    name = "lookahead_projection"
+
+    def __init__(self, rho_max: float = 0.98, horizon: int = 3, search: int = 16, pool: int = 48):
+        super().__init__(rho_max, horizon, search, pool)

@@ -79,3 +79,14 @@ class N1Shield(SearchShield):
     def __repr__(self) -> str:
         return (f"N1Shield(rho_max={self.rho_max}, n1_rho_max={self.n1_rho_max}, "
                 f"contingencies={self.contingencies}, search={self.search})")
+
+
+class N1ProjectionShield(N1Shield):
+    """``n1_projection``: the N-1 test over do nothing and 16 nearest neighbours of the
+    proposal (the projection shield's neighbourhood), not do nothing alone."""
+
+    name = "n1_projection"
+
+    def __init__(self, rho_max: float = 0.98, n1_rho_max: float = 1.0, contingencies: int = 20,
+                 search: int = 16, pool: int = 48):
+        super().__init__(rho_max, n1_rho_max, contingencies, search, pool)
