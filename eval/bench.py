@@ -344,6 +344,10 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
         record(f"aec_n1_vs_simulate_random_hierarchical_{grid}", "<= 3", against_simulate("n1", grid))
         record(f"aec_lookahead_vs_simulate_random_hierarchical_{grid}",
                "(3 chained simulates per action judged)", against_simulate("lookahead", grid))
+        for shield in ("n1_projection", "lookahead_projection"):
+            record(f"aec_{shield}_vs_simulate_random_hierarchical_{grid}",
+                   "(searches 16 neighbours when the proposal fails)",
+                   against_simulate(shield, grid))
     if only and not out:
         raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out

@@ -98,6 +98,7 @@ def test_n1_agrees_with_simulate_on_every_candidate(grid, steps):
     raw, batched, unbatched = live_state(grid, steps)
     obs = raw.grid_observation
     sb, su = bound(N1Shield(), batched), bound(N1Shield(), unbatched)
+    projected = bound(make_shield("n1_projection"), batched)
     lines = sb.lines(obs)
     checked = 0
     for action in sample(batched, obs, per_kind=3 if grid == ICAPS else 4):
@@ -114,6 +115,10 @@ def test_n1_agrees_with_simulate_on_every_candidate(grid, steps):
         vu = su.check(obs, Proposal(action, "x"))
         assert (vb.vetoed, vb.contingencies_violated) == (vu.vetoed, vu.contingencies_violated)
         assert distance(vb.action, vu.action) == 0
+        # searching the neighbourhood never executes a less secure state than the proposal's
+        proposal_violations = int((rb[~np.isnan(rb)] > 1.0 + 1e-6).sum())
+        searched = projected.check(obs, Proposal(action, "x"))
+        assert searched.contingencies_violated <= min(proposal_violations, vb.contingencies_violated)
         checked += 1
     assert checked >= 5
 
@@ -216,7 +221,7 @@ def test_lookahead_agrees_with_the_forecast_env_on_every_candidate(grid, steps):
 
 
 # ----- plugging in ------------------------------------------------------------------------------
-@pytest.mark.parametrize("name", ["n1", "lookahead"])
+@pytest.mark.parametrize("name", ["n1", "lookahead", "n1_projection", "lookahead_projection"])
 def test_shield_by_name_in_the_env_and_controllers(name):
     env = hierzoo.env(grid=CASE14, shield=name, mode="hierarchical", max_steps=5)
     env.reset(seed=0)
@@ -225,7 +230,7 @@ def test_shield_by_name_in_the_env_and_controllers(name):
                lambda raw, p, v, a: seen.append(v.contingencies_violated))
     infos = env.unwrapped.infos["planner_0"]
     assert len(seen) == 5 and all(isinstance(x, float) for x in infos.values())
-    if name == "n1":
+    if name.startswith("n1"):
         assert all(x >= 0 for x in seen) and infos["n1_violations"] == seen[-1]
     else:
         assert seen == [-1] * 5 and infos["n1_violations"] == -1.0
