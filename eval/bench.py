@@ -105,6 +105,16 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
     actor = {"random": RandomPlanner(seed=0), "donothing": DoNothingPlanner()}.get(planner) \
         or planner_named(planner)
     spent = time_grid2op(env.unwrapped.grid_env)
+    shield, check = env.unwrapped.shield, env.unwrapped.shield.check
+
+    def timed_check(*args: Any) -> Any:
+        t = time.process_time()
+        try:
+            return check(*args)
+        finally:
+            run.shield_s[0] += time.process_time() - t
+
+    shield.check = timed_check
 
     raw = env.unwrapped
     # without observing, every planner plays do nothing and nothing builds its view
@@ -119,9 +129,11 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
             play_cycle(env, chooser)
         elapsed = time.process_time() - t
         run.grid_step_s.append(spent[0] / n)
+        run.cycles[0] += n
         return elapsed / n
 
     run.grid_step_s = []  # type: ignore[attr-defined]
+    run.shield_s, run.cycles = [0.0], [0]  # type: ignore[attr-defined]  # the shield's check
     return run
 
 
@@ -278,6 +290,9 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
                    if "overall_ratio" in result else "")
         if "grid_step_ms" in result:
             overall += f"; grid2op inside {result['grid_step_ms']:.3f} ms"
+        if "a_shield_ms" in result:
+            overall += (f"; shield check {result['a_shield_ms']:.3f} ms vs "
+                        f"{result['b_shield_ms']:.3f} ms")
         print(f"{name:48s} {result['ratio']:7.2f}  (goal {goal}; {result['a_ms']:.3f} ms vs "
               f"{result['b_ms']:.3f} ms{overall})", flush=True)
 
@@ -305,6 +320,26 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
     for mode, planner in (("flat", "flat"), ("hierarchical", "hier")):  # as deployed
         record(f"aec_simulate_{planner}_checkpoint_batched_vs_bare",
                "(the shipped learned planner)", aec("simulate", mode, planner))
+    def against_simulate(shield: str, grid: str) -> Callable[[], dict[str, float]]:
+        def run() -> dict[str, float]:  # the same random hierarchical planner on both sides
+            a = aec_steps(grid, n, shield, "hierarchical", "random")
+            b = aec_steps(grid, n, "simulate", "hierarchical", "random")
+            result = alternate(a, b, repeats)
+            result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
+            # the shields' own check, per step (the warm-up call included: a mean over all)
+            result["a_shield_ms"] = 1e3 * a.shield_s[0] / a.cycles[0]  # type: ignore[attr-defined]
+            result["b_shield_ms"] = 1e3 * b.shield_s[0] / b.cycles[0]  # type: ignore[attr-defined]
+            return result
+        return run
+
+    for grid in (CASE14, ICAPS):  # shields beyond one step: their cost per AEC step
+        record(f"aec_n1_vs_simulate_random_hierarchical_{grid}", "<= 3", against_simulate("n1", grid))
+        record(f"aec_lookahead_vs_simulate_random_hierarchical_{grid}",
+               "(3 chained simulates per action judged)", against_simulate("lookahead", grid))
+        for shield in ("n1_projection", "lookahead_projection"):
+            record(f"aec_{shield}_vs_simulate_random_hierarchical_{grid}",
+                   "(searches 16 neighbours when the proposal fails)",
+                   against_simulate(shield, grid))
     if only and not out:
         raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out

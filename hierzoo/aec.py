@@ -69,6 +69,7 @@ SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
 INFO_KEYS: tuple[str, ...] = (
     "step", "max_rho", "proposal_rho", "executed_rho", "vetoed", "replaced", "simulations",
     "kind", "executed_kind", "illegal", "game_over", "failure_code", "shield_failures",
+    "n1_violations",
 )
 #: Predicted loadings in observations are clipped here (a failed simulation is inf).
 RHO_CLIP = 5.0
@@ -184,7 +185,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._views: dict[str, dict[str, np.ndarray]] = {}  # this phase's, built on demand
         info = dict.fromkeys(INFO_KEYS, 0.0)
         info.update(max_rho=float(self._obs.rho.max()), proposal_rho=NOT_PREDICTED,
-                    executed_rho=NOT_PREDICTED, failure_code=-1.0)
+                    executed_rho=NOT_PREDICTED, failure_code=-1.0, n1_violations=-1.0)
         self.infos = {a: dict(info) for a in self.agents}
 
     def observe(self, agent: str) -> dict[str, np.ndarray]:
@@ -356,6 +357,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             "game_over": float(game_over),
             "failure_code": float(FAILURE_MODES.index(self.failure_mode)) if self.failure_mode else -1.0,
             "shield_failures": float(bool(decision.failure)),
+            "n1_violations": float(verdict.contingencies_violated),
         }
         for a in self.agents:
             self.rewards[a] = float(reward)

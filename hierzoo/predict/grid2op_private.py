@@ -10,6 +10,7 @@ one-line error, unless ``HIERZOO_IGNORE_VERSIONS=1`` is set (at your own risk).
 
 from __future__ import annotations
 
+import datetime
 import os
 import types
 from typing import Any
@@ -67,6 +68,34 @@ def forget_ambiguity_check(action: BaseAction) -> BaseAction:
 def ambiguity_checked(action: BaseAction) -> bool:
     """Whether grid2op has marked ``action`` "checked, not ambiguous" (see above)."""
     return bool(action._cached_is_not_ambiguous)
+
+
+# ----- forecasts ---------------------------------------------------------------------------------
+def forecasts(obs: Any) -> list[tuple[Any, dict]]:
+    """The observation's forecast rows ``[(timestamp, {"injection": ...}), ...]`` (row 0 is
+    now); grid2op exposes them only through ``simulate``."""
+    return obs._forecasted_inj
+
+
+def set_forecasts(obs: Any, rows: list[tuple[Any, dict]]) -> None:
+    """Give ``obs`` other forecast rows (and drop the actions grid2op built from the old)."""
+    obs._forecasted_inj = rows
+    obs._forecasted_grid_act = {}
+
+
+def hold_forecast(sim_obs: Any, minutes: float) -> None:
+    """Give a chained simulated observation a next forecast if the grid has none: its last
+    one held (grid2op's own rule for a missing row, ``_get_array_from_forecast``)."""
+    rows = forecasts(sim_obs)
+    if rows and len(rows) < 2:
+        stamp, injections = rows[-1]
+        set_forecasts(sim_obs, [rows[0], (stamp + datetime.timedelta(minutes=minutes),
+                                          injections)])
+
+
+def simulation_parameters(obs: Any) -> Any:
+    """The parameters of the env ``obs.simulate`` runs in."""
+    return obs._obs_env.parameters
 
 
 # ----- opponents ---------------------------------------------------------------------------------

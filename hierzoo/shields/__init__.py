@@ -7,6 +7,9 @@
 | ``safer`` | like ``simulate``, but keeps a proposal predicted less loaded than doing nothing |
 | ``projection`` | nearest safe action in a bounded neighbourhood (fewest changes) |
 | ``cbf`` | discrete control-barrier condition h(s') ≥ (1 − α) h(s), then projection |
+| ``lookahead`` | K forecast steps of the proposal then do-nothing (chained simulate) must stay safe |
+| ``n1`` | the predicted state must survive every single-line outage of a bounded list (ρ ≤ 1) |
+| ``lookahead_projection``, ``n1_projection`` | the same tests, searched over the projection neighbourhood too |
 """
 
 from __future__ import annotations
@@ -15,13 +18,17 @@ from typing import Any
 
 from hierzoo.shields.base import NOT_PREDICTED, Shield, Verdict, is_do_nothing
 from hierzoo.shields.cbf import CBFShield
+from hierzoo.shields.lookahead import LookaheadProjectionShield, LookaheadShield
+from hierzoo.shields.n1 import N1ProjectionShield, N1Shield
 from hierzoo.shields.none import NoShield
 from hierzoo.shields.projection import ProjectionShield
 from hierzoo.shields.safer import SaferShield
 from hierzoo.shields.simulate import SimulateShield
 
 SHIELDS: dict[str, type[Shield]] = {
-    cls.name: cls for cls in (NoShield, SimulateShield, SaferShield, ProjectionShield, CBFShield)
+    cls.name: cls for cls in (NoShield, SimulateShield, SaferShield, ProjectionShield, CBFShield,
+                              LookaheadShield, LookaheadProjectionShield, N1Shield,
+                              N1ProjectionShield)
 }
 
 
@@ -40,5 +47,7 @@ def make_shield(spec: str | Shield | None, **kwargs: Any) -> Shield:
     )
 
 
-__all__ = ["NOT_PREDICTED", "SHIELDS", "CBFShield", "NoShield", "ProjectionShield", "Shield",
-           "SaferShield", "SimulateShield", "Verdict", "is_do_nothing", "make_shield"]
+__all__ = ["NOT_PREDICTED", "SHIELDS", "CBFShield", "LookaheadProjectionShield", "LookaheadShield",
+           "N1ProjectionShield", "N1Shield", "NoShield",
+           "ProjectionShield", "SaferShield", "Shield", "SimulateShield", "Verdict",
+           "is_do_nothing", "make_shield"]
