@@ -7,11 +7,17 @@ its embedding beside that context, and the value from the context alone. Nothing
 on the number of rows, so a planner trained on case14 runs unchanged on icaps or case118.
 
 Checkpoints are written atomically (temporary file, then rename) and checked on load.
+They are data, not code: they hold tensors and plain Python types only (RNG states
+included) and are read with ``torch.load(weights_only=True)``, so a shared file that holds
+anything else is refused with a :class:`CheckpointError` before any of it runs.
 """
 
 from __future__ import annotations
 
+import io
 import os
+import pickle
+import re
 from pathlib import Path
 from typing import Any
 
@@ -61,9 +67,19 @@ class RowPolicy(nn.Module):
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
-    """Write ``payload`` (must hold ``model`` and ``config``) atomically to ``path``."""
-    atomic_write(path, lambda fh: torch.save({"format": CHECKPOINT_FORMAT, **payload}, fh),
-                 binary=True)
+    """Write ``payload`` (must hold ``model`` and ``config``) atomically to ``path``.
+
+    The bytes are read back with the safe loader first, so a payload holding anything
+    but tensors and plain types (a numpy array, say) is refused here, not by its readers.
+    """
+    buffer = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, **payload}, buffer)
+    try:
+        torch.load(io.BytesIO(buffer.getvalue()), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise CheckpointError(f"checkpoint {path} not written: its payload holds "
+                              f"{_refused_global(exc)}; store tensors and plain types") from None
+    atomic_write(path, lambda fh: fh.write(buffer.getvalue()), binary=True)
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
@@ -73,7 +89,16 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint {path} does not exist: train one with train/ppo.py "
                               "or pass the path of an existing .pt file")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=False)
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "Weights only load failed" not in str(exc):
+            raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
+                                  "(UnpicklingError): retrain or restore it") from None
+        what = _refused_global(exc)
+        hint = (": convert a trusted older checkpoint once with train/convert_checkpoint.py"
+                if what.startswith("numpy") else "")
+        raise CheckpointError(f"checkpoint {path} holds {what}, not only tensors and plain "
+                              f"types: refused unread (nothing in it was run){hint}") from None
     except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
                               f"({type(exc).__name__}): retrain or restore it") from None
@@ -81,10 +106,17 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint {path} is not a hierzoo policy ({CHECKPOINT_FORMAT})")
     if "model" not in data or "config" not in data:
         raise CheckpointError(f"checkpoint {path} lacks its weights or config: it is truncated")
-    if data["config"].get("row_dim") != ROW_DIM:
-        raise CheckpointError(f"checkpoint {path} was made for rows of {data['config'].get('row_dim')} "
+    if not isinstance(data["config"], dict) or data["config"].get("row_dim") != ROW_DIM:
+        row_dim = data["config"].get("row_dim") if isinstance(data["config"], dict) else None
+        raise CheckpointError(f"checkpoint {path} was made for rows of {row_dim} "
                               f"features, this hierzoo uses {ROW_DIM}: retrain it")
     return data
+
+
+def _refused_global(exc: Exception) -> str:
+    """The name torch's safe unpickler refused to import (its message spans many lines)."""
+    found = re.search(r"GLOBAL (\S+)", str(exc))
+    return found.group(1) if found else "an object that is not a tensor or a plain type"
 
 
 def load_policy(path: str | os.PathLike) -> tuple[RowPolicy, dict[str, Any]]:

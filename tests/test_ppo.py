@@ -126,7 +126,7 @@ def test_bad_checkpoints_are_one_line_errors(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--mode flat" in err[0]
 
-    data = torch.load(run / "checkpoint.pt", weights_only=False)
+    data = torch.load(run / "checkpoint.pt", weights_only=True)
     policy_only = tmp_path / "policy.pt"
     torch.save({k: data[k] for k in ("format", "model", "config", "mode")}, policy_only)
     assert ppo.main(["--resume", str(policy_only)]) == 2

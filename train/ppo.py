@@ -50,7 +50,8 @@ Choices where the issue is silent (an RL researcher's defaults):
 - Resuming: a checkpoint holds, beside weights, optimiser and RNG states, each worker's
   episode sampler state, the current episode's reset (seed, options) and the actions
   played in it. Workers replay the episode (grid2op and lightsim2grid are deterministic),
-  so the resumed run continues exactly where the killed one stood.
+  so the resumed run continues exactly where the killed one stood. All of it is tensors
+  and plain types, read back weights-only (:func:`hierzoo.policy.load_checkpoint`).
 """
 
 from __future__ import annotations
@@ -642,7 +643,10 @@ def sampling_generators(seed: int, n: int) -> list[np.random.Generator]:
 
 
 def rng_states(gen: torch.Generator, env_gens: list[np.random.Generator]) -> dict[str, Any]:
-    return {"python": random.getstate(), "numpy": np.random.get_state(),
+    """Every RNG state as tensors and plain types (checkpoints are loaded weights-only)."""
+    name, key, pos, has_gauss, gauss = np.random.get_state()
+    return {"python": random.getstate(),
+            "numpy": (name, torch.from_numpy(key.astype(np.int64)), pos, has_gauss, gauss),
             "torch": torch.get_rng_state(), "sampling": gen.get_state(),
             "env_sampling": [g.bit_generator.state for g in env_gens]}
 
@@ -650,7 +654,8 @@ def rng_states(gen: torch.Generator, env_gens: list[np.random.Generator]) -> dic
 def set_rng_states(states: dict[str, Any], gen: torch.Generator,
                    env_gens: list[np.random.Generator]) -> None:
     random.setstate(states["python"])
-    np.random.set_state(states["numpy"])
+    name, key, *rest = states["numpy"]
+    np.random.set_state((name, np.asarray(key).astype(np.uint32), *rest))
     torch.set_rng_state(states["torch"])
     gen.set_state(states["sampling"])
     for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
