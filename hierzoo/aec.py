@@ -53,9 +53,11 @@ from pettingzoo.utils.env_logger import EnvLogger
 
 from hierzoo import features as F
 from hierzoo.catalog import build_catalog
+from hierzoo.env_options import check_env_options
 from hierzoo.failures import FAILURE_MODES, classify
 from hierzoo.grids import make_grid_env
 from hierzoo.intents import INTENTS, Grounder, Proposal
+from hierzoo.reset_options import check_reset_options, reset_grid
 from hierzoo.screening import LineScreen
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
 from hierzoo.zones import split_zones
@@ -133,6 +135,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         render_mode: str | None = None,
         **grid_options: Any,
     ):
+        check_env_options(locals())  # EnvOptionError before any grid is built
         super().__init__()
         if not isinstance(planners, int) or planners < 1:
             raise ValueError(f"planners must be an integer >= 1, got {planners!r}")
@@ -208,7 +211,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         step and locked for the episode (needs ``locked_outages=True``)."""
         if seed is not None:
             self._grid_env.seed(int(seed))
-        options = dict(options or {})
+        options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
         outage = options.pop("outage_lines", None)
         known = type(self._grid_env).KEYS_RESET_OPTIONS
         unknown = sorted(k for k in options if k not in known)
@@ -221,7 +224,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
 
             self._obs = reset_with_outage(self._grid_env, list(outage), options)
         else:
-            self._obs = self._grid_env.reset(options=options or None)
+            self._obs = reset_grid(self._grid_env, options)  # ResetOptionError if it fails
         self.agents = list(self.possible_agents)
         self._selector = AgentSelector(self.agents)
         self.agent_selection = self._selector.reset()
@@ -311,7 +314,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         space = self.action_spaces[agent]
         try:
             value = int(action)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: inf
             raise ValueError(f"{agent}: action {action!r} is not an integer in [0, {space.n})") from None
         if value != action or not 0 <= value < space.n:
             raise ValueError(f"{agent}: action {action!r} is outside Discrete({space.n})")

@@ -204,7 +204,7 @@ def reset_with_outage(
             raise
         raise InfeasibleOutageError(
             f"outage of line(s) {lines} ({', '.join(env.name_line[lines])}) is infeasible: "
-            f"reset fails with it (the grid is most likely islanded): {str(exc)[:160]}"
+            f"reset fails with it (the grid is most likely islanded): {' '.join(str(exc).split())[:160]}"
         ) from exc
     if not lines:
         return obs

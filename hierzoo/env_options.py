@@ -1,0 +1,116 @@
+"""Checking ``hierzoo.env(...)``'s options before any grid is built: one clear error each.
+
+Without this, a wrong type reached deep code first: ``max_steps="abc"`` ended in
+``'<' not supported between instances of 'str' and 'int'``, ``budget=1.5`` or
+``batched="no"`` were taken as they were, ``shield_options={"rho_max": "a"}`` failed inside
+the shield, and an unknown option surfaced as grid2op's multi-line error listing its
+arguments. :func:`check_env_options` runs first in :class:`hierzoo.raw_env` and raises an
+:class:`EnvOptionError` naming the option, the value and what is valid.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import numbers
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from grid2op.MakeEnv.Make import ERR_MSG_KWARGS
+from grid2op.Reward import BaseReward
+
+#: Options hierzoo sets itself on grid2op.make: passing them would clash.
+_RESERVED = ("dataset", "test", "backend")
+#: make_grid_env's own keywords (beside grid2op.make's).
+_GRID_KEYS = ("reward_class", "cached_chronics")
+
+
+class EnvOptionError(ValueError):
+    """An ``hierzoo.env`` option of the wrong type, outside its range, or unknown."""
+
+
+def _short(value: Any) -> str:
+    text = " ".join(repr(value).split())
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+
+
+def _int(name: str, value: Any, low: int, none_ok: bool = False) -> None:
+    if value is None and none_ok:
+        return
+    if not _is_int(value) or value < low:
+        also = " or None" if none_ok else ""
+        raise EnvOptionError(f"{name} must be an integer >= {low}{also}, got {_short(value)}")
+
+
+def _flag(name: str, value: Any) -> None:
+    if not isinstance(value, (bool, np.bool_)):
+        raise EnvOptionError(f"{name} must be True or False, got {_short(value)}")
+
+
+def _shield_options(shield: Any, options: Any) -> None:
+    """Keys the named shield's constructor takes, numbers of its defaults' kinds."""
+    from hierzoo.shields import SHIELDS
+
+    if options is None:
+        return
+    if not isinstance(options, Mapping):
+        raise EnvOptionError(f"shield_options must be a dict, got {_short(options)}")
+    cls = SHIELDS.get(shield) if isinstance(shield, str) else None
+    if cls is None:  # a Shield instance or class: its own constructor is the judge
+        return
+    own = cls.__init__ is not object.__init__
+    params = {n: p for n, p in inspect.signature(cls.__init__).parameters.items()
+              if own and n != "self"}
+    for key, value in options.items():
+        if key not in params:
+            raise EnvOptionError(f"shield {shield!r} has no option {_short(key)}: it takes "
+                                 f"{', '.join(params) or 'none'}")
+        default = params[key].default
+        if isinstance(default, bool):
+            _flag(f"shield_options[{key!r}]", value)
+        elif isinstance(default, int) and not _is_int(value):
+            raise EnvOptionError(f"shield_options[{key!r}] must be an integer, got {_short(value)}")
+        elif isinstance(default, float) and not (
+                isinstance(value, numbers.Real) and not isinstance(value, bool)
+                and math.isfinite(value)):
+            raise EnvOptionError(f"shield_options[{key!r}] must be a finite number, "
+                                 f"got {_short(value)}")
+
+
+def check_env_options(options: Mapping[str, Any]) -> None:
+    """Raise :class:`EnvOptionError` for the first bad option of :class:`hierzoo.raw_env`.
+
+    ``options`` is the constructor's ``locals()``: its named options, and in
+    ``grid_options`` whatever goes on to :func:`hierzoo.make_grid_env` and ``grid2op.make``.
+    """
+    _int("planners", options["planners"], 1)
+    _int("max_steps", options["max_steps"], 1, none_ok=True)
+    if not _is_int(options["budget"]):  # its range is the grounder's to tell
+        raise EnvOptionError(f"budget must be an integer (simulations per step), "
+                             f"got {_short(options['budget'])}")
+    _int("topologies_per_sub", options["topologies_per_sub"], 0)
+    seed = options["seed"]
+    if seed is not None and (not _is_int(seed) or not 0 <= seed < 2**32):
+        raise EnvOptionError(f"seed must be an integer in [0, 2**32) or None, got {_short(seed)}")
+    _flag("locked_outages", options["locked_outages"])
+    _flag("batched", options["batched"])
+    _shield_options(options["shield"], options["shield_options"])
+    grid_options = options.get("grid_options") or {}
+    for key, value in grid_options.items():
+        if key in _RESERVED:
+            raise EnvOptionError(f"option {key!r} is hierzoo's to set (bundled data on "
+                                 "LightSimBackend): leave it out")
+        if key not in ERR_MSG_KWARGS and key not in _GRID_KEYS:
+            raise EnvOptionError(f"unknown option {key!r}: see hierzoo.raw_env for hierzoo's, "
+                                 "or grid2op.make's keyword arguments")
+        if key == "cached_chronics":
+            _flag(key, value)
+        if key == "reward_class" and value is not None and not (
+                isinstance(value, type) and issubclass(value, BaseReward)):
+            raise EnvOptionError(f"reward_class must be a grid2op BaseReward subclass, "
+                                 f"got {_short(value)}")
