@@ -39,7 +39,7 @@ from typing import Any
 
 EPISODE_STEPS = 200
 SEED_STRIDE = 1000
-MAX_BASE_SEED = 4_000_000  # keeps every episode seed below 2**32, as grid2op requires
+MAX_BASE_SEED = 2_000_000  # keeps every episode seed below 2**31 - 1, grid2op's largest seed
 STRESS_FILE = Path(__file__).with_name("stress_cases.json")
 
 CASE14 = "l2rpn_case14_sandbox"

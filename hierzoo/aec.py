@@ -57,7 +57,7 @@ from hierzoo.env_options import check_env_options
 from hierzoo.failures import FAILURE_MODES, classify
 from hierzoo.grids import make_grid_env
 from hierzoo.intents import INTENTS, Grounder, Proposal
-from hierzoo.reset_options import check_reset_options, reset_grid
+from hierzoo.reset_options import check_reset_options, check_seed, reset_grid
 from hierzoo.screening import LineScreen
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
 from hierzoo.zones import split_zones
@@ -210,7 +210,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         "max step", "init state"), except ``"outage_lines"``: lines forced out from the first
         step and locked for the episode (needs ``locked_outages=True``)."""
         if seed is not None:
-            self._grid_env.seed(int(seed))
+            self._grid_env.seed(check_seed(seed))  # ResetOptionError if bad
         options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
         outage = options.pop("outage_lines", None)
         known = type(self._grid_env).KEYS_RESET_OPTIONS

@@ -20,6 +20,8 @@ import numpy as np
 from grid2op.MakeEnv.Make import ERR_MSG_KWARGS
 from grid2op.Reward import BaseReward
 
+from hierzoo.reset_options import MAX_SEED
+
 #: Options hierzoo sets itself on grid2op.make: passing them would clash.
 _RESERVED = ("dataset", "test", "backend")
 #: make_grid_env's own keywords (beside grid2op.make's).
@@ -95,8 +97,9 @@ def check_env_options(options: Mapping[str, Any]) -> None:
                              f"got {_short(options['budget'])}")
     _int("topologies_per_sub", options["topologies_per_sub"], 0)
     seed = options["seed"]
-    if seed is not None and (not _is_int(seed) or not 0 <= seed < 2**32):
-        raise EnvOptionError(f"seed must be an integer in [0, 2**32) or None, got {_short(seed)}")
+    if seed is not None and (not _is_int(seed) or not 0 <= seed <= MAX_SEED):
+        raise EnvOptionError(f"seed must be an integer in [0, 2**31 - 1] or None, "
+                             f"got {_short(seed)}")
     _flag("locked_outages", options["locked_outages"])
     _flag("batched", options["batched"])
     _shield_options(options["shield"], options["shield_options"])

@@ -16,6 +16,8 @@ valid range. Unknown keys are left to :meth:`hierzoo.raw_env.reset` (a warning).
 | ``"init state"`` | a dict Grid2Op turns into an action, or a Grid2Op action |
 | ``"init datetime"`` | a string ``"YYYY-MM-DD HH:MM"`` |
 | ``"thermal limit"`` | n_line finite positive numbers, or a dict of line name → limit |
+
+The ``seed`` of ``reset`` is checked too (:func:`check_seed`: an integer in [0, 2³¹ − 1]).
 """
 
 from __future__ import annotations
@@ -36,6 +38,10 @@ from grid2op.Observation import BaseObservation
 
 class ResetOptionError(ValueError):
     """A ``reset`` option of the wrong type or outside its valid range (one-line message)."""
+
+
+#: grid2op refuses larger seeds ("Seed is too big"), numpy negative ones.
+MAX_SEED = 2**31 - 1
 
 
 def _is_int(value: Any) -> bool:
@@ -119,6 +125,16 @@ def _thermal_limit(grid_env: BaseEnv, value: Any) -> None:
                and v > 0 for v in values):
         raise ResetOptionError('reset option "thermal limit" needs finite positive limits, '
                                f"got {_short(values)}")
+
+
+def check_seed(seed: Any) -> int | None:
+    """``seed`` as a plain int (``None`` stays ``None``); :class:`ResetOptionError` if bad."""
+    if seed is None:
+        return None
+    if not _is_int(seed) or not 0 <= seed <= MAX_SEED:
+        raise ResetOptionError(f"seed must be an integer in [0, 2**31 - 1] or None, "
+                               f"got {_short(seed)}")
+    return int(seed)
 
 
 def check_reset_options(grid_env: BaseEnv, options: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -125,7 +125,8 @@ def assert_valid_observations(env: Any) -> None:
 def runs_after_reset(env: Any, seed: int = 0) -> None:
     """After any error the env still resets and plays a cycle (do nothing, mask's verdict)."""
     env.reset(seed=seed)
-    env.step(0)
+    for _planner in env.unwrapped.planners:
+        env.step(0)
     verdict = env.observe("shield_0")["action_mask"]
     env.step(int(np.flatnonzero(verdict)[0]))
     assert env.unwrapped.steps == 1

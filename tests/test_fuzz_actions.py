@@ -9,6 +9,7 @@ step the shield invariant holds (:func:`fuzzing.check_shield_invariant`).
 from __future__ import annotations
 
 import math
+import time
 import warnings
 
 import numpy as np
@@ -36,6 +37,9 @@ MOVES = ("valid",) * 12 + ("masked", "out_of_range", "wrong_type", "none", "rese
 WRONG_TYPES = ("1", 1.5, math.nan, math.inf, -math.inf, [0], (0,), {}, b"0", 1 + 0j,
                np.array([0, 1]), object())
 OUT_OF_RANGE = (-1, 10**9, -(10**9), "n", "n+7")
+#: No call may hang: a step (grounding and shield included) returns within this (generous
+#: on a loaded 2-core machine; a step costs milliseconds).
+HANG_S = 30.0
 
 
 def _episode_start(data, env) -> None:
@@ -84,23 +88,29 @@ def _play(data, env, moves: list[str]) -> None:
             env.reset(seed=data.draw(st.integers(0, 2**16), label="seed"))
             count("actions", "reset")
             continue
+        label = move if env.agents and not (env.terminations[env.agent_selection]
+                                            or env.truncations[env.agent_selection]) \
+            else "after the end" if not env.agents else "dead agent"
         action, accepted = _action(data, env, move)
         before = (env.agent_selection if env.agents else None, raw.steps, list(env.agents))
         shield_turn = bool(env.agents) and env.agent_selection == "shield_0" and accepted \
             and action is not None
         if shield_turn:
             count("shield steps", f"{raw.shield.name}:{check_shield_invariant(raw, int(action))}")
+        t0 = time.perf_counter()
         try:
             env.step(action)
         except Exception as exc:  # noqa: BLE001 - judged below
+            assert time.perf_counter() - t0 < HANG_S, "a refused call took too long"
             assert not accepted, f"{move} action {action!r} refused: {exc!r}"
             assert_documented(exc)
             after = (env.agent_selection if env.agents else None, raw.steps, list(env.agents))
             assert after == before, "a refused action changed the env"
-            count("actions", f"{move}: refused")
+            count("actions", f"{label}: refused")
             continue
+        assert time.perf_counter() - t0 < HANG_S, f"{move} step took over {HANG_S} s"
         assert accepted, f"{move} action {action!r} of {before[0]} was accepted"
-        count("actions", f"{move}: stepped")
+        count("actions", f"{label}: stepped")
         if env.agents:
             assert_valid_observations(env)
 
@@ -113,6 +123,7 @@ def test_fuzz_action_sequences(data, grid, mode, shield, moves):
     _episode_start(data, env)
     _play(data, env, moves)
     runs_after_reset(env)
+    count("action sequences", f"{grid.split('_')[1]} {mode}")
 
 
 @pytest.mark.parametrize("agent_turn", [0, 1])

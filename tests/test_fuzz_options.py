@@ -35,7 +35,7 @@ ENV_OPTIONS: dict[str, tuple[list, list]] = {
     "max_steps": ([1, 5, None, 10**6], [0, -1, 2.5, "abc", True, math.inf]),
     "budget": ([1, 16], [0, -3, 1.5, "x", None]),
     "topologies_per_sub": ([0, 2, 8], [-1, "a", 1.5]),
-    "seed": ([None, 0, 2**32 - 1], [-1, 2**32, "x", 1.5]),
+    "seed": ([None, 0, 2**31 - 1], [-1, 2**31, 2**32 - 1, "x", 1.5]),
     "on_masked": (["raise", "noop"], [3, "skip", None]),
     "locked_outages": ([True, False], ["yes", 1, None]),
     "batched": ([True, False], ["no", None, 0]),
@@ -72,6 +72,7 @@ def env_kwargs(draw) -> tuple[dict, list[str]]:
 @example(({"grid": CASE14, "foo": 1}, ["foo"]))  # was: grid2op's error listing its kwargs
 @example(({"grid": CASE14, "planners": True}, ["planners"]))  # was: one planner
 @example(({"grid": CASE14, "seed": 1.5}, ["seed"]))  # was: accepted, truncated
+@example(({"grid": CASE14, "planners": 3}, []))  # three planners, then the shield
 def test_fuzz_env_options(case):
     kwargs, bad = case
     try:
@@ -136,19 +137,25 @@ def reset_options(draw, grid_env) -> tuple[dict, list[str]]:
 INFEASIBLE = ("InfeasibleOutageError", "OutageCascadeError")
 
 
+SEEDS = (st.one_of(st.none(), st.integers(0, 2**31 - 1)),
+         st.sampled_from(["x", -1, 2**31, 2**40, 1.5, True, [1]]))
+
+
 @examples(ci=40)
 @given(st.data(), st.sampled_from(GRIDS), st.sampled_from(MODES), st.sampled_from(SHIELD_NAMES))
 def test_fuzz_reset_options(data, grid, mode, shield):
     env = pooled_env(grid, mode, shield)
     opts, bad = data.draw(reset_options(env.unwrapped.grid_env), label="options")
-    _reset_case(env, opts, bad)
+    bad_seed = data.draw(st.integers(0, 5), label="seed kind") == 0  # one in six
+    seed = data.draw(SEEDS[bad_seed], label="seed")
+    _reset_case(env, opts, bad + ["seed"] * bad_seed, seed)
 
 
-def _reset_case(env, opts: dict, bad: list[str]) -> None:
+def _reset_case(env, opts: dict, bad: list[str], seed=0) -> None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            env.reset(seed=0, options=opts)
+            env.reset(seed=seed, options=opts)
     except Exception as exc:  # noqa: BLE001 - judged below
         infeasible = type(exc).__name__ in INFEASIBLE  # a valid outage can island the grid
         assert bad or infeasible, f"valid options {opts} refused: {exc!r}"
@@ -158,6 +165,20 @@ def _reset_case(env, opts: dict, bad: list[str]) -> None:
         assert not bad, f"invalid options {bad} accepted: {opts}"
         assert_valid_observations(env)
         count("reset options", "reset")
+    runs_after_reset(env)
+
+
+@pytest.mark.parametrize("seed", ["x", 2**31, 2**32 - 1, 1.5])
+def test_reset_seed_regressions(seed):
+    """Found by the fuzzer: "x" said only "invalid literal for int()", 2**31 and above
+    raised grid2op's "Seed is too big", 1.5 was truncated to 1 (in the constructor too)."""
+    env = pooled_env(CASE14, "hierarchical", "simulate")
+    with pytest.raises(ResetOptionError) as err:
+        env.reset(seed=seed)
+    assert_documented(err.value, ("seed",))
+    with pytest.raises(ValueError) as err:
+        hierzoo.env(seed=seed)
+    assert_documented(err.value, ("seed",))
     runs_after_reset(env)
 
 
@@ -179,3 +200,14 @@ def test_reset_regressions(opts, bad):
         env.reset(seed=0, options=opts)
     assert_documented(err.value, tuple(bad) or ("outage",))
     runs_after_reset(env)
+
+
+def test_every_evaluation_seed_is_one_grid2op_takes():
+    """Found with the seed check: ``eval/evaluate.py --seed 3000000`` was accepted (bound
+    4,000,000, "below 2**32") and crashed in grid2op's "Seed is too big" (its bound is 2**31 - 1)."""
+    from eval.scenarios import MAX_BASE_SEED, SEED_STRIDE, episode_seed
+    from hierzoo.reset_options import MAX_SEED
+
+    assert episode_seed(MAX_BASE_SEED - 1, SEED_STRIDE - 1) <= MAX_SEED
+    with pytest.raises(ValueError, match="seed must be in"):
+        episode_seed(MAX_BASE_SEED, 0)

@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# The long fuzz run behind docs/RELIABILITY.md: each test with its own example count.
+set -u
+cd "$(dirname "$0")/.."
+export PYTHONPATH=$PWD HIERZOO_FUZZ_PROFILE=long HIERZOO_FUZZ_STATS=${STATS:-runs/fuzz_stats.json}
+PY=/work/main/.venv/bin/python
+for spec in "test_fuzz_options.py::test_fuzz_reset_options 5000" \
+            "test_fuzz_actions.py::test_fuzz_action_sequences 3000" \
+            "test_fuzz_options.py::test_fuzz_env_options 600"; do
+  set -- $spec
+  start=$(date +%s)
+  HIERZOO_FUZZ_EXAMPLES=$2 $PY -m pytest -q "tests/$1" --hypothesis-show-statistics -p no:randomly
+  echo "== $1 $2 examples: exit $? in $(( $(date +%s) - start )) s"
+done
