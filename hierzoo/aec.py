@@ -208,7 +208,9 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
         """Start an episode. ``options`` go to Grid2Op's reset ("time serie id", "init ts",
         "max step", "init state"), except ``"outage_lines"``: lines forced out from the first
-        step and locked for the episode (needs ``locked_outages=True``)."""
+        step and locked for the episode (needs ``locked_outages=True``). The seed and options
+        are checked first (:mod:`hierzoo.reset_options`): a bad one is a one-line
+        ``ResetOptionError`` naming it and its valid range."""
         if seed is not None:
             self._grid_env.seed(check_seed(seed))  # ResetOptionError if bad
         options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad

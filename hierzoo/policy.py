@@ -77,8 +77,9 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
     try:
         torch.load(io.BytesIO(buffer.getvalue()), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
+        what = _refused_global(exc) or "an object torch's safe loader refuses"
         raise CheckpointError(f"checkpoint {path} not written: its payload holds "
-                              f"{_refused_global(exc)}; store tensors and plain types") from None
+                              f"{what}; store tensors and plain types") from None
     atomic_write(path, lambda fh: fh.write(buffer.getvalue()), binary=True)
 
 
@@ -91,10 +92,10 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        if "Weights only load failed" not in str(exc):
+        what = _refused_global(exc)
+        if what is None:  # not a global refused: bytes that are no pickle torch writes
             raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
                                   "(UnpicklingError): retrain or restore it") from None
-        what = _refused_global(exc)
         hint = (": convert a trusted older checkpoint once with train/convert_checkpoint.py"
                 if what.startswith("numpy") else "")
         raise CheckpointError(f"checkpoint {path} holds {what}, not only tensors and plain "
@@ -113,10 +114,11 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
-def _refused_global(exc: Exception) -> str:
-    """The name torch's safe unpickler refused to import (its message spans many lines)."""
-    found = re.search(r"GLOBAL (\S+)", str(exc))
-    return found.group(1) if found else "an object that is not a tensor or a plain type"
+def _refused_global(exc: Exception) -> str | None:
+    """The name torch's safe unpickler refused to import (its message spans many lines),
+    ``None`` when it refused something else (a corrupt file's bytes)."""
+    found = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
+    return found.group(1) if found else None
 
 
 def load_policy(path: str | os.PathLike) -> tuple[RowPolicy, dict[str, Any]]:
