@@ -61,8 +61,10 @@ from hierzoo.actions import features as F
 from hierzoo.actions.intents import Grounder, Proposal, kind_of
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.cycle import SHIELD_ACTIONS, Decision, DecisionCycle
+from hierzoo.env_options import check_env_options
 from hierzoo.grid.failures import FAILURE_MODES, classify
 from hierzoo.grid.grids import make_grid_env
+from hierzoo.grid.reset_options import check_reset_options, check_seed, reset_grid
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict
 
 SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
@@ -104,6 +106,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         render_mode: str | None = None,
         **grid_options: Any,
     ):
+        check_env_options(locals())  # EnvOptionError before any grid is built
         super().__init__()
         if max_steps is not None and max_steps < 1:
             raise ValueError(f"max_steps must be >= 1 or None, got {max_steps}")
@@ -152,10 +155,12 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
         """Start an episode. ``options`` go to Grid2Op's reset ("time serie id", "init ts",
         "max step", "init state"), except ``"outage_lines"``: lines forced out from the first
-        step and locked for the episode (needs ``locked_outages=True``)."""
+        step and locked for the episode (needs ``locked_outages=True``). The seed and options
+        are checked first (:mod:`hierzoo.grid.reset_options`): a bad one is a one-line
+        ``ResetOptionError`` naming it and its valid range."""
         if seed is not None:
-            self._grid_env.seed(int(seed))
-        options = dict(options or {})
+            self._grid_env.seed(check_seed(seed))  # ResetOptionError if bad
+        options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
         outage = options.pop("outage_lines", None)
         known = type(self._grid_env).KEYS_RESET_OPTIONS
         unknown = sorted(k for k in options if k not in known)
@@ -168,7 +173,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
 
             self._obs = reset_with_outage(self._grid_env, list(outage), options)
         else:
-            self._obs = self._grid_env.reset(options=options or None)
+            self._obs = reset_grid(self._grid_env, options)  # ResetOptionError if it fails
         self.agents = list(self.possible_agents)
         self._selector = AgentSelector(self.agents)
         self.agent_selection = self._selector.reset()
@@ -286,7 +291,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         space = self.action_spaces[agent]
         try:
             value = int(action)
-        except (TypeError, ValueError, OverflowError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: inf
             raise ValueError(f"{agent}: action {action!r} is not an integer in [0, {space.n})") from None
         if value != action or not 0 <= value < space.n:
             raise ValueError(f"{agent}: action {action!r} is outside Discrete({space.n})")

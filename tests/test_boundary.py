@@ -3,7 +3,7 @@ that import the package and never edit ``sys.path``."""
 
 from __future__ import annotations
 
-import re
+import ast
 from pathlib import Path
 
 import grid2op
@@ -12,14 +12,17 @@ import pytest
 from hierzoo.predict import grid2op_private
 
 ROOT = Path(__file__).resolve().parents[1]
-#: ``obj._name`` on anything but ``self``/``cls`` (comments and strings aside).
-PRIVATE = re.compile(r"(?<![\w.])(?!self\b|cls\b)[A-Za-z_][\w\])]*\._[a-zA-Z]\w*")
 
 
-def _code_lines(path: Path):
-    for number, line in enumerate(path.read_text().splitlines(), 1):
-        code = re.sub(r"(\"[^\"]*\"|'[^']*')", '""', line.split("#", 1)[0])
-        yield number, code
+def private_accesses(path: Path) -> list[int]:
+    """Lines of ``obj._name`` (not dunder) on anything but ``self`` and ``cls``."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+                and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+            lines.append(node.lineno)
+    return lines
 
 
 def test_another_grid2op_version_is_a_one_line_error(monkeypatch):
@@ -40,8 +43,7 @@ def test_private_names_live_in_one_folder():
         for path in (ROOT / folder).rglob("*.py"):
             if path.parent == ROOT / "hierzoo" / "predict" or path.name == Path(__file__).name:
                 continue
-            offenders += [f"{path.relative_to(ROOT)}:{n}" for n, code in _code_lines(path)
-                          if PRIVATE.search(code)]
+            offenders += [f"{path.relative_to(ROOT)}:{n}" for n in private_accesses(path)]
     assert not offenders
 
 

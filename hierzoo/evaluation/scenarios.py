@@ -39,7 +39,7 @@ from typing import Any
 
 EPISODE_STEPS = 200
 SEED_STRIDE = 1000
-MAX_BASE_SEED = 4_000_000  # keeps every episode seed below 2**32, as grid2op requires
+MAX_BASE_SEED = 2_000_000  # keeps every episode seed below 2**31 - 1, grid2op's largest seed
 #: The committed stress cases (data beside the scripts that find them: eval/).
 STRESS_FILE = Path(__file__).resolve().parents[2] / "eval" / "stress_cases.json"
 
