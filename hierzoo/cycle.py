@@ -131,7 +131,7 @@ class DecisionCycle:
         self.shield = make_shield(shield, **(shield_options or {}))
         self.shield.bind(self.grounder)
         self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
-        self._warned: set[str] = set()
+        self._warned = False
 
     # ----- what planners see ------------------------------------------------------------------
     def view(self, agent: str, obs: BaseObservation) -> dict[str, np.ndarray]:
@@ -174,7 +174,7 @@ class DecisionCycle:
             problem = f"took {elapsed:.3f} s, over the {self.deadline} s deadline"
         if problem:
             if self.strict:
-                raise ShieldFailure(f"shield {self.shield!r} {problem}")
+                raise ShieldFailure(f"shield {self.shield.name!r} ({self.shield!r}) {problem}")
             return self._failed(proposal, problem)
         return Decision(proposal, verdict)
 
@@ -211,10 +211,11 @@ class DecisionCycle:
         return ""
 
     def _failed(self, proposal: Proposal, problem: str) -> Decision:
-        if problem not in self._warned:
-            self._warned.add(problem)
-            warnings.warn(f"shield {self.shield!r} {problem}: executing do nothing "
-                          "(strict=True raises instead)", RuntimeWarning, stacklevel=3)
+        if not self._warned:  # once per cycle: the infos count every failure
+            self._warned = True
+            warnings.warn(f"shield {self.shield.name!r} ({self.shield!r}) {problem}: executing "
+                          "do nothing (strict=True raises instead; later failures are only "
+                          "counted, in the infos' shield_failures)", RuntimeWarning, stacklevel=3)
         noop = self.grounder.do_nothing()
         verdict = Verdict(noop, True, False, NOT_PREDICTED, NOT_PREDICTED, 0,
                           f"shield failed: {problem}")

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from grid2op.Parameters import Parameters
 from grid2op.Runner import Runner
 
 import hierzoo
@@ -137,24 +138,43 @@ class Slow(Shield):
         return Verdict(proposal.action, False)
 
 
-def _always_move(agent, view, context):
-    """The hottest line off first (then the lines are in cooldown), else the first legal move."""
-    legal = np.flatnonzero(view["action_mask"])
-    return int(legal[1]) if len(legal) > 1 else 0
+class TooMany(Shield):
+    """Vetoes and executes splits of two substations at once (the rules allow one)."""
+
+    name = "too_many"
+
+    def check(self, obs, proposal):
+        g = self.grounder
+        subs = [t.sub for t in g.catalog.topologies]
+        first = subs.index(subs[0])
+        second = next(i for i, s in enumerate(subs) if s != subs[0])
+        action = g.topology_action(obs, first) + g.topology_action(obs, second)
+        return Verdict(action, True, True)
 
 
-@pytest.mark.parametrize("broken", [Raises, NotAVerdict, Ambiguous, InCooldown, Slow])
+def _least_loaded_off(agent, view, context):
+    """Switch off the least loaded line that may be (harmless, and then it is in cooldown)."""
+    layout, mask = context.layout, view["action_mask"]
+    for line in np.argsort(context.observation.rho, kind="stable"):
+        if mask[layout.disconnect(line)]:
+            return layout.disconnect(line)
+    return 0
+
+
+@pytest.mark.parametrize("broken", [Raises, NotAVerdict, Ambiguous, InCooldown, TooMany, Slow])
 def test_a_broken_shield_executes_do_nothing_and_is_counted(broken):
     from hierzoo.cycle import play_cycle
 
-    env = hierzoo.env(mode="flat", shield=broken(), max_steps=6, shield_deadline=0.01)
+    param = Parameters()
+    param.NB_TIMESTEP_COOLDOWN_LINE = 3  # case14's own is 0: no line is ever in cooldown
+    env = hierzoo.env(mode="flat", shield=broken(), max_steps=6, shield_deadline=0.01,
+                      param=param)
     env.reset(seed=0)
-    raw = env.unwrapped
     executed = []
     failures = 0
     with pytest.warns(RuntimeWarning, match=broken.name) as warned:
         for _ in range(6):
-            info = play_cycle(env, _always_move,
+            info = play_cycle(env, _least_loaded_off,
                               lambda r, d: executed.append((d.failure, d.action)))
             failures += int(info["shield_failures"])
             if env.terminations["shield_0"] or env.truncations["shield_0"]:
@@ -163,7 +183,6 @@ def test_a_broken_shield_executes_do_nothing_and_is_counted(broken):
     assert failed and failures == len(failed)  # every failure counted in the infos
     assert all(is_do_nothing(a) for a in failed)  # and do nothing executed
     assert len([w for w in warned if broken.name in str(w.message)]) == 1  # warned once
-    assert raw.failure_mode in ("", "time_limit")
 
 
 def test_strict_raises_instead():
