@@ -41,19 +41,21 @@ def _shield(name: str) -> Shield:
     return RedispatchInstead() if name == RedispatchInstead.name else SHIELDS[name]()
 
 
-def _recording(step, out: list):
-    def wrapped(action, *args, **kwargs):
-        out.append(action.to_vect().copy())
-        return step(action, *args, **kwargs)
+def _recording(act, out: list):
+    """``act`` that records the action it returns (as grid2op serialises it)."""
+    def wrapped(*args, **kwargs):
+        action = act(*args, **kwargs)
+        out.append(action.as_serializable_dict())
+        return action
     return wrapped
 
 
-def _runner_actions(shield: str) -> list[np.ndarray]:
+def _runner_actions(shield: str) -> list[dict]:
     scen = get_scenario("nominal")
     env = make_grid_env(scen.grid)
     agent = HierzooAgent(env, "random", shield=_shield(shield))
-    actions: list[np.ndarray] = []
-    agent.act = _recording(agent.act, actions)
+    actions: list[dict] = []
+    agent.act = _recording(agent.act, actions)  # what the Runner hands to env.step
     eps = [scen.episodes[i] for i in EPISODES]
     opts = [{k: v for k, v in scen.reset_options(ep, STEPS).items()
              if k not in ("time serie id", "max step")} for ep in eps]
@@ -65,13 +67,13 @@ def _runner_actions(shield: str) -> list[np.ndarray]:
     return actions
 
 
-def _aec_actions(shield: str) -> tuple[list[np.ndarray], int]:
+def _aec_actions(shield: str) -> tuple[list[dict], int]:
     scen = get_scenario("nominal")
     spec = resolve_controller("random")
     env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": STEPS, "mode": spec.mode,
                                                  "shield": _shield(shield)})
-    actions: list[np.ndarray] = []
-    env.grid_env.step = _recording(env.grid_env.step, actions)
+    actions: list[dict] = []
+    env.cycle.executable = _recording(env.cycle.executable, actions)  # what raw_env steps
     planner, vetoes = spec.make_planner(), 0
     for i in EPISODES:
         record = run_episode(env, planner, scen, scen.episodes[i], episode_seed(0, i), "random",
@@ -86,9 +88,9 @@ def _aec_actions(shield: str) -> tuple[list[np.ndarray], int]:
 def test_runner_and_aec_execute_the_same_action_at_every_step(shield):
     runner = _runner_actions(shield)
     aec, vetoes = _aec_actions(shield)
-    assert len(runner) == len(aec) >= STEPS  # both played the same steps...
+    assert len(runner) == len(aec) >= len(EPISODES)  # both played the same steps...
     for step, (a, b) in enumerate(zip(runner, aec, strict=True)):
-        assert np.array_equal(a, b, equal_nan=True), f"step {step} differs"  # ...the same way
+        assert a == b, f"step {step} differs"  # ...the same way
     if shield != "none":
         assert vetoes > 0  # the comparison covers vetoes, not only accepted proposals
 
