@@ -8,9 +8,9 @@ outages are solved in one lightsim2grid contingency analysis on the predicted st
 (:mod:`hierzoo.contingency`): for do nothing on the screen's cached base, for another action
 on the state its ``simulate`` leaves in the simulation backend.
 
-The bundled grids are almost never N-1 secure at 1.0: over 150 do-nothing steps, every
-case14 state violated some contingency (6.0 of 20 on average) and so did every icaps state
-(4.4 of its 20 most loaded lines). The shield then works by its second rule: when nothing
+The bundled grids are not N-1 secure at 1.0: over 150 do-nothing steps from reset, every
+case14 state violated 2 to 11 of its 19 contingencies (6.0 on average) and every icaps
+state 2 to 7 of its 20 (4.4). The shield then works by its second rule: when nothing
 tested is secure it executes the least insecure action predicted safe one step ahead
 (fewest violated contingencies; the proposal on a tie, then the first tested), like :class:`~hierzoo.shields.search.SearchShield` says. An action predicted unsafe one
 step ahead is vetoed as by ``simulate``. The executed state's count of violated
