@@ -26,8 +26,9 @@ carry K-step forecasts the rollout uses them as they are.
 
 When the proposal fails, do nothing and up to ``search`` neighbours are rolled out
 (:class:`~hierzoo.shields.search.SearchShield`); when none passes, the action whose rollout
-stays safe longest is executed, the proposal on a tie. ``simulations`` counts simulated
-steps: up to ``horizon`` per action rolled out.
+stays safe longest is executed, the proposal on a tie. A do-nothing proposal is executed
+without a rollout when there is nothing to search (``search=0``). ``simulations`` counts
+simulated steps: up to ``horizon`` per action rolled out.
 """
 
 from __future__ import annotations

@@ -38,6 +38,7 @@ class N1Shield(SearchShield):
     """Keep proposals whose predicted state is N-1 secure; else the least insecure one."""
 
     name = "n1"
+    report_do_nothing = True  # the info n1_violations says how secure every executed state is
 
     def __init__(self, rho_max: float = 0.98, n1_rho_max: float = 1.0, contingencies: int = 20,
                  search: int = 0, pool: int = 48):

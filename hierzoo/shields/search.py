@@ -7,7 +7,9 @@ neighbourhood (fewest changed settings first). A judgement starts from the one-s
 prediction (batched for the alternatives): an action predicted unsafe one step ahead is
 never looked at further and ranks behind every action predicted safe. When nothing
 passes, the least bad action tested is executed, the proposal on a tie, so the shield never
-trades the proposal for something it judges worse. Subclasses implement :meth:`judge`.
+trades the proposal for something it judges worse (so a do-nothing proposal with
+``search=0`` is executed unjudged, unless ``report_do_nothing``). Subclasses implement
+:meth:`judge`.
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ class Judgement:
 class SearchShield(Shield):
     """Accept the proposal if :meth:`judge` passes it, else the first passing alternative."""
 
+    #: Judge a do-nothing proposal even when nothing else would be tried (to report on it).
+    report_do_nothing: bool = False
+
     def __init__(self, rho_max: float = 0.98, search: int = 0, pool: int = 48):
         if rho_max <= 0 or search < 0 or pool < 1:
             raise ValueError(f"need rho_max > 0, search >= 0 and pool >= 1, got {rho_max}, "
@@ -75,6 +80,8 @@ class SearchShield(Shield):
 
     def check(self, obs: BaseObservation, proposal: Proposal) -> Verdict:
         pred, sims = self.predict(obs, proposal)
+        if is_do_nothing(proposal.action) and not self.search and not self.report_do_nothing:
+            return Verdict(proposal.action, False, False, pred.max_rho, pred.max_rho, sims)
         first = self._judge(obs, proposal.action, pred)
         sims += first.simulations
         if first.passes:
