@@ -140,7 +140,9 @@ def runs() -> dict[str, list[str]]:
 def _cost(task: Task) -> float:
     """Rough relative cost, to start the longest episodes first."""
     spec, scen, *_ = task
-    return (3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
+    slow = spec.shield in ("lookahead", "lookahead_projection", "n1_projection")  # measured
+    return ((3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
+            * (3.0 if slow else 1.0))
 
 
 def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick: bool,
