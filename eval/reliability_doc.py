@@ -74,6 +74,9 @@ def fuzz_section(stats: dict[str, dict[str, int]], log: str) -> str:
     for surface in sorted(stats):
         rows = [[k, f"{v:,}"] for k, v in sorted(stats[surface].items())]
         lines += [f"**{surface}** ({cases[surface]:,})", "", _table(rows, ["outcome", "count"]), ""]
+    lines += ["(`masked: stepped`: a masked move on a turn where nothing was masked sends a "
+              "valid action instead; `dead agent: stepped` is the `None` a finished agent "
+              "must send.)", ""]
     failed = [r for r in runs if r[2] != "0"]
     lines.append("Invariant violations in this run: **0**." if runs and not failed else
                  f"Invariant violations in this run: {len(failed)} test(s) failed (see the log).")
@@ -84,7 +87,21 @@ def _fig(u: dict[str, float]) -> str:
     return f"{u['rss_mb']} MB, {u['fds']} fds, {u['threads']} threads"
 
 
-def soak_section(soak: dict[str, Any]) -> str:
+def pool_table(soak: dict[str, Any]) -> list[str]:
+    """A pool run's figures per process, then its memory along the run."""
+    pool, rows = soak["pool"], []
+    for proc in pool["warm"]:
+        d = soak["growth"]["pool"][proc]
+        rows.append([proc, _fig(pool["warm"][proc]), _fig(pool["end"][proc]),
+                     f"{d['rss_mb']:+} MB, {d['fds']:+} fds, {d['threads']:+} threads"])
+    procs = list(pool["warm"])
+    return [_table(rows, ["process", "after warm-up", "end", "growth"]), "",
+            "Resident memory (MB) along the run:", "",
+            _table([[x["episodes"], *(x[p] for p in procs)] for x in pool["series"]],
+                   ["episodes", *procs]), ""]
+
+
+def soak_section(soak: dict[str, Any], longer: dict[str, Any] | None = None) -> str:
     env, lines = soak["env"], []
     g = soak["growth"]["env"]["env"]
     lines += [f"**env** — one `hierzoo.env` (case14, hierarchical, `simulate`, batched), a "
@@ -92,6 +109,8 @@ def soak_section(soak: dict[str, Any]) -> str:
               f"{env['resets']:,} resets (one in five with a locked outage; "
               f"{env['infeasible_outages']} of those infeasible, replaced by a plain reset), "
               f"{env['wall_s']} s.", "",
+              "Along the run (every tenth of the resets): " + ", ".join(
+                  f"{x['rss_mb']}" for x in env["series"]) + " MB.", "",
               _table([["after warm-up (" + str(env["warmup_resets"]) + " resets)", _fig(env["warm"])],
                       ["end", _fig(env["end"])],
                       ["growth", f"{g['rss_mb']:+} MB, {g['fds']:+} fds, {g['threads']:+} threads"]],
@@ -105,19 +124,23 @@ def soak_section(soak: dict[str, Any]) -> str:
                   f"traffic), {pool['wall_s']} s; warm-up = the first "
                   f"{pool['warmup_episodes']} episodes; workers respawned: "
                   f"{pool['workers_respawned']}.", ""]
-        rows = []
-        for proc in pool["warm"]:
-            d = soak["growth"]["pool"][proc]
-            rows.append([proc, _fig(pool["warm"][proc]), _fig(pool["end"][proc]),
-                         f"{d['rss_mb']:+} MB, {d['fds']:+} fds, {d['threads']:+} threads"])
-        lines += [_table(rows, ["process", "after warm-up", "end", "growth"]), ""]
+        lines += pool_table(soak)
+    if longer is not None and "pool" in longer:
+        pool = longer["pool"]
+        lines += [f"The same pool over {pool['episodes']:,} episodes (`eval/soak.py --skip-env "
+                  f"--episodes {pool['episodes']}`; warm-up = the first "
+                  f"{pool['warmup_episodes']}), {pool['wall_s']} s, workers respawned: "
+                  f"{pool['workers_respawned']}; "
+                  f"{'flat' if not longer['problems'] else '; '.join(longer['problems'])}:", ""]
+        lines += pool_table(longer)
     bound = soak["args"]["max_growth_mb"]
     lines.append(f"Bounds: memory growth under {bound} MB per process, no descriptor or thread "
                  f"growth. Result: **{'flat' if not soak['problems'] else '; '.join(soak['problems'])}**.")
     return "\n".join(lines)
 
 
-def build(soak: dict[str, Any], stats: dict[str, Any], log: str, commit: str) -> str:
+def build(soak: dict[str, Any], stats: dict[str, Any], log: str, commit: str,
+          longer: dict[str, Any] | None = None) -> str:
     return f"""# Reliability and security
 
 What hierzoo promises, checked by generated inputs, long runs and crafted files (issue 15).
@@ -157,7 +180,7 @@ The checks live in two new modules called once each from `hierzoo/aec.py`:
 
 ## Soak (`eval/soak.py`)
 
-{soak_section(soak)}
+{soak_section(soak, longer)}
 
 `tests/test_soak.py` runs the short form in the suite (400 AEC steps over 40 resets; 20
 pool episodes of 5 steps) with a 20 MB bound and no descriptor or thread growth.
@@ -195,13 +218,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--soak", type=Path, required=True)
     p.add_argument("--fuzz-stats", type=Path, required=True)
     p.add_argument("--fuzz-log", type=Path, default=None)
+    p.add_argument("--soak-pool-long", type=Path, default=None,
+                   help="a longer pool-only soak (eval/soak.py --skip-env --episodes N)")
     p.add_argument("--out", type=Path, default=REPO / "docs" / "RELIABILITY.md")
     args = p.parse_args(argv)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, cwd=REPO).stdout.strip()
     log = args.fuzz_log.read_text() if args.fuzz_log else ""
     text = build(json.loads(args.soak.read_text()), json.loads(args.fuzz_stats.read_text()),
-                 log, commit)
+                 log, commit,
+                 json.loads(args.soak_pool_long.read_text()) if args.soak_pool_long else None)
     args.out.write_text(text)
     print(f"wrote {args.out}")
     return 0

@@ -161,22 +161,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episode-steps", type=int, default=10, help="cap of the pool's episodes")
     p.add_argument("--max-growth-mb", type=float, default=50.0)
     p.add_argument("--skip-pool", action="store_true")
+    p.add_argument("--skip-env", action="store_true")
     p.add_argument("--out", type=Path, default=None, help="JSON of the figures")
     args = p.parse_args(argv)
     if args.quick:
         args.aec_steps, args.resets, args.episodes = 400, 40, 40
     results: dict[str, Any] = {"args": {k: (str(v) if isinstance(v, Path) else v)
                                         for k, v in vars(args).items()}}
-    results["env"] = soak_env(args.aec_steps, args.resets)
+    if not args.skip_env:
+        results["env"] = soak_env(args.aec_steps, args.resets)
     if not args.skip_pool:
         results["pool"] = soak_pool(args.episodes, args.episode_steps,
                                     chunk=max(args.episodes // 10, 1))
     results["growth"] = {part: growth(results[part]) for part in ("env", "pool")
                          if part in results}
     results["problems"] = verdict(results, args.max_growth_mb)
-    env = results["env"]
-    print(f"env: {env['aec_steps']} AEC steps, {env['resets']} resets in {env['wall_s']} s; "
-          f"after warm-up {env['warm']}, end {env['end']}")
+    if "env" in results:
+        env = results["env"]
+        print(f"env: {env['aec_steps']} AEC steps, {env['resets']} resets in {env['wall_s']} s; "
+              f"after warm-up {env['warm']}, end {env['end']}")
     if "pool" in results:
         pool = results["pool"]
         print(f"pool: {pool['episodes']} episodes of <= {pool['max_steps']} steps on "
