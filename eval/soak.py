@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import multiprocessing as mp
 import os
 import sys
 import threading
@@ -44,18 +45,9 @@ def usage(pid: int | str = "self") -> dict[str, float]:
             "fds": len(os.listdir(f"/proc/{pid}/fd")), "threads": int(fields["Threads"][0])}
 
 
-def children() -> list[int]:
-    """The pids of this process's children (the pool's workers), from /proc."""
-    me, out = os.getpid(), []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == me:
-                out.append(int(entry))
-    return sorted(out)
+def new_children(before: set[int]) -> list[int]:
+    """The pids of this process's live children that were not in ``before``."""
+    return sorted(p.pid for p in mp.active_children() if p.pid not in before)
 
 
 def _measure(pids: dict[str, int | str]) -> dict[str, dict[str, float]]:
@@ -123,9 +115,10 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
     tasks = [(spec, scen.name, i % n, episode_seed(0, i), max_steps) for i in range(episodes)]
     t0 = time.perf_counter()
     warm, series, records = None, [], 0
+    ev.close_workers()  # a fresh pool: its workers are the children it adds
+    before = {p.pid for p in mp.active_children()}
     ev.worker_pool(workers)
-    ev.run_tasks(tasks[:workers], workers)  # the workers are up
-    workers_now = children()
+    workers_now = new_children(before)
     pids = {"parent": "self"} | {f"worker_{i}": pid for i, pid in enumerate(workers_now)}
     for start in range(0, episodes, chunk):
         records += len(ev.run_tasks(tasks[start:start + chunk], workers))
@@ -134,7 +127,7 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
             warm = figures
         series.append({"episodes": records, **{k: v["rss_mb"] for k, v in figures.items()}})
     end = _measure(pids)
-    respawned = children() != workers_now
+    respawned = new_children(before) != workers_now
     ev.close_workers()
     return {"episodes": records, "max_steps": max_steps, "workers": workers,
             "controller": controller, "scenario": scenario, "warmup_episodes": chunk,

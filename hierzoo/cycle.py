@@ -128,9 +128,14 @@ class DecisionCycle:
         else:
             self.zones = np.zeros(cls.n_sub, dtype=int)
             self.grounders = dict.fromkeys(self.planners, self.grounder)
-        self.shield = make_shield(shield, **(shield_options or {}))
-        self.shield.bind(self.grounder)
+        self.use_shield(shield, **(shield_options or {}))
         self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
+
+
+    def use_shield(self, shield: str | Shield | None, **options: Any) -> None:
+        """Put ``shield`` (a name with options, or an instance) in charge from the next check."""
+        self.shield = make_shield(shield, **options)
+        self.shield.bind(self.grounder)
         self._warned = False
 
     # ----- what planners see ------------------------------------------------------------------

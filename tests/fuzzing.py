@@ -74,15 +74,14 @@ _ENVS: dict[tuple[str, str], Any] = {}
 
 def pooled_env(grid: str, mode: str, shield: str) -> Any:
     """One wrapped env per (grid, mode), locked outages on, 8-step episodes; the shield is
-    installed as the constructor does (``make_shield`` then ``bind``) to spare a rebuild."""
+    swapped in place (:meth:`hierzoo.cycle.DecisionCycle.use_shield`) to spare a rebuild."""
     key = (grid, mode)
     if key not in _ENVS:
         _ENVS[key] = hierzoo.env(grid=grid, mode=mode, max_steps=8, locked_outages=True)
     env = _ENVS[key]
     raw = env.unwrapped
     if raw.shield.name != shield:
-        raw.shield = hierzoo.make_shield(shield)
-        raw.shield.bind(raw.grounder)
+        raw.cycle.use_shield(shield)
     return env
 
 

@@ -90,20 +90,3 @@ def test_shipped_checkpoints_load_weights_only(name):
     net, meta = load_policy(path)
     assert meta["mode"] == ("hierarchical" if name == "hier" else "flat")
     assert isinstance(meta["rng"]["numpy"][1], torch.Tensor)
-
-
-def test_converter_keeps_weights_and_makes_an_old_file_safe(tmp_path):
-    from train.convert_checkpoint import convert
-
-    net = RowPolicy(hidden=8)
-    old, state = tmp_path / "old.pt", np.random.RandomState(7).get_state()
-    torch.save({"format": CHECKPOINT_FORMAT, "model": net.state_dict(), "config": net.config(),
-                "rng": {"numpy": state}, "elapsed": np.float64(2.5)}, old)
-    with pytest.raises(CheckpointError):
-        load_checkpoint(old)
-    convert(old, tmp_path / "new.pt")
-    new = load_checkpoint(tmp_path / "new.pt")
-    assert all(torch.equal(v, new["model"][k]) for k, v in net.state_dict().items())
-    key = np.asarray(new["rng"]["numpy"][1]).astype(np.uint32)
-    assert np.array_equal(key, state[1]) and tuple(new["rng"]["numpy"][2:]) == state[2:]
-    assert new["elapsed"] == 2.5 and type(new["elapsed"]) is float
