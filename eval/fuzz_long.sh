@@ -4,7 +4,7 @@
 set -u
 cd "$(dirname "$0")/.."
 export PYTHONPATH=$PWD HIERZOO_FUZZ_PROFILE=long HIERZOO_FUZZ_STATS=${STATS:-runs/fuzz_stats.json}
-PY=/work/main/.venv/bin/python
+PY=${PYTHON:-python}
 for spec in "test_fuzz_options.py::test_fuzz_reset_options 6000" \
             "test_fuzz_actions.py::test_fuzz_action_sequences 3500" \
             "test_fuzz_options.py::test_fuzz_env_options 600"; do

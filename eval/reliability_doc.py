@@ -46,8 +46,10 @@ FOUND = """\
 | `budget=1.5`, `max_steps=2.5`, `seed=1.5`, `planners=True`, `batched="no"`, `locked_outages="yes"`, `max_simulations=1.5` | accepted (truncated or taken as truthy) | `EnvOptionError` | same |
 | `hierzoo.env(foo=1)`, `reward_class=5` | grid2op's error listing its 40 keyword arguments / `EnvError` | `EnvOptionError: unknown option 'foo' ...` | same |
 | `shield_options={"x": 1}` / `5` | `TypeError` from the shield's constructor / from `**` | `EnvOptionError: shield 'simulate' has no option 'x': it takes rho_max` | same |
+| `reset(seed="x")` / `seed=2**31` / `seed=1.5` (and the same in `hierzoo.env`) | `invalid literal for int()` / grid2op's `Seed is too big` / truncated to 1 | `ResetOptionError`/`EnvOptionError: seed must be an integer in [0, 2**31 - 1] or None` | `test_reset_seed_regressions` |
+| `eval/evaluate.py --seed 3000000` | accepted (bound 4,000,000, "below 2**32"), then a grid2op traceback: episode seeds reached 3·10⁹ > 2³¹ − 1 | bound 2,000,000: `error: --seed: seed must be in [0, 2000000)` | `test_every_evaluation_seed_is_one_grid2op_takes` |
 
-The shield invariant held on every executed step of the long run: no fix was needed there.
+The shield invariant held on every executed step of the long runs: no fix was needed there.
 """
 
 
@@ -203,6 +205,15 @@ nothing is created and a one-line `CheckpointError` is raised. `tests/test_ppo.p
 resume tests (bit-identical weights and optimiser after a resume and after a SIGKILL) pass.
 
 ## Not covered here
+
+- The two pool workers creep: a few MB per thousand short episodes, slowing (series
+  above), well under the bound but not flat to the MB; not root-caused. One-off probes
+  (not committed scripts) of the same episodes: in one process (`run_tasks` with 1
+  worker) the resident size stayed within 0.1 MB from episode 250 to 650; in a
+  one-worker spawned pool it stayed at 441.4–441.5 MB from episode 300 to 600 while
+  Python's traced memory (`tracemalloc`) stayed at 3.94–3.95 MB. So no Python object
+  accumulates; what grows in the two-worker run lies below Python's heap (allocator or
+  native buffers).
 
 - A shield that fails safe (a broken user shield: raising, a non-verdict, an illegal
   action, a deadline) is part 2 of issue 15, done with the decision-cycle restructuring.
