@@ -26,7 +26,7 @@ INVARIANTS = """\
 |---|---|
 | `hierzoo.env(...)` | valid options build an env that resets and plays a cycle; any invalid option is refused before a grid is built, by a documented error (`ValueError`, `TypeError` or a hierzoo subclass such as `EnvOptionError`, `UnknownGridError`) whose one-line message names the option, its inner key or the refused value |
 | `reset(options=...)` | valid options start an episode whose observations lie in their spaces (no NaN) and whose infos hold the fixed numeric keys; invalid ones raise a documented one-line error naming the option (`ResetOptionError`); a valid outage that islands the grid or cascades at reset raises `InfeasibleOutageError`/`OutageCascadeError` (one line) |
-| actions | a valid move (from the mask, as `int`, `np.int64` or `np.int32`; `None` for a dead agent) makes a transition with observations in their spaces, infos with the fixed keys and finite rewards; a masked, out-of-range or wrongly typed action, `None` while alive, or any step after the end raises a documented one-line error and leaves the env exactly as it was (agent, step, agents); steps before reset raise PettingZoo's order error |
+| actions | a valid move (from the mask, as `int`, `np.int64` or `np.int32`; `None` for a dead agent) makes a transition with observations in their spaces, infos with the fixed keys and finite rewards; a masked, out-of-range or wrongly typed action, `None` while alive, or any step after the end raises a documented one-line error and leaves the env exactly as it was (agent, step, agents); steps before reset raise PettingZoo's order error; no call hangs (each returns within 30 s) |
 | after any error | the env resets and plays a cycle |
 | the shield | on every executed step the action about to run, re-simulated independently with grid2op's own `obs.simulate`, is under the shield's threshold (ρ ≤ ρ_max; for `cbf`, h(s') ≥ (1 − α)·h(s)), or is do nothing, or is the shield's documented fallback, checked as documented: `safer` keeps an unsafe proposal only if it re-simulates strictly below doing nothing; `projection`/`cbf` execute the least loaded action seen only if it re-simulates no higher than the proposal |
 """
@@ -46,8 +46,10 @@ FOUND = """\
 | `budget=1.5`, `max_steps=2.5`, `seed=1.5`, `planners=True`, `batched="no"`, `locked_outages="yes"`, `max_simulations=1.5` | accepted (truncated or taken as truthy) | `EnvOptionError` | same |
 | `hierzoo.env(foo=1)`, `reward_class=5` | grid2op's error listing its 40 keyword arguments / `EnvError` | `EnvOptionError: unknown option 'foo' ...` | same |
 | `shield_options={"x": 1}` / `5` | `TypeError` from the shield's constructor / from `**` | `EnvOptionError: shield 'simulate' has no option 'x': it takes rho_max` | same |
+| `reset(seed="x")` / `seed=2**31` / `seed=1.5` (and the same in `hierzoo.env`) | `invalid literal for int()` / grid2op's `Seed is too big` / truncated to 1 | `ResetOptionError`/`EnvOptionError: seed must be an integer in [0, 2**31 - 1] or None` | `test_reset_seed_regressions` |
+| `eval/evaluate.py --seed 3000000` | accepted (bound 4,000,000, "below 2**32"), then a grid2op traceback: episode seeds reached 3·10⁹ > 2³¹ − 1 | bound 2,000,000: `error: --seed: seed must be in [0, 2000000)` | `test_every_evaluation_seed_is_one_grid2op_takes` |
 
-The shield invariant held on every executed step of the long run: no fix was needed there.
+The shield invariant held on every executed step of the long runs: no fix was needed there.
 """
 
 
@@ -59,13 +61,13 @@ def _table(rows: list[list[Any]], head: list[str]) -> str:
 
 def fuzz_section(stats: dict[str, dict[str, int]], log: str) -> str:
     runs = re.findall(r"== (\S+) (\d+) examples: exit (\d+) in (\d+) s", log)
-    total = sum(sum(v.values()) for k, v in stats.items() if k != "shield steps")
+    total = sum(sum(stats.get(k, {}).values()) for k in ("env options", "reset options", "actions"))
     cases = {k: sum(v.values()) for k, v in stats.items()}
     examples = cases.get("env options", 0) + cases.get("reset options", 0) + cases.get(
         "action sequences", 0)
     lines = [f"Generated cases: **{examples:,} examples** (env options, reset options and "
              f"action sequences), which made **{cases.get('actions', 0):,} generated step or "
-             f"reset calls**; {total:,} judged calls in all, and the shield invariant checked "
+             f"reset calls**; {total:,} calls judged in all (constructions, resets, steps), and the shield invariant checked "
              f"on {cases.get('shield steps', 0):,} executed steps.", ""]
     if runs:
         lines += [_table([[t, n, "passed" if e == "0" else f"FAILED (exit {e})", f"{s} s"]
@@ -140,12 +142,13 @@ def soak_section(soak: dict[str, Any], longer: dict[str, Any] | None = None) -> 
 
 
 def build(soak: dict[str, Any], stats: dict[str, Any], log: str, commit: str,
-          longer: dict[str, Any] | None = None) -> str:
+          longer: dict[str, Any] | None = None, note: str = "") -> str:
     return f"""# Reliability and security
 
 What hierzoo promises, checked by generated inputs, long runs and crafted files (issue 15).
 Generated by `eval/reliability_doc.py` at commit `{commit}` from `eval/fuzz_long.sh` and
 `eval/soak.py` (the machine's 2 cores were shared with other runs: wall times are loose).
+{note}
 
 ## Fuzzing (hypothesis)
 
@@ -204,6 +207,15 @@ resume tests (bit-identical weights and optimiser after a resume and after a SIG
 
 ## Not covered here
 
+- The two pool workers creep: a few MB per thousand short episodes, slowing (series
+  above), well under the bound but not flat to the MB; not root-caused. One-off probes
+  (not committed scripts) of the same episodes: in one process (`run_tasks` with 1
+  worker) the resident size stayed within 0.1 MB from episode 250 to 650; in a
+  one-worker spawned pool it stayed at 441.4–441.5 MB from episode 300 to 600 while
+  Python's traced memory (`tracemalloc`) stayed at 3.94–3.95 MB. So no Python object
+  accumulates; what grows in the two-worker run lies below Python's heap (allocator or
+  native buffers).
+
 - A shield that fails safe (a broken user shield: raising, a non-verdict, an illegal
   action, a deadline) is part 2 of issue 15, done with the decision-cycle restructuring.
 - `"init state"` and `"init datetime"` are checked for their type and format only;
@@ -221,13 +233,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--soak-pool-long", type=Path, default=None,
                    help="a longer pool-only soak (eval/soak.py --skip-env --episodes N)")
     p.add_argument("--out", type=Path, default=REPO / "docs" / "RELIABILITY.md")
+    p.add_argument("--note", default="", help="a line on where the runs were made")
     args = p.parse_args(argv)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, cwd=REPO).stdout.strip()
     log = args.fuzz_log.read_text() if args.fuzz_log else ""
     text = build(json.loads(args.soak.read_text()), json.loads(args.fuzz_stats.read_text()),
                  log, commit,
-                 json.loads(args.soak_pool_long.read_text()) if args.soak_pool_long else None)
+                 json.loads(args.soak_pool_long.read_text()) if args.soak_pool_long else None,
+                 args.note)
     args.out.write_text(text)
     print(f"wrote {args.out}")
     return 0
