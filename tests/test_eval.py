@@ -99,6 +99,7 @@ def test_results_files_fields_and_summary(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res.csv", "res.json", "res.md"]
 
 
+@pytest.mark.slow
 def test_same_seed_same_records_with_one_or_two_workers(tmp_path):
     args = ["--controller", "random+shield", "--scenario", "nominal", "--episodes", "3",
             "--max-steps", "40", "--seed", "7"]

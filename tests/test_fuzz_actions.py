@@ -118,6 +118,7 @@ def _play(data, env, moves: list[str]) -> None:
 @examples(ci=40)
 @given(st.data(), st.sampled_from(GRIDS), st.sampled_from(MODES), st.sampled_from(SHIELD_NAMES),
        st.lists(st.sampled_from(MOVES), min_size=4, max_size=40))
+@pytest.mark.slow
 def test_fuzz_action_sequences(data, grid, mode, shield, moves):
     env = pooled_env(grid, mode, shield)
     _episode_start(data, env)

@@ -63,6 +63,7 @@ def env_kwargs(draw) -> tuple[dict, list[str]]:
     return kwargs, bad
 
 
+@pytest.mark.slow
 @examples(ci=30)
 @given(env_kwargs())
 @example(({"grid": CASE14, "max_steps": "abc"}, ["max_steps"]))  # was: '<' not supported

@@ -10,6 +10,9 @@ import torch
 from eval import bench, paper
 from hierzoo.agents.policy import RowPolicy, save_checkpoint
 
+#: The paper and bench runs take minutes: the whole suite, not the edit loop.
+pytestmark = pytest.mark.slow
+
 
 def _checkpoints(folder):
     torch.manual_seed(0)

@@ -52,6 +52,7 @@ def assert_same_run(a: Path, b: Path) -> None:
         assert all(torch.equal(sa[k][n], sb[k][n]) for n in sa[k]), k
 
 
+@pytest.mark.slow
 def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
     out = tmp_path / "run"
     res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out))
@@ -76,6 +77,7 @@ def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
     env.close()
 
 
+@pytest.mark.slow
 def test_resume_reaches_the_same_weights(tmp_path):
     full, cut = tmp_path / "full", tmp_path / "cut"
     assert ppo.main([*TINY, "--out", str(full)]) == 0
@@ -97,6 +99,7 @@ def test_resume_reaches_the_same_weights(tmp_path):
     env.close()
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill(tmp_path):
     full, killed = tmp_path / "full", tmp_path / "killed"
     argv = TINY
