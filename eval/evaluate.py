@@ -8,6 +8,11 @@ seed gives the same records (``wall_s`` aside) with any worker count. The record
 are :data:`hierzoo.evaluation.episodes.RECORD_FIELDS`. The three outputs are written
 atomically (temporary file, then rename): a failed or interrupted run never leaves an
 earlier results file half-written. Bad inputs are one line on stderr and exit code 2.
+
+Each finished episode is appended to ``X.journal.jsonl`` beside ``--out X.json``; after a
+kill, the same command with ``--resume`` plays only the missing episodes and writes the
+outputs an uninterrupted run would have (``wall_s`` aside). ``--ray local`` plays the
+episodes on Ray actors on this machine, ``--ray auto`` on a running cluster: same records.
 """
 
 from __future__ import annotations
@@ -19,11 +24,16 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from tqdm import tqdm
+
 from hierzoo.agents.controllers import ControllerSpec, UnknownControllerError, resolve_controller
 from hierzoo.agents.policy import CheckpointError
 from hierzoo.evaluation import report
-from hierzoo.evaluation.episodes import RECORD_FIELDS, evaluate
+from hierzoo.evaluation.episodes import RECORD_FIELDS
+from hierzoo.evaluation.journal import JournalError, journal_path
+from hierzoo.evaluation.journal import read as read_journal
 from hierzoo.evaluation.outputs import EvaluationError, check_writable, versions, write_results
+from hierzoo.evaluation.runner import play, run_identity
 from hierzoo.evaluation.scenarios import (
     Scenario,
     UnknownScenarioError,
@@ -49,6 +59,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, help="episode cap (default: the scenario's 200)")
     p.add_argument("--out", required=True, type=Path, help="results JSON (CSV, MD beside)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the episodes in the journal beside --out, play the rest")
+    p.add_argument("--ray", metavar="ADDRESS",
+                   help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     return p
 
 
@@ -82,8 +96,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    records = evaluate(spec, scenario, n, min(args.workers, n), args.seed, args.max_steps,
-                       progress=not args.quiet)
+    steps = args.max_steps or scenario.max_steps
+    tasks = [(spec, scenario.name, i, episode_seed(args.seed, i), steps) for i in range(n)]
+    run = run_identity({spec.name: spec.describe()}, [scenario.name], args.seed, steps,
+                       episodes=n)
+    try:
+        if args.resume:  # refuse another run's journal before any bar is drawn
+            read_journal(journal_path(args.out), run)
+        with tqdm(total=n, desc=f"{spec.name} on {scenario.name}", unit="ep",
+                  disable=args.quiet, file=sys.stderr) as bar:
+            played = play(tasks, args.workers, journal_path(args.out), run, args.resume,
+                          args.ray, bar)
+    except JournalError as exc:
+        print(f"evaluate.py: error: {exc}", file=sys.stderr)
+        return 2
+    records = sorted(played.records, key=lambda r: r["episode"])
     document = {
         "controller": spec.describe(),
         "scenario": {"name": scenario.name, "grid": scenario.grid,
@@ -92,8 +119,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index",
                   "episodes": [r["seed"] for r in records]},
         "versions": versions(),
-        "command": ["eval/evaluate.py", *(argv if argv is not None else sys.argv[1:])],
-        "workers": args.workers,
+        "command": ["eval/evaluate.py", *(a for a in (argv if argv is not None else sys.argv[1:])
+                                          if a != "--resume")],
+        "workers": args.workers, "engine": played.engine, "retries": played.retries,
         "wall_s": round(time.perf_counter() - t0, 2),
         "summary": report.summarize(records),
         "records": [{k: r[k] for k in RECORD_FIELDS} for r in records],

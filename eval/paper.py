@@ -15,11 +15,10 @@ processes, one episode per task (longest first, so two cores stay busy). Writes
 ``--results-md`` also the generated ``docs/RESULTS.md``. ``--quick`` plays one short
 episode per run, for the test suite: its numbers mean nothing.
 
-Past one machine: ``--shard K/N`` on each of N machines plays every N-th episode (from the
-K-th) and writes ``DIR/shard-K-of-N.json``; ``--merge shard-*.json`` then builds the same
-tables from them, after checking they are one run (same seed, options, commit and
-checkpoints; each shard once; every episode once). Episodes are seeded one by one, so the
-merged tables equal a single machine's (tested).
+Every finished episode is appended to ``DIR/paper.journal.jsonl``; after a kill the same
+command with ``--resume`` plays only what is missing and writes the same tables and JSON
+(``wall_s`` aside). Past one machine: ``--ray auto`` plays the episodes on a running Ray
+cluster's actors (``--ray local`` starts one here), with the same records.
 """
 
 from __future__ import annotations
@@ -40,8 +39,9 @@ from hierzoo.agents.controllers import LEARNED, ControllerSpec, resolve_controll
 from hierzoo.agents.policy import CheckpointError
 from hierzoo.atomic import atomic_write
 from hierzoo.evaluation import report
-from hierzoo.evaluation.episodes import RECORD_FIELDS, Task, run_tasks
+from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
 from hierzoo.evaluation.outputs import check_writable, versions
+from hierzoo.evaluation.runner import Played, play, run_identity
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
@@ -155,10 +155,12 @@ def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], qui
     return tasks
 
 
-def run_all(tasks: list[Task], workers: int) -> list[dict[str, Any]]:
+def run_all(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
+            resume: bool = False, ray: str | None = None) -> Played:
     """Play ``tasks``, the longest first so that every worker stays busy to the end."""
     with tqdm(total=len(tasks), desc="paper", unit="ep", file=sys.stderr) as bar:
-        return run_tasks(sorted(tasks, key=_cost, reverse=True), workers, bar)
+        return play(sorted(tasks, key=_cost, reverse=True), workers, journal, run, resume,
+                    ray, bar)
 
 
 def group(records: list[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -167,64 +169,6 @@ def group(records: list[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, A
     for r in sorted(records, key=lambda r: (r["scenario"], r["controller"], r["episode"])):
         results.setdefault(r["scenario"], {}).setdefault(r["controller"], []).append(r)
     return results
-
-
-# ----- shards: the same run cut across machines ------------------------------------------------
-def parse_shard(text: str) -> tuple[int, int]:
-    """``"K/N"`` → (K, N): this machine plays every N-th episode from the K-th (0 ≤ K < N)."""
-    try:
-        k, n = (int(x) for x in text.split("/"))
-    except ValueError:
-        raise ValueError(f"--shard {text!r} is not K/N (e.g. 0/4 … 3/4)") from None
-    if not 0 <= k < n:
-        raise ValueError(f"--shard {text}: K must be in 0..N-1")
-    return k, n
-
-
-#: What every shard file holds (written by :func:`_play_shard`).
-SHARD_KEYS = ("shard", "quick", "seed", "workers", "wall_s", "versions", "controllers", "records")
-
-
-def _read_shard(path: Path) -> dict[str, Any]:
-    try:
-        doc = json.loads(Path(path).read_text())
-        ok = (all(k in doc for k in SHARD_KEYS) and {"index", "count"} <= set(doc["shard"])
-              and "git" in doc["versions"])
-    except (OSError, ValueError, TypeError):
-        ok = False
-    if not ok:
-        raise ValueError(f"{path} is not a shard file of paper.py --shard K/N")
-    return doc
-
-
-def merge_shards(paths: Sequence[Path], tasks: list[Task]) -> tuple[list[dict[str, Any]], dict]:
-    """Records of shard files written by ``--shard K/N``, checked to be exactly one run:
-    the same N, seed, code and checkpoints in every file, each shard once, every planned
-    episode present once."""
-    docs = [(path, _read_shard(path)) for path in paths]
-    first = docs[0][1]
-    for path, doc in docs[1:]:
-        for key in ("quick", "seed", "controllers"):
-            if doc[key] != first[key]:
-                raise ValueError(f"{path} and {docs[0][0]} differ in {key!r}: rerun the shards "
-                                 "with the same options and checkpoints")
-        if doc["versions"]["git"] != first["versions"]["git"]:
-            raise ValueError(f"{path} and {docs[0][0]} come from different commits "
-                             f"({doc['versions']['git']} vs {first['versions']['git']})")
-    count = first["shard"]["count"]
-    seen = sorted(d["shard"]["index"] for _, d in docs)
-    if any(d["shard"]["count"] != count for _, d in docs) or seen != list(range(count)):
-        raise ValueError(f"shards {seen} do not make one run of {count}: give each of "
-                         f"0..{count - 1} exactly once")
-    records = [r for _, d in docs for r in d["records"]]
-    keys = sorted((r["scenario"], r["controller"], r["episode"]) for r in records)
-    want = sorted((scen, spec.name, i) for spec, scen, i, _, _ in tasks)
-    if keys != want:
-        raise ValueError(f"the shards hold {len(keys)} episodes, the plan {len(want)}: were "
-                         "they run with these options?")
-    info = {"count": count, "wall_s": [d["wall_s"] for _, d in docs],
-            "workers": [d["workers"] for _, d in docs]}
-    return records, info
 
 
 # ----- tables -----------------------------------------------------------------------------------
@@ -281,20 +225,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--readme", type=Path, help="also refresh this README's headline block")
     p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
                    "(default: the shipped checkpoints/)")
-    p.add_argument("--shard", help="K/N: play only every N-th episode from the K-th and write "
-                   "DIR/shard-K-of-N.json (one machine's part of a run)")
-    p.add_argument("--merge", type=Path, nargs="+", metavar="SHARD",
-                   help="build the tables from shard files instead of playing episodes")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
+    p.add_argument("--ray", metavar="ADDRESS",
+                   help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
     plan = runs()
     try:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
-        shard = parse_shard(args.shard) if args.shard else None
-        if shard and (args.merge or args.results_md or args.readme):
-            raise ValueError("--shard plays one part: --merge, --results-md and --readme "
-                             "come after, on the merged shards")
         specs = {c: resolve_controller(c, _checkpoint(c, args.checkpoints))
                  for ctrls in plan.values() for c in ctrls}
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
@@ -302,19 +242,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_writable(args.out / "paper.json")
         if args.readme and "<!-- headline:start -->" not in args.readme.read_text():
             raise ValueError(f"--readme {args.readme} has no <!-- headline:start --> block")
-        shards = merge_shards(args.merge, tasks) if args.merge else None
-    except (ValueError, CheckpointError, OSError) as exc:
+        run = run_identity({c: spec.describe() for c, spec in sorted(specs.items())},
+                           list(plan), args.seed, "quick" if args.quick else "scenario's")
+        t0 = time.perf_counter()
+        played = run_all(tasks, args.workers, args.out / "paper.journal.jsonl", run,
+                         args.resume, args.ray)
+    except (ValueError, CheckpointError, OSError) as exc:  # JournalError is a ValueError
         print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2
-    if shard:
-        return _play_shard(args, argv, specs, tasks, *shard)
-    t0 = time.perf_counter()
-    if shards:
-        records, shard_info = shards
-        wall = max(shard_info["wall_s"])  # the shards ran side by side
-    else:
-        records, shard_info = run_all(tasks, args.workers), None
-        wall = time.perf_counter() - t0
+    records, wall = played.records, time.perf_counter() - t0
     results = group(records)
     summaries = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
                  for s, ctrls in results.items()}
@@ -325,8 +261,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     doc = {
         "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},
-        "versions": versions(), "command": ["eval/paper.py", *(argv or sys.argv[1:])],
-        "shards": shard_info,
+        "versions": versions(),
+        "command": ["eval/paper.py", *(a for a in (argv or sys.argv[1:]) if a != "--resume")],
+        "engine": played.engine, "retries": played.retries,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
                              for lbl, c, pv in t.rows]} for t in TABLES],
@@ -350,25 +287,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         update_readme(args.readme, doc)
     print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "
           f"{wall:.0f} s; wrote {args.out}/tables.md, paper.json, {len(figures)} figures",
-          file=sys.stderr)
-    return 0
-
-
-def _play_shard(args: argparse.Namespace, argv: Sequence[str] | None,
-                specs: dict[str, ControllerSpec], tasks: list[Task], k: int, n: int) -> int:
-    t0 = time.perf_counter()
-    records = run_all(tasks[k::n], args.workers)
-    doc = {
-        "shard": {"index": k, "count": n}, "quick": args.quick, "seed": args.seed,
-        "workers": args.workers, "wall_s": round(time.perf_counter() - t0, 1),
-        "versions": versions(), "command": ["eval/paper.py", *(argv or sys.argv[1:])],
-        "controllers": {c: spec.describe() for c, spec in sorted(specs.items())},
-        "records": [{f: r[f] for f in RECORD_FIELDS} for r in records],
-    }
-    out = args.out / f"shard-{k}-of-{n}.json"
-    atomic_write(out, lambda fh: json.dump(doc, fh, indent=1, allow_nan=False))
-    print(f"paper.py: shard {k}/{n}: {len(records)} of {len(tasks)} episodes in "
-          f"{doc['wall_s']:.0f} s; wrote {out}; merge with --merge {args.out}/shard-*-of-{n}.json",
           file=sys.stderr)
     return 0
 

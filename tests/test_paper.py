@@ -50,36 +50,6 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
 
 
-def _episodes(doc):
-    return {(s, c, r["episode"]): {k: v for k, v in r.items() if k != "wall_s"}
-            for s, ctrls in doc["records"].items() for c, recs in ctrls.items() for r in recs}
-
-
-def test_paper_shards_merge_into_the_single_machine_tables(quick_run, tmp_path, capsys):
-    whole, _, _, ckpt = quick_run
-    parts = tmp_path / "parts"
-    common = ["--quick", "--checkpoints", str(ckpt), "--workers", "1"]
-    for k in (1, 0):  # any order
-        assert paper.main([*common, "--shard", f"{k}/2", "--out", str(parts)]) == 0
-    files = [parts / "shard-0-of-2.json", parts / "shard-1-of-2.json"]
-    shard = json.loads(files[0].read_text())
-    assert 0 < len(shard["records"]) < len(_episodes(json.loads((whole / "paper.json").read_text())))
-    assert paper.main([*common, "--merge", *map(str, files), "--out", str(tmp_path / "m")]) == 0
-    merged = json.loads((tmp_path / "m" / "paper.json").read_text())
-    single = json.loads((whole / "paper.json").read_text())
-    assert _episodes(merged) == _episodes(single)
-    assert merged["shards"]["count"] == 2
-    assert (tmp_path / "m" / "tables.md").read_text() == (whole / "tables.md").read_text()
-    # not one run: a shard missing, given twice, or not a shard file
-    capsys.readouterr()
-    for bad in ([files[0]], [files[0], files[0]], [files[0], whole / "paper.json"]):
-        assert paper.main([*common, "--merge", *map(str, bad), "--out", str(tmp_path / "x")]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith("paper.py: error:") and err.count("\n") == 1
-    assert paper.main([*common, "--shard", "2/2", "--out", str(parts)]) == 2
-    assert "K must be in 0..N-1" in capsys.readouterr().err
-
-
 def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):
     assert paper.main(["--quick", "--out", str(tmp_path), "--checkpoints",
                        str(tmp_path / "none")]) == 2

@@ -17,11 +17,10 @@ those of them where it executed a corrective action instead of do nothing;
 from __future__ import annotations
 
 import atexit
-import multiprocessing as mp
 import sys
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from tqdm import tqdm
@@ -142,9 +141,13 @@ def run_task(task: Task) -> dict[str, Any]:
 def worker_pool(workers: int) -> Any:
     """``workers`` spawned processes, started on first use and reused by every later run of
     this process: a start costs seconds (imports, envs) that runs of a few episodes, or the
-    many (controller, scenario) runs of the paper's tables, would otherwise pay each time."""
+    many (controller, scenario) runs of the paper's tables, would otherwise pay each time.
+    A worker that dies mid-episode is replaced and its episode replayed
+    (:class:`hierzoo.evaluation.pool.LocalPool`)."""
+    from hierzoo.evaluation.pool import LocalPool
+
     if workers not in _POOLS:
-        _POOLS[workers] = mp.get_context("spawn").Pool(workers, _init_worker)
+        _POOLS[workers] = LocalPool(workers)
     return _POOLS[workers]
 
 
@@ -159,16 +162,20 @@ def close_workers() -> None:
     _CACHE.clear()
 
 
-def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None) -> list[dict[str, Any]]:
-    """Records of ``tasks`` (in completion order), here or on ``workers`` processes."""
+def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None,
+              on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Records of ``tasks`` (in completion order), here or on ``workers`` processes;
+    ``on_record`` sees each record as it lands (the journal)."""
     records = []
     if workers == 1:
         _init_worker()
-        results = map(run_task, tasks)
+        results: Iterable[dict[str, Any]] = map(run_task, tasks)
     else:
-        results = worker_pool(workers).imap_unordered(run_task, tasks)
+        results = worker_pool(workers).imap_unordered(tasks)
     for rec in results:
         records.append(rec)
+        if on_record is not None:
+            on_record(rec)
         if bar is not None:
             bar.update()
     return records

@@ -131,13 +131,8 @@ def update_readme(readme: Path, doc: dict[str, Any]) -> None:
 
 
 def _run_text(doc: dict[str, Any]) -> str:
-    shards = doc.get("shards")
-    if shards:
-        return (f"{shards['count']} shards merged (--shard K/N, --merge), each "
-                f"{', '.join(f'{w:.0f}' for w in shards['wall_s'])} s wall time with "
-                f"{', '.join(map(str, shards['workers']))} worker processes")
-    return f"{doc['wall_s']:.0f} s wall time with {doc['workers']} worker processes on " \
-           f"{os.cpu_count()} cores"
+    engine = doc.get("engine", f"{doc['workers']} worker processes")
+    return f"{doc['wall_s']:.0f} s wall time on {engine}, driver on {os.cpu_count()} cores"
 
 
 def results_markdown(doc: dict[str, Any], tables_md: str, figure_dir: Path,
