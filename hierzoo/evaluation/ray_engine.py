@@ -15,6 +15,7 @@ import os
 import sys
 from collections import deque
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from hierzoo.evaluation.pool import MAX_ATTEMPTS, WorkerDiedError, crash_requested, die_now
@@ -48,12 +49,13 @@ def connect(address: str, num_cpus: int) -> Any:
     except ImportError:
         raise RuntimeError("--ray needs Ray: pip install -e '.[ray]'") from None
     if not ray.is_initialized():
-        env = {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
         kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False,
-                                      logging_level="error",
-                                      runtime_env={"env_vars": env})
-        if address == "local":
-            ray.init(num_cpus=num_cpus, **kwargs)
+                                      logging_level="error")
+        if address == "local":  # actors import this checkout's hierzoo, as the driver does
+            root = str(Path(__file__).resolve().parents[2])
+            path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+            ray.init(num_cpus=num_cpus, runtime_env={"env_vars": {"PYTHONPATH": path}},
+                     **kwargs)
         else:
             ray.init(address=address, **kwargs)
     return ray

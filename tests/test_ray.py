@@ -1,0 +1,54 @@
+"""Evaluation on a real local Ray cluster (127.0.0.1, 2 CPUs): the local pool's records,
+and a dead actor's episode replayed."""
+
+from __future__ import annotations
+
+import pytest
+
+from hierzoo.agents.controllers import resolve_controller
+from hierzoo.evaluation import episodes as ev
+from hierzoo.evaluation.pool import KILL_ENV
+from hierzoo.evaluation.scenarios import episode_seed
+
+ray = pytest.importorskip("ray")
+from hierzoo.evaluation import ray_engine  # noqa: E402 - only with Ray installed
+
+pytestmark = pytest.mark.slow  # a cluster start costs 15-40 s on the loaded 2 cores
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray_engine.connect("local", 2)
+    assert ray.cluster_resources()["CPU"] == 2
+    yield
+    ray_engine.shutdown()
+    assert not ray.is_initialized()
+
+
+def _tasks(n: int):
+    spec = resolve_controller("expert")
+    return [(spec, "stress", i, episode_seed(3, i), 4) for i in range(n)]
+
+
+def _strip(records):
+    return sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in records),
+                  key=lambda r: r["episode"])
+
+
+def test_ray_gives_the_local_pools_records(cluster):
+    tasks = _tasks(3)
+    seen = []
+    records, retries = ray_engine.ray_tasks(tasks, "local", 2, on_record=seen.append)
+    assert retries == 0 and len(seen) == 3
+    assert _strip(records) == _strip(ev.run_tasks(tasks, 1))
+
+
+def test_a_dead_actor_has_its_episode_replayed(cluster, monkeypatch, capsys):
+    tasks = _tasks(3)
+    pids = {ray.get(a.pid.remote()) for a in ray_engine.actors(ray, 2)}
+    monkeypatch.setenv(KILL_ENV, "2")
+    records, retries = ray_engine.ray_tasks(tasks, "local", 2)
+    assert retries == 1 and "a Ray actor died playing episode 2" in capsys.readouterr().err
+    assert {ray.get(a.pid.remote()) for a in ray_engine.actors(ray, 2)} != pids
+    monkeypatch.delenv(KILL_ENV)
+    assert _strip(records) == _strip(ev.run_tasks(tasks, 1))
