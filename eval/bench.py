@@ -290,6 +290,9 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
                    if "overall_ratio" in result else "")
         if "grid_step_ms" in result:
             overall += f"; grid2op inside {result['grid_step_ms']:.3f} ms"
+        if "overhead_ms" in result:
+            overall += (f"; a call playing nothing: Ray {result['ray_call_ms']:.2f} ms, pool "
+                        f"{result['pool_call_ms']:.2f} ms")
         if "a_shield_ms" in result:
             overall += (f"; shield check {result['a_shield_ms']:.3f} ms vs "
                         f"{result['b_shield_ms']:.3f} ms")
@@ -308,6 +311,11 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
     for cold, name, goal in ((False, "", ">= 1.7"), (True, "_cold", "(process start included)")):
         record(f"evaluation_2_workers_vs_1{name}", goal,
                lambda cold=cold: eval_throughput(quick, max(1, repeats // 3), cold=cold))
+    if not quick:  # a Ray cluster start is 15-40 s: tests/test_ray.py runs the quick form
+        from eval.bench_ray import ray_vs_pool
+
+        record("evaluation_ray_2_cpus_vs_pool_2_workers", ">= 0.9",
+               lambda: ray_vs_pool(quick, max(1, repeats // 3)))
     for mode in ("flat", "hierarchical"):
         record(f"training_{mode}_rollout_steps_per_s_vs_bare", ">= 0.7",
                lambda mode=mode: training_throughput(mode, quick, 1 if quick else 2))
@@ -373,6 +381,8 @@ def markdown(results: dict[str, Any]) -> str:
         met = {True: "yes", False: "no", None: ""}[goal_met(r["goal"], r["ratio"])]
         measured = f"{r['ratio']:.2f}" + (f" (overall {r['overall_ratio']:.2f})"
                                           if "overall_ratio" in r else "")
+        measured += (f" (engine +{r['overhead_ms']:.2f} ms per call)" if "overhead_ms" in r
+                     else "")
         inside = (f"{r['grid_step_ms']:.3f} | {r['a_ms'] - r['grid_step_ms']:.3f}"
                   if "grid_step_ms" in r else " |")
         lines.append(f"| `{name}` | {measured} | {r['goal']} | {met} | {r['a_ms']:.3f} | "

@@ -52,3 +52,13 @@ def test_a_dead_actor_has_its_episode_replayed(cluster, monkeypatch, capsys):
     assert {ray.get(a.pid.remote()) for a in ray_engine.actors(ray, 2)} != pids
     monkeypatch.delenv(KILL_ENV)
     assert _strip(records) == _strip(ev.run_tasks(tasks, 1))
+
+
+def test_the_bench_rows_measure_ray_against_the_pool(cluster):
+    from eval.bench_ray import ray_vs_pool
+
+    row = ray_vs_pool(quick=True, repeats=1)
+    assert row["ratio"] > 0 and row["a_ms"] > 0 and row["b_ms"] > 0
+    assert row["ray_call_ms"] > 0 and row["pool_call_ms"] > 0
+    assert row["overhead_ms"] == row["ray_call_ms"] - row["pool_call_ms"]
+    ev.close_workers()

@@ -55,6 +55,9 @@ def _serve(conn: Connection) -> None:
             return
         if msg is None:
             return
+        if msg == "ping":  # the bench's round trip: nothing played
+            conn.send(("ok", os.getpid()))
+            continue
         task, crash = msg
         if crash:
             die_now()
@@ -90,6 +93,12 @@ class LocalPool:
 
     def pids(self) -> list[int]:
         return [proc.pid for proc, _ in self._workers]
+
+    def ping(self) -> int:
+        """One round trip to an idle worker, playing nothing (the engine's own cost)."""
+        conn = self._workers[0][1]
+        conn.send("ping")
+        return conn.recv()[1]
 
     def imap_unordered(self, tasks: Sequence[Any]) -> Iterator[dict[str, Any]]:
         """Records of ``tasks`` as they finish; tasks are handed out in the given order."""

@@ -1,7 +1,7 @@
 """Episodes on a Ray cluster: one actor per CPU, each keeping its envs warm like a worker.
 
-``--ray local`` starts a cluster on this machine with a fixed CPU count (``--workers``, or
-every core); ``--ray auto`` (or ``ray://…``/``HOST:PORT``) joins a running one. Each actor
+``--ray local`` starts a cluster on this machine with a fixed CPU count (``--workers``);
+``--ray auto`` (or ``ray://…``/``HOST:PORT``) joins a running one. Each actor
 plays one episode at a time (:func:`hierzoo.evaluation.episodes.run_task`); episodes are
 handed out in the order given (the callers sort them longest first) as actors come free. An
 actor that dies (its node lost, the OOM killer) is replaced and its episode played again on
@@ -82,7 +82,7 @@ def ray_tasks(tasks: Sequence[Any], address: str, workers: int, bar: Any = None,
               on_record: Callable[[dict[str, Any]], None] | None = None
               ) -> tuple[list[dict[str, Any]], int]:
     """Records of ``tasks`` (in completion order) and the retries a dead actor cost."""
-    ray = connect(address, workers if workers > 1 else (os.cpu_count() or 1))
+    ray = connect(address, workers)
     if not tasks:
         return [], 0
     cpus = int(ray.cluster_resources().get("CPU", 1))
