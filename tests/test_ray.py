@@ -4,6 +4,7 @@ and a dead actor's episode replayed."""
 from __future__ import annotations
 
 import pytest
+import torch
 
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
@@ -62,3 +63,18 @@ def test_the_bench_rows_measure_ray_against_the_pool(cluster):
     assert row["ray_call_ms"] > 0 and row["pool_call_ms"] > 0
     assert row["overhead_ms"] == row["ray_call_ms"] - row["pool_call_ms"]
     ev.close_workers()
+
+
+def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path):
+    from hierzoo.agents.policy import load_checkpoint
+    from train import ppo  # by name: Ray actors import the runner from train.ppo
+
+    tiny = ["--mode", "flat", "--num-envs", "2", "--num-steps", "8", "--total-steps", "32",
+            "--no-progress"]
+    assert ppo.main([*tiny, "--out", str(tmp_path / "local")]) == 0
+    assert ppo.main([*tiny, "--ray", "local", "--out", str(tmp_path / "ray")]) == 0
+    a = load_checkpoint(tmp_path / "local" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "ray" / "checkpoint.pt")
+    assert a["global_step"] == b["global_step"] == 32
+    assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
+    assert a["rng"]["workers"] == b["rng"]["workers"]  # the same episodes, where they stand

@@ -104,7 +104,8 @@ START_JITTER = 24
 CHECKPOINT = "checkpoint.pt"
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
 #: Flags that may differ between a run and its resumption; every other one must match.
-RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after"})
+RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after",
+                       "ray"})
 
 
 @dataclass
@@ -127,6 +128,8 @@ class Args:
     """run directory: checkpoint.pt, progress.csv, TensorBoard events"""
     resume: str = ""
     """run directory (or .pt file) of a killed run to continue exactly"""
+    ray: str = ""
+    """rollout workers as Ray actors: 'local' (a cluster here) or 'auto' (a running one)"""
     save_every: int = 10
     """write the checkpoint every this many updates (and at the end)"""
     learning_rate: float = 3e-4
@@ -436,6 +439,21 @@ class EpisodeRunner:
         return self._observe()
 
 
+def _dispatch(runner: EpisodeRunner, cmd: str, data: Any) -> Any:
+    """One command of the learner to a worker's runner (a process's or a Ray actor's)."""
+    if cmd == "step":
+        return runner.step(data)
+    if cmd == "reset":
+        return runner.new_episode()
+    if cmd == "get_state":
+        return runner.state()
+    if cmd == "set_state":
+        return runner.restore(data)
+    if cmd == "describe":
+        return runner.describe()
+    raise ValueError(f"unknown worker command {cmd!r}")
+
+
 def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: dict,
             action_cost: float) -> None:
     parent_remote.close()
@@ -451,21 +469,66 @@ def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: d
             if cmd == "close":
                 remote.send(("ok", None))
                 return
-            if cmd == "step":
-                out = runner.step(data)
-            elif cmd == "reset":
-                out = runner.new_episode()
-            elif cmd == "get_state":
-                out = runner.state()
-            elif cmd == "set_state":
-                out = runner.restore(data)
-            elif cmd == "describe":
-                out = runner.describe()
-            else:
-                raise ValueError(f"unknown worker command {cmd!r}")
-            remote.send(("ok", out))
+            remote.send(("ok", _dispatch(runner, cmd, data)))
         except Exception:  # noqa: BLE001 - report any worker failure to the learner
             remote.send(("error", traceback.format_exc()))
+
+
+class RunnerActor:
+    """A Ray actor holding one EpisodeRunner; imports this file as ``train.ppo`` (a script
+    run as ``__main__`` is not importable by name in the actor)."""
+
+    def __init__(self, env_kwargs: dict, sampler_kwargs: dict, action_cost: float) -> None:
+        import importlib
+
+        self.mod = importlib.import_module("train.ppo")
+        self.mod.torch.set_num_threads(1)
+        self.runner = self.mod.EpisodeRunner(env_kwargs, sampler_kwargs, action_cost)
+
+    def do(self, cmd: str, data: Any) -> tuple[str, Any]:
+        try:
+            return "ok", self.mod._dispatch(self.runner, cmd, data)
+        except Exception:  # noqa: BLE001 - report any worker failure to the learner
+            return "error", traceback.format_exc()
+
+
+class RayVecEnv:
+    """:class:`VecEnv`'s interface over Ray actors: the learner stays in this process."""
+
+    def __init__(self, address: str, env_kwargs: dict[str, Any],
+                 sampler_kwargs: list[dict[str, Any]], action_cost: float = 0.0):
+        from hierzoo.evaluation.ray_engine import connect
+
+        self.ray = connect(address, len(sampler_kwargs))
+        remote = self.ray.remote(num_cpus=1, max_restarts=0)(RunnerActor)
+        self.actors = [remote.remote(env_kwargs, kw, action_cost) for kw in sampler_kwargs]
+        self.refs: dict[int, Any] = {}
+
+    def call(self, cmd: str, data: list | None = None) -> list:
+        for i in range(len(self.actors)):
+            self.send(i, cmd, None if data is None else data[i])
+        return [self.recv(i, cmd) for i in range(len(self.actors))]
+
+    def send(self, i: int, cmd: str, data: Any = None) -> None:
+        self.refs[i] = self.actors[i].do.remote(cmd, data)
+
+    def recv(self, i: int, cmd: str = "step") -> Any:
+        status, out = self.ray.get(self.refs.pop(i))
+        if status == "error":
+            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
+        return out
+
+    def ready(self, busy: set[int]) -> list[int]:
+        """The busy actors whose answer has arrived (blocks until at least one has)."""
+        refs = {self.refs[i]: i for i in busy}
+        self.ray.wait(list(refs), num_returns=1)
+        done, _ = self.ray.wait(list(refs), num_returns=len(refs), timeout=0)
+        return sorted(refs[r] for r in done)
+
+    def close(self) -> None:
+        for actor in self.actors:
+            self.ray.kill(actor)
+        self.actors = []
 
 
 class VecEnv:
@@ -647,7 +710,8 @@ def train(args: Args, given: set[str] | None = None) -> Path:
                   "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
-    envs = VecEnv(env_kwargs, [
+    make = VecEnv if not args.ray else lambda *a, **k: RayVecEnv(args.ray, *a, **k)
+    envs = make(env_kwargs, [
         {"seed": args.seed, "index": i, "grid": args.grid, "max_steps": args.max_steps,
          "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
         for i in range(args.num_envs)
@@ -659,7 +723,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         envs.close()
 
 
-def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEnv,
+def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEnv | RayVecEnv,
            gen: torch.Generator, batch_size: int, minibatch_size: int, num_updates: int) -> Path:
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
