@@ -144,7 +144,7 @@ def _cost(task: Task) -> float:
 
 def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick: bool,
                seed: int) -> list[Task]:
-    """Every episode the tables need, in a fixed order (what shards are cut from)."""
+    """Every episode the tables need, in a fixed order (the journal is checked against it)."""
     tasks = []
     for scen_name, ctrls in plan.items():
         scenario = get_scenario(scen_name)

@@ -31,6 +31,16 @@ def run_cycles(env, planner: Planner, cycles: int, on_cycle=None) -> int:
     return done
 
 
+def without_wall(obj):
+    """``obj`` with every wall-clock field dropped: the only fields two runs of one
+    evaluation may differ in (interrupted and resumed, or on other engines)."""
+    if isinstance(obj, dict):
+        return {k: without_wall(v) for k, v in obj.items() if not k.startswith("wall")}
+    if isinstance(obj, list):
+        return [without_wall(v) for v in obj]
+    return obj
+
+
 @pytest.fixture
 def case14_env():
     e = hierzoo.env(grid=CASE14, max_steps=50)

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
+from conftest import without_wall
 
 from eval import evaluate as cli
 from hierzoo.agents.controllers import resolve_controller
@@ -23,15 +23,6 @@ from hierzoo.evaluation.scenarios import episode_seed
 REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--controller", "expert", "--scenario", "stress", "--episodes", "4", "--max-steps", "60",
         "--quiet"]
-
-
-def without_wall(obj):
-    """``obj`` with every wall-clock field dropped (the only fields allowed to differ)."""
-    if isinstance(obj, dict):
-        return {k: without_wall(v) for k, v in obj.items() if not k.startswith("wall")}
-    if isinstance(obj, list):
-        return [without_wall(v) for v in obj]
-    return obj
 
 
 def _records(journal: Path) -> int:
@@ -100,35 +91,4 @@ def test_a_worker_killed_mid_episode_is_replaced_and_its_episode_replayed(monkey
     assert pool.retries == 1 and len(set(pool.pids()) - pids) == 1
     assert "a worker died (exit code -9) playing episode 1" in capsys.readouterr().err
     assert without_wall(records) == without_wall(alone)
-    ev.close_workers()
-
-
-@pytest.mark.slow
-def test_a_killed_paper_run_resumes_to_the_same_tables(tmp_path):
-    from tests.test_paper import _checkpoints
-
-    ck = _checkpoints(tmp_path)
-    whole, cut = tmp_path / "whole", tmp_path / "out"
-    common = ["--quick", "--workers", "2", "--checkpoints", str(ck)]
-    from eval import paper
-
-    assert paper.main([*common, "--out", str(cut)]) == 0  # uninterrupted, then moved aside
-    cut.rename(whole)
-    (whole / "paper.journal.jsonl").unlink()
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "eval/paper.py", *common, "--out", str(cut)],
-                            cwd=REPO, env=env, stderr=subprocess.DEVNULL)
-    journal = cut / "paper.journal.jsonl"
-    deadline = time.monotonic() + 300
-    while _records(journal) < 10 and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.1)
-    os.kill(proc.pid, signal.SIGKILL)  # the driver: its spawned workers see EOF and exit
-    proc.wait()
-    kept = _records(journal)
-    assert kept >= 10 and not (cut / "paper.json").exists()
-    assert paper.main([*common, "--out", str(cut), "--resume"]) == 0
-    a = json.loads((whole / "paper.json").read_text())
-    b = json.loads((cut / "paper.json").read_text())
-    assert without_wall(a) == without_wall(b)
-    assert (whole / "tables.md").read_text() == (cut / "tables.md").read_text()
     ev.close_workers()

@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 import torch
+from conftest import without_wall
 
 from eval import bench, paper
 from hierzoo.agents.policy import RowPolicy, save_checkpoint
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _checkpoints(folder):
@@ -48,6 +57,29 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
         assert (md.parent / "figures" / f"survival_{scen}.png").exists()
     text = md.read_text()
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
+
+
+@pytest.mark.slow
+def test_a_killed_paper_run_resumes_to_the_uninterrupted_tables(quick_run, tmp_path):
+    """SIGKILL a real ``--quick`` run once 10 episodes are in its journal, ``--resume`` it:
+    the same paper.json (wall times and the command's --out aside) and tables.md."""
+    whole, _, _, ckpt = quick_run
+    cut, common = tmp_path / "cut", ["--quick", "--checkpoints", str(ckpt)]
+    proc = subprocess.Popen([sys.executable, "eval/paper.py", *common, "--out", str(cut)],
+                            cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
+                            stderr=subprocess.DEVNULL)
+    journal, deadline = cut / "paper.journal.jsonl", time.monotonic() + 600
+    while proc.poll() is None and time.monotonic() < deadline and (
+            not journal.exists() or len(journal.read_text().splitlines()) < 11):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)  # the driver; its workers see their pipes close and exit
+    proc.wait()
+    kept = len(journal.read_text().splitlines()) - 1
+    assert kept >= 10 and not (cut / "paper.json").exists(), kept
+    assert paper.main([*common, "--out", str(cut), "--resume"]) == 0
+    a, b = (json.loads((d / "paper.json").read_text()) for d in (whole, cut))
+    assert without_wall({**a, "command": None}) == without_wall({**b, "command": None})
+    assert (whole / "tables.md").read_text() == (cut / "tables.md").read_text()
 
 
 def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):

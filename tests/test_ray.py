@@ -69,6 +69,7 @@ def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path):
     from hierzoo.agents.policy import load_checkpoint
     from train import ppo  # by name: Ray actors import the runner from train.ppo
 
+    ray_engine.release_actors()  # their two CPUs are the rollout actors'
     tiny = ["--mode", "flat", "--num-envs", "2", "--num-steps", "8", "--total-steps", "32",
             "--no-progress"]
     assert ppo.main([*tiny, "--out", str(tmp_path / "local")]) == 0

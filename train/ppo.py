@@ -500,6 +500,10 @@ class RayVecEnv:
         from hierzoo.evaluation.ray_engine import connect
 
         self.ray = connect(address, len(sampler_kwargs))
+        free = self.ray.available_resources().get("CPU", 0)
+        if free < len(sampler_kwargs):  # the actors would wait for CPUs forever
+            raise RuntimeError(f"--ray {address}: {len(sampler_kwargs)} rollout actors need as "
+                               f"many free CPUs, the cluster has {free:g}")
         remote = self.ray.remote(num_cpus=1, max_restarts=0)(RunnerActor)
         self.actors = [remote.remote(env_kwargs, kw, action_cost) for kw in sampler_kwargs]
         self.refs: dict[int, Any] = {}

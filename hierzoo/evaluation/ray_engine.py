@@ -69,6 +69,15 @@ def actors(ray: Any, wanted: int) -> list[Any]:
     return _ACTORS[:wanted]
 
 
+def release_actors() -> None:
+    """Kill the cached actors, so that their CPUs go to others (PPO's rollout actors)."""
+    import ray
+
+    for actor in _ACTORS:
+        ray.kill(actor)
+    _ACTORS.clear()
+
+
 def shutdown() -> None:
     """Drop the actors and disconnect (a ``local`` cluster stops with it)."""
     import ray
@@ -82,9 +91,9 @@ def ray_tasks(tasks: Sequence[Any], address: str, workers: int, bar: Any = None,
               on_record: Callable[[dict[str, Any]], None] | None = None
               ) -> tuple[list[dict[str, Any]], int]:
     """Records of ``tasks`` (in completion order) and the retries a dead actor cost."""
-    ray = connect(address, workers)
-    if not tasks:
+    if not tasks:  # a resume with nothing left to play starts no cluster
         return [], 0
+    ray = connect(address, workers)
     cpus = int(ray.cluster_resources().get("CPU", 1))
     pool = actors(ray, max(1, min(cpus, len(tasks))))
     pending = deque((t, 0) for t in tasks)

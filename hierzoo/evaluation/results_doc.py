@@ -131,8 +131,8 @@ def update_readme(readme: Path, doc: dict[str, Any]) -> None:
 
 
 def _run_text(doc: dict[str, Any]) -> str:
-    engine = doc.get("engine", f"{doc['workers']} worker processes")
-    return f"{doc['wall_s']:.0f} s wall time on {engine}, driver on {os.cpu_count()} cores"
+    engine = doc.get("engine", f"local pool of {doc['workers']} workers")
+    return f"{doc['wall_s']:.0f} s wall time on the {engine}, {os.cpu_count()} cores here"
 
 
 def results_markdown(doc: dict[str, Any], tables_md: str, figure_dir: Path,

@@ -55,13 +55,13 @@ def play(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
             from hierzoo.evaluation.ray_engine import ray_tasks
 
             new, retries = ray_tasks(todo, ray, workers, bar, log.append)
-            engine = f"ray ({ray})"
+            engine = f"Ray cluster ({ray})"
         else:
             n = min(workers, max(len(todo), 1))
             before = worker_pool(n).retries if n > 1 else 0
             new = run_tasks(todo, n, bar, log.append)
             retries = worker_pool(n).retries - before if n > 1 else 0
-            engine = f"local pool ({n} workers)"
+            engine = f"local pool of {n} worker{'s' if n > 1 else ''}"
     finally:
         log.close()
     if retries:
