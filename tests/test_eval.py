@@ -96,7 +96,8 @@ def test_results_files_fields_and_summary(tmp_path):
     assert s["n"] == 2 and {"mean", "ci95"} <= set(s["steps"]) and 0 <= s["survival_rate"] <= 1
     assert out.with_suffix(".csv").read_text().splitlines()[0].startswith("controller,scenario")
     assert "| stress | reconnect+simulate | 2 |" in out.with_suffix(".md").read_text()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.csv", "res.json", "res.md"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.csv", "res.journal.jsonl",
+                                                          "res.json", "res.md"]
 
 
 def test_same_seed_same_records_with_one_or_two_workers(tmp_path):
