@@ -44,20 +44,6 @@ def usage(pid: int | str = "self") -> dict[str, float]:
             "fds": len(os.listdir(f"/proc/{pid}/fd")), "threads": int(fields["Threads"][0])}
 
 
-def children() -> list[int]:
-    """The pids of this process's children (the pool's workers), from /proc."""
-    me, out = os.getpid(), []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == me:
-                out.append(int(entry))
-    return sorted(out)
-
-
 def _measure(pids: dict[str, int | str]) -> dict[str, dict[str, float]]:
     gc.collect()
     return {name: usage(pid) for name, pid in pids.items()}
@@ -123,9 +109,9 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
     tasks = [(spec, scen.name, i % n, episode_seed(0, i), max_steps) for i in range(episodes)]
     t0 = time.perf_counter()
     warm, series, records = None, [], 0
-    ev.worker_pool(workers)
+    pool = ev.worker_pool(workers)
     ev.run_tasks(tasks[:workers], workers)  # the workers are up
-    workers_now = children()
+    workers_now = pool.pids()  # the workers only (/proc would list the resource tracker too)
     pids = {"parent": "self"} | {f"worker_{i}": pid for i, pid in enumerate(workers_now)}
     for start in range(0, episodes, chunk):
         records += len(ev.run_tasks(tasks[start:start + chunk], workers))
@@ -134,7 +120,7 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
             warm = figures
         series.append({"episodes": records, **{k: v["rss_mb"] for k, v in figures.items()}})
     end = _measure(pids)
-    respawned = children() != workers_now
+    respawned = pool.pids() != workers_now or pool.retries > 0
     ev.close_workers()
     return {"episodes": records, "max_steps": max_steps, "workers": workers,
             "controller": controller, "scenario": scenario, "warmup_episodes": chunk,
