@@ -520,6 +520,8 @@ class RayVecEnv:
         status, out = self.ray.get(self.refs.pop(i))
         if status == "error":
             raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
+        if cmd == "step":  # Ray hands back read-only views of its object store
+            out = (out[0].copy(), out[1].copy(), *out[2:])
         return out
 
     def ready(self, busy: set[int]) -> list[int]:
