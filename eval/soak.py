@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import multiprocessing as mp
 import os
 import sys
 import threading
@@ -43,11 +42,6 @@ def usage(pid: int | str = "self") -> dict[str, float]:
         fields[key] = value.split()
     return {"rss_mb": round(int(fields["VmRSS"][0]) / 1024, 1),
             "fds": len(os.listdir(f"/proc/{pid}/fd")), "threads": int(fields["Threads"][0])}
-
-
-def new_children(before: set[int]) -> list[int]:
-    """The pids of this process's live children that were not in ``before``."""
-    return sorted(p.pid for p in mp.active_children() if p.pid not in before)
 
 
 def _measure(pids: dict[str, int | str]) -> dict[str, dict[str, float]]:
@@ -115,10 +109,9 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
     tasks = [(spec, scen.name, i % n, episode_seed(0, i), max_steps) for i in range(episodes)]
     t0 = time.perf_counter()
     warm, series, records = None, [], 0
-    ev.close_workers()  # a fresh pool: its workers are the children it adds
-    before = {p.pid for p in mp.active_children()}
-    ev.worker_pool(workers)
-    workers_now = new_children(before)
+    pool = ev.worker_pool(workers)
+    ev.run_tasks(tasks[:workers], workers)  # the workers are up
+    workers_now = pool.pids()  # the workers only (/proc would list the resource tracker too)
     pids = {"parent": "self"} | {f"worker_{i}": pid for i, pid in enumerate(workers_now)}
     for start in range(0, episodes, chunk):
         records += len(ev.run_tasks(tasks[start:start + chunk], workers))
@@ -127,7 +120,7 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
             warm = figures
         series.append({"episodes": records, **{k: v["rss_mb"] for k, v in figures.items()}})
     end = _measure(pids)
-    respawned = new_children(before) != workers_now
+    respawned = pool.pids() != workers_now or pool.retries > 0
     ev.close_workers()
     return {"episodes": records, "max_steps": max_steps, "workers": workers,
             "controller": controller, "scenario": scenario, "warmup_episodes": chunk,
@@ -168,25 +161,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episode-steps", type=int, default=10, help="cap of the pool's episodes")
     p.add_argument("--max-growth-mb", type=float, default=50.0)
     p.add_argument("--skip-pool", action="store_true")
-    p.add_argument("--skip-env", action="store_true")
     p.add_argument("--out", type=Path, default=None, help="JSON of the figures")
     args = p.parse_args(argv)
     if args.quick:
         args.aec_steps, args.resets, args.episodes = 400, 40, 40
     results: dict[str, Any] = {"args": {k: (str(v) if isinstance(v, Path) else v)
                                         for k, v in vars(args).items()}}
-    if not args.skip_env:
-        results["env"] = soak_env(args.aec_steps, args.resets)
+    results["env"] = soak_env(args.aec_steps, args.resets)
     if not args.skip_pool:
         results["pool"] = soak_pool(args.episodes, args.episode_steps,
                                     chunk=max(args.episodes // 10, 1))
     results["growth"] = {part: growth(results[part]) for part in ("env", "pool")
                          if part in results}
     results["problems"] = verdict(results, args.max_growth_mb)
-    if "env" in results:
-        env = results["env"]
-        print(f"env: {env['aec_steps']} AEC steps, {env['resets']} resets in {env['wall_s']} s; "
-              f"after warm-up {env['warm']}, end {env['end']}")
+    env = results["env"]
+    print(f"env: {env['aec_steps']} AEC steps, {env['resets']} resets in {env['wall_s']} s; "
+          f"after warm-up {env['warm']}, end {env['end']}")
     if "pool" in results:
         pool = results["pool"]
         print(f"pool: {pool['episodes']} episodes of <= {pool['max_steps']} steps on "

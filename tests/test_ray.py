@@ -1,0 +1,81 @@
+"""Evaluation on a real local Ray cluster (127.0.0.1, 2 CPUs): the local pool's records,
+and a dead actor's episode replayed."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from hierzoo.agents.controllers import resolve_controller
+from hierzoo.evaluation import episodes as ev
+from hierzoo.evaluation.pool import KILL_ENV
+from hierzoo.evaluation.scenarios import episode_seed
+
+ray = pytest.importorskip("ray")
+from hierzoo.evaluation import ray_engine  # noqa: E402 - only with Ray installed
+
+pytestmark = pytest.mark.slow  # a cluster start costs 15-40 s on the loaded 2 cores
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray_engine.connect("local", 2)
+    assert ray.cluster_resources()["CPU"] == 2
+    yield
+    ray_engine.shutdown()
+    assert not ray.is_initialized()
+
+
+def _tasks(n: int):
+    spec = resolve_controller("expert")
+    return [(spec, "stress", i, episode_seed(3, i), 4) for i in range(n)]
+
+
+def _strip(records):
+    return sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in records),
+                  key=lambda r: r["episode"])
+
+
+def test_ray_gives_the_local_pools_records(cluster):
+    tasks = _tasks(3)
+    seen = []
+    records, retries = ray_engine.ray_tasks(tasks, "local", 2, on_record=seen.append)
+    assert retries == 0 and len(seen) == 3
+    assert _strip(records) == _strip(ev.run_tasks(tasks, 1))
+
+
+def test_a_dead_actor_has_its_episode_replayed(cluster, monkeypatch, capsys):
+    tasks = _tasks(3)
+    pids = {ray.get(a.pid.remote()) for a in ray_engine.actors(ray, 2)}
+    monkeypatch.setenv(KILL_ENV, "2")
+    records, retries = ray_engine.ray_tasks(tasks, "local", 2)
+    assert retries == 1 and "a Ray actor died playing episode 2" in capsys.readouterr().err
+    assert {ray.get(a.pid.remote()) for a in ray_engine.actors(ray, 2)} != pids
+    monkeypatch.delenv(KILL_ENV)
+    assert _strip(records) == _strip(ev.run_tasks(tasks, 1))
+
+
+def test_the_bench_rows_measure_ray_against_the_pool(cluster):
+    from eval.bench_ray import ray_vs_pool
+
+    row = ray_vs_pool(quick=True, repeats=1)
+    assert row["ratio"] > 0 and row["a_ms"] > 0 and row["b_ms"] > 0
+    assert row["ray_call_ms"] > 0 and row["pool_call_ms"] > 0
+    assert row["overhead_ms"] == row["ray_call_ms"] - row["pool_call_ms"]
+    ev.close_workers()
+
+
+def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path):
+    from hierzoo.agents.policy import load_checkpoint
+    from train import ppo  # by name: Ray actors import the runner from train.ppo
+
+    ray_engine.release_actors()  # their two CPUs are the rollout actors'
+    tiny = ["--mode", "flat", "--num-envs", "2", "--num-steps", "8", "--total-steps", "32",
+            "--no-progress"]
+    assert ppo.main([*tiny, "--out", str(tmp_path / "local")]) == 0
+    assert ppo.main([*tiny, "--ray", "local", "--out", str(tmp_path / "ray")]) == 0
+    a = load_checkpoint(tmp_path / "local" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "ray" / "checkpoint.pt")
+    assert a["global_step"] == b["global_step"] == 32
+    assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
+    assert a["rng"]["workers"] == b["rng"]["workers"]  # the same episodes, where they stand
