@@ -1,7 +1,7 @@
 """Find case14's stress cases: locked single-line outages that endanger the grid.
 
 Scans every (chronic, start offset, line) of ``l2rpn_case14_sandbox`` with the line locked
-out for a 200-step episode (:func:`hierzoo.outages.reset_with_outage`) and runs do-nothing.
+out for a 200-step episode (:func:`hierzoo.grid.outages.reset_with_outage`) and runs do-nothing.
 A case is kept ("endangering") if, under do-nothing, the episode ends in game over or max ρ
 reaches 1 at some step (the first observation included). Outages that make reset itself
 fail (islanding) are infeasible and listed apart: they say nothing about a controller.
@@ -14,7 +14,7 @@ From the endangering cases a fixed set of evaluation cases is chosen determinist
 The result is written atomically to ``eval/stress_cases.json``.
 
     python eval/find_stress_cases.py            # full scan, about a minute on one core
-    python eval/find_stress_cases.py --wide     # the wide set instead (eval/stress_wide.py)
+    python eval/find_stress_cases.py --wide     # the wide set instead (hierzoo/evaluation/stress_wide.py)
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ import numpy as np
 from tqdm import tqdm
 
 from hierzoo.atomic import atomic_write
-from hierzoo.grids import make_grid_env
-from hierzoo.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.grid.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
 
 GRID = "l2rpn_case14_sandbox"
 STARTS = (48, 144, 240, 336)
@@ -204,8 +204,8 @@ def main() -> None:
                         "100 single and double outages at starts of no other scenario")
     args = parser.parse_args()
     if args.wide:
-        from eval.stress_wide import OUT as WIDE_OUT
-        from eval.stress_wide import build
+        from hierzoo.evaluation.stress_wide import OUT as WIDE_OUT
+        from hierzoo.evaluation.stress_wide import build
 
         build(args.seed, args.out if args.out != OUT else WIDE_OUT)
         return
@@ -234,7 +234,7 @@ def main() -> None:
         "episode_steps": EPISODE_STEPS,
         "starts": list(STARTS),
         "chronics": names,
-        "outage": "single line, locked for the whole episode (hierzoo.outages.reset_with_outage)",
+        "outage": "single line, locked for the whole episode (hierzoo.grid.outages.reset_with_outage)",
         "endangering": "under do-nothing: game over within episode_steps, or max rho >= 1 at "
         "some step (first observation included)",
         "do_nothing_steps": "env.step calls until done; episode_steps means the whole episode",

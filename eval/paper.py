@@ -3,7 +3,10 @@
     python eval/paper.py [--quick] [--workers 2] --out DIR [--results-md docs/RESULTS.md]
 
 Table VII goes beyond the paper: the stronger shields (``safer``, ``projection``) under the
-same locked outages. Every (controller, scenario) run the tables need, plus the baselines
+same locked outages; Tables VIII and IX the shields beyond one step (``lookahead``, ``n1``)
+beside ``simulate`` and ``projection`` for do-nothing, the expert and the hierarchical
+planner, on ``stress`` and ``icaps``, with power flows per step (wall time per step in the
+reading of ``docs/RESULTS.md``). Every (controller, scenario) run the tables need, plus the baselines
 the paper left out
 (``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
 processes, one episode per task (longest first, so two cores stay busy). Writes
@@ -12,11 +15,10 @@ processes, one episode per task (longest first, so two cores stay busy). Writes
 ``--results-md`` also the generated ``docs/RESULTS.md``. ``--quick`` plays one short
 episode per run, for the test suite: its numbers mean nothing.
 
-Past one machine: ``--shard K/N`` on each of N machines plays every N-th episode (from the
-K-th) and writes ``DIR/shard-K-of-N.json``; ``--merge shard-*.json`` then builds the same
-tables from them, after checking they are one run (same seed, options, commit and
-checkpoints; each shard once; every episode once). Episodes are seeded one by one, so the
-merged tables equal a single machine's (tested).
+Every finished episode is appended to ``DIR/paper.journal.jsonl``; after a kill the same
+command with ``--resume`` plays only what is missing and writes the same tables and JSON
+(``wall_s`` aside). Past one machine: ``--ray auto`` plays the episodes on a running Ray
+cluster's actors (``--ray local`` starts one here), with the same records.
 """
 
 from __future__ import annotations
@@ -31,16 +33,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python eval/paper.py`
+from tqdm import tqdm
 
-from tqdm import tqdm  # noqa: E402
-
-from eval import report  # noqa: E402
-from eval.evaluate import RECORD_FIELDS, Task, check_writable, run_tasks, versions  # noqa: E402
-from eval.scenarios import episode_seed, get_scenario  # noqa: E402
-from hierzoo.atomic import atomic_write  # noqa: E402
-from hierzoo.controllers import LEARNED, ControllerSpec, resolve_controller  # noqa: E402
-from hierzoo.policy import CheckpointError  # noqa: E402
+from hierzoo.agents.controllers import LEARNED, ControllerSpec, resolve_controller
+from hierzoo.agents.policy import CheckpointError
+from hierzoo.atomic import atomic_write
+from hierzoo.evaluation import report
+from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
+from hierzoo.evaluation.outputs import check_writable, versions
+from hierzoo.evaluation.runner import Played, play, run_identity
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
 BASELINES = ("donothing", "reconnect", "expert", "random+shield")
@@ -58,6 +60,25 @@ class Table:
     columns: tuple[str, ...]
     rows: tuple[tuple[str, str, tuple[float, ...]], ...]
     """(paper's row label, hierzoo controller, the paper's values in ``columns`` order)."""
+    per_step: bool = False
+    """Also show power flows per step (what a shield costs; its wall time per step is in
+    RESULTS.md's reading, since tables must not change with the machine)."""
+
+
+#: The shields of the tables beyond one step, with their row labels.
+BEYOND_SHIELDS = (("simulate", "one-step veto"), ("projection", "nearest safe action"),
+                  ("lookahead", "3 forecast steps"), ("lookahead_projection", "3 steps, searched"),
+                  ("n1", "N-1 secure"), ("n1_projection", "N-1, searched"))
+
+
+def beyond_one_step(number: str, scenario: str, caption: str) -> Table:
+    """Do-nothing, the expert and the hierarchical planner under each shield of
+    :data:`BEYOND_SHIELDS` on one scenario."""
+    rows = tuple((f"{label} + {shield} ({what})", f"{planner}+{shield}", ())
+                 for planner, label in (("donothing", "Do-nothing"), ("expert", "Expert"),
+                                        ("hier", "Hierarchical"))
+                 for shield, what in BEYOND_SHIELDS)
+    return Table(number, caption, scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True)
 
 
 TABLES: tuple[Table, ...] = (
@@ -95,6 +116,10 @@ TABLES: tuple[Table, ...] = (
            ("Do-nothing + projection (remedial only)", "donothing+projection", ()),
            ("Hierarchical + safer", "hier+safer", ()),
            ("Hierarchical + projection", "hier+projection", ()))),
+    beyond_one_step("VIII", "stress", "Beyond one step: look-ahead and N-1 shields under locked "
+                    "outages (stress, 20 episodes)"),
+    beyond_one_step("IX", "icaps", "Beyond one step: look-ahead and N-1 shields against the "
+                    "ICAPS opponent's line attacks (icaps, 20 episodes)"),
 )
 
 
@@ -114,12 +139,14 @@ def runs() -> dict[str, list[str]]:
 def _cost(task: Task) -> float:
     """Rough relative cost, to start the longest episodes first."""
     spec, scen, *_ = task
-    return (3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
+    slow = spec.shield in ("lookahead", "lookahead_projection", "n1_projection")  # measured
+    return ((3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
+            * (3.0 if slow else 1.0))
 
 
 def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick: bool,
                seed: int) -> list[Task]:
-    """Every episode the tables need, in a fixed order (what shards are cut from)."""
+    """Every episode the tables need, in a fixed order (the journal is checked against it)."""
     tasks = []
     for scen_name, ctrls in plan.items():
         scenario = get_scenario(scen_name)
@@ -130,10 +157,12 @@ def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], qui
     return tasks
 
 
-def run_all(tasks: list[Task], workers: int) -> list[dict[str, Any]]:
+def run_all(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
+            resume: bool = False, ray: str | None = None) -> Played:
     """Play ``tasks``, the longest first so that every worker stays busy to the end."""
     with tqdm(total=len(tasks), desc="paper", unit="ep", file=sys.stderr) as bar:
-        return run_tasks(sorted(tasks, key=_cost, reverse=True), workers, bar)
+        return play(sorted(tasks, key=_cost, reverse=True), workers, journal, run, resume,
+                    ray, bar)
 
 
 def group(records: list[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -144,79 +173,13 @@ def group(records: list[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, A
     return results
 
 
-# ----- shards: the same run cut across machines ------------------------------------------------
-def parse_shard(text: str) -> tuple[int, int]:
-    """``"K/N"`` → (K, N): this machine plays every N-th episode from the K-th (0 ≤ K < N)."""
-    try:
-        k, n = (int(x) for x in text.split("/"))
-    except ValueError:
-        raise ValueError(f"--shard {text!r} is not K/N (e.g. 0/4 … 3/4)") from None
-    if not 0 <= k < n:
-        raise ValueError(f"--shard {text}: K must be in 0..N-1")
-    return k, n
-
-
-#: What every shard file holds (written by :func:`_play_shard`).
-SHARD_KEYS = ("shard", "quick", "seed", "workers", "wall_s", "versions", "controllers", "records")
-
-
-def _read_shard(path: Path) -> dict[str, Any]:
-    try:
-        doc = json.loads(Path(path).read_text())
-        ok = (all(k in doc for k in SHARD_KEYS) and {"index", "count"} <= set(doc["shard"])
-              and "git" in doc["versions"])
-    except (OSError, ValueError, TypeError):
-        ok = False
-    if not ok:
-        raise ValueError(f"{path} is not a shard file of paper.py --shard K/N")
-    return doc
-
-
-def merge_shards(paths: Sequence[Path], tasks: list[Task]) -> tuple[list[dict[str, Any]], dict]:
-    """Records of shard files written by ``--shard K/N``, checked to be exactly one run:
-    the same N, seed, code and checkpoints in every file, each shard once, every planned
-    episode present once."""
-    docs = [(path, _read_shard(path)) for path in paths]
-    first = docs[0][1]
-    for path, doc in docs[1:]:
-        for key in ("quick", "seed", "controllers"):
-            if doc[key] != first[key]:
-                raise ValueError(f"{path} and {docs[0][0]} differ in {key!r}: rerun the shards "
-                                 "with the same options and checkpoints")
-        if doc["versions"]["git"] != first["versions"]["git"]:
-            raise ValueError(f"{path} and {docs[0][0]} come from different commits "
-                             f"({doc['versions']['git']} vs {first['versions']['git']})")
-    count = first["shard"]["count"]
-    seen = sorted(d["shard"]["index"] for _, d in docs)
-    if any(d["shard"]["count"] != count for _, d in docs) or seen != list(range(count)):
-        raise ValueError(f"shards {seen} do not make one run of {count}: give each of "
-                         f"0..{count - 1} exactly once")
-    records = [r for _, d in docs for r in d["records"]]
-    keys = sorted((r["scenario"], r["controller"], r["episode"]) for r in records)
-    want = sorted((scen, spec.name, i) for spec, scen, i, _, _ in tasks)
-    if keys != want:
-        raise ValueError(f"the shards hold {len(keys)} episodes, the plan {len(want)}: were "
-                         "they run with these options?")
-    info = {"count": count, "wall_s": [d["wall_s"] for _, d in docs],
-            "workers": [d["workers"] for _, d in docs]}
-    return records, info
-
-
 # ----- tables -----------------------------------------------------------------------------------
-#: A paper's max ρ is printed with two decimals: agreement within half a unit of its last digit.
-RHO_TOL = 0.005
-
-
-def agrees(summary: dict[str, Any], metric: str, paper: float) -> bool | None:
-    """Whether the paper's value lies in our 95% interval (None: nothing measured)."""
-    return report.inside_ci(summary[metric], paper, RHO_TOL if metric == "max_rho" else 1e-9)
-
-
 def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     head = ["row (paper)", "controller"]
     for m in t.columns:
         head += [f"{COLUMNS[m][0]} (hierzoo)", "paper", "in CI"]
     head += ["survival", "failures", "mean margin", "worst margin"]
+    head += ["flows/step"] if t.per_step else []  # wall time is in the reading: it varies
     text = f"### Table {t.number}: {t.caption}\n\n| " + " | ".join(head) + " |\n"
     text += "|" + "---|" * len(head) + "\n"
     rows = [(label, ctrl, paper) for label, ctrl, paper in t.rows]
@@ -226,7 +189,7 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
         cells = [label, f"`{ctrl}`"]
         for i, m in enumerate(t.columns):
             p = paper[i] if paper else None  # rows beyond the paper have no paper value
-            ok = None if p is None else agrees(s, m, p)
+            ok = None if p is None else report.agrees(s, m, p)
             cells += [report.mean_ci_text(s[m], COLUMNS[m][1]), "–" if p is None else f"{p:g}",
                       "–" if ok is None else ("yes" if ok else "no")]
         lo, hi = s["survival_ci95"]
@@ -236,6 +199,8 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
         cells += [f"{s['survived']}/{s['n']} ({lo:.0%}–{hi:.0%})", fails,
                   "–" if mean_margin is None else f"{mean_margin:.3f}",
                   "–" if worst is None else f"{worst:.3f}"]
+        if t.per_step:
+            cells += [f"{s['simulations_per_step']:.1f}"]
         text += "| " + " | ".join(cells) + " |\n"
     return text + "\n"
 
@@ -262,20 +227,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--readme", type=Path, help="also refresh this README's headline block")
     p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
                    "(default: the shipped checkpoints/)")
-    p.add_argument("--shard", help="K/N: play only every N-th episode from the K-th and write "
-                   "DIR/shard-K-of-N.json (one machine's part of a run)")
-    p.add_argument("--merge", type=Path, nargs="+", metavar="SHARD",
-                   help="build the tables from shard files instead of playing episodes")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
+    p.add_argument("--ray", metavar="ADDRESS",
+                   help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
     plan = runs()
     try:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
-        shard = parse_shard(args.shard) if args.shard else None
-        if shard and (args.merge or args.results_md or args.readme):
-            raise ValueError("--shard plays one part: --merge, --results-md and --readme "
-                             "come after, on the merged shards")
         specs = {c: resolve_controller(c, _checkpoint(c, args.checkpoints))
                  for ctrls in plan.values() for c in ctrls}
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
@@ -283,19 +244,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_writable(args.out / "paper.json")
         if args.readme and "<!-- headline:start -->" not in args.readme.read_text():
             raise ValueError(f"--readme {args.readme} has no <!-- headline:start --> block")
-        shards = merge_shards(args.merge, tasks) if args.merge else None
-    except (ValueError, CheckpointError, OSError) as exc:
+        run = run_identity({c: spec.describe() for c, spec in sorted(specs.items())},
+                           list(plan), args.seed, "quick" if args.quick else "scenario's")
+        t0 = time.perf_counter()
+        played = run_all(tasks, args.workers, args.out / "paper.journal.jsonl", run,
+                         args.resume, args.ray)
+    except (ValueError, CheckpointError, OSError) as exc:  # JournalError is a ValueError
         print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2
-    if shard:
-        return _play_shard(args, argv, specs, tasks, *shard)
-    t0 = time.perf_counter()
-    if shards:
-        records, shard_info = shards
-        wall = max(shard_info["wall_s"])  # the shards ran side by side
-    else:
-        records, shard_info = run_all(tasks, args.workers), None
-        wall = time.perf_counter() - t0
+    records, wall = played.records, time.perf_counter() - t0
     results = group(records)
     summaries = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
                  for s, ctrls in results.items()}
@@ -306,8 +263,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     doc = {
         "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},
-        "versions": versions(), "command": ["eval/paper.py", *(argv or sys.argv[1:])],
-        "shards": shard_info,
+        "versions": versions(),
+        "command": ["eval/paper.py", *(a for a in (argv or sys.argv[1:]) if a != "--resume")],
+        "engine": played.engine, "retries": played.retries,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
                              for lbl, c, pv in t.rows]} for t in TABLES],
@@ -320,36 +278,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
                                                                  allow_nan=False))
     if args.results_md:
-        from eval.results_doc import results_markdown
+        from hierzoo.evaluation.results_doc import results_markdown
 
         text = results_markdown(doc, tables, figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.results_md, lambda fh: fh.write(text))
     if args.readme:
-        from eval.results_doc import update_readme
+        from hierzoo.evaluation.results_doc import update_readme
 
         update_readme(args.readme, doc)
     print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "
           f"{wall:.0f} s; wrote {args.out}/tables.md, paper.json, {len(figures)} figures",
-          file=sys.stderr)
-    return 0
-
-
-def _play_shard(args: argparse.Namespace, argv: Sequence[str] | None,
-                specs: dict[str, ControllerSpec], tasks: list[Task], k: int, n: int) -> int:
-    t0 = time.perf_counter()
-    records = run_all(tasks[k::n], args.workers)
-    doc = {
-        "shard": {"index": k, "count": n}, "quick": args.quick, "seed": args.seed,
-        "workers": args.workers, "wall_s": round(time.perf_counter() - t0, 1),
-        "versions": versions(), "command": ["eval/paper.py", *(argv or sys.argv[1:])],
-        "controllers": {c: spec.describe() for c, spec in sorted(specs.items())},
-        "records": [{f: r[f] for f in RECORD_FIELDS} for r in records],
-    }
-    out = args.out / f"shard-{k}-of-{n}.json"
-    atomic_write(out, lambda fh: json.dump(doc, fh, indent=1, allow_nan=False))
-    print(f"paper.py: shard {k}/{n}: {len(records)} of {len(tasks)} episodes in "
-          f"{doc['wall_s']:.0f} s; wrote {out}; merge with --merge {args.out}/shard-*-of-{n}.json",
           file=sys.stderr)
     return 0
 

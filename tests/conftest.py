@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import warnings
 
-import numpy as np
 import pytest
 
 import hierzoo
-from hierzoo.planners import Planner
+from hierzoo.agents.planners import Planner
+from hierzoo.cycle import play_cycle
 
 warnings.filterwarnings("ignore")
 
@@ -22,23 +22,23 @@ def run_cycles(env, planner: Planner, cycles: int, on_cycle=None) -> int:
 
     ``on_cycle(raw_env, proposal, verdict, shield_action)`` runs before each grid step.
     """
+    hook = None if on_cycle is None else (
+        lambda raw, d: on_cycle(raw, d.proposal, d.verdict, d.code))
     done = 0
-    for agent in env.agent_iter():
-        obs, _r, term, trunc, _info = env.last()
-        if term or trunc:  # the episode is over; dead agents are left for the caller
-            break
-        if agent == "shield_0":
-            action = int(np.flatnonzero(obs["action_mask"])[0])
-            raw = env.unwrapped
-            if on_cycle is not None:  # before the grid steps: the observation is still live
-                on_cycle(raw, raw.proposal, raw.shield_verdict, action)
-            env.step(action)
-            done += 1
-            if done >= cycles:
-                break
-        else:
-            env.step(planner.act(obs, env.unwrapped))
+    while done < cycles and not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+        play_cycle(env, planner, hook)
+        done += 1
     return done
+
+
+def without_wall(obj):
+    """``obj`` with every wall-clock field dropped: the only fields two runs of one
+    evaluation may differ in (interrupted and resumed, or on other engines)."""
+    if isinstance(obj, dict):
+        return {k: without_wall(v) for k, v in obj.items() if not k.startswith("wall")}
+    if isinstance(obj, list):
+        return [without_wall(v) for v in obj]
+    return obj
 
 
 @pytest.fixture

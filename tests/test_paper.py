@@ -3,12 +3,23 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 import torch
+from conftest import without_wall
 
 from eval import bench, paper
-from hierzoo.policy import RowPolicy, save_checkpoint
+from hierzoo.agents.policy import RowPolicy, save_checkpoint
+
+REPO = Path(__file__).resolve().parents[1]
+#: The paper and bench runs take minutes: the whole suite, not the edit loop.
+pytestmark = pytest.mark.slow
 
 
 def _checkpoints(folder):
@@ -50,34 +61,27 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
 
 
-def _episodes(doc):
-    return {(s, c, r["episode"]): {k: v for k, v in r.items() if k != "wall_s"}
-            for s, ctrls in doc["records"].items() for c, recs in ctrls.items() for r in recs}
-
-
-def test_paper_shards_merge_into_the_single_machine_tables(quick_run, tmp_path, capsys):
+@pytest.mark.slow
+def test_a_killed_paper_run_resumes_to_the_uninterrupted_tables(quick_run, tmp_path):
+    """SIGKILL a real ``--quick`` run once 10 episodes are in its journal, ``--resume`` it:
+    the same paper.json (wall times and the command's --out aside) and tables.md."""
     whole, _, _, ckpt = quick_run
-    parts = tmp_path / "parts"
-    common = ["--quick", "--checkpoints", str(ckpt), "--workers", "1"]
-    for k in (1, 0):  # any order
-        assert paper.main([*common, "--shard", f"{k}/2", "--out", str(parts)]) == 0
-    files = [parts / "shard-0-of-2.json", parts / "shard-1-of-2.json"]
-    shard = json.loads(files[0].read_text())
-    assert 0 < len(shard["records"]) < len(_episodes(json.loads((whole / "paper.json").read_text())))
-    assert paper.main([*common, "--merge", *map(str, files), "--out", str(tmp_path / "m")]) == 0
-    merged = json.loads((tmp_path / "m" / "paper.json").read_text())
-    single = json.loads((whole / "paper.json").read_text())
-    assert _episodes(merged) == _episodes(single)
-    assert merged["shards"]["count"] == 2
-    assert (tmp_path / "m" / "tables.md").read_text() == (whole / "tables.md").read_text()
-    # not one run: a shard missing, given twice, or not a shard file
-    capsys.readouterr()
-    for bad in ([files[0]], [files[0], files[0]], [files[0], whole / "paper.json"]):
-        assert paper.main([*common, "--merge", *map(str, bad), "--out", str(tmp_path / "x")]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith("paper.py: error:") and err.count("\n") == 1
-    assert paper.main([*common, "--shard", "2/2", "--out", str(parts)]) == 2
-    assert "K must be in 0..N-1" in capsys.readouterr().err
+    cut, common = tmp_path / "cut", ["--quick", "--checkpoints", str(ckpt)]
+    proc = subprocess.Popen([sys.executable, "eval/paper.py", *common, "--out", str(cut)],
+                            cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
+                            stderr=subprocess.DEVNULL)
+    journal, deadline = cut / "paper.journal.jsonl", time.monotonic() + 600
+    while proc.poll() is None and time.monotonic() < deadline and (
+            not journal.exists() or len(journal.read_text().splitlines()) < 11):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)  # the driver; its workers see their pipes close and exit
+    proc.wait()
+    kept = len(journal.read_text().splitlines()) - 1
+    assert kept >= 10 and not (cut / "paper.json").exists(), kept
+    assert paper.main([*common, "--out", str(cut), "--resume"]) == 0
+    a, b = (json.loads((d / "paper.json").read_text()) for d in (whole, cut))
+    assert without_wall({**a, "command": None}) == without_wall({**b, "command": None})
+    assert (whole / "tables.md").read_text() == (cut / "tables.md").read_text()
 
 
 def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):

@@ -7,8 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from eval.scenarios import get_scenario, scenarios, stress_case_allowed, training_start_allowed
-from eval.stress_wide import START_GAP, WIDE_STARTS
+from hierzoo.evaluation.scenarios import (
+    get_scenario,
+    scenarios,
+    stress_case_allowed,
+    training_start_allowed,
+)
+from hierzoo.evaluation.stress_wide import START_GAP, WIDE_STARTS
 
 ROOT = Path(__file__).resolve().parents[1]
 WIDE = json.loads((ROOT / "eval" / "stress_wide.json").read_text())
@@ -41,9 +46,9 @@ def test_wide_cases_are_endangering_under_do_nothing():
 @pytest.mark.parametrize("index", [0, 69, 70, 99])  # first and last single, first and last double
 def test_do_nothing_reproduces_the_committed_scan(index):
     import hierzoo
-    from eval.evaluate import run_episode
-    from eval.scenarios import episode_seed
-    from hierzoo.planners import DoNothingPlanner
+    from hierzoo.agents.planners import DoNothingPlanner
+    from hierzoo.evaluation.episodes import run_episode
+    from hierzoo.evaluation.scenarios import episode_seed
 
     scen = get_scenario("stress_wide")
     ep = scen.episodes[index]

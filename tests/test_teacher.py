@@ -11,10 +11,10 @@ import pytest
 import torch
 
 import hierzoo
-from eval.scenarios import get_scenario
-from hierzoo.controllers import resolve_controller
-from hierzoo.intents import INTENTS
-from hierzoo.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.actions.intents import INTENTS
+from hierzoo.agents.controllers import resolve_controller
+from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.evaluation.scenarios import get_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -39,7 +39,7 @@ def test_teacher_plays_intents_quietly_out_of_danger_and_acts_in_danger():
         while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
             obs, ob = env.grid_observation, env.observe("planner_0")
             before = teacher.simulations
-            action = teacher.act(ob, env)
+            action = teacher.act(ob, env.planner_context("planner_0"))
             assert ob["action_mask"][action]
             reconnectable = np.any(~obs.line_status & (obs.time_before_cooldown_line == 0))
             split = ob["action_mask"][INTENTS.index("revert_topology")]
@@ -59,7 +59,7 @@ def test_teacher_refuses_the_flat_layout():
     env = hierzoo.raw_env(mode="flat", max_steps=5)
     env.reset(seed=0)
     with pytest.raises(ValueError, match="hierarchical"):
-        resolve_controller("teacher").make_planner().act(env.observe("planner_0"), env)
+        resolve_controller("teacher").make_planner().act(env.observe("planner_0"), env.planner_context("planner_0"))
     env.close()
 
 
@@ -100,8 +100,8 @@ def test_a_second_grounding_of_the_same_step_is_free_and_the_same():
 
 
 def test_guided_planner_searches_only_its_top_intents_in_danger(tmp_path):
-    from hierzoo.guided import GuidedPlanner
-    from hierzoo.policy import RowPolicy, save_checkpoint
+    from hierzoo.agents.guided import GuidedPlanner
+    from hierzoo.agents.policy import RowPolicy, save_checkpoint
 
     torch.manual_seed(0)
     net = RowPolicy()
@@ -117,7 +117,7 @@ def test_guided_planner_searches_only_its_top_intents_in_danger(tmp_path):
     while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
         obs, ob = env.grid_observation, env.observe("planner_0")
         before = planner.simulations
-        action = planner.act(ob, env)
+        action = planner.act(ob, env.planner_context("planner_0"))
         spent = planner.simulations - before
         assert ob["action_mask"][action]
         if obs.rho.max() <= planner.scorer.rho_danger:

@@ -5,9 +5,9 @@
     python eval/evaluate.py --controller hier+shield --checkpoint runs/imitate/checkpoint.pt ...
     python train/ppo.py --init-from runs/imitate --out runs/ft    # PPO fine-tuning from these weights
 
-The student is :class:`hierzoo.policy.RowPolicy` in ``mode="hierarchical"``: it scores the six
+The student is :class:`hierzoo.agents.policy.RowPolicy` in ``mode="hierarchical"``: it scores the six
 intent rows, so it stays size-agnostic; the executor grounds its intent as for any planner.
-The teacher is a scripted planner that plays intents (``hierzoo.teacher.SearchTeacher`` by
+The teacher is a scripted planner that plays intents (``hierzoo.agents.teacher.SearchTeacher`` by
 default): it labels every state the student will be trained on.
 
 1. Round 0: the teacher plays ``teacher_episodes`` training episodes (the split of
@@ -20,7 +20,7 @@ default): it labels every state the student will be trained on.
 3. DAgger round r = 1 … ``dagger_rounds``: the student plays ``dagger_episodes`` new episodes
    behind the deployed shield, the teacher's intent executed instead with probability
    ``beta ** r``; the teacher labels every state visited; training continues on all data.
-4. After every round: the checkpoint (``hierzoo.policy.save_checkpoint``, the format
+4. After every round: the checkpoint (``hierzoo.agents.policy.save_checkpoint``, the format
    ``eval/evaluate.py --checkpoint`` and ``train/ppo.py --init-from`` read), the round's data
    (``data_r{r}.npz``) and a line of ``progress.csv`` (the students' own survival).
 
@@ -48,12 +48,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from hierzoo.features import KIND_INDEX  # noqa: E402
-from hierzoo.policy import RowPolicy, load_checkpoint, save_checkpoint  # noqa: E402
-from train.ppo import (  # noqa: E402
+from hierzoo.actions.features import KIND_INDEX  # noqa: E402
+from hierzoo.agents.policy import RowPolicy, load_checkpoint, save_checkpoint  # noqa: E402
+from hierzoo.cycle import play_cycle  # noqa: E402
+from hierzoo.evaluation.training_episodes import (  # noqa: E402
     CASE14,
     SPLIT,
     EpisodeSampler,
@@ -68,7 +66,7 @@ DO_NOTHING = float(KIND_INDEX["do_nothing"])
 @dataclass
 class Args:
     teacher: str = "teacher"
-    """scripted planner that labels the states (a name of hierzoo.controllers.SCRIPTED playing intents)"""
+    """scripted planner that labels the states (a name of hierzoo.agents.controllers.SCRIPTED playing intents)"""
     out: str = "runs/imitate"
     """run directory: checkpoint.pt, data_r*.npz, progress.csv"""
     resume: str = ""
@@ -132,7 +130,7 @@ _WORKER: dict[str, Any] = {}
 
 def _worker_env(args: dict[str, Any], shield: str) -> tuple[Any, Any]:
     import hierzoo
-    from hierzoo.controllers import SCRIPTED
+    from hierzoo.agents.controllers import SCRIPTED
 
     key = f"env-{shield}"
     if key not in _WORKER:
@@ -147,7 +145,7 @@ def _worker_env(args: dict[str, Any], shield: str) -> tuple[Any, Any]:
 
 def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> dict[str, Any]:
     """One episode of round ``rnd``: states, teacher labels, executed intents, rewards."""
-    from hierzoo.outages import InfeasibleOutageError
+    from hierzoo.grid.outages import InfeasibleOutageError
 
     args, rnd, index, weights, beta = task
     env, teacher = _worker_env(args, "none" if weights is None else args["shield"])
@@ -189,9 +187,7 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
                                     torch.as_tensor(masks[-1])[None])
             action = int(logits.argmax())
         acted.append(action)
-        env.step(action)
-        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
-        info = env.infos["planner_0"]
+        info = play_cycle(env, {"planner_0": action})
         reward = float(env.rewards["planner_0"])
         if info["executed_kind"] != DO_NOTHING and not env.terminations["planner_0"]:
             reward -= args["action_cost"] * reward_max
@@ -210,10 +206,10 @@ def teacher_target(teacher: Any, env: Any, mask: np.ndarray,
     """The teacher's intent and the target distribution over the intents (one-hot at T=0)."""
     target = np.zeros(len(mask), np.float32)
     if not hasattr(teacher, "intent_scores"):  # a teacher without scores: its choice only
-        label = teacher.act({"action_mask": mask}, env)
+        label = teacher.act({"action_mask": mask}, env.planner_context("planner_0"))
         target[label] = 1.0
         return label, target
-    scores = teacher.intent_scores(env.grid_observation, env.grounder, mask)
+    scores = teacher.intent_scores(env.planner_context("planner_0"), mask)
     label = int(min(scores, key=lambda k: (scores[k], k)))
     finite = {k: v for k, v in scores.items() if np.isfinite(v)}
     if temperature <= 0 or len(finite) < 2:
@@ -307,7 +303,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
         parser.add_argument("--" + f.name.replace("_", "-"), type=hints[f.name], default=f.default,
                             help=f"{docs.get(f.name, '')} (default: {f.default})")
     args = Args(**vars(parser.parse_args(argv)))
-    from hierzoo.controllers import SCRIPTED
+    from hierzoo.agents.controllers import SCRIPTED
 
     if getattr(SCRIPTED.get(args.teacher), "mode", None) != "hierarchical":
         parser.error(f"--teacher must be a scripted planner that plays intents, not {args.teacher!r}")

@@ -5,7 +5,7 @@
     python train/ppo.py --init-from runs/imitate --out runs/ft   # fine-tune imitated weights
     tensorboard --logdir runs                         # charts/* and losses/*
 
-The planner is :class:`hierzoo.policy.RowPolicy`: one logit per action row and a value from
+The planner is :class:`hierzoo.agents.policy.RowPolicy`: one logit per action row and a value from
 the pooled rows, so the same weights run on any grid. Rollouts come from ``--num-envs``
 copies of the AEC environment (``hierzoo.env``), each in its own worker process, talking
 over pipes like gymnasium's ``AsyncVectorEnv``. A worker plays whole AEC cycles: the
@@ -17,8 +17,8 @@ costs 0 to 16 simulations, a flat reset several steps' time), and each env sampl
 actions from its own generator, so a seed's run does not depend on which worker answered
 first. Speed (``charts/SPS`` counts everything, ``charts/rollout_SPS`` rollout collection
 alone): workers keep the chronics in memory and jump to an episode's start row, the
-learner's per-step inference runs in numpy (:class:`RolloutActor`), the PPO epochs use
-:class:`TrainPolicy` (RowPolicy's function without its per-row recomputation).
+learner's per-step inference runs in numpy (:class:`RolloutActor`, RowPolicy's function for
+a batch of one, tested equal to it), the PPO epochs run RowPolicy itself.
 
 Choices where the issue is silent (an RL researcher's defaults):
 
@@ -29,7 +29,7 @@ Choices where the issue is silent (an RL researcher's defaults):
   line with full margin, so disconnecting lines pays: a planner trained on it on case14
   learned to keep about 7 of 20 lines open (and lost nominal episodes that do-nothing
   survives). The default ``--reward margin`` is the env's own default,
-  :class:`hierzoo.rewards.MarginReward`: the same sum of squared margins with open lines
+  :class:`hierzoo.grid.rewards.MarginReward`: the same sum of squared margins with open lines
   scoring 0; still no safety term, no veto or overload penalty, only the loophole closed.
 - ``--action-cost c`` (default 0) subtracts ``c`` reward maxima from every step whose
   executed action changes the grid (an operator's cost of acting; vetoed proposals execute
@@ -44,14 +44,15 @@ Choices where the issue is silent (an RL researcher's defaults):
   ``--outage-frac`` (0.5) of episodes start with a locked single-line outage drawn from the
   training pool of ``eval/stress_cases.json`` (cases with ``eval: false``), its start moved
   by 1 to 24 steps; other grids draw a random line. No case14 episode starts at a point
-  the evaluation reserves (``eval.scenarios.training_start_allowed``: the nominal, stress
+  the evaluation reserves (``hierzoo.evaluation.scenarios.training_start_allowed``: the nominal, stress
   and unseen starts), so none is an evaluation stress case either.
 - A step cap or the chronic's end is a truncation: its reward is bootstrapped with the
   value of the final observation; a game over is a termination (no bootstrap).
 - Resuming: a checkpoint holds, beside weights, optimiser and RNG states, each worker's
   episode sampler state, the current episode's reset (seed, options) and the actions
   played in it. Workers replay the episode (grid2op and lightsim2grid are deterministic),
-  so the resumed run continues exactly where the killed one stood.
+  so the resumed run continues exactly where the killed one stood. All of it is tensors
+  and plain types, read back weights-only (:func:`hierzoo.agents.policy.load_checkpoint`).
 """
 
 from __future__ import annotations
@@ -61,16 +62,12 @@ import warnings
 warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 
 import argparse  # noqa: E402
-import ast  # noqa: E402
 import csv  # noqa: E402
 import dataclasses  # noqa: E402
-import inspect  # noqa: E402
-import json  # noqa: E402
 import math  # noqa: E402
 import multiprocessing as mp  # noqa: E402
 import multiprocessing.connection  # noqa: E402,F401 - mp.connection.wait
 import random  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
@@ -85,36 +82,28 @@ from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from hierzoo.features import KIND_INDEX  # noqa: E402
-from hierzoo.policy import (  # noqa: E402
+from hierzoo.actions.features import KIND_INDEX  # noqa: E402
+from hierzoo.agents.policy import (  # noqa: E402
     CheckpointError,
     RowPolicy,
     load_checkpoint,
     save_checkpoint,
 )
-from hierzoo.rewards import MarginReward  # noqa: E402
+from hierzoo.cycle import play_cycle  # noqa: E402
+from hierzoo.evaluation.outputs import git_version  # noqa: E402
+from hierzoo.evaluation.training_episodes import (  # noqa: E402
+    SPLIT,
+    EpisodeSampler,
+    field_docs,
+    training_pool,
+)
+from hierzoo.grid.rewards import MarginReward  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))  # `python train/ppo.py` from anywhere: eval.scenarios is the split
-STRESS_CASES = REPO / "eval" / "stress_cases.json"
-CASE14 = "l2rpn_case14_sandbox"
-#: The stress evaluation's start offsets (every chronic): the split's minimum without
-#: eval.scenarios, which also reserves the nominal and unseen evaluation's starts.
-RESERVED_STARTS = frozenset({48, 144, 240, 336})
-try:
-    from eval.scenarios import training_start_allowed as _split_start_allowed
-except ImportError:  # the evaluation package is absent: keep off the stress starts only
-    def _split_start_allowed(chronic: int, start: int, grid: str = CASE14) -> bool:
-        return start not in RESERVED_STARTS
-    SPLIT = "local rule: starts 48, 144, 240, 336 reserved"
-else:
-    SPLIT = "eval.scenarios.training_start_allowed"
-#: Pool outage episodes start this many steps (at most, at least 1) off the pool case.
-START_JITTER = 24
 CHECKPOINT = "checkpoint.pt"
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
 #: Flags that may differ between a run and its resumption; every other one must match.
-RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after"})
+RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after",
+                       "ray"})
 
 
 @dataclass
@@ -139,6 +128,8 @@ class Args:
     """run directory (or .pt file) of a killed run to continue exactly"""
     init_from: str = ""
     """policy checkpoint (or run directory) whose weights start the run, with a fresh optimiser"""
+    ray: str = ""
+    """rollout workers as Ray actors: 'local' (a cluster here) or 'auto' (a running one)"""
     save_every: int = 10
     """write the checkpoint every this many updates (and at the end)"""
     learning_rate: float = 3e-4
@@ -197,30 +188,8 @@ REWARDS: dict[str, type[BaseReward] | None] = {"margin": MarginReward, "l2rpn": 
                                                "env": None}
 
 
-class TrainPolicy(RowPolicy):
-    """RowPolicy's function, with the actor's first layer split in two.
-
-    RowPolicy feeds every row ``[h, context]`` to the actor, so the context's 128 inputs are
-    multiplied by the same weights once per row (91 rows on case14 flat). Here that share
-    is computed once per sample and added to each row's, and both poolings share one
-    masked product: the same weights and outputs (up to float rounding), a flat minibatch
-    ~1/3 cheaper. Checkpoints hold a plain RowPolicy state dict.
-    """
-
-    def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.encoder(rows)  # >= 0 (ReLU last): zeroed illegal rows leave the legal max,
-        hm = h * mask.unsqueeze(-1)  # and no legal row pools to 0 as in RowPolicy
-        count = mask.sum(dim=1, keepdim=True).clamp(min=1)
-        context = torch.cat([hm.sum(dim=1) / count, hm.amax(dim=1)], dim=-1)
-        first, weight = self.actor[0], self.actor[0].weight
-        shared = nn.functional.linear(context, weight[:, self.hidden:], first.bias)
-        z = torch.relu(h @ weight[:, :self.hidden].T + shared.unsqueeze(1))
-        logits = self.actor[2](z).squeeze(-1).masked_fill(~mask, -1e9)
-        return logits, self.critic(context).squeeze(-1)
-
-
 class RolloutActor:
-    """TrainPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
+    """RowPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
 
     On a batch of one, torch's per-op dispatch (about 20 small ops) costs more than the
     arithmetic: this is ~4x cheaper per step, which the two workers sharing the learner's
@@ -228,11 +197,11 @@ class RolloutActor:
     epochs recompute log-probabilities with torch (equal up to float rounding).
     """
 
-    def __init__(self, net: TrainPolicy):
+    def __init__(self, net: RowPolicy):
         self.hidden = net.hidden
         self.load(net)
 
-    def load(self, net: TrainPolicy) -> None:
+    def load(self, net: RowPolicy) -> None:
         w = {k: v.detach().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         first = w["actor.0.weight"]
         self.enc = [(w["encoder.0.weight"].T.copy(), w["encoder.0.bias"]),
@@ -268,17 +237,6 @@ def sample(logits: np.ndarray, rng: np.random.Generator) -> tuple[int, float]:
 
 
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
-def field_docs(cls: type) -> dict[str, str]:
-    """The string literal under each field of a dataclass (what tyro shows CleanRL users)."""
-    body = ast.parse(inspect.getsource(cls)).body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
-            if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-                docs[node.target.id] = nxt.value.value
-    return docs
-
-
 def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
     """Args from the command line, and the names of the flags given explicitly."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -310,77 +268,6 @@ def shield_of(args: Args) -> str:
     return "none" if args.mode == "flat" else "simulate"
 
 
-# ----- episodes: what each worker plays -----------------------------------------------------
-def start_allowed(grid: str, chronic: int, start: int) -> bool:
-    """May a training episode start at (chronic, start)? The evaluation's points are not.
-
-    case14 is split by eval.scenarios; other grids have no reserved points here (they are
-    the evaluation's zero-shot grids: training on them is the user's own experiment).
-    """
-    if grid != CASE14:
-        return start >= 1
-    return start >= 1 and _split_start_allowed(chronic, start, grid)
-
-
-def training_pool(grid: str) -> tuple[list[dict], set[tuple[int, int, int]]]:
-    """Locked-outage cases free for training on ``grid``, and the evaluation's cases."""
-    if not STRESS_CASES.is_file():
-        return [], set()
-    data = json.loads(STRESS_CASES.read_text())
-    if data.get("grid") != grid:
-        return [], set()
-    pool = [c for c in data["cases"] if not c["eval"]]
-    held = {(c["chronic_index"], c["start"], c["line"]) for c in data["cases"] if c["eval"]}
-    return pool, held
-
-
-class EpisodeSampler:
-    """Draws each episode's reset (seed and options) from its own seeded generator."""
-
-    def __init__(self, seed: int, index: int, grid: str, n_chronics: int, chronic_len: int,
-                 n_line: int, max_steps: int, outage_frac: float, pool: list[dict],
-                 held_out: set[tuple[int, int, int]]):
-        self.rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
-        self.grid = grid
-        self.n_chronics, self.n_line, self.outage_frac = n_chronics, n_line, outage_frac
-        self.last_start = max(chronic_len - max_steps, 1)  # grid2op wants "init ts" >= 1
-        self.pool, self.held_out = pool, held_out
-
-    def _start(self, chronic: int, around: int | None = None) -> int:
-        while True:
-            if around is None:
-                start = int(self.rng.integers(1, self.last_start + 1))
-            else:
-                shift = int(self.rng.integers(1, START_JITTER + 1)) * int(self.rng.choice([-1, 1]))
-                start = int(np.clip(around + shift, 1, self.last_start))
-            if start_allowed(self.grid, chronic, start):
-                return start
-
-    def sample(self) -> dict[str, Any]:
-        rng, lines = self.rng, []
-        if rng.random() < self.outage_frac:
-            if self.pool:
-                case = self.pool[int(rng.integers(len(self.pool)))]
-                chronic, lines = case["chronic_index"], [case["line"]]
-                start = self._start(chronic, around=case["start"])
-            else:
-                chronic = int(rng.integers(self.n_chronics))
-                lines = [int(rng.integers(self.n_line))]
-                start = self._start(chronic)
-        else:
-            chronic = int(rng.integers(self.n_chronics))
-            start = self._start(chronic)
-        assert not lines or (chronic, start, lines[0]) not in self.held_out
-        options = {"time serie id": chronic, "init ts": start, "outage_lines": lines}
-        return {"seed": int(rng.integers(2**31 - 1)), "options": options}
-
-    def state(self) -> dict:
-        return self.rng.bit_generator.state
-
-    def set_state(self, state: dict) -> None:
-        self.rng.bit_generator.state = state
-
-
 class EpisodeRunner:
     """One AEC env in a worker: plays whole cycles, starts episodes, replays one on resume."""
 
@@ -389,7 +276,7 @@ class EpisodeRunner:
         import hierzoo  # workers import grid2op themselves
 
         self.env = hierzoo.env(**env_kwargs)
-        grid_env = self.env.unwrapped.grid_env  # chronics in memory (hierzoo.chronics)
+        grid_env = self.env.unwrapped.grid_env  # chronics in memory (hierzoo.grid.chronics)
         self.sampler = EpisodeSampler(
             n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
             chronic_len=int(grid_env.chronics_handler.max_timestep()),
@@ -417,7 +304,7 @@ class EpisodeRunner:
                       "outage": float(bool(spec["options"]["outage_lines"])), "lines_out": 0.0}
 
     def new_episode(self) -> tuple[np.ndarray, np.ndarray]:
-        from hierzoo.outages import InfeasibleOutageError
+        from hierzoo.grid.outages import InfeasibleOutageError
 
         while True:
             spec = self.sampler.sample()
@@ -430,12 +317,8 @@ class EpisodeRunner:
     def cycle(self, action: int) -> tuple[float, bool, bool]:
         """One AEC cycle: the planner acts, the shield follows its one-hot mask, grid steps."""
         env = self.env
-        assert env.agent_selection == "planner_0"
-        env.step(int(action))
-        verdict = env.observe("shield_0")["action_mask"]
-        env.step(int(np.flatnonzero(verdict)[0]))
+        info = play_cycle(env, {"planner_0": int(action)})
         self.actions.append(int(action))
-        info = env.infos["planner_0"]
         reward = float(env.rewards["planner_0"])
         if info["executed_kind"] != DO_NOTHING and not env.terminations["planner_0"]:
             reward -= self.action_cost * self.reward_max
@@ -474,6 +357,21 @@ class EpisodeRunner:
         return self._observe()
 
 
+def dispatch(runner: EpisodeRunner, cmd: str, data: Any) -> Any:
+    """One command of the learner to a worker's runner (a process's or a Ray actor's)."""
+    if cmd == "step":
+        return runner.step(data)
+    if cmd == "reset":
+        return runner.new_episode()
+    if cmd == "get_state":
+        return runner.state()
+    if cmd == "set_state":
+        return runner.restore(data)
+    if cmd == "describe":
+        return runner.describe()
+    raise ValueError(f"unknown worker command {cmd!r}")
+
+
 def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: dict,
             action_cost: float) -> None:
     parent_remote.close()
@@ -489,25 +387,76 @@ def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: d
             if cmd == "close":
                 remote.send(("ok", None))
                 return
-            if cmd == "step":
-                out = runner.step(data)
-            elif cmd == "reset":
-                out = runner.new_episode()
-            elif cmd == "get_state":
-                out = runner.state()
-            elif cmd == "set_state":
-                out = runner.restore(data)
-            elif cmd == "describe":
-                out = runner.describe()
-            else:
-                raise ValueError(f"unknown worker command {cmd!r}")
-            remote.send(("ok", out))
+            remote.send(("ok", dispatch(runner, cmd, data)))
         except Exception:  # noqa: BLE001 - report any worker failure to the learner
             remote.send(("error", traceback.format_exc()))
 
 
+class RunnerActor:
+    """A Ray actor holding one EpisodeRunner; imports this file as ``train.ppo`` (a script
+    run as ``__main__`` is not importable by name in the actor)."""
+
+    def __init__(self, env_kwargs: dict, sampler_kwargs: dict, action_cost: float) -> None:
+        import importlib
+
+        self.mod = importlib.import_module("train.ppo")
+        self.mod.torch.set_num_threads(1)
+        self.runner = self.mod.EpisodeRunner(env_kwargs, sampler_kwargs, action_cost)
+
+    def do(self, cmd: str, data: Any) -> tuple[str, Any]:
+        try:
+            return "ok", self.mod.dispatch(self.runner, cmd, data)
+        except Exception:  # noqa: BLE001 - report any worker failure to the learner
+            return "error", traceback.format_exc()
+
+
+class RayVecEnv:
+    """:class:`VecEnv`'s interface over Ray actors: the learner stays in this process."""
+
+    def __init__(self, address: str, env_kwargs: dict[str, Any],
+                 sampler_kwargs: list[dict[str, Any]], action_cost: float = 0.0):
+        from hierzoo.evaluation.ray_engine import connect
+
+        self.ray = connect(address, len(sampler_kwargs))
+        free = self.ray.available_resources().get("CPU", 0)
+        if free < len(sampler_kwargs):  # the actors would wait for CPUs forever
+            raise RuntimeError(f"--ray {address}: {len(sampler_kwargs)} rollout actors need as "
+                               f"many free CPUs, the cluster has {free:g}")
+        remote = self.ray.remote(num_cpus=1, max_restarts=0)(RunnerActor)
+        self.actors = [remote.remote(env_kwargs, kw, action_cost) for kw in sampler_kwargs]
+        self.refs: dict[int, Any] = {}
+
+    def call(self, cmd: str, data: list | None = None) -> list:
+        for i in range(len(self.actors)):
+            self.send(i, cmd, None if data is None else data[i])
+        return [self.recv(i, cmd) for i in range(len(self.actors))]
+
+    def send(self, i: int, cmd: str, data: Any = None) -> None:
+        self.refs[i] = self.actors[i].do.remote(cmd, data)
+
+    def recv(self, i: int, cmd: str = "step") -> Any:
+        status, out = self.ray.get(self.refs.pop(i))
+        if status == "error":
+            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
+        if cmd == "step":  # Ray hands back read-only views of its object store
+            out = (out[0].copy(), out[1].copy(), *out[2:])
+        return out
+
+    def ready(self, busy: set[int]) -> list[int]:
+        """The busy actors whose answer has arrived (blocks until at least one has)."""
+        refs = {self.refs[i]: i for i in busy}
+        self.ray.wait(list(refs), num_returns=1)
+        done, _ = self.ray.wait(list(refs), num_returns=len(refs), timeout=0)
+        return sorted(refs[r] for r in done)
+
+    def close(self) -> None:
+        for actor in self.actors:
+            self.ray.kill(actor)
+        self.actors = []
+
+
 class VecEnv:
-    """``num_envs`` EpisodeRunners in worker processes, stepped in lock-step."""
+    """``num_envs`` EpisodeRunners in worker processes, each stepped as soon as it answers."""
 
     def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
                  action_cost: float = 0.0):
@@ -563,14 +512,7 @@ def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, tor
 # ----- checkpoints and logs -----------------------------------------------------------------
 def code_version() -> str:
     """The git commit of this code (``-dirty`` when tracked files differ from it)."""
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
-                                text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=REPO, capture_output=True, text=True, check=True).stdout
-        return commit + ("-dirty" if dirty.strip() else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    return git_version(short=False) or "unknown"
 
 
 def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[dict, Args]:
@@ -660,7 +602,10 @@ def sampling_generators(seed: int, n: int) -> list[np.random.Generator]:
 
 
 def rng_states(gen: torch.Generator, env_gens: list[np.random.Generator]) -> dict[str, Any]:
-    return {"python": random.getstate(), "numpy": np.random.get_state(),
+    """Every RNG state as tensors and plain types (checkpoints are loaded weights-only)."""
+    name, key, pos, has_gauss, gauss = np.random.get_state()
+    return {"python": random.getstate(),
+            "numpy": (name, torch.from_numpy(key.astype(np.int64)), pos, has_gauss, gauss),
             "torch": torch.get_rng_state(), "sampling": gen.get_state(),
             "env_sampling": [g.bit_generator.state for g in env_gens]}
 
@@ -668,11 +613,12 @@ def rng_states(gen: torch.Generator, env_gens: list[np.random.Generator]) -> dic
 def set_rng_states(states: dict[str, Any], gen: torch.Generator,
                    env_gens: list[np.random.Generator]) -> None:
     random.setstate(states["python"])
-    np.random.set_state(states["numpy"])
+    name, key, *rest = states["numpy"]
+    np.random.set_state((name, np.asarray(key).astype(np.uint32), *rest))
     torch.set_rng_state(states["torch"])
     gen.set_state(states["sampling"])
     for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
-        g.bit_generator.state = state  # absent in the lock-step learner's: fresh seeds
+        g.bit_generator.state = state  # absent in checkpoints of the older synchronised learner: fresh seeds
 
 
 # ----- training -------------------------------------------------------------------------------
@@ -703,7 +649,8 @@ def train(args: Args, given: set[str] | None = None) -> Path:
                   "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
-    envs = VecEnv(env_kwargs, [
+    make = VecEnv if not args.ray else lambda *a, **k: RayVecEnv(args.ray, *a, **k)
+    envs = make(env_kwargs, [
         {"seed": args.seed, "index": i, "grid": args.grid, "max_steps": args.max_steps,
          "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
         for i in range(args.num_envs)
@@ -715,12 +662,12 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         envs.close()
 
 
-def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEnv,
+def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEnv | RayVecEnv,
            gen: torch.Generator, batch_size: int, minibatch_size: int, num_updates: int) -> Path:
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
     reward_unit = args.reward_scale / info["reward_max"]
-    net = TrainPolicy(row_dim=row_dim, hidden=args.hidden)
+    net = RowPolicy(row_dim=row_dim, hidden=args.hidden)
     optimizer = optim.Adam(net.parameters(), lr=args.learning_rate, eps=1e-5)
     version = code_version()
     env_gens = sampling_generators(args.seed, args.num_envs)

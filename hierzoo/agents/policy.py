@@ -1,0 +1,170 @@
+"""The planner's network: one set of weights that scores actions on a grid of any size.
+
+Each action arrives as a row of size-agnostic features (:mod:`hierzoo.actions.features`). A shared
+encoder (two hidden ReLU layers, as in the paper's appendix) embeds every row; masked mean
+and max pooling over the legal rows give the global context; each row's logit comes from
+its embedding beside that context, and the value from the context alone. Nothing depends
+on the number of rows, so a planner trained on case14 runs unchanged on icaps or case118.
+
+Checkpoints are written atomically (temporary file, then rename) and checked on load.
+They are data, not code: they hold tensors and plain Python types only (RNG states
+included) and are read with ``torch.load(weights_only=True)``, so a shared file that holds
+anything else is refused with a :class:`CheckpointError` before any of it runs.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pickle
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from hierzoo.actions.features import ROW_DIM
+from hierzoo.agents.planners import Planner
+from hierzoo.atomic import atomic_write
+
+CHECKPOINT_FORMAT = "hierzoo-policy-v1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or made for something else."""
+
+
+class RowPolicy(nn.Module):
+    """Masked categorical actor and critic over a variable number of action rows."""
+
+    def __init__(self, row_dim: int = ROW_DIM, hidden: int = 64):
+        super().__init__()
+        self.row_dim, self.hidden = row_dim, hidden
+        self.encoder = nn.Sequential(
+            nn.Linear(row_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
+        )
+        self.actor = nn.Sequential(nn.Linear(3 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.critic = nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, rows: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``rows`` [B, A, row_dim], ``mask`` [B, A] (bool) → masked logits [B, A], value [B].
+
+        Every row's logit is ``actor([h_row, context])``; the context's share of the first
+        actor layer is computed once per sample, not once per row (91 rows on case14 flat).
+        """
+        h = self.encoder(rows)  # >= 0 (ReLU last): zeroed illegal rows leave the legal max,
+        hm = h * mask.unsqueeze(-1)  # and no legal row pools to 0
+        count = mask.sum(dim=1, keepdim=True).clamp(min=1)
+        context = torch.cat([hm.sum(dim=1) / count, hm.amax(dim=1)], dim=-1)
+        first, weight = self.actor[0], self.actor[0].weight
+        shared = nn.functional.linear(context, weight[:, self.hidden:], first.bias)
+        z = torch.relu(h @ weight[:, :self.hidden].T + shared.unsqueeze(1))
+        logits = self.actor[2](z).squeeze(-1).masked_fill(~mask, -1e9)
+        return logits, self.critic(context).squeeze(-1)
+
+    def config(self) -> dict[str, int]:
+        return {"row_dim": self.row_dim, "hidden": self.hidden}
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
+    """Write ``payload`` (must hold ``model`` and ``config``) atomically to ``path``.
+
+    The bytes are read back with the safe loader first, so a payload holding anything
+    but tensors and plain types (a numpy array, say) is refused here, not by its readers.
+    """
+    buffer = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, **payload}, buffer)
+    try:
+        torch.load(io.BytesIO(buffer.getvalue()), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        what = _refused_global(exc) or "an object torch's safe loader refuses"
+        raise CheckpointError(f"checkpoint {path} not written: its payload holds "
+                              f"{what}; store tensors and plain types") from None
+    atomic_write(path, lambda fh: fh.write(buffer.getvalue()), binary=True)
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and validate a checkpoint; every problem is one clear :class:`CheckpointError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist: train one with train/ppo.py "
+                              "or pass the path of an existing .pt file")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        what = _refused_global(exc)
+        if what is None:  # not a global refused: bytes that are no pickle torch writes
+            raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
+                                  "(UnpicklingError): retrain or restore it") from None
+        hint = (": convert a trusted older checkpoint once with train/convert_checkpoint.py"
+                if what.startswith("numpy") else "")
+        raise CheckpointError(f"checkpoint {path} holds {what}, not only tensors and plain "
+                              f"types: refused unread (nothing in it was run){hint}") from None
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
+                              f"({type(exc).__name__}): retrain or restore it") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"checkpoint {path} is not a hierzoo policy ({CHECKPOINT_FORMAT})")
+    if "model" not in data or "config" not in data:
+        raise CheckpointError(f"checkpoint {path} lacks its weights or config: it is truncated")
+    if not isinstance(data["config"], dict) or data["config"].get("row_dim") != ROW_DIM:
+        row_dim = data["config"].get("row_dim") if isinstance(data["config"], dict) else None
+        raise CheckpointError(f"checkpoint {path} was made for rows of {row_dim} "
+                              f"features, this hierzoo uses {ROW_DIM}: retrain it")
+    return data
+
+
+def _refused_global(exc: Exception) -> str | None:
+    """The name torch's safe unpickler refused to import (its message spans many lines),
+    ``None`` when it refused something else (a corrupt file's bytes)."""
+    found = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
+    return found.group(1) if found else None
+
+
+def load_policy(path: str | os.PathLike) -> tuple[RowPolicy, dict[str, Any]]:
+    """The network stored in a checkpoint, in eval mode, with the checkpoint's metadata."""
+    data = load_checkpoint(path)
+    net = RowPolicy(**data["config"])
+    try:
+        net.load_state_dict(data["model"])
+    except (RuntimeError, KeyError) as exc:
+        raise CheckpointError(f"checkpoint {path} does not match the policy network: {exc}"
+                              .splitlines()[0]) from None
+    net.eval()
+    return net, data
+
+
+class PolicyPlanner(Planner):
+    """A learned planner: the network's most likely legal action (or a sample).
+
+    One observation at a time gains nothing from torch's thread pool, whose idle threads
+    spin on the CPU the grid needs: a process that only acts should call
+    ``torch.set_num_threads(1)``, as evaluation workers and ``eval/bench.py`` do (the
+    README's speed notes give the measured cost of the default pool).
+    """
+
+    name = "policy"
+
+    def __init__(self, net: RowPolicy, mode: str, greedy: bool = True, seed: int | None = None):
+        self.net, self.mode, self.greedy = net, mode, greedy
+        self.gen = torch.Generator().manual_seed(seed or 0)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
+        net, data = load_policy(path)
+        return cls(net, data.get("mode", "hierarchical"), greedy)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.gen.manual_seed(seed)
+
+    @torch.no_grad()
+    def act(self, observation: dict[str, np.ndarray], env: Any = None) -> int:
+        rows = torch.as_tensor(observation["observation"]).unsqueeze(0)
+        mask = torch.as_tensor(observation["action_mask"], dtype=torch.bool).unsqueeze(0)
+        logits, _ = self.net(rows, mask)
+        if self.greedy:
+            return int(logits.argmax(dim=-1))
+        return int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))

@@ -1,0 +1,206 @@
+"""One decision cycle: grid2op's Runner (HierzooAgent) and the AEC env execute the same
+action at every step, for every shield, and a broken shield fails safe."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from grid2op.Parameters import Parameters
+from grid2op.Runner import Runner
+
+import hierzoo
+from hierzoo.agents.controllers import resolve_controller
+from hierzoo.agents.grid2op_agent import HierzooAgent
+from hierzoo.cycle import DecisionCycle, ShieldFailure
+from hierzoo.evaluation.episodes import run_episode
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+from hierzoo.grid.grids import make_grid_env
+from hierzoo.shields import SHIELDS, Shield, Verdict, is_do_nothing
+
+EPISODES, STEPS = [0, 1], 30
+
+
+class RedispatchInstead(Shield):
+    """Vetoes every move and executes a redispatch instead: a veto that is not do nothing."""
+
+    name = "redispatch_instead"
+
+    def check(self, obs, proposal):
+        if is_do_nothing(proposal.action):
+            return Verdict(proposal.action, False)
+        moves = self.grounder.redispatch_moves(obs)
+        if not moves:
+            return Verdict(self.fallback(), True)
+        gen, amount = moves[0]
+        return Verdict(self.grounder.redispatch_action(gen, amount / 2), True, False)
+
+
+def _shield(name: str) -> Shield:
+    return RedispatchInstead() if name == RedispatchInstead.name else SHIELDS[name]()
+
+
+def _recording(act, out: list):
+    """``act`` that records the action it returns (as grid2op serialises it)."""
+    def wrapped(*args, **kwargs):
+        action = act(*args, **kwargs)
+        out.append(action.as_serializable_dict())
+        return action
+    return wrapped
+
+
+def _runner_actions(shield: str) -> list[dict]:
+    scen = get_scenario("nominal")
+    env = make_grid_env(scen.grid)
+    agent = HierzooAgent(env, "random", shield=_shield(shield))
+    actions: list[dict] = []
+    agent.act = _recording(agent.act, actions)  # what the Runner hands to env.step
+    eps = [scen.episodes[i] for i in EPISODES]
+    opts = [{k: v for k, v in scen.reset_options(ep, STEPS).items()
+             if k not in ("time serie id", "max step")} for ep in eps]
+    seeds = [episode_seed(0, i) for i in EPISODES]
+    Runner(**env.get_params_for_runner(), agentClass=None, agentInstance=agent).run(
+        len(eps), episode_id=[ep.chronic_index for ep in eps], max_iter=STEPS,
+        env_seeds=seeds, agent_seeds=seeds, reset_options=opts)
+    env.close()
+    return actions
+
+
+def _aec_actions(shield: str) -> tuple[list[dict], int]:
+    scen = get_scenario("nominal")
+    spec = resolve_controller("random")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": STEPS, "mode": spec.mode,
+                                                 "shield": _shield(shield)})
+    actions: list[dict] = []
+    env.cycle.executable = _recording(env.cycle.executable, actions)  # what raw_env steps
+    planner, vetoes = spec.make_planner(), 0
+    for i in EPISODES:
+        record = run_episode(env, planner, scen, scen.episodes[i], episode_seed(0, i), "random",
+                             STEPS)
+        vetoes += record["vetoes"]
+    env.close()
+    return actions, vetoes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shield", [*SHIELDS, RedispatchInstead.name])
+def test_runner_and_aec_execute_the_same_action_at_every_step(shield):
+    runner = _runner_actions(shield)
+    aec, vetoes = _aec_actions(shield)
+    assert len(runner) == len(aec) >= len(EPISODES)  # both played the same steps...
+    for step, (a, b) in enumerate(zip(runner, aec, strict=True)):
+        assert a == b, f"step {step} differs"  # ...the same way
+    if shield != "none":
+        assert vetoes > 0  # the comparison covers vetoes, not only accepted proposals
+
+
+# ----- a shield that fails, fails safe -------------------------------------------------------
+class Raises(Shield):
+    name = "raises"
+
+    def check(self, obs, proposal):
+        raise RuntimeError("plug-in bug")
+
+
+class NotAVerdict(Shield):
+    name = "not_a_verdict"
+
+    def check(self, obs, proposal):
+        return "accept"
+
+
+class Ambiguous(Shield):
+    """Vetoes and executes an action that sets a line both on and off."""
+
+    name = "ambiguous"
+
+    def check(self, obs, proposal):
+        action = self.grounder.space({"set_line_status": [(0, -1)], "change_line_status": [0]})
+        return Verdict(action, True, True)
+
+
+class InCooldown(Shield):
+    """Vetoes and executes a switch of a line that is in cooldown."""
+
+    name = "in_cooldown"
+
+    def check(self, obs, proposal):
+        line = int(np.argmax(obs.time_before_cooldown_line))
+        if obs.time_before_cooldown_line[line] == 0:
+            return Verdict(proposal.action, False)
+        return Verdict(self.grounder.line_action(line, +1), True, True)
+
+
+class Slow(Shield):
+    name = "slow"
+
+    def check(self, obs, proposal):
+        time.sleep(0.05)
+        return Verdict(proposal.action, False)
+
+
+class TooMany(Shield):
+    """Vetoes and executes splits of two substations at once (the rules allow one)."""
+
+    name = "too_many"
+
+    def check(self, obs, proposal):
+        g = self.grounder
+        subs = [t.sub for t in g.catalog.topologies]
+        first = subs.index(subs[0])
+        second = next(i for i, s in enumerate(subs) if s != subs[0])
+        action = g.topology_action(obs, first) + g.topology_action(obs, second)
+        return Verdict(action, True, True)
+
+
+def _least_loaded_off(agent, view, context):
+    """Switch off the least loaded line that may be (harmless, and then it is in cooldown)."""
+    layout, mask = context.layout, view["action_mask"]
+    for line in np.argsort(context.observation.rho, kind="stable"):
+        if mask[layout.disconnect(line)]:
+            return layout.disconnect(line)
+    return 0
+
+
+@pytest.mark.parametrize("broken", [Raises, NotAVerdict, Ambiguous, InCooldown, TooMany, Slow])
+def test_a_broken_shield_executes_do_nothing_and_is_counted(broken):
+    from hierzoo.cycle import play_cycle
+
+    param = Parameters()
+    param.NB_TIMESTEP_COOLDOWN_LINE = 3  # case14's own is 0: no line is ever in cooldown
+    env = hierzoo.env(mode="flat", shield=broken(), max_steps=6, shield_deadline=0.01,
+                      param=param)
+    env.reset(seed=0)
+    executed = []
+    failures = 0
+    with pytest.warns(RuntimeWarning, match=broken.name) as warned:
+        for _ in range(6):
+            info = play_cycle(env, _least_loaded_off,
+                              lambda r, d: executed.append((d.failure, d.action)))
+            failures += int(info["shield_failures"])
+            if env.terminations["shield_0"] or env.truncations["shield_0"]:
+                break
+    failed = [action for failure, action in executed if failure]
+    assert failed and failures == len(failed)  # every failure counted in the infos
+    assert all(is_do_nothing(a) for a in failed)  # and do nothing executed
+    assert len([w for w in warned if broken.name in str(w.message)]) == 1  # warned once
+
+
+def test_strict_raises_instead():
+    env = make_grid_env("l2rpn_case14_sandbox", seed=0)
+    cycle = DecisionCycle(env, mode="flat", shield=NotAVerdict(), strict=True)
+    obs = env.reset()
+    with pytest.raises(ShieldFailure, match="not a Verdict"):
+        cycle.decide(obs, {"planner_0": 1})
+    cycle = DecisionCycle(env, mode="flat", shield=Raises(), strict=True)
+    with pytest.raises(RuntimeError, match="plug-in bug"):
+        cycle.decide(obs, {"planner_0": 1})
+    env.close()
+
+
+def test_agent_refuses_two_shields():
+    env = make_grid_env("l2rpn_case14_sandbox")
+    with pytest.raises(ValueError, match="already names shield"):
+        HierzooAgent(env, "expert+projection", shield=Raises())
+    env.close()
