@@ -13,6 +13,7 @@ from grid2op.Runner import Runner
 import hierzoo
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.agents.grid2op_agent import HierzooAgent
+from hierzoo.agents.planners import RandomPlanner
 from hierzoo.cycle import DecisionCycle, ShieldFailure
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
@@ -203,4 +204,29 @@ def test_agent_refuses_two_shields():
     env = make_grid_env("l2rpn_case14_sandbox")
     with pytest.raises(ValueError, match="already names shield"):
         HierzooAgent(env, "expert+projection", shield=Raises())
+    env.close()
+
+
+class Broken(RandomPlanner):
+    """A planner that raises at its third call."""
+
+    def reset(self, seed=None):
+        super().reset(seed)
+        self.calls = 0
+
+    def act(self, observation, context=None):
+        self.calls += 1
+        if self.calls == 3:
+            raise ZeroDivisionError("planner bug")
+        return super().act(observation, context)
+
+
+def test_a_planner_that_raises_fails_its_episode_not_the_run():
+    scen = get_scenario("nominal")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 10, "mode": "flat"})
+    record = run_episode(env, Broken(), scen, scen.episodes[0], episode_seed(0, 0), "broken", 10)
+    assert record["failure_mode"] == "error" and not record["survived"]
+    assert record["error"] == "ZeroDivisionError: planner bug" and record["steps"] == 2
+    fine = run_episode(env, RandomPlanner(), scen, scen.episodes[1], episode_seed(0, 1), "ok", 10)
+    assert fine["error"] == "" and fine["steps"] > 0  # the env plays on after the error
     env.close()
