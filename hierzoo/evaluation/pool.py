@@ -143,7 +143,9 @@ class LocalPool:
                 self._replace(w)
 
     def _died(self, w: int, i: int, task: Any, attempt: int, pending: deque) -> None:
-        code = self._workers[w][0].exitcode
+        proc = self._workers[w][0]
+        proc.join(timeout=5)  # its pipe can close before the OS has reaped it
+        code = proc.exitcode
         self._replace(w)
         if attempt + 1 >= MAX_ATTEMPTS:
             raise WorkerDiedError(f"episode {task[2]} of {task[0].name} on {task[1]} killed "
