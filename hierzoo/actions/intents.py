@@ -74,6 +74,8 @@ class Context:
 
     def __init__(self, grounder: Grounder, obs: BaseObservation):
         self.grounder, self.obs = grounder, obs
+        self.grounded: dict[str, Proposal] = {}
+        """Intents grounded on this observation (a planner that searched one paid for it)."""
 
     @cached_property
     def globals(self) -> np.ndarray:
@@ -153,7 +155,6 @@ class Grounder:
         self._redisp_pmax = float(np.sum(action_space.gen_pmax[self._redisp])) or 1.0
         self._ctx: Context | None = None
         self.layout = FlatLayout(catalog.n_line, len(catalog.topologies))
-        self._grounded: tuple[BaseObservation | None, dict[str, Proposal]] = (None, {})
         n_line = catalog.n_line
         self._flat_kinds = np.concatenate([
             [F.KIND_INDEX["do_nothing"]],
@@ -304,12 +305,11 @@ class Grounder:
         """
         if kind == "do_nothing":
             return Proposal(self.do_nothing(), kind)
-        if self._grounded[0] is obs and kind in self._grounded[1]:  # a planner searched it
-            done = self._grounded[1][kind]  # already this step: the same answer, paid once
+        grounded = self.context(obs).grounded
+        if kind in grounded:  # a planner searched it already this step: same answer, paid once
+            done = grounded[kind]
             return Proposal(done.action, done.kind, done.target, done.prediction, 0)
-        if self._grounded[0] is not obs:
-            self._grounded = (obs, {})
-        self._grounded[1][kind] = proposal = self._ground(obs, kind)
+        grounded[kind] = proposal = self._ground(obs, kind)
         return proposal
 
     def _ground(self, obs: BaseObservation, kind: str) -> Proposal:
