@@ -224,3 +224,38 @@ def test_cached_chronics_keep_the_training_episodes():
         action = 0 if rng.random() < 0.5 else int(rng.choice(np.flatnonzero(a[1])))
         a, b = plain.step(action), fast.step(action)
     assert ends >= 5  # several resets at random starts were compared
+
+
+@pytest.mark.slow
+def test_a_dead_rollout_worker_is_replaced_and_the_run_unchanged(tmp_path, monkeypatch, capsys):
+    """Worker 1 dies at its 40th step (in the third update, mid-episode): its replacement
+    replays from the update's anchor, and the run ends with the weights of an unbroken one."""
+    plain, broken = tmp_path / "plain", tmp_path / "broken"
+    short = [*TINY[:-3], "--total-steps", "96", "--no-progress"]
+    assert ppo.main([*short, "--out", str(plain)]) == 0
+    monkeypatch.setenv(ppo.KILL_ROLLOUT_ENV, "1:40")
+    assert ppo.main([*short, "--out", str(broken)]) == 0
+    err = capsys.readouterr().err
+    assert "rollout worker 1 died (exit code -9); replaced" in err
+    assert "1 dead rollout workers replaced" in err
+    assert_same_run(plain / "checkpoint.pt", broken / "checkpoint.pt")
+
+
+@pytest.mark.slow
+def test_a_worker_that_keeps_dying_ends_the_run_with_a_message(monkeypatch):
+    """The replacement replays into the same death: after MAX_REPLACEMENTS, one error."""
+    monkeypatch.setattr(ppo, "kill_step", lambda index, incarnation: 2 if index == 0 else None)
+    workers = ppo.ProcessWorkers({"grid": CASE14, "mode": "flat", "max_steps": 20,
+                                  "locked_outages": True},
+                                 [{"seed": 0, "index": 0, "grid": CASE14, "max_steps": 20,
+                                   "outage_frac": 0.0, "pool": [], "held_out": []}])
+    try:
+        workers.call("reset")
+        workers.send(0, "step", 0)
+        workers.recv(0)
+        workers.send(0, "step", 0)
+        with pytest.raises(RuntimeError, match="rollout worker 0 died 4 times on 'step'"):
+            workers.recv(0)
+        assert workers.replacements == ppo.MAX_REPLACEMENTS
+    finally:
+        workers.close()

@@ -67,6 +67,7 @@ import dataclasses  # noqa: E402
 import math  # noqa: E402
 import multiprocessing as mp  # noqa: E402
 import multiprocessing.connection  # noqa: E402,F401 - mp.connection.wait
+import os  # noqa: E402
 import random  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -91,6 +92,7 @@ from hierzoo.agents.policy import (  # noqa: E402
 )
 from hierzoo.cycle import play_cycle  # noqa: E402
 from hierzoo.evaluation.outputs import git_version  # noqa: E402
+from hierzoo.evaluation.pool import die_now  # noqa: E402
 from hierzoo.evaluation.training_episodes import (  # noqa: E402
     SPLIT,
     EpisodeSampler,
@@ -372,135 +374,266 @@ def dispatch(runner: EpisodeRunner, cmd: str, data: Any) -> Any:
     raise ValueError(f"unknown worker command {cmd!r}")
 
 
-def _worker(remote: Any, parent_remote: Any, env_kwargs: dict, sampler_kwargs: dict,
-            action_cost: float) -> None:
+#: Times one worker may die on one command before its deaths end the run.
+MAX_REPLACEMENTS = 3
+#: Test hook: ``"WORKER:STEP"`` makes that worker's first process (or actor) kill itself when
+#: it is sent its STEP-th step command, as the OOM killer or a solver crash would.
+KILL_ROLLOUT_ENV = "HIERZOO_TEST_KILL_ROLLOUT"
+
+
+class WorkerLost(RuntimeError):
+    """A rollout worker's process or actor is gone (its answer will never come)."""
+
+
+def kill_step(index: int, incarnation: int) -> int | None:
+    """The step at which the test hook asks worker ``index`` to die (first incarnation only)."""
+    target = os.environ.get(KILL_ROLLOUT_ENV, "").strip()
+    if not target or incarnation:
+        return None
+    worker, step = (int(part) for part in target.split(":"))
+    return step if worker == index else None
+
+
+class Serving:
+    """A worker's side: its runner, built on the first command, and the test hook's count."""
+
+    def __init__(self, env_kwargs: dict, sampler_kwargs: dict, action_cost: float,
+                 kill_at: int | None) -> None:
+        self.args = (env_kwargs, sampler_kwargs, action_cost)
+        self.runner: EpisodeRunner | None = None
+        self.kill_at, self.steps = kill_at, 0
+
+    def do(self, cmd: str, data: Any) -> tuple[str, Any]:
+        try:
+            if self.runner is None:
+                self.runner = EpisodeRunner(*self.args)
+            if cmd == "step":
+                self.steps += 1
+                if self.steps == self.kill_at:
+                    die_now()
+            return "ok", dispatch(self.runner, cmd, data)
+        except Exception:  # noqa: BLE001 - report any worker failure to the learner
+            return "error", traceback.format_exc()
+
+
+def _worker(remote: Any, parent_remote: Any, serving: Serving) -> None:
     parent_remote.close()
-    runner = None
     while True:
         try:
             cmd, data = remote.recv()
         except (EOFError, KeyboardInterrupt):
             return
-        try:
-            if runner is None:
-                runner = EpisodeRunner(env_kwargs, sampler_kwargs, action_cost)
-            if cmd == "close":
-                remote.send(("ok", None))
-                return
-            remote.send(("ok", dispatch(runner, cmd, data)))
-        except Exception:  # noqa: BLE001 - report any worker failure to the learner
-            remote.send(("error", traceback.format_exc()))
+        if cmd == "close":
+            remote.send(("ok", None))
+            return
+        remote.send(serving.do(cmd, data))
 
 
 class RunnerActor:
-    """A Ray actor holding one EpisodeRunner; imports this file as ``train.ppo`` (a script
+    """A Ray actor serving one EpisodeRunner; imports this file as ``train.ppo`` (a script
     run as ``__main__`` is not importable by name in the actor)."""
 
-    def __init__(self, env_kwargs: dict, sampler_kwargs: dict, action_cost: float) -> None:
+    def __init__(self, env_kwargs: dict, sampler_kwargs: dict, action_cost: float,
+                 kill_at: int | None) -> None:
         import importlib
 
-        self.mod = importlib.import_module("train.ppo")
-        self.mod.torch.set_num_threads(1)
-        self.runner = self.mod.EpisodeRunner(env_kwargs, sampler_kwargs, action_cost)
+        mod = importlib.import_module("train.ppo")
+        mod.torch.set_num_threads(1)
+        self.serving = mod.Serving(env_kwargs, sampler_kwargs, action_cost, kill_at)
 
     def do(self, cmd: str, data: Any) -> tuple[str, Any]:
+        return self.serving.do(cmd, data)
+
+
+class RolloutWorkers:
+    """The learner's side of ``num_envs`` EpisodeRunners, wherever they run (processes or
+    Ray actors), each stepped as soon as it answers.
+
+    A worker that dies (the OOM killer, a solver crash, a lost node) is replaced and brought
+    back to where it stood: the new one replays the worker's log (the last state fetched
+    or restored, then the commands answered since), then gets the pending command again.
+    Runners are deterministic, so the run goes on bit for bit; the learner calls
+    :meth:`anchor` once per rollout so that a replay stays short.
+    """
+
+    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
+                 action_cost: float = 0.0):
+        self.spawn_args = [(env_kwargs, kw, action_cost) for kw in sampler_kwargs]
+        self.logs: list[list[tuple[str, Any]]] = [[] for _ in sampler_kwargs]
+        self.pending: dict[int, tuple[str, Any]] = {}
+        self.incarnations = [0] * len(sampler_kwargs)
+        self.replacements = 0
+        for i in range(len(sampler_kwargs)):
+            self._start(i)
+
+    def _start(self, i: int) -> None:
+        """Start worker ``i`` (fresh runner)."""
+        raise NotImplementedError
+
+    def _send(self, i: int, cmd: str, data: Any) -> None:
+        raise NotImplementedError
+
+    def _recv(self, i: int) -> tuple[str, Any]:
+        """Worker ``i``'s answer; :class:`WorkerLost` if it died."""
+        raise NotImplementedError
+
+    def _stop(self, i: int) -> None:
+        raise NotImplementedError
+
+    def call(self, cmd: str, data: list | None = None) -> list:
+        for i in range(len(self.logs)):
+            self.send(i, cmd, None if data is None else data[i])
+        return [self.recv(i) for i in range(len(self.logs))]
+
+    def anchor(self) -> None:
+        """Fetch every worker's state: a replacement replays from here."""
+        self.call("get_state")
+
+    def send(self, i: int, cmd: str, data: Any = None) -> None:
+        self.pending[i] = (cmd, data)
+        self._send(i, cmd, data)
+
+    def recv(self, i: int) -> Any:
+        cmd, data = self.pending.pop(i)
+        for lost in range(MAX_REPLACEMENTS + 1):
+            try:
+                status, out = self._recv(i)
+                break
+            except WorkerLost as exc:
+                if lost == MAX_REPLACEMENTS:
+                    raise RuntimeError(f"rollout worker {i} died {lost + 1} times on {cmd!r} "
+                                       f"({exc}): giving up; resume with --resume") from None
+                self._replace(i, exc)
+                self._send(i, cmd, data)
+        if status == "error":
+            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
+        if cmd == "get_state":
+            self.logs[i] = [("set_state", out)]
+        elif cmd == "set_state":
+            self.logs[i] = [("set_state", data)]
+        elif cmd in ("step", "reset"):
+            self.logs[i].append((cmd, data))
+        if cmd == "step":  # Ray hands back read-only views of its object store
+            out = (out[0].copy(), out[1].copy(), *out[2:])
+        return out
+
+    def _replace(self, i: int, why: WorkerLost) -> None:
+        """A new worker ``i``, replayed to where the dead one stood."""
+        self._stop(i)
+        self.incarnations[i] += 1
+        self.replacements += 1
+        self._start(i)
+        for cmd, data in self.logs[i]:
+            self._send(i, cmd, data)
+            status, out = self._recv(i)
+            if status == "error":
+                raise RuntimeError(f"worker {i}'s replacement failed replaying {cmd!r}:\n{out}")
+        print(f"rollout worker {i} died ({why}); replaced, {len(self.logs[i])} commands "
+              "replayed", file=sys.stderr)
+
+
+class ProcessWorkers(RolloutWorkers):
+    """Worker processes talking over pipes, like gymnasium's ``AsyncVectorEnv``."""
+
+    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
+                 action_cost: float = 0.0):
+        self.ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        self.remotes: dict[int, Any] = {}
+        self.processes: dict[int, Any] = {}
+        super().__init__(env_kwargs, sampler_kwargs, action_cost)
+
+    def _start(self, i: int) -> None:
+        parent, child = self.ctx.Pipe()
+        serving = Serving(*self.spawn_args[i], kill_step(i, self.incarnations[i]))
+        p = self.ctx.Process(target=_worker, args=(child, parent, serving), daemon=True)
+        p.start()
+        child.close()
+        self.remotes[i], self.processes[i] = parent, p
+
+    def _send(self, i: int, cmd: str, data: Any) -> None:
         try:
-            return "ok", self.mod.dispatch(self.runner, cmd, data)
-        except Exception:  # noqa: BLE001 - report any worker failure to the learner
-            return "error", traceback.format_exc()
+            self.remotes[i].send((cmd, data))
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # a dead worker: _recv says so
+
+    def _recv(self, i: int) -> tuple[str, Any]:
+        try:
+            return self.remotes[i].recv()
+        except (EOFError, OSError):
+            self.processes[i].join(timeout=5)  # its pipe can close before the OS reaps it
+            raise WorkerLost(f"exit code {self.processes[i].exitcode}") from None
+
+    def _stop(self, i: int) -> None:
+        self.remotes[i].close()
+        if self.processes[i].is_alive():
+            self.processes[i].kill()
+        self.processes[i].join(timeout=5)
+
+    def ready(self, busy: set[int]) -> list[int]:
+        """The busy workers whose answer (or death) has arrived; blocks until one has."""
+        conns = {self.remotes[i]: i for i in busy}
+        return sorted(conns[c] for c in mp.connection.wait(list(conns)))
+
+    def close(self) -> None:
+        for remote in self.remotes.values():
+            try:
+                remote.send(("close", None))
+                remote.recv()
+            except (BrokenPipeError, EOFError, OSError):
+                pass
+        for p in self.processes.values():
+            p.join(timeout=5)
+            if p.is_alive():
+                p.terminate()
 
 
-class RayVecEnv:
-    """:class:`VecEnv`'s interface over Ray actors: the learner stays in this process."""
+class RayWorkers(RolloutWorkers):
+    """Ray actors, one per worker, each with one CPU: the learner stays in this process."""
 
     def __init__(self, address: str, env_kwargs: dict[str, Any],
                  sampler_kwargs: list[dict[str, Any]], action_cost: float = 0.0):
         from hierzoo.evaluation.ray_engine import connect
 
         self.ray = connect(address, len(sampler_kwargs))
-        free = self.ray.available_resources().get("CPU", 0)
+        deadline = time.time() + 30  # a previous run's killed actors free theirs late
+        while (free := self.ray.available_resources().get("CPU", 0)) < len(sampler_kwargs) \
+                and time.time() < deadline:
+            time.sleep(0.2)
         if free < len(sampler_kwargs):  # the actors would wait for CPUs forever
             raise RuntimeError(f"--ray {address}: {len(sampler_kwargs)} rollout actors need as "
                                f"many free CPUs, the cluster has {free:g}")
-        remote = self.ray.remote(num_cpus=1, max_restarts=0)(RunnerActor)
-        self.actors = [remote.remote(env_kwargs, kw, action_cost) for kw in sampler_kwargs]
+        self.remote = self.ray.remote(num_cpus=1, max_restarts=0)(RunnerActor)
+        self.actors: dict[int, Any] = {}
         self.refs: dict[int, Any] = {}
+        super().__init__(env_kwargs, sampler_kwargs, action_cost)
 
-    def call(self, cmd: str, data: list | None = None) -> list:
-        for i in range(len(self.actors)):
-            self.send(i, cmd, None if data is None else data[i])
-        return [self.recv(i, cmd) for i in range(len(self.actors))]
+    def _start(self, i: int) -> None:
+        self.actors[i] = self.remote.remote(*self.spawn_args[i],
+                                            kill_step(i, self.incarnations[i]))
 
-    def send(self, i: int, cmd: str, data: Any = None) -> None:
+    def _send(self, i: int, cmd: str, data: Any) -> None:
         self.refs[i] = self.actors[i].do.remote(cmd, data)
 
-    def recv(self, i: int, cmd: str = "step") -> Any:
-        status, out = self.ray.get(self.refs.pop(i))
-        if status == "error":
-            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
-        if cmd == "step":  # Ray hands back read-only views of its object store
-            out = (out[0].copy(), out[1].copy(), *out[2:])
-        return out
+    def _recv(self, i: int) -> tuple[str, Any]:
+        try:
+            return self.ray.get(self.refs.pop(i))
+        except self.ray.exceptions.RayActorError as exc:
+            raise WorkerLost(type(exc).__name__) from None
+
+    def _stop(self, i: int) -> None:
+        self.ray.kill(self.actors[i])
 
     def ready(self, busy: set[int]) -> list[int]:
-        """The busy actors whose answer has arrived (blocks until at least one has)."""
+        """The busy actors whose answer (or death) has arrived; blocks until one has."""
         refs = {self.refs[i]: i for i in busy}
         self.ray.wait(list(refs), num_returns=1)
         done, _ = self.ray.wait(list(refs), num_returns=len(refs), timeout=0)
         return sorted(refs[r] for r in done)
 
     def close(self) -> None:
-        for actor in self.actors:
+        for actor in self.actors.values():
             self.ray.kill(actor)
-        self.actors = []
-
-
-class VecEnv:
-    """``num_envs`` EpisodeRunners in worker processes, each stepped as soon as it answers."""
-
-    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
-                 action_cost: float = 0.0):
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        self.remotes, self.processes = [], []
-        for kw in sampler_kwargs:
-            parent, child = ctx.Pipe()
-            p = ctx.Process(target=_worker, args=(child, parent, env_kwargs, kw, action_cost),
-                            daemon=True)
-            p.start()
-            child.close()
-            self.remotes.append(parent)
-            self.processes.append(p)
-
-    def call(self, cmd: str, data: list | None = None) -> list:
-        for i in range(len(self.remotes)):
-            self.send(i, cmd, None if data is None else data[i])
-        return [self.recv(i, cmd) for i in range(len(self.remotes))]
-
-    def send(self, i: int, cmd: str, data: Any = None) -> None:
-        self.remotes[i].send((cmd, data))
-
-    def recv(self, i: int, cmd: str = "step") -> Any:
-        status, out = self.remotes[i].recv()
-        if status == "error":
-            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
-        return out
-
-    def ready(self, busy: set[int]) -> list[int]:
-        """The busy workers whose answer has arrived (blocks until at least one has)."""
-        conns = {self.remotes[i]: i for i in busy}
-        return sorted(conns[c] for c in mp.connection.wait(list(conns)))
-
-    def close(self) -> None:
-        for remote in self.remotes:
-            try:
-                remote.send(("close", None))
-                remote.recv()
-            except (BrokenPipeError, EOFError):
-                pass
-        for p in self.processes:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
+        self.actors = {}
 
 
 def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -649,7 +782,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
                   "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
-    make = VecEnv if not args.ray else lambda *a, **k: RayVecEnv(args.ray, *a, **k)
+    make = ProcessWorkers if not args.ray else lambda *a, **k: RayWorkers(args.ray, *a, **k)
     envs = make(env_kwargs, [
         {"seed": args.seed, "index": i, "grid": args.grid, "max_steps": args.max_steps,
          "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
@@ -662,7 +795,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         envs.close()
 
 
-def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEnv | RayVecEnv,
+def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: RolloutWorkers,
            gen: torch.Generator, batch_size: int, minibatch_size: int, num_updates: int) -> Path:
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
@@ -740,9 +873,10 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         # run unsynchronised: whichever answers first gets its next action, so no worker
         # idles while another resets. Each env samples from its own generator with a
         # batch-of-one forward (numpy), so its trajectory does not depend on who answered
-        # first.
+        # first. A worker that dies is replaced and replayed from the state anchored here.
         torch.set_num_threads(1)
         actor.load(net)
+        envs.anchor()
         finished: list[list[dict]] = [[] for _ in range(args.num_envs)]
         cursor, t_rollout = [0] * args.num_envs, time.time()
 
@@ -868,7 +1002,9 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     total = elapsed + time.time() - t0
     print(f"{global_step} steps, {update} updates, {total / 60:.1f} min in total "
           f"({(global_step - step0) / max(time.time() - t0, 1e-9):.0f} steps/s this run); "
-          f"checkpoint {out / CHECKPOINT}", file=sys.stderr)
+          f"checkpoint {out / CHECKPOINT}"
+          + (f"; {envs.replacements} dead rollout workers replaced" if envs.replacements else ""),
+          file=sys.stderr)
     return out / CHECKPOINT
 
 
