@@ -228,32 +228,33 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
             "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
 
 
+def ppo_seconds_per_step(mode: str, steps: int, *extra: str) -> tuple[float, float]:
+    """One ``train/ppo.py`` run of ``steps`` steps on 2 workers: seconds per step of rollout
+    collection (the updates' charts/rollout_SPS, summed as time) and of the whole run
+    (charts/SPS: the workers' start-up excluded)."""
+    with tempfile.TemporaryDirectory() as out:
+        subprocess.run([sys.executable, str(REPO / "train" / "ppo.py"), "--mode", mode,
+                        "--total-steps", str(steps), "--num-envs", "2", "--out", out,
+                        "--no-progress", "--save-every", "10000", *extra], check=True,
+                       stdout=subprocess.DEVNULL, cwd=REPO)
+        with open(Path(out) / "progress.csv") as fh:
+            rows = list(csv.DictReader(fh))
+    done, rollout = 0, 0.0
+    for row in rows:
+        n, done = int(row["global_step"]) - done, int(row["global_step"])
+        rollout += n / float(row["charts/rollout_SPS"])
+    return rollout / done, 1.0 / float(rows[-1]["charts/SPS"])
+
+
 def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float]:
     """PPO's rollout steps per second (2 workers) against the bare grid2op step rate of one
     process, alternately: ``ratio`` counts rollout collection alone (the goal's "training
     rollout steps"), ``overall_ratio`` everything (charts/SPS, learning included)."""
     steps = 512 if quick else 4096
     bare = bare_steps(CASE14, 200 if quick else 1000)
-
-    def run_training() -> tuple[float, float]:
-        """Seconds per step of rollout collection (the updates' charts/rollout_SPS, summed as
-        time) and of the whole run (charts/SPS: the workers' start-up excluded)."""
-        with tempfile.TemporaryDirectory() as out:
-            subprocess.run([sys.executable, str(REPO / "train" / "ppo.py"), "--mode", mode,
-                            "--total-steps", str(steps), "--num-envs", "2", "--out", out,
-                            "--no-progress", "--save-every", "10000"], check=True,
-                           stdout=subprocess.DEVNULL)
-            with open(Path(out) / "progress.csv") as fh:
-                rows = list(csv.DictReader(fh))
-        done, rollout = 0, 0.0
-        for row in rows:
-            n, done = int(row["global_step"]) - done, int(row["global_step"])
-            rollout += n / float(row["charts/rollout_SPS"])
-        return rollout / done, 1.0 / float(rows[-1]["charts/SPS"])
-
     ta, to, tb, ratios, overall = [], [], [], [], []
     for _ in range(repeats):
-        (a, a_all), b = run_training(), bare()
+        (a, a_all), b = ppo_seconds_per_step(mode, steps), bare()
         ta.append(a)
         to.append(a_all)
         tb.append(b)
@@ -262,6 +263,78 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
     return {"ratio": statistics.median(ratios), "a_ms": 1e3 * statistics.median(ta),
             "b_ms": 1e3 * statistics.median(tb), "overall_ratio": statistics.median(overall),
             "overall_a_ms": 1e3 * statistics.median(to), "repeats": repeats}
+
+
+def ray_vs_pool(quick: bool, repeats: int) -> dict[str, float]:
+    """``ratio`` = pool seconds per episode / Ray's (>= 1: Ray as fast); ``a_ms`` the pool's
+    ms per episode, ``b_ms`` Ray's, ``overhead_ms`` Ray's round trip per call that plays
+    nothing minus the pool's."""
+    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.evaluation import episodes as ev
+    from hierzoo.evaluation import ray_engine
+    from hierzoo.evaluation.scenarios import episode_seed
+
+    spec = resolve_controller("expert")
+    n, steps = (2, 10) if quick else (20, 200)
+    tasks = [(spec, "stress", i, episode_seed(0, i), steps) for i in range(n)]
+    ray = ray_engine.connect("local", 2)
+
+    def pool() -> float:
+        t = time.perf_counter()
+        ev.run_tasks(tasks, 2)
+        return (time.perf_counter() - t) / n
+
+    def on_ray() -> float:
+        t = time.perf_counter()
+        ray_engine.ray_tasks(tasks, "local", 2)
+        return (time.perf_counter() - t) / n
+
+    pool(), on_ray()  # warm up: processes, actors, envs
+    ta, tb = [], []
+    for _ in range(repeats):
+        ta.append(pool())
+        tb.append(on_ray())
+    return {"ratio": statistics.median(ta) / statistics.median(tb),
+            "a_ms": 1e3 * statistics.median(ta), "b_ms": 1e3 * statistics.median(tb),
+            "ray_call_ms": (ray_ms := _round_trip_ms(ray, ray_engine)),
+            "pool_call_ms": (pool_ms := _pool_round_trip_ms(ev)),
+            "overhead_ms": ray_ms - pool_ms, "repeats": repeats}
+
+
+def _round_trip_ms(ray: Any, ray_engine: Any, calls: int = 50) -> float:
+    actor = ray_engine.actors(ray, 1)[0]
+    ray.get(actor.pid.remote())
+    t = time.perf_counter()
+    for _ in range(calls):
+        ray.get(actor.pid.remote())
+    return 1e3 * (time.perf_counter() - t) / calls
+
+
+def _pool_round_trip_ms(ev: Any, calls: int = 50) -> float:
+    """A task the workers answer without playing: a pipe round trip per call."""
+    pool = ev.worker_pool(2)
+    pool.ping()
+    t = time.perf_counter()
+    for _ in range(calls):
+        pool.ping()
+    return 1e3 * (time.perf_counter() - t) / calls
+
+
+def ppo_ray_vs_workers(mode: str, quick: bool, repeats: int) -> dict[str, float]:
+    """``ratio`` = the worker processes' rollout seconds per step / the Ray actors' (>= 1: Ray
+    as fast); each run is a ``train/ppo.py`` process of its own (``--ray local`` starts its
+    own 2-CPU cluster, whose start is outside charts/rollout_SPS)."""
+    from hierzoo.evaluation import ray_engine
+
+    ray_engine.shutdown()  # the evaluation row's cluster: the runs start their own
+    steps = 64 if quick else 4096
+    ta, tb = [], []
+    for _ in range(repeats):
+        ta.append(ppo_seconds_per_step(mode, steps)[0])
+        tb.append(ppo_seconds_per_step(mode, steps, "--ray", "local")[0])
+    return {"ratio": statistics.median(ta) / statistics.median(tb),
+            "a_ms": 1e3 * statistics.median(ta), "b_ms": 1e3 * statistics.median(tb),
+            "repeats": repeats}
 
 
 class NoSuchRatio(ValueError):
@@ -312,10 +385,11 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
         record(f"evaluation_2_workers_vs_1{name}", goal,
                lambda cold=cold: eval_throughput(quick, max(1, repeats // 3), cold=cold))
     if not quick:  # a Ray cluster start is 15-40 s: tests/test_ray.py runs the quick form
-        from eval.bench_ray import ray_vs_pool
-
         record("evaluation_ray_2_cpus_vs_pool_2_workers", ">= 0.9",
                lambda: ray_vs_pool(quick, max(1, repeats // 3)))
+        for mode in ("flat", "hierarchical"):
+            record(f"training_{mode}_rollout_ray_2_actors_vs_2_workers", ">= 0.9",
+                   lambda mode=mode: ppo_ray_vs_workers(mode, quick, 2))
     for mode in ("flat", "hierarchical"):
         record(f"training_{mode}_rollout_steps_per_s_vs_bare", ">= 0.7",
                lambda mode=mode: training_throughput(mode, quick, 1 if quick else 2))
@@ -390,12 +464,24 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def with_section(text: str, key: str, table: str) -> str:
+    """``text`` with the section of the ``--only KEY`` rows replaced by ``table`` (or
+    appended): a partial run updates its rows and leaves the full run's table alone."""
+    start, end = f"<!-- bench --only {key} -->", f"<!-- /bench --only {key} -->"
+    section = f"{start}\n## `--only {key}`\n\n{table}{end}\n"
+    if start in text and end in text:
+        head, rest = text.split(start, 1)
+        return head + section + rest.split(end, 1)[1].lstrip("\n")
+    return text.rstrip("\n") + "\n\n" + section
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for the test suite")
     parser.add_argument("--repeats", type=int, default=None, help="alternations per ratio")
     parser.add_argument("--out", type=Path, default=Path("bench.json"))
-    parser.add_argument("--md", type=Path, default=None, help="also write the table here")
+    parser.add_argument("--md", type=Path, default=None, help="also write the table here "
+                        "(with --only: as that section of an existing file)")
     parser.add_argument("--only", nargs="+", default=None, metavar="PART",
                         help="measure only the ratios whose name holds one of these")
     args = parser.parse_args(argv)
@@ -418,7 +504,10 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write(args.out, lambda fh: json.dump(results, fh, indent=2))
     print(f"wrote {args.out}")
     if args.md is not None:
-        atomic_write(args.md, lambda fh: fh.write(markdown(results)))
+        table = markdown(results)
+        if args.only and args.md.exists():  # a section of its own beside the full run's
+            table = with_section(args.md.read_text(), " ".join(args.only), table)
+        atomic_write(args.md, lambda fh: fh.write(table))
         print(f"wrote {args.md}")
     return 0
 

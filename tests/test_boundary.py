@@ -51,3 +51,26 @@ def test_scripts_never_edit_sys_path():
     scripts = [p for folder in ("eval", "train", "examples") for p in (ROOT / folder).rglob("*.py")]
     assert scripts
     assert not [p.name for p in scripts if "sys.path.insert" in p.read_text()]
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Every module an ``import`` or ``from … import`` of this file names, at any depth."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.add(node.module)
+    return names
+
+
+def test_the_package_and_the_scripts_never_import_a_script():
+    """``python eval/x.py`` puts eval/ first on sys.path, not the checkout: an import of
+    ``eval.y`` (or ``train.y``) there fails, even lazily inside a function."""
+    offenders = []
+    for folder in ("hierzoo", "eval", "train", "examples"):
+        for path in (ROOT / folder).rglob("*.py"):
+            bad = {m for m in imported_modules(path)
+                   if m.split(".")[0] in ("eval", "train", "examples")}
+            offenders += [f"{path.relative_to(ROOT)}: {m}" for m in sorted(bad)]
+    assert not offenders

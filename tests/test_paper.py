@@ -120,3 +120,12 @@ def test_bench_judges_goals_by_their_direction():
     assert bench.goal_met("<= 1.10", 1.05) and not bench.goal_met("<= 1.10", 1.2)
     assert bench.goal_met(">= 20", 25.0) and not bench.goal_met(">= 20", 7.1)
     assert bench.goal_met("(env overhead alone)", 1.3) is None
+
+
+def test_bench_only_updates_its_own_section_of_the_table():
+    full = "Measured by the full run.\n\n| ratio |\n|---|\n| `a` |\n"
+    once = bench.with_section(full, "ray", "| `ray_row` | 1.0 |\n")
+    assert once.startswith(full.rstrip("\n")) and "## `--only ray`" in once
+    twice = bench.with_section(once, "ray", "| `ray_row` | 2.0 |\n")
+    assert twice.count("## `--only ray`") == 1 and "2.0" in twice and "1.0" not in twice
+    assert bench.with_section(twice, "zones", "| `z` |\n").count("<!-- bench --only") == 2

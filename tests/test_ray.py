@@ -56,7 +56,7 @@ def test_a_dead_actor_has_its_episode_replayed(cluster, monkeypatch, capsys):
 
 
 def test_the_bench_rows_measure_ray_against_the_pool(cluster):
-    from eval.bench_ray import ray_vs_pool
+    from eval.bench import ray_vs_pool
 
     row = ray_vs_pool(quick=True, repeats=1)
     assert row["ratio"] > 0 and row["a_ms"] > 0 and row["b_ms"] > 0

@@ -12,8 +12,8 @@ a wide case's (chronic, start) point with an outage:
    seeded generator among the lines whose single outage is feasible and trips nothing.
 3. A case is eligible as for ``stress``: do-nothing ends in game over, or its max ρ exceeds
    that of the same point without outage. :data:`N_SINGLE` singles and :data:`N_DOUBLE`
-   doubles are chosen by :func:`eval.find_stress_cases.choose_eval_cases` (round robin over
-   chronics, least used line or pair first).
+   doubles are chosen by :func:`hierzoo.evaluation.stress_selection.choose_eval_cases`
+   (round robin over chronics, least used line or pair first).
 
     python eval/find_stress_cases.py --wide     # writes eval/stress_wide.json (a few minutes)
 """
@@ -31,6 +31,13 @@ import lightsim2grid
 import numpy as np
 from tqdm import tqdm
 
+from hierzoo.evaluation.stress_selection import (
+    choose_eval_cases,
+    chronic_names,
+    endangering_cases,
+    run_do_nothing,
+    write_json_atomically,
+)
 from hierzoo.grid.grids import make_grid_env
 from hierzoo.grid.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
 
@@ -61,8 +68,6 @@ def case_id(chronic: str, start: int, lines: list[int]) -> str:
 
 def _run(env: Any, lines: list[int], opts: dict, head: dict) -> tuple[str, dict]:
     """('feasible' | 'cascading' | 'infeasible', the case with do-nothing's result)."""
-    from eval.find_stress_cases import run_do_nothing
-
     try:
         obs = reset_with_outage(env, lines, opts)
     except OutageCascadeError as exc:
@@ -75,8 +80,6 @@ def _run(env: Any, lines: list[int], opts: dict, head: dict) -> tuple[str, dict]
 
 def scan_wide(seed: int = 0) -> dict[str, Any]:
     """Singles and sampled doubles at every wide (chronic, start), sorted by outcome."""
-    from eval.find_stress_cases import chronic_names, run_do_nothing
-
     env = make_grid_env(GRID, seed=seed, locked_outages=True)
     names = chronic_names(env)
     rng = np.random.default_rng(seed)
@@ -109,8 +112,6 @@ def scan_wide(seed: int = 0) -> dict[str, Any]:
 
 def choose(cases: list[dict], n_single: int, n_double: int) -> list[str]:
     """Ids of the wide set, singles then doubles, each by the stress selection rule."""
-    from eval.find_stress_cases import choose_eval_cases
-
     singles = [k for k in cases if len(k["lines"]) == 1]
     # a double's "line" for the least-used-first rule is the pair, encoded as one key
     doubles = [{**k, "line": k["lines"][0] * 100 + k["lines"][1]} for k in cases
@@ -120,15 +121,8 @@ def choose(cases: list[dict], n_single: int, n_double: int) -> list[str]:
 
 def build(seed: int = 0, out: Path = OUT) -> dict[str, Any]:
     """Scan, choose and write the wide set; returns the summary."""
-    from eval.find_stress_cases import is_endangering, write_json_atomically
-
     scanned = scan_wide(seed)
-    nominal = {(n["chronic_index"], n["start"]): n["do_nothing_max_rho"]
-               for n in scanned["nominal"]}
-    cases = [k for k in scanned["feasible"] if is_endangering(k)]
-    for k in cases:
-        k["nominal_max_rho"] = nominal[k["chronic_index"], k["start"]]
-        k["outage_raises_rho"] = k["do_nothing_max_rho"] > k["nominal_max_rho"]
+    cases = endangering_cases(scanned)
     chosen = set(choose(cases, N_SINGLE, N_DOUBLE))
     eval_ids = [k["id"] for k in cases if k["id"] in chosen]
     for k in cases:
