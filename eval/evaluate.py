@@ -55,7 +55,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, help="the first N episodes (default: all)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episode seeds")
-    p.add_argument("--checkpoint", help="policy checkpoint for flat*/hier* controllers")
+    p.add_argument("--checkpoint", help="policy checkpoint (.pt file or training run "
+                   "directory) for the learned controllers")
     p.add_argument("--max-steps", type=int, help="episode cap (default: the scenario's 200)")
     p.add_argument("--out", required=True, type=Path, help="results JSON (CSV, MD beside)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -195,6 +195,9 @@ def test_learned_controllers_run_from_a_checkpoint(tmp_path):
         assert doc["controller"]["checkpoint_sha256"] and doc["records"][0]["steps"] >= 1
     spec = resolve_controller("hier+shield", hier)
     assert (spec.mode, spec.shield) == ("hierarchical", "simulate")
+    (tmp_path / "run").mkdir()  # a training run directory, as train/ppo.py --resume takes
+    run_ckpt = _checkpoint(tmp_path / "run" / "checkpoint.pt", "hierarchical")
+    assert resolve_controller("hier+shield", tmp_path / "run").checkpoint == str(run_ckpt)
     with pytest.raises(CheckpointError, match="holds a flat policy"):
         resolve_controller("hier", flat)
 

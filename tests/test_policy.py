@@ -38,6 +38,13 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
 
     with pytest.raises(CheckpointError, match="does not exist"):
         load_policy(tmp_path / "missing.pt")
+    run = tmp_path / "run"  # a training run directory reads as the checkpoint inside it
+    run.mkdir()
+    with pytest.raises(CheckpointError, match="run directory .*run holds no checkpoint.pt"):
+        load_policy(run)
+    (run / "checkpoint.pt").write_bytes(path.read_bytes())
+    assert load_policy(run)[1]["mode"] == "flat"
+    (run / "checkpoint.pt").unlink()
     (tmp_path / "bad.pt").write_bytes(path.read_bytes()[:100])
     with pytest.raises(CheckpointError, match="corrupt"):
         load_policy(tmp_path / "bad.pt")

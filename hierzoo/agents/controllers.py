@@ -24,7 +24,7 @@ from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
-from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.agents.policy import CheckpointError, PolicyPlanner, checkpoint_file, load_checkpoint
 from hierzoo.agents.teacher import SearchTeacher
 from hierzoo.shields import SHIELDS
 
@@ -109,7 +109,8 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None) -> Contr
         mode = getattr(SCRIPTED[planner], "mode", "flat")  # the teacher chooses intents
         return ControllerSpec(name, planner, shield, mode)
     default = "hier" if planner == "guided" else planner
-    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{default}.pt"
+    path = (checkpoint_file(checkpoint) if checkpoint is not None
+            else CHECKPOINT_DIR / f"{default}.pt")
     data = load_checkpoint(path)
     mode = data.get("mode", LEARNED[planner])
     if mode != LEARNED[planner]:

@@ -85,9 +85,23 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
     atomic_write(path, lambda fh: fh.write(buffer.getvalue()), binary=True)
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Read and validate a checkpoint; every problem is one clear :class:`CheckpointError`."""
+#: The checkpoint a training run directory holds (``train/ppo.py``, ``train/imitate.py``).
+RUN_CHECKPOINT = "checkpoint.pt"
+
+
+def checkpoint_file(path: str | os.PathLike) -> Path:
+    """``path`` itself, or for a run directory the checkpoint inside it."""
     path = Path(path)
+    return path / RUN_CHECKPOINT if path.is_dir() else path
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and validate a checkpoint (a .pt file or a run directory holding one); every
+    problem is one clear :class:`CheckpointError`."""
+    path = checkpoint_file(path)
+    if not path.is_file() and path.name == RUN_CHECKPOINT and path.parent.is_dir():
+        raise CheckpointError(f"run directory {path.parent} holds no {RUN_CHECKPOINT}: its "
+                              "run saved nothing yet, or pass the path of a .pt file")
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist: train one with train/ppo.py "
                               "or pass the path of an existing .pt file")
