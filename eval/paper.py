@@ -173,6 +173,26 @@ def group(records: list[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, A
     return results
 
 
+def figure_panels(scenario: str) -> dict[str, list[str]]:
+    """The figures' panels on one scenario: one per table (a table beyond one step, one per
+    planner), then the baselines: one question a panel."""
+    panels: dict[str, list[str]] = {}
+    for t in TABLES:
+        if t.scenario != scenario:
+            continue
+        ctrls = [ctrl for _label, ctrl, _paper in t.rows]
+        planners = list(dict.fromkeys(c.split("+")[0] for c in ctrls))
+        caption = t.caption.split(" (")[0]
+        if len(ctrls) <= report.PANEL_SIZE or len(planners) == 1:
+            panels[f"Table {t.number}: {caption}"] = ctrls
+            continue
+        for planner in planners:
+            panels[f"Table {t.number}, {planner}: {caption}"] = [
+                c for c in ctrls if c.split("+")[0] == planner]
+    panels["baselines"] = list(BASELINES)
+    return panels
+
+
 # ----- tables -----------------------------------------------------------------------------------
 def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     head = ["row (paper)", "controller"]
@@ -259,7 +279,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     figures = []
     for scen, groups in results.items():
         steps = max(r["max_steps"] for recs in groups.values() for r in recs)
-        figures += [png.name for png in report.plot_scenario(scen, groups, steps, args.out)]
+        figures += [png.name for png in report.plot_scenario(scen, groups, steps, args.out,
+                                                             figure_panels(scen))]
     doc = {
         "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},

@@ -127,43 +127,70 @@ def survival_curve(records: Sequence[dict[str, Any]], max_steps: int) -> list[fl
             for t in range(max_steps + 1)]
 
 
+#: Curves per survival panel: more and the colours and dashes stop telling them apart.
+PANEL_SIZE = 6
+
+
+def default_panels(names: Sequence[str]) -> dict[str, list[str]]:
+    """Controllers in sorted order, :data:`PANEL_SIZE` a panel (a caller with questions to
+    ask, as ``eval/paper.py`` with its tables, gives its own panels)."""
+    names = sorted(names)
+    chunks = [names[i:i + PANEL_SIZE] for i in range(0, len(names), PANEL_SIZE)]
+    return {f"controllers {i + 1}/{len(chunks)}" if len(chunks) > 1 else "controllers": c
+            for i, c in enumerate(chunks)}
+
+
+def _figure(plt: Any, panels: dict[str, list[str]], width: float) -> tuple[Any, list[Any]]:
+    fig, axes = plt.subplots(len(panels), 1, figsize=(width, 2.9 * len(panels) + 0.4),
+                             squeeze=False)
+    return fig, [row[0] for row in axes]
+
+
 def plot_scenario(scenario: str, groups: dict[str, list[dict[str, Any]]], max_steps: int,
-                  out: Path) -> list[Path]:
-    """Survival curves and the max-ρ distribution of every controller on one scenario."""
+                  out: Path, panels: dict[str, list[str]] | None = None) -> list[Path]:
+    """Survival curves and the max-ρ distribution on one scenario, one panel per question
+    (``panels``: title -> controllers; by default :func:`default_panels`). Within a panel
+    every curve has its own colour and dash, and the legend sits outside the data."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = sorted(groups)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    panels = {title: [c for c in ctrls if c in groups]
+              for title, ctrls in (panels or default_panels(list(groups))).items()}
+    panels = {title: ctrls for title, ctrls in panels.items() if ctrls}
     styles = ("-", "--", "-.", ":")
-    for i, name in enumerate(names):  # dashes and widths keep identical curves visible
-        ax.step(range(max_steps + 1), survival_curve(groups[name], max_steps), where="post",
-                ls=styles[i % len(styles)], lw=2.6 - 1.6 * i / max(len(names) - 1, 1),
-                label=f"{name} (n={len(groups[name])})")
-    ax.set(xlabel="step", ylabel="fraction of episodes alive", ylim=(-0.02, 1.02),
-           title=f"survival on {scenario}")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    fig, axes = _figure(plt, panels, 10.5)
+    for ax, (title, names) in zip(axes, panels.items(), strict=True):
+        for i, name in enumerate(names):
+            ax.step(range(max_steps + 1), survival_curve(groups[name], max_steps), where="post",
+                    color=f"C{i % 10}", ls=styles[i % len(styles)], lw=2.0,
+                    label=f"{name} (n={len(groups[name])})")
+        ax.set(ylabel="alive", ylim=(-0.03, 1.03), xlim=(0, max_steps), title=title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    axes[-1].set_xlabel("step")
+    fig.suptitle(f"survival on {scenario}: fraction of episodes alive after each step")
     survival = out / f"survival_{scenario}.png"
-    fig.tight_layout()
-    fig.savefig(survival, dpi=120)
+    fig.tight_layout(rect=(0, 0, 1, 0.985))
+    fig.savefig(survival, dpi=110)
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(names) + 2), 4))
-    data = [[r["max_rho"] for r in groups[n] if r["max_rho"] is not None] for n in names]
-    ax.boxplot(data, showfliers=False)
-    ax.set_xticks(range(1, len(names) + 1), names, rotation=20, fontsize=8)
-    for i, (name, values) in enumerate(zip(names, data, strict=True), start=1):
-        ax.plot([i] * len(values), values, "o", alpha=0.5, ms=4, color="C0")
-        init = [r["initial_rho"] for r in groups[name] if r["initial_rho"] is not None]
-        ax.plot([i + 0.25] * len(init), init, "x", alpha=0.5, ms=4, color="C3")
-    ax.axhline(1.0, ls="--", color="grey", lw=1)
-    ax.set(ylabel="episode max ρ (o), initial ρ (x)", title=f"max ρ on {scenario}")
+    fig, axes = _figure(plt, panels, 10.5)
+    for ax, (title, names) in zip(axes, panels.items(), strict=True):
+        data = [[r["max_rho"] for r in groups[n] if r["max_rho"] is not None] for n in names]
+        ax.boxplot(data, showfliers=False)
+        ax.set_xticks(range(1, len(names) + 1), names, fontsize=8)
+        for i, (name, values) in enumerate(zip(names, data, strict=True), start=1):
+            ax.plot([i] * len(values), values, "o", alpha=0.5, ms=4, color="C0")
+            init = [r["initial_rho"] for r in groups[name] if r["initial_rho"] is not None]
+            ax.plot([i + 0.25] * len(init), init, "x", alpha=0.5, ms=4, color="C3")
+        ax.axhline(1.0, ls="--", color="grey", lw=1)
+        ax.set(ylabel="max ρ (o), initial ρ (x)", title=title)
+    fig.suptitle(f"max ρ on {scenario}: each episode's maximum (o) and its first step's (x)")
     max_rho = out / f"max_rho_{scenario}.png"
-    fig.tight_layout()
-    fig.savefig(max_rho, dpi=120)
+    fig.tight_layout(rect=(0, 0, 1, 0.985))
+    fig.savefig(max_rho, dpi=110)
     plt.close(fig)
     return [survival, max_rho]
 
