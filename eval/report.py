@@ -1,6 +1,7 @@
 """Markdown tables and PNG plots from evaluation results (:mod:`hierzoo.evaluation.report`).
 
     python eval/report.py results/*.json --out report/
+    python eval/report.py --curves runs/hier runs/flat --out report/   # learning curves
 """
 
 from __future__ import annotations
@@ -10,15 +11,26 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from hierzoo.evaluation.report import build_report
+from hierzoo.evaluation.report import build_report, plot_learning_curves
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="report.py", description=__doc__.splitlines()[0])
-    p.add_argument("results", nargs="+", type=Path, help="results JSON files of evaluate.py")
+    p.add_argument("results", nargs="*", type=Path, help="results JSON files of evaluate.py")
     p.add_argument("--out", type=Path, default=Path("report"), help="output directory")
+    p.add_argument("--curves", nargs="+", type=Path, metavar="RUN", default=[],
+                   help="training run directories (or their progress.csv): draw "
+                   "learning_curves.png")
     args = p.parse_args(argv)
+    if not args.results and not args.curves:
+        p.error("give results JSON files, or --curves RUN_DIR ...")
     try:
+        if args.curves:
+            args.out.mkdir(parents=True, exist_ok=True)
+            runs = {str(r): r / "progress.csv" if r.is_dir() else r for r in args.curves}
+            print(f"wrote {plot_learning_curves(runs, args.out)}", file=sys.stderr)
+        if not args.results:
+            return 0
         md = build_report(args.results, args.out)
     except (OSError, ValueError, KeyError) as exc:
         print(f"report.py: error: {type(exc).__name__}: {exc}", file=sys.stderr)

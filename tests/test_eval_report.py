@@ -49,3 +49,20 @@ def test_report_bad_file_is_one_line(tmp_path, capsys):
     assert report.main([str(bad), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("report.py: error:")
+
+
+def test_learning_curves_from_run_directories(tmp_path, capsys):
+    head = "global_step,update,charts/episodic_return,charts/survival,charts/val_survival,charts/vetoes\n"
+    for name, val in (("a", "1"), ("b", "")):  # run b logged no validation: its line is absent
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "progress.csv").write_text(
+            head + f"256,1,3.5,0.5,{val},2\n512,2,4.0,0.75,{val},1\n")
+    out = tmp_path / "figs"
+    assert report.main(["--curves", str(tmp_path / "a"), str(tmp_path / "b"),
+                        "--out", str(out)]) == 0
+    png = out / "learning_curves.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    (tmp_path / "empty.csv").write_text(head)
+    assert report.main(["--curves", str(tmp_path / "empty.csv"), "--out", str(out)]) == 2
+    assert "has no rows" in capsys.readouterr().err
+    assert report.main(["--curves", str(tmp_path / "nope"), "--out", str(out)]) == 2

@@ -259,3 +259,19 @@ def test_a_worker_that_keeps_dying_ends_the_run_with_a_message(monkeypatch):
         assert workers.replacements == ppo.MAX_REPLACEMENTS
     finally:
         workers.close()
+
+
+@pytest.mark.slow
+def test_validation_logs_learning_curves_and_leaves_the_run_alone(tmp_path):
+    plain, validated = tmp_path / "plain", tmp_path / "validated"
+    short = [*TINY[:-3], "--total-steps", "64", "--no-progress"]
+    assert ppo.main([*short, "--out", str(plain)]) == 0
+    assert ppo.main([*short, "--eval-every", "1", "--eval-episodes", "1",
+                     "--out", str(validated)]) == 0
+    with (validated / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 and all(r["charts/val_survival"] in ("0", "1") for r in rows)
+    assert all(0 < float(r["charts/val_length"]) <= 200 for r in rows)
+    with (plain / "progress.csv").open() as f:
+        assert all(r["charts/val_survival"] == "" for r in csv.DictReader(f))
+    assert_same_run(plain / "checkpoint.pt", validated / "checkpoint.pt")

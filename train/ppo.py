@@ -48,6 +48,11 @@ Choices where the issue is silent (an RL researcher's defaults):
   and unseen starts), so none is an evaluation stress case either.
 - A step cap or the chronic's end is a truncation: its reward is bootstrapped with the
   value of the final observation; a game over is a termination (no bootstrap).
+- Learning curves: ``--eval-every K`` plays a fixed validation set (``--eval-episodes``
+  training-pool outages at their own starts, greedy, behind the rollout shield) every K
+  updates and at the end, logged as ``charts/val_survival`` and friends; it touches no
+  training generator, so the weights equal a run without it. ``eval/report.py --curves``
+  draws them.
 - Resuming: a checkpoint holds, beside weights, optimiser and RNG states, each worker's
   episode sampler state, the current episode's reset (seed, options) and the actions
   played in it. Workers replay the episode (grid2op and lightsim2grid are deterministic),
@@ -86,18 +91,22 @@ from tqdm import tqdm  # noqa: E402
 from hierzoo.actions.features import KIND_INDEX  # noqa: E402
 from hierzoo.agents.policy import (  # noqa: E402
     CheckpointError,
+    PolicyPlanner,
     RowPolicy,
     load_checkpoint,
     save_checkpoint,
 )
 from hierzoo.cycle import play_cycle  # noqa: E402
+from hierzoo.evaluation.episodes import run_episode  # noqa: E402
 from hierzoo.evaluation.outputs import git_version  # noqa: E402
 from hierzoo.evaluation.pool import die_now  # noqa: E402
+from hierzoo.evaluation.scenarios import episode_seed  # noqa: E402
 from hierzoo.evaluation.training_episodes import (  # noqa: E402
     SPLIT,
     EpisodeSampler,
     field_docs,
     training_pool,
+    validation_scenario,
 )
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
 
@@ -105,7 +114,7 @@ CHECKPOINT = "checkpoint.pt"
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
 #: Flags that may differ between a run and its resumption; every other one must match.
 RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after",
-                       "ray"})
+                       "ray", "eval_every", "eval_episodes"})
 
 
 @dataclass
@@ -182,6 +191,10 @@ class Args:
     """show a tqdm progress bar"""
     stop_after: int = 0
     """stop after this many updates as if killed (0: run to the end; for tests)"""
+    eval_every: int = 0
+    """every this many updates, play the validation set greedily and log charts/val_* (0: never)"""
+    eval_episodes: int = 8
+    """episodes of the validation set: training-pool outages at their own starts"""
 
 
 #: ``margin`` is hierzoo's MarginReward (the env's default); ``l2rpn`` grid2op's L2RPNReward,
@@ -695,7 +708,34 @@ SCALARS = (
     "charts/episodes", "charts/learning_rate", "charts/SPS", "charts/rollout_SPS",
     "losses/value_loss", "losses/policy_loss", "losses/entropy", "losses/old_approx_kl",
     "losses/approx_kl", "losses/clipfrac", "losses/explained_variance",
+    "charts/val_survival", "charts/val_length", "charts/val_return", "charts/val_vetoes",
 )
+
+
+class Validator:
+    """Learning curves on a fixed validation set (:func:`validation_scenario`): the current
+    policy, greedy, plays it behind the rollout shield in the learner's process. It touches
+    no generator of the training, so a run with validation has the weights of one without."""
+
+    def __init__(self, args: Args, shield: str):
+        self.scenario = validation_scenario(args.grid, args.eval_episodes)
+        self.env_kwargs = {"mode": args.mode, "shield": shield, "budget": args.budget}
+        self.env: Any = None
+
+    def __call__(self, net: RowPolicy, mode: str) -> dict[str, float]:
+        if self.scenario is None:  # no training pool on this grid
+            return {}
+        if self.env is None:
+            import hierzoo
+
+            self.env = hierzoo.raw_env(**self.scenario.env_kwargs(), **self.env_kwargs)
+        planner = PolicyPlanner(net, mode)
+        records = [run_episode(self.env, planner, self.scenario, ep, episode_seed(0, ep.index),
+                               "validation", self.scenario.max_steps)
+                   for ep in self.scenario.episodes]
+        return {f"charts/val_{name}": float(np.mean([r[key] for r in records]))
+                for name, key in (("survival", "survived"), ("length", "steps"),
+                                  ("return", "reward"), ("vetoes", "vetoes"))}
 
 
 class Logger:
@@ -854,6 +894,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
         })
 
     actor = RolloutActor(net)  # reloaded after every update
+    validate = Validator(args, shield)
 
     def act(i: int, t: int) -> None:
         """Store env i's observation as its rollout step t and send it a sampled action."""
@@ -987,6 +1028,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
             "losses/entropy": entropy_loss.item(), "losses/old_approx_kl": old_approx_kl.item(),
             "losses/approx_kl": approx_kl.item(), "losses/clipfrac": float(np.mean(clipfracs)),
             "losses/explained_variance": explained_var,
+            **(validate(net, args.mode) if args.eval_every and (
+                update % args.eval_every == 0 or update == num_updates) else {}),
         })
         if finished:
             bar.set_postfix(ret=f"{mean('return'):.0f}", len=f"{mean('length'):.0f}",

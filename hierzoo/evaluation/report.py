@@ -195,6 +195,48 @@ def plot_scenario(scenario: str, groups: dict[str, list[dict[str, Any]]], max_st
     return [survival, max_rho]
 
 
+#: Learning-curve panels: (progress.csv column, y label); a run that lacks one skips it.
+CURVES = (("charts/episodic_return", "episode return"), ("charts/survival", "survival (rollouts)"),
+          ("charts/val_survival", "survival (validation set)"), ("charts/vetoes", "vetoes / episode"))
+
+
+def plot_learning_curves(runs: dict[str, Path], out: Path) -> Path:
+    """Return, survival (rollouts and the validation set) and vetoes against environment
+    steps, one panel each, one line per training run (``runs``: label -> progress.csv)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tables = {}
+    for label, path in runs.items():
+        with Path(path).open() as fh:
+            tables[label] = list(csv.DictReader(fh))
+        if not tables[label]:
+            raise ValueError(f"{path} has no rows: its run logged no update yet")
+    fig, axes = plt.subplots(len(CURVES), 1, figsize=(10.5, 2.6 * len(CURVES) + 0.4),
+                             sharex=True, squeeze=False)
+    for ax, (column, ylabel) in zip((row[0] for row in axes), CURVES, strict=True):
+        for i, (label, rows) in enumerate(tables.items()):
+            points = [(int(r["global_step"]), float(r[column])) for r in rows
+                      if r.get(column) not in (None, "")]
+            if points:
+                ax.plot(*zip(*points, strict=True), color=f"C{i % 10}",
+                        ls=("-", "--", "-.", ":")[i % 4], lw=1.6, label=label,
+                        marker="o" if column == "charts/val_survival" else None, ms=3)
+        ax.set(ylabel=ylabel)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    axes[-1][0].set_xlabel("environment steps")
+    fig.suptitle("learning curves (progress.csv of each run)")
+    png = out / "learning_curves.png"
+    fig.tight_layout(rect=(0, 0, 1, 0.985))
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
 def build_report(paths: Sequence[Path], out: Path) -> Path:
     """Read result files, write ``report.md`` and the plots into ``out``; returns the MD."""
     docs = [json.loads(Path(p).read_text()) for p in paths]
