@@ -36,6 +36,14 @@ def _strip(records):
                   key=lambda r: r["episode"])
 
 
+def test_local_actors_run_at_the_drivers_niceness(cluster):
+    """Ray's default (nice 15) starves its actors on a machine shared with other work."""
+    import os
+
+    actor = ray_engine.actors(ray, 1)[0]
+    assert ray.get(actor.niceness.remote()) == os.nice(0) + ray_engine.WORKER_NICENESS
+
+
 def test_ray_gives_the_local_pools_records(cluster):
     tasks = _tasks(3)
     seen = []
