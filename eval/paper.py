@@ -5,8 +5,10 @@
 Table VII goes beyond the paper: the stronger shields (``safer``, ``projection``) under the
 same locked outages; Tables VIII and IX the shields beyond one step (``lookahead``, ``n1``)
 beside ``simulate`` and ``projection`` for do-nothing, the expert and the hierarchical
-planner, on ``stress`` and ``icaps``, with power flows per step (wall time per step in the
-reading of ``docs/RESULTS.md``). Every (controller, scenario) run the tables need, plus the baselines
+planner, on ``stress`` and ``icaps``, and Table XI the same on ``stress_wide`` (100 locked
+single and double outages; the plain shields only, no baselines), with power flows per step
+(wall time per step and each shield paired with ``simulate`` in the reading of
+``docs/RESULTS.md``). Every (controller, scenario) run the tables need, plus the baselines
 the paper left out
 (``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
 processes, one episode per task (longest first, so two cores stay busy). Writes
@@ -63,6 +65,10 @@ class Table:
     per_step: bool = False
     """Also show power flows per step (what a shield costs; its wall time per step is in
     RESULTS.md's reading, since tables must not change with the machine)."""
+    against: str = ""
+    """For a planner x shield table: the shield every other is paired with in the reading."""
+    baselines: bool = True
+    """Run and show :data:`BASELINES` beside the rows (a 100-episode table does without)."""
 
 
 #: The shields of the tables beyond one step, with their row labels.
@@ -71,14 +77,17 @@ BEYOND_SHIELDS = (("simulate", "one-step veto"), ("projection", "nearest safe ac
                   ("n1", "N-1 secure"), ("n1_projection", "N-1, searched"))
 
 
-def beyond_one_step(number: str, scenario: str, caption: str) -> Table:
-    """Do-nothing, the expert and the hierarchical planner under each shield of
-    :data:`BEYOND_SHIELDS` on one scenario."""
+def beyond_one_step(number: str, scenario: str, caption: str,
+                    shields: tuple[tuple[str, str], ...] = BEYOND_SHIELDS,
+                    baselines: bool = True) -> Table:
+    """Do-nothing, the expert and the hierarchical planner under each of ``shields`` on one
+    scenario, each paired with the one-step ``simulate`` in the reading."""
     rows = tuple((f"{label} + {shield} ({what})", f"{planner}+{shield}", ())
                  for planner, label in (("donothing", "Do-nothing"), ("expert", "Expert"),
                                         ("hier", "Hierarchical"))
-                 for shield, what in BEYOND_SHIELDS)
-    return Table(number, caption, scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True)
+                 for shield, what in shields)
+    return Table(number, caption, scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True,
+                 against="simulate", baselines=baselines)
 
 
 TABLES: tuple[Table, ...] = (
@@ -120,6 +129,10 @@ TABLES: tuple[Table, ...] = (
                     "outages (stress, 20 episodes)"),
     beyond_one_step("IX", "icaps", "Beyond one step: look-ahead and N-1 shields against the "
                     "ICAPS opponent's line attacks (icaps, 20 episodes)"),
+    beyond_one_step("XI", "stress_wide", "Beyond one step on the wide stress set: 100 locked "
+                    "single and double outages at starts training never plays (stress_wide)",
+                    tuple(s for s in BEYOND_SHIELDS if not s[0].endswith("_projection")),
+                    baselines=False),
 )
 
 
@@ -131,8 +144,8 @@ def runs() -> dict[str, list[str]]:
             out.setdefault(t.scenario, [])
             if ctrl not in out[t.scenario]:
                 out[t.scenario].append(ctrl)
-    for ctrls in out.values():
-        ctrls.extend(b for b in BASELINES if b not in ctrls)
+    for scenario in {t.scenario for t in TABLES if t.baselines}:
+        out[scenario].extend(b for b in BASELINES if b not in out[scenario])
     return out
 
 
@@ -189,7 +202,8 @@ def figure_panels(scenario: str) -> dict[str, list[str]]:
         for planner in planners:
             panels[f"Table {t.number}, {planner}: {caption}"] = [
                 c for c in ctrls if c.split("+")[0] == planner]
-    panels["baselines"] = list(BASELINES)
+    if any(t.baselines for t in TABLES if t.scenario == scenario):
+        panels["baselines"] = list(BASELINES)
     return panels
 
 
@@ -203,7 +217,8 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     text = f"### Table {t.number}: {t.caption}\n\n| " + " | ".join(head) + " |\n"
     text += "|" + "---|" * len(head) + "\n"
     rows = [(label, ctrl, paper) for label, ctrl, paper in t.rows]
-    rows += [(f"*{b}* (baseline)", b, ()) for b in BASELINES if b not in {r[1] for r in rows}]
+    rows += [(f"*{b}* (baseline)", b, ()) for b in BASELINES
+             if t.baselines and b not in {r[1] for r in rows}]
     for label, ctrl, paper in rows:
         s = summaries[ctrl]
         cells = [label, f"`{ctrl}`"]
@@ -288,6 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "command": ["eval/paper.py", *(a for a in (argv or sys.argv[1:]) if a != "--resume")],
         "engine": played.engine, "retries": played.retries,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
+                    "against": t.against,
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
                              for lbl, c, pv in t.rows]} for t in TABLES],
         "summaries": summaries, "figures": figures,

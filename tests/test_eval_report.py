@@ -66,3 +66,13 @@ def test_learning_curves_from_run_directories(tmp_path, capsys):
     assert report.main(["--curves", str(tmp_path / "empty.csv"), "--out", str(out)]) == 2
     assert "has no rows" in capsys.readouterr().err
     assert report.main(["--curves", str(tmp_path / "nope"), "--out", str(out)]) == 2
+
+
+def test_paired_survival_matches_episodes_by_index():
+    a = [{"episode": i, "survived": s} for i, s in enumerate([1, 1, 0, 1])]
+    b = [{"episode": i, "survived": s} for i, s in enumerate([0, 1, 1, 0])][::-1]  # any order
+    p = stats.paired_survival(a, b)
+    assert (p["n"], p["gained"], p["lost"]) == (4, 2, 1) and p["diff"] == 0.25
+    assert p["ci95"] == pytest.approx(1.959964 * (((0.75**2 * 2 + 0.25**2 + 1.25**2) / 3) / 4) ** 0.5)
+    same = stats.paired_survival(a, a)
+    assert same["diff"] == 0 and same["ci95"] == 0

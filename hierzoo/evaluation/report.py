@@ -45,6 +45,21 @@ def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def paired_survival(a: Sequence[dict[str, Any]], b: Sequence[dict[str, Any]]
+                    ) -> dict[str, Any]:
+    """Survival of ``a`` against ``b`` on the same episodes (matched by index): episodes
+    only ``a`` survives (``gained``), only ``b`` (``lost``), and the mean per-episode
+    difference with its 95% normal half-width (points of survival rate)."""
+    by_b = {r["episode"]: bool(r["survived"]) for r in b}
+    diffs = [int(bool(r["survived"])) - int(by_b[r["episode"]]) for r in a
+             if r["episode"] in by_b]
+    n = len(diffs)
+    mean = sum(diffs) / n if n else 0.0
+    var = sum((d - mean) ** 2 for d in diffs) / (n - 1) if n > 1 else 0.0
+    return {"n": n, "gained": diffs.count(1), "lost": diffs.count(-1),
+            "diff": mean, "ci95": 1.959964 * math.sqrt(var / n) if n else 0.0}
+
+
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Survival and per-metric statistics of one controller on one scenario."""
     n = len(records)

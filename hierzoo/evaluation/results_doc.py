@@ -12,7 +12,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from hierzoo.evaluation.report import agrees
+from hierzoo.evaluation.report import agrees, paired_survival
 from hierzoo.evaluation.scenarios import get_scenario
 
 
@@ -33,7 +33,40 @@ def _surv_gap(a: dict[str, Any], b: dict[str, Any]) -> str:
     return rate + ": intervals overlap"
 
 
-def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict]) -> str:
+def shield_grid_reading(t: dict, summaries: dict[str, dict[str, Any]],
+                        records: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """One line per planner of a planner x shield table: each shield against the table's
+    reference shield on the same episodes (saved, lost, paired difference), its vetoes and
+    its wall time per step, so the reading says where a shield saves episodes and where it
+    only adds vetoes."""
+    ref = t["against"]
+    by: dict[str, list[str]] = {}
+    separated = []
+    for row in t["rows"]:
+        planner, shield = row["controller"].split("+")
+        s = summaries[row["controller"]]
+        text = (f"`{shield}` {s['survived']}/{s['n']}, {s['vetoes']['mean']:.1f} vetoes, "
+                f"{s['wall_ms_per_step']:.0f} ms/step")
+        if shield != ref and f"{planner}+{ref}" in records:
+            p = paired_survival(records[row["controller"]], records[f"{planner}+{ref}"])
+            text += (f" (vs `{ref}`: +{p['gained']} −{p['lost']} episodes, "
+                     f"{100 * p['diff']:+.0f} ± {100 * p['ci95']:.0f} points)")
+            if abs(p["diff"]) > p["ci95"]:
+                separated.append(f"`{row['controller']}` ({100 * p['diff']:+.0f} points)")
+        by.setdefault(planner, []).append(text)
+    verdict = (f"- Table {t['number']}, paired intervals that exclude zero: "
+               f"{', '.join(separated)}; every other "
+               f"shield's difference from `{ref}` here is within the noise of "
+               f"{summaries[t['rows'][0]['controller']]['n']} episodes."
+               if separated else f"- Table {t['number']}: no shield's paired difference from "
+               f"`{ref}` excludes zero.")
+    return [f"- Table {t['number']} ({t['scenario']}), `{planner}` under each shield, paired "
+            f"with `{ref}` on the same episodes: " + "; ".join(items) + "."
+            for planner, items in by.items()] + [verdict]
+
+
+def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict],
+            records: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
     lines = []
     inside = total = 0
     for t in tables:
@@ -52,18 +85,8 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict])
         lines.append(f"- Beyond the paper (Table VII): among the stronger shields under stress, "
                      f"`{best}` survives best: {_steps(beyond[best])}.")
     for t in tables:
-        if t["number"] not in ("VIII", "IX"):
-            continue
-        by: dict[str, list[str]] = {}
-        for row in t["rows"]:
-            s = summaries[t["scenario"]][row["controller"]]
-            planner, shield = row["controller"].split("+")
-            by.setdefault(planner, []).append(
-                f"{shield} {s['survived']}/{s['n']} ({s['vetoes']['mean']:.1f} vetoes, "
-                f"{s['wall_ms_per_step']:.0f} ms/step)")
-        lines.append(f"- Beyond one step (Table {t['number']}, {t['scenario']}), survival, "
-                     "mean vetoes per episode and wall time per step: "
-                     + "; ".join(f"{p}: {', '.join(v)}" for p, v in by.items()) + ".")
+        if t.get("against"):
+            lines += shield_grid_reading(t, summaries[t["scenario"]], records[t["scenario"]])
     lines.append(f"- Of the paper's {total} numbers in Tables I–VI, {inside} lie inside "
                  "hierzoo's 95% interval for the same row (max ρ within 0.005).")
     full = [(t, row) for t in tables for row in t["rows"] if row["paper"]
@@ -162,5 +185,5 @@ def results_markdown(doc: dict[str, Any], tables_md: str, figure_dir: Path,
         head += "**This is a `--quick` run (one 10-step episode per row): its numbers mean nothing.**\n\n"
     figs = "".join(f"![{n}](figures/{n})\n" for n in doc["figures"])
     return (head + "## Headline\n\n" + headline_markdown(doc) +
-            "\n## Reading\n\n" + reading(doc["summaries"], doc["tables"]) +
+            "\n## Reading\n\n" + reading(doc["summaries"], doc["tables"], doc["records"]) +
             "\n## Tables\n\n" + tables_md + "## Figures\n\n" + figs)
