@@ -37,7 +37,7 @@ from hierzoo.predict.screening import LineScreen
 from hierzoo.predict.simulation import predict
 
 warnings.filterwarnings("ignore")
-CASE14, ICAPS = "l2rpn_case14_sandbox", "l2rpn_icaps_2021"
+CASE14, ICAPS, IDF = "l2rpn_case14_sandbox", "l2rpn_icaps_2021", "l2rpn_idf_2023"
 
 
 def alternate(a: Callable[[], float], b: Callable[[], float], repeats: int) -> dict[str, float]:
@@ -90,7 +90,7 @@ def time_grid2op(grid_env: Any) -> list[float]:
 
 
 def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: bool = True,
-              observe: bool = True) -> Callable[[], float]:
+              observe: bool = True, planners: int = 1) -> Callable[[], float]:
     """Seconds per AEC cycle (one grid step, driven by :func:`hierzoo.cycle.play_cycle`), the planners
     playing ``planner``: ``donothing``, ``random`` or a learned one (``flat``, ``hier``).
 
@@ -100,7 +100,8 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
     optimiser on every later step, a game over costs a reset), so the cycle minus it is
     what hierzoo adds.
     """
-    env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched)
+    env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched,
+                      planners=planners)
     env.reset(seed=0)
     actor = {"random": RandomPlanner(seed=0), "donothing": DoNothingPlanner()}.get(planner) \
         or planner_named(planner)
@@ -348,6 +349,19 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
             record(f"aec_{shield}_vs_simulate_random_hierarchical_{grid}",
                    "(searches 16 neighbours when the proposal fails)",
                    against_simulate(shield, grid))
+    def zonal(planner: str, mode: str) -> Callable[[], dict[str, float]]:
+        def run() -> dict[str, float]:  # the same controller as 4 zonal planners, then as 1
+            steps = 10 if quick else 60
+            a = aec_steps(IDF, steps, "simulate", mode, planner, planners=4)
+            b = aec_steps(IDF, steps, "simulate", mode, planner, planners=1)
+            result = alternate(a, b, 1 if quick else max(2, repeats // 2))
+            result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
+            return result
+        return run
+
+    for planner, mode in (("hier", "hierarchical"), ("expert", "flat")):
+        record(f"aec_4_zonal_planners_vs_1_{planner}_{IDF}", "<= 2" if planner == "hier" else
+               "(the expert per zone)", zonal(planner, mode))
     if only and not out:
         raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out

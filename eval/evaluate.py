@@ -1,6 +1,12 @@
 """Evaluate one controller on one scenario: per-episode records, a summary, JSON/CSV/Markdown.
 
     python eval/evaluate.py --controller expert --scenario stress --workers 2 --out stress.json
+    python eval/evaluate.py --controller expert --grid l2rpn_idf_2023 --planners 4 --out idf.json
+
+``--grid NAME`` plays any bundled grid (the ``grid:NAME`` scenario of
+:mod:`hierzoo.evaluation.scenarios`: its chronics × starts every 36 steps, interleaved, its
+own opponent on); ``--planners N`` runs the controller as N zonal planners (one connected
+zone each, proposals merged within the grid's limits; a learned policy shares its weights).
 
 Episodes run in worker processes (``--workers``) and are merged in episode order; each is
 seeded from ``--seed`` (:func:`hierzoo.evaluation.scenarios.episode_seed`), so the same
@@ -35,10 +41,12 @@ from hierzoo.evaluation.journal import read as read_journal
 from hierzoo.evaluation.outputs import EvaluationError, check_writable, versions, write_results
 from hierzoo.evaluation.runner import play, run_identity
 from hierzoo.evaluation.scenarios import (
+    GRID_PREFIX,
     Scenario,
     UnknownScenarioError,
     episode_seed,
     get_scenario,
+    grid_layout,
 )
 
 
@@ -51,7 +59,11 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="evaluate.py", description=__doc__.splitlines()[0])
     p.add_argument("--controller", required=True, help="e.g. donothing, expert, random+shield")
-    p.add_argument("--scenario", required=True, help="nominal, stress, unseen or icaps")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--scenario", help="nominal, stress, stress_wide, unseen, icaps or idf")
+    where.add_argument("--grid", help="any bundled grid2op grid (scenario grid:NAME)")
+    p.add_argument("--planners", type=int,
+                   help="zonal planners the controller runs as (default 1)")
     p.add_argument("--episodes", type=int, help="the first N episodes (default: all)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episode seeds")
@@ -68,13 +80,16 @@ def _parser() -> argparse.ArgumentParser:
 
 def _checked_inputs(args: argparse.Namespace) -> tuple[ControllerSpec, Scenario, int]:
     try:
-        scenario = get_scenario(args.scenario)
-        spec = resolve_controller(args.controller, args.checkpoint)
+        scenario = get_scenario(args.scenario or f"{GRID_PREFIX}{args.grid}")
+        spec = resolve_controller(args.controller, args.checkpoint, args.planners)
         episode_seed(args.seed, 0)
     except (UnknownScenarioError, UnknownControllerError, CheckpointError) as exc:
         raise EvaluationError(str(exc)) from None
     except ValueError as exc:
         raise EvaluationError(f"--seed: {exc}") from None
+    if spec.planners > 1 and spec.planners > (n_sub := grid_layout(scenario.grid)[2]):
+        raise EvaluationError(f"--planners {spec.planners}: {scenario.grid} has only {n_sub} "
+                              "substations to split into zones")
     n = len(scenario.episodes) if args.episodes is None else args.episodes
     if not 1 <= n <= len(scenario.episodes):
         raise EvaluationError(f"--episodes must be between 1 and {len(scenario.episodes)} "
@@ -113,6 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     records = sorted(played.records, key=lambda r: r["episode"])
     document = {
         "controller": spec.describe(),
+        "planners": spec.planners,
         "scenario": {"name": scenario.name, "grid": scenario.grid,
                      "description": scenario.description,
                      "max_steps": args.max_steps or scenario.max_steps, "episodes": n},

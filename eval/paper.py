@@ -6,7 +6,11 @@ Table VII goes beyond the paper: the stronger shields (``safer``, ``projection``
 same locked outages; Tables VIII and IX the shields beyond one step (``lookahead``, ``n1``)
 beside ``simulate`` and ``projection`` for do-nothing, the expert and the hierarchical
 planner, on ``stress`` and ``icaps``, with power flows per step (wall time per step in the
-reading of ``docs/RESULTS.md``). Every (controller, scenario) run the tables need, plus the baselines
+reading of ``docs/RESULTS.md``). Table X is the paper's multi-agent future work: 1, 2 and 4
+zonal planners (the expert per zone, and the shipped hierarchical planner with its weights
+shared over the zones) on the 118-substation ``l2rpn_idf_2023`` with its multi-area
+opponent (scenario ``idf``, zero-shot), with the proposals the merge skipped, power flows
+and wall time per step. Every (controller, scenario) run the tables need, plus the baselines
 the paper left out
 (``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
 processes, one episode per task (longest first, so two cores stay busy). Writes
@@ -81,6 +85,27 @@ def beyond_one_step(number: str, scenario: str, caption: str) -> Table:
     return Table(number, caption, scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True)
 
 
+#: Table X: zonal planners on the 118-substation grid (scenario, planner counts, rows).
+ZONES_SCENARIO = "idf"
+ZONE_PLANNERS = (1, 2, 4)
+ZONE_CONTROLLERS = (("expert", "Expert per zone"),
+                    ("hier+shield", "Hierarchical + shield, shared weights"))
+ZONES_CAPTION = ("Beyond the paper: several zonal planners on l2rpn_idf_2023 (118 substations, "
+                 "its multi-area opponent, 20 episodes, zero-shot)")
+
+
+def zone_rows() -> tuple[tuple[str, str, tuple[float, ...]], ...]:
+    """Do-nothing as the reference, then each zonal controller with 1, 2 and 4 planners."""
+    rows = [("Do-nothing (reference)", "donothing", ())]
+    for ctrl, label in ZONE_CONTROLLERS:
+        rows += [(f"{label}, {n} planner{'s' if n > 1 else ''}",
+                  ctrl if n == 1 else f"{ctrl}@{n}", ()) for n in ZONE_PLANNERS]
+    return tuple(rows)
+
+
+ZONES_TABLE = Table("X", ZONES_CAPTION, ZONES_SCENARIO, ("steps", "max_rho", "vetoes"),
+                    zone_rows(), per_step=True)
+
 TABLES: tuple[Table, ...] = (
     Table("I", "Nominal performance on Case14 (30 episodes)", "nominal",
           ("steps", "max_rho", "reward"),
@@ -133,6 +158,7 @@ def runs() -> dict[str, list[str]]:
                 out[t.scenario].append(ctrl)
     for ctrls in out.values():
         ctrls.extend(b for b in BASELINES if b not in ctrls)
+    out[ZONES_SCENARIO] = [c for _label, c, _paper in ZONES_TABLE.rows]  # no baselines: 118 subs
     return out
 
 
@@ -140,8 +166,8 @@ def _cost(task: Task) -> float:
     """Rough relative cost, to start the longest episodes first."""
     spec, scen, *_ = task
     slow = spec.shield in ("lookahead", "lookahead_projection", "n1_projection")  # measured
-    return ((3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
-            * (3.0 if slow else 1.0))
+    grid = {"icaps": 3.0, ZONES_SCENARIO: 10.0 * spec.planners}.get(scen, 1.0)
+    return grid * (4.0 if spec.mode == "hierarchical" else 1.0) * (3.0 if slow else 1.0)
 
 
 def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick: bool,
@@ -205,8 +231,32 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     return text + "\n"
 
 
+def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
+    """Table X: what several zonal planners buy (survival, loading) and cost (merge
+    conflicts, power flows, wall time per step; wall time depends on the machine)."""
+    head = ["row", "controller", "planners", "survival", "Avg. Steps", "Avg. Max ρ",
+            "Avg. Vetoes", "merge skipped/ep", "flows/step", "wall ms/step", "failures"]
+    text = (f"### Table {t.number}: {t.caption}\n\n| " + " | ".join(head) + " |\n"
+            + "|" + "---|" * len(head) + "\n")
+    for label, ctrl, _paper in t.rows:
+        s = summaries[ctrl]
+        lo, hi = s["survival_ci95"]
+        planners = int(ctrl.partition("@")[2] or 1)
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
+        cells = [label, f"`{ctrl}`", str(planners), f"{s['survived']}/{s['n']} ({lo:.0%}–{hi:.0%})",
+                 report.mean_ci_text(s["steps"], 1), report.mean_ci_text(s["max_rho"], 3),
+                 report.mean_ci_text(s["vetoes"], 1),
+                 report.mean_ci_text(s.get("merge_skipped", {"mean": None}), 1),
+                 f"{s['simulations_per_step']:.1f}", f"{s['wall_ms_per_step']:.0f}", fails]
+        text += "| " + " | ".join(cells) + " |\n"
+    return text + "\n"
+
+
 def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]]) -> str:
-    return "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
+    text = "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
+    if ZONES_SCENARIO in summaries:
+        text += zones_table_markdown(ZONES_TABLE, summaries[ZONES_SCENARIO])
+    return text
 
 
 def _checkpoint(controller: str, folder: Path | None) -> Path | None:
@@ -268,7 +318,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "engine": played.engine, "retries": played.retries,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
-                             for lbl, c, pv in t.rows]} for t in TABLES],
+                             for lbl, c, pv in t.rows]} for t in (*TABLES, ZONES_TABLE)],
         "summaries": summaries, "figures": figures,
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},

@@ -22,7 +22,9 @@ the middle of the cycle, which PettingZoo's ``aec_to_parallel`` does not allow f
 With several planners (``zones="auto"``, the default), the grid is split into connected
 zones (:mod:`hierzoo.grid.zones`), one per planner: each planner sees and acts on the lines
 touching its zone, its substations and its generators (``raw_env.zones`` maps substations
-to planners); with ``zones="shared"`` every planner sees the whole grid. Each grounds its
+to planners) and grounds its intents with ⌈budget / N⌉ simulations (the step's search
+budget is the grid's, shared by its zones); with ``zones="shared"`` every planner sees the
+whole grid and has the whole budget. Each grounds its
 own intent and the proposals are merged by :func:`hierzoo.cycle.combine`: in planner order, each
 planner's action is added unless it touches a line, substation or generator already acted
 on, or would exceed the grid's limits on lines and substations changed per step.
@@ -71,7 +73,7 @@ SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
 INFO_KEYS: tuple[str, ...] = (
     "step", "max_rho", "proposal_rho", "executed_rho", "vetoed", "replaced", "simulations",
     "kind", "executed_kind", "illegal", "game_over", "failure_code", "shield_failures",
-    "n1_violations",
+    "n1_violations", "merge_skipped",
 )
 #: Predicted loadings in observations are clipped here (a failed simulation is inf).
 RHO_CLIP = 5.0
@@ -363,6 +365,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             "failure_code": float(FAILURE_MODES.index(self.failure_mode)) if self.failure_mode else -1.0,
             "shield_failures": float(bool(decision.failure)),
             "n1_violations": float(verdict.contingencies_violated),
+            "merge_skipped": float(proposal.skipped),
         }
         for a in self.agents:
             self.rewards[a] = float(reward)

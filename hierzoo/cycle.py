@@ -71,7 +71,10 @@ class Decision:
 
 
 def combine(proposals: list[Proposal], limits: tuple[int, int]) -> Proposal:
-    """Merge planners' proposals in order, skipping conflicts and moves over the limits."""
+    """Merge planners' proposals in order, skipping conflicts and moves over the limits.
+
+    ``limits`` are the grid's (lines, substations) changed per step; the merged proposal's
+    ``skipped`` counts the proposals left out."""
     active = [p for p in proposals if p.action.can_affect_something()]
     sims = sum(p.simulations for p in proposals)
     if len(active) <= 1:
@@ -81,15 +84,17 @@ def combine(proposals: list[Proposal], limits: tuple[int, int]) -> Proposal:
     merged = active[0].action.copy()
     lines, subs = (x.copy() for x in merged.get_topological_impact())
     gens = merged.redispatch != 0
+    skipped = 0
     for p in active[1:]:
         p_lines, p_subs = p.action.get_topological_impact()
         p_gens = p.action.redispatch != 0
         conflict = np.any(lines & p_lines) or np.any(subs & p_subs) or np.any(gens & p_gens)
         if conflict or (lines | p_lines).sum() > max_lines or (subs | p_subs).sum() > max_subs:
+            skipped += 1
             continue
         merged += p.action
         lines, subs, gens = lines | p_lines, subs | p_subs, gens | p_gens
-    return Proposal(merged, kind_of(merged), -1, None, sims)
+    return Proposal(merged, kind_of(merged), -1, None, sims, skipped)
 
 
 class DecisionCycle:
@@ -120,8 +125,12 @@ class DecisionCycle:
         if planners > 1 and zones == "auto":
             self.zones = split_zones(cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid,
                                      planners)
+            # the step's search budget is the grid's, shared by its zones: N planners
+            # simulate about as much per step as one (measured: each zone's own 16 made 2
+            # planners 4x slower per step on l2rpn_idf_2023, most of it redispatch solves)
+            zone_budget = -(-budget // planners)
             self.grounders = {
-                a: Grounder(grid_env.action_space, self.grounder.catalog, budget,
+                a: Grounder(grid_env.action_space, self.grounder.catalog, zone_budget,
                             self.grounder.screen, zone=self.zones == i)
                 for i, a in enumerate(self.planners)
             }

@@ -31,6 +31,19 @@ def run_cycles(env, planner: Planner, cycles: int, on_cycle=None) -> int:
     return done
 
 
+def connected(subs: set[int], line_or, line_ex) -> bool:
+    """Whether substations ``subs`` form one connected area over the lines (or, ex)."""
+    seen, todo = set(), [min(subs)]
+    while todo:
+        u = todo.pop()
+        if u in seen:
+            continue
+        seen.add(u)
+        todo += [int(b) for a, b in zip(line_or, line_ex, strict=True) if a == u and b in subs]
+        todo += [int(a) for a, b in zip(line_or, line_ex, strict=True) if b == u and a in subs]
+    return seen == subs
+
+
 def without_wall(obj):
     """``obj`` with every wall-clock field dropped: the only fields two runs of one
     evaluation may differ in (interrupted and resumed, or on other engines)."""

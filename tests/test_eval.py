@@ -24,6 +24,7 @@ from hierzoo.evaluation.scenarios import (  # noqa: E402
     CHRONICS,
     EVAL_STARTS,
     get_scenario,
+    grid_layout,
     scenarios,
     stress_case_allowed,
     stress_training_pool,
@@ -51,15 +52,17 @@ def _no_wall(records: list[dict]) -> list[dict]:
 # ----- scenarios and the split ------------------------------------------------------------------
 def test_scenarios_are_fixed_and_fit_their_chronics():
     sizes = {name: len(s.episodes) for name, s in scenarios().items()}
-    assert sizes == {"nominal": 30, "stress": 20, "stress_wide": 100, "unseen": 20, "icaps": 20}
+    assert sizes == {"nominal": 30, "stress": 20, "stress_wide": 100, "unseen": 20, "icaps": 20,
+                     "idf": 20}
     lengths = {"l2rpn_case14_sandbox": 575, "l2rpn_case14_sandbox_diff_grid": 575,
-               "l2rpn_icaps_2021": 287}
+               "l2rpn_icaps_2021": 287, "l2rpn_idf_2023": 575}
     for s in scenarios().values():
         assert [ep.index for ep in s.episodes] == list(range(len(s.episodes)))
         assert len({(ep.chronic, ep.start, ep.outage_line, ep.outage_lines)
                     for ep in s.episodes}) == len(s.episodes)
         assert {ep.chronic for ep in s.episodes} == set(CHRONICS[s.grid])
         assert all(ep.start + s.max_steps <= lengths[s.grid] for ep in s.episodes)
+        assert grid_layout(s.grid)[:2] == (CHRONICS[s.grid], lengths[s.grid])  # grid2op's own
     committed = json.loads((ROOT / "eval" / "stress_cases.json").read_text())["eval_ids"]
     assert [ep.case_id for ep in get_scenario("stress").episodes] == committed
 

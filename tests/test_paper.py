@@ -52,7 +52,9 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     for number in ("I", "II", "III", "IV", "V", "VI"):
         assert f"### Table {number}:" in tables
     doc = json.loads((out / "paper.json").read_text())
-    assert set(doc["summaries"]) == {"nominal", "stress", "unseen", "icaps"}
+    assert set(doc["summaries"]) == {"nominal", "stress", "unseen", "icaps", "idf"}
+    assert "### Table X:" in tables and "`hier+shield@4`" in tables and "`expert@2`" in tables
+    assert {r["planners"] for r in doc["records"]["idf"]["hier+shield@4"]} == {4}
     assert {"hier+shield", "expert", "donothing"} <= set(doc["summaries"]["stress"])
     for scen in doc["summaries"]:
         assert (out / f"survival_{scen}.png").stat().st_size > 1000

@@ -5,21 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import CASE14, ICAPS
+from conftest import connected as _connected
 
 import hierzoo
 from hierzoo.grid.zones import split_zones
-
-
-def _connected(subs: set[int], line_or, line_ex) -> bool:
-    seen, todo = set(), [min(subs)]
-    while todo:
-        u = todo.pop()
-        if u in seen:
-            continue
-        seen.add(u)
-        todo += [int(b) for a, b in zip(line_or, line_ex, strict=True) if a == u and b in subs]
-        todo += [int(a) for a, b in zip(line_or, line_ex, strict=True) if b == u and a in subs]
-    return seen == subs
 
 
 @pytest.mark.parametrize("grid", [CASE14, ICAPS])

@@ -3,6 +3,7 @@
     python train/ppo.py --mode hierarchical --total-steps 90000 --action-cost 0.005 --out runs/hier
     python train/ppo.py --resume runs/hier            # continue a killed run, bit for bit
     python train/ppo.py --init-from runs/imitate --out runs/ft   # fine-tune imitated weights
+    python train/ppo.py --planners 4 --out runs/zones4   # 4 zonal planners, shared weights
     tensorboard --logdir runs                         # charts/* and losses/*
 
 The planner is :class:`hierzoo.agents.policy.RowPolicy`: one logit per action row and a value from
@@ -48,6 +49,18 @@ Choices where the issue is silent (an RL researcher's defaults):
   and unseen starts), so none is an evaluation stress case either.
 - A step cap or the chronic's end is a truncation: its reward is bootstrapped with the
   value of the final observation; a game over is a termination (no bootstrap).
+- Several planners (``--planners N``): the env is built with ``zones="auto"`` (one
+  connected zone per planner, :mod:`hierzoo.grid.zones`) and the N planners share one
+  RowPolicy, actor and critic (parameter sharing, the usual start of cooperative MARL,
+  MAPPO-style): every planner's rows are a sample of the batch, all with the team's reward
+  and the episode's termination, each with its own log-probability and value. The rows are
+  already a zonal view (each intent's features are computed on the planner's zone: its
+  lines, its substations, its generators) beside the whole grid's global features, so the
+  critic sees the grid's state and the actor its zone. No "in my zone" row flag is added:
+  it would change the row width, and every existing checkpoint would stop loading. The
+  checkpoint records ``planners`` and ``sharing: "shared"``; a shared policy runs as any
+  number of planners (:func:`hierzoo.agents.policy.check_planners`). Independent learners
+  (weights per planner) are not implemented.
 - Resuming: a checkpoint holds, beside weights, optimiser and RNG states, each worker's
   episode sampler state, the current episode's reset (seed, options) and the actions
   played in it. Workers replay the episode (grid2op and lightsim2grid are deterministic),
@@ -86,6 +99,7 @@ from hierzoo.actions.features import KIND_INDEX  # noqa: E402
 from hierzoo.agents.policy import (  # noqa: E402
     CheckpointError,
     RowPolicy,
+    check_planners,
     load_checkpoint,
     save_checkpoint,
 )
@@ -176,6 +190,8 @@ class Args:
     """torch CPU threads of the PPO epochs (rollout inference uses 1: the workers need the
     cores then); a run is reproducible for a fixed value. 1: with 2 on 2 busy shared cores
     the epochs ran ~10x slower (OpenMP threads waiting for each other)"""
+    planners: int = 1
+    """zonal planners trained together (zones="auto"): one shared policy and critic"""
     progress: bool = True
     """show a tqdm progress bar"""
     stop_after: int = 0
@@ -257,8 +273,10 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
         parser.error(f"--reward must be one of {', '.join(REWARDS)}, not {args.reward!r}")
     if args.num_envs < 1 or args.num_steps < 1 or args.total_steps < 1:
         parser.error("--num-envs, --num-steps and --total-steps must be >= 1")
-    if (args.num_envs * args.num_steps) % args.num_minibatches:
-        parser.error("--num-minibatches must divide num_envs * num_steps")
+    if args.planners < 1:
+        parser.error(f"--planners must be >= 1, not {args.planners}")
+    if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
+        parser.error("--num-minibatches must divide num_envs * num_steps * planners")
     return args, set(given)
 
 
@@ -285,7 +303,8 @@ class EpisodeRunner:
         self.reward_max = float(grid_env.reward_range[1]) or 1.0
         self.action_cost = action_cost
         self.spec: dict[str, Any] = {}
-        self.actions: list[int] = []
+        self.actions: list[int | list[int]] = []
+        self.agents = list(self.env.unwrapped.planners)
 
     def describe(self) -> dict[str, Any]:
         space = self.env.observation_space("planner_0")["observation"]
@@ -293,8 +312,10 @@ class EpisodeRunner:
                 "reward_max": self.reward_max}
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray]:
-        obs = self.env.observe("planner_0")
-        return obs["observation"], obs["action_mask"].astype(bool)
+        """Every planner's rows [N, A, D] and mask [N, A]."""
+        views = [self.env.observe(a) for a in self.agents]
+        return (np.stack([v["observation"] for v in views]),
+                np.stack([v["action_mask"] for v in views]).astype(bool))
 
     def _begin(self, spec: dict[str, Any]) -> None:
         self.env.reset(seed=spec["seed"], options=dict(spec["options"]))
@@ -314,11 +335,13 @@ class EpisodeRunner:
             except InfeasibleOutageError:  # islanding or cascading outage at this start
                 continue
 
-    def cycle(self, action: int) -> tuple[float, bool, bool]:
-        """One AEC cycle: the planner acts, the shield follows its one-hot mask, grid steps."""
+    def cycle(self, action: int | list[int]) -> tuple[float, bool, bool]:
+        """One AEC cycle: the planners act (one action, or one each), the shield follows its
+        one-hot mask, the grid steps."""
         env = self.env
-        info = play_cycle(env, {"planner_0": int(action)})
-        self.actions.append(int(action))
+        acts = [int(a) for a in action] if isinstance(action, (list, tuple)) else [int(action)]
+        info = play_cycle(env, dict(zip(self.agents, acts, strict=True)))
+        self.actions.append(acts if len(acts) > 1 else acts[0])
         reward = float(env.rewards["planner_0"])
         if info["executed_kind"] != DO_NOTHING and not env.terminations["planner_0"]:
             reward -= self.action_cost * self.reward_max
@@ -333,7 +356,7 @@ class EpisodeRunner:
             s["lines_out"] += float(np.sum(~env.unwrapped.grid_observation.line_status))
         return reward, bool(env.terminations["planner_0"]), bool(env.truncations["planner_0"])
 
-    def step(self, action: int) -> tuple:
+    def step(self, action: int | list[int]) -> tuple:
         reward, term, trunc = self.cycle(action)
         final = None
         if term or trunc:
@@ -504,8 +527,9 @@ class VecEnv:
 
 
 def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor]:
-    rows = torch.as_tensor(np.stack([p[0] for p in pairs]))
-    masks = torch.as_tensor(np.stack([p[1] for p in pairs]))
+    """The workers' (rows [N, A, D], mask [N, A]) as [envs * N, A, D] and [envs * N, A]."""
+    rows = torch.as_tensor(np.concatenate([p[0] for p in pairs]))
+    masks = torch.as_tensor(np.concatenate([p[1] for p in pairs]))
     return rows, masks
 
 
@@ -553,6 +577,7 @@ def load_initial_weights(net: nn.Module, path: Path, args: Args) -> None:
     if data["config"].get("hidden") != args.hidden:
         raise CheckpointError(f"--init-from {path} has hidden {data['config'].get('hidden')}, "
                               f"this run --hidden {args.hidden}")
+    check_planners(data, args.planners, path)
     net.load_state_dict(data["model"])
 
 
@@ -631,9 +656,10 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     shield = shield_of(args)
-    batch_size = args.num_envs * args.num_steps
+    env_batch = args.num_envs * args.num_steps  # grid steps per update
+    batch_size = env_batch * args.planners  # samples per update: one per planner and step
     minibatch_size = batch_size // args.num_minibatches
-    num_updates = max(1, args.total_steps // batch_size)
+    num_updates = max(1, args.total_steps // env_batch)
 
     # Seeding: fixed torch threads and deterministic kernels make the learner reproducible;
     # every worker draws its episodes from its own generator seeded by (seed, index).
@@ -647,6 +673,8 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     pool, held_out = training_pool(args.grid)
     env_kwargs = {"grid": args.grid, "mode": args.mode, "shield": shield,
                   "max_steps": args.max_steps, "budget": args.budget, "locked_outages": True}
+    if args.planners > 1:
+        env_kwargs.update(planners=args.planners, zones="auto")
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
     make = VecEnv if not args.ray else lambda *a, **k: RayVecEnv(args.ray, *a, **k)
@@ -666,6 +694,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
            gen: torch.Generator, batch_size: int, minibatch_size: int, num_updates: int) -> Path:
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
+    n_pl = args.planners
+    streams = args.num_envs * n_pl  # column i * n_pl + j: env i's planner j
     reward_unit = args.reward_scale / info["reward_max"]
     net = RowPolicy(row_dim=row_dim, hidden=args.hidden)
     optimizer = optim.Adam(net.parameters(), lr=args.learning_rate, eps=1e-5)
@@ -678,7 +708,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     if resumed is None:
         start_update, global_step, episodes, elapsed = 0, 0, 0, 0.0
         next_obs, next_mask = stack(envs.call("reset"))
-        next_done = torch.zeros(args.num_envs)
+        next_done = torch.zeros(streams)
     else:
         net.load_state_dict(resumed["model"])
         optimizer.load_state_dict(resumed["optimizer"])
@@ -687,8 +717,9 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
         episodes, elapsed = resumed.get("episodes", 0), resumed.get("elapsed", 0.0)
         next_obs, next_mask = stack(envs.call("set_state", resumed["rng"]["workers"]))
         next_done = resumed["next_done"]
-        if not (torch.equal(next_obs, resumed["next_obs"])
-                and torch.equal(next_mask, resumed["next_mask"])):
+        saved_obs, saved_mask = resumed["next_obs"], resumed["next_mask"]
+        if not (torch.equal(next_obs, saved_obs.reshape(next_obs.shape))
+                and torch.equal(next_mask, saved_mask.reshape(next_mask.shape))):
             raise CheckpointError(f"checkpoint in {args.resume} does not replay: the workers' "
                                   "episodes end elsewhere (grid data or hierzoo changed)")
         if resumed.get("code_version") != version:
@@ -696,22 +727,23 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
                   f"this is {version}", file=sys.stderr)
 
     # Rollout storage.
-    obs = torch.zeros((args.num_steps, args.num_envs, n_act, row_dim))
-    masks = torch.zeros((args.num_steps, args.num_envs, n_act), dtype=torch.bool)
-    actions = torch.zeros((args.num_steps, args.num_envs), dtype=torch.long)
-    logprobs = torch.zeros((args.num_steps, args.num_envs))
-    rewards = torch.zeros((args.num_steps, args.num_envs))
-    dones = torch.zeros((args.num_steps, args.num_envs))
-    values = torch.zeros((args.num_steps, args.num_envs))
+    obs = torch.zeros((args.num_steps, streams, n_act, row_dim))
+    masks = torch.zeros((args.num_steps, streams, n_act), dtype=torch.bool)
+    actions = torch.zeros((args.num_steps, streams), dtype=torch.long)
+    logprobs = torch.zeros((args.num_steps, streams))
+    rewards = torch.zeros((args.num_steps, streams))
+    dones = torch.zeros((args.num_steps, streams))
+    values = torch.zeros((args.num_steps, streams))
 
     logger = Logger(out, global_step if resumed is not None else None)
-    bar = tqdm(total=num_updates * batch_size, initial=global_step, unit="step",
+    bar = tqdm(total=num_updates * args.num_envs * args.num_steps, initial=global_step, unit="step",
                disable=not args.progress, dynamic_ncols=True, desc=f"ppo {args.mode}")
     t0, step0 = time.time(), global_step
 
     def save() -> None:
         save_checkpoint(out / CHECKPOINT, {
             "model": net.state_dict(), "config": net.config(), "mode": args.mode,
+            "planners": args.planners, "sharing": "shared",
             "grid": args.grid, "shield": shield, "split": SPLIT, "args": asdict(args),
             "optimizer": optimizer.state_dict(),
             "rng": {**rng_states(gen, env_gens), "workers": envs.call("get_state")},
@@ -723,12 +755,16 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
     actor = RolloutActor(net)  # reloaded after every update
 
     def act(i: int, t: int) -> None:
-        """Store env i's observation as its rollout step t and send it a sampled action."""
-        obs[t, i], masks[t, i], dones[t, i] = next_obs[i], next_mask[i], next_done[i]
-        logits, values[t, i] = actor(next_obs[i].numpy(), next_mask[i].numpy())
-        action, logprobs[t, i] = sample(logits, env_gens[i])
-        actions[t, i] = action
-        envs.send(i, "step", action)
+        """Store env i's planners' observations as their rollout step t and send the env
+        their sampled actions (drawn in planner order from env i's generator)."""
+        acts = []
+        for c in range(i * n_pl, (i + 1) * n_pl):
+            obs[t, c], masks[t, c], dones[t, c] = next_obs[c], next_mask[c], next_done[c]
+            logits, values[t, c] = actor(next_obs[c].numpy(), next_mask[c].numpy())
+            action, logprobs[t, c] = sample(logits, env_gens[i])
+            actions[t, c] = action
+            acts.append(action)
+        envs.send(i, "step", acts[0] if n_pl == 1 else acts)
 
     update = start_update
     for update in range(start_update + 1, num_updates + 1):
@@ -755,11 +791,13 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
                 reward = float(np.float32(reward) * np.float32(reward_unit))
                 if final is not None:
                     finished[i].append(final)
-                    if "obs" in final:  # truncation: bootstrap from the final observation
-                        reward += args.gamma * actor(final["obs"], final["mask"])[1]
-                rewards[cursor[i], i] = reward
-                next_obs[i], next_mask[i] = torch.from_numpy(rows), torch.from_numpy(mask)
-                next_done[i] = float(term or trunc)
+                for j, c in enumerate(range(i * n_pl, (i + 1) * n_pl)):  # the team's reward
+                    r = reward
+                    if final is not None and "obs" in final:  # truncation: bootstrap
+                        r += args.gamma * actor(final["obs"][j], final["mask"][j])[1]
+                    rewards[cursor[i], c] = r
+                    next_obs[c], next_mask[c] = torch.from_numpy(rows[j]), torch.from_numpy(mask[j])
+                    next_done[c] = float(term or trunc)
                 cursor[i] += 1
                 global_step += 1
                 if cursor[i] < args.num_steps:
@@ -769,13 +807,13 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: VecEn
             bar.update(global_step - bar.n)
         finished = [e for env_eps in finished for e in env_eps]  # in env order: same logs
 
-        rollout_sps = batch_size / max(time.time() - t_rollout, 1e-9)
+        rollout_sps = args.num_envs * args.num_steps / max(time.time() - t_rollout, 1e-9)
 
         # 3. Generalised advantage estimation (lambda-returns as value targets).
         with torch.no_grad():
             _, next_value = net(next_obs, next_mask)
             advantages = torch.zeros_like(rewards)
-            lastgaelam = torch.zeros(args.num_envs)
+            lastgaelam = torch.zeros(streams)
             for t in reversed(range(args.num_steps)):
                 if t == args.num_steps - 1:
                     nextnonterminal, nextvalues = 1.0 - next_done, next_value

@@ -53,6 +53,8 @@ class Proposal:
     """One-step prediction made while grounding (reused by shields: same obs, same action)."""
     simulations: int = 0
     """Simulations spent while grounding."""
+    skipped: int = 0
+    """Planners' proposals the merge dropped (a conflict or over the grid's limits)."""
 
 
 def kind_of(action: BaseAction) -> str:
@@ -164,6 +166,11 @@ class Grounder:
         ]).astype(int)
         self._topo_moved = np.array([t.moved / len(t.buses) for t in catalog.topologies])
         self._topo_size = np.array([len(t.buses) / 20.0 for t in catalog.topologies])
+
+    @property
+    def zone_lines(self) -> np.ndarray:
+        """Indices of the lines touching this grounder's zone (all lines without a zone)."""
+        return self._zone_lines
 
     # ----- concrete actions -------------------------------------------------------------
     def do_nothing(self) -> BaseAction:

@@ -10,6 +10,14 @@ learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoin
 of :data:`hierzoo.shields.SHIELDS`; ``shield`` means ``simulate`` (so ``random+shield`` is
 the paper's "Random Safe" / "CBF-only" baseline). No shield means ``none``.
 
+``planners=N`` (``--planners N`` on the command line) runs the controller as N zonal
+planners (``zones="auto"``: one connected zone each, proposals merged within the grid's
+limits): a scripted planner acts on its zone's lines and substations (the expert judges
+danger on its zone's lines, :mod:`hierzoo.agents.expert`), a learned one shares its weights
+over every zone (its rows are size-agnostic). The controller is then named
+``NAME@N`` (``expert@4``), so runs with 1, 2 and 4 planners sit side by side in one table;
+``NAME@N`` is also accepted as a name.
+
 A :class:`ControllerSpec` is small and picklable: evaluation workers rebuild the planner
 from it, so a learned checkpoint is validated once up front and loaded once per worker.
 """
@@ -18,13 +26,13 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
-from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.agents.policy import CheckpointError, PolicyPlanner, check_planners, load_checkpoint
 from hierzoo.agents.teacher import SearchTeacher
 from hierzoo.shields import SHIELDS
 
@@ -55,6 +63,8 @@ class ControllerSpec:
     shield: str
     mode: str
     checkpoint: str | None = None
+    planners: int = 1
+    """Zonal planner agents the controller runs as (one connected zone each)."""
 
     def make_planner(self) -> Planner:
         if self.planner in SCRIPTED:
@@ -68,12 +78,17 @@ class ControllerSpec:
 
     def env_kwargs(self) -> dict[str, Any]:
         """Options of :class:`hierzoo.raw_env` this controller needs."""
-        return {"mode": self.mode, "shield": self.shield}
+        if self.planners == 1:
+            return {"mode": self.mode, "shield": self.shield}
+        return {"mode": self.mode, "shield": self.shield, "planners": self.planners,
+                "zones": "auto"}
 
     def describe(self) -> dict[str, Any]:
         """What a results file records about the controller."""
         out: dict[str, Any] = {"name": self.name, "planner": self.planner,
                                "shield": self.shield, "mode": self.mode}
+        if self.planners != 1:
+            out["planners"] = self.planners
         if self.checkpoint is not None:
             digest = hashlib.sha256(Path(self.checkpoint).read_bytes()).hexdigest()
             out.update(checkpoint=self.checkpoint, checkpoint_sha256=digest)
@@ -87,12 +102,42 @@ def _unknown(name: str, why: str) -> UnknownControllerError:
                                   f"PLANNER+SHIELD, planners {planners}; shields {shields}")
 
 
-def resolve_controller(name: str, checkpoint: str | Path | None = None) -> ControllerSpec:
+def split_planners(name: str, planners: int | None = None) -> tuple[str, int]:
+    """``NAME@N`` → (``NAME``, N); a plain name takes ``planners`` (default 1)."""
+    base, at, count = name.partition("@")
+    if not at:
+        n = 1 if planners is None else planners
+    elif not count.isdigit():
+        raise _unknown(name, f"'@{count}' is not a number of planners")
+    elif planners is not None and int(count) != planners:
+        raise UnknownControllerError(f"controller {name!r} says {count} planners, --planners "
+                                     f"says {planners}: give one of them")
+    else:
+        n = int(count)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise UnknownControllerError(f"--planners must be an integer >= 1, got {n!r}")
+    return base, n
+
+
+def resolve_controller(name: str, checkpoint: str | Path | None = None,
+                       planners: int | None = None) -> ControllerSpec:
     """Parse and validate a controller name; a learned one's checkpoint is checked here.
 
-    Raises :class:`UnknownControllerError` for a bad name and
-    :class:`~hierzoo.agents.policy.CheckpointError` for a missing, corrupt or mismatched checkpoint.
+    ``planners`` (or a ``NAME@N`` name) runs it as that many zonal planners; the spec is
+    then named ``NAME@N``. Raises :class:`UnknownControllerError` for a bad name and
+    :class:`~hierzoo.agents.policy.CheckpointError` for a missing, corrupt or mismatched
+    checkpoint (or one that cannot run as ``planners`` planners).
     """
+    base, n = split_planners(name, planners)
+    spec = _resolve(base, checkpoint)
+    if n == 1:
+        return spec
+    if spec.checkpoint is not None:
+        check_planners(load_checkpoint(spec.checkpoint), n, spec.checkpoint)
+    return replace(spec, name=f"{base}@{n}", planners=n)
+
+
+def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
     parts = name.split("+")
     if len(parts) > 2 or not all(parts):
         raise _unknown(name, "expected one '+' at most")

@@ -12,7 +12,14 @@ runs in the same AEC env as every other planner and any shield can be put after 
    beats do nothing by ``min_gain``; otherwise do nothing.
 
 At most ``max_simulations`` (30) simulations per step, and none while out of danger with
-every line in. The flat layout has no "revert a split" action, so splits the expert makes
+every line in.
+
+**Per zone.** Run as one of several zonal planners (``planners=N``), the expert is a
+regional operator: it judges danger on the lines touching its zone (a zone far from the
+overload does nothing and simulates nothing), and its candidates are its zone's
+(reconnections and disconnections of those lines, splits of its substations), since its
+mask and its hot substations are the zone's. With one planner the zone is the whole grid
+and nothing changes. The flat layout has no "revert a split" action, so splits the expert makes
 stay until another split of the same substation is chosen; the hierarchical intents
 (``revert_topology``) are what a learned planner uses for that.
 """
@@ -49,7 +56,8 @@ class ExpertPlanner(Planner):
         mask = observation["action_mask"].astype(bool)
         reco = [layout.reconnect(li) for li in np.flatnonzero(layout.reconnections(mask))]
         reco = reco[: self.max_reconnections]
-        if float(obs.rho.max()) <= self.rho_danger:
+        rho = obs.rho[context.zone_lines]
+        if float(rho.max(initial=0.0)) <= self.rho_danger:
             if not reco:
                 return 0
             best, pred = self._best(context, reco)
@@ -57,8 +65,8 @@ class ExpertPlanner(Planner):
         base = self._simulate(context, 0)
         base_rho = base.max_rho if base.ok else np.inf
         room = self.max_simulations - 1 - len(reco)
-        disc = [layout.disconnect(li) for li in np.argsort(-obs.rho, kind="stable")
-                if mask[layout.disconnect(li)]][: min(self.max_disconnections, room // 2)]
+        hottest = context.zone_lines[np.argsort(-rho, kind="stable")]
+        disc = [layout.disconnect(li) for li in hottest if mask[layout.disconnect(li)]][: min(self.max_disconnections, room // 2)]
         topo = [i for i in self._hot_topologies(context) if mask[i]][: room - len(disc)]
         best, pred = self._best(context, reco + topo + disc)
         if pred is not None and pred.max_rho < base_rho - self.min_gain:

@@ -58,6 +58,11 @@ class PlannerContext:
         """The empty action of this grid."""
         return self._grounder.do_nothing()
 
+    @property
+    def zone_lines(self) -> np.ndarray:
+        """Indices of the lines touching the planner's zone (every line with one planner)."""
+        return self._grounder.zone_lines
+
     def hot_subs(self) -> list[int]:
         """Substations at the ends of the most loaded lines of the planner's zone."""
         return self._grounder.hot_subs(self.observation)

@@ -116,6 +116,31 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
+#: How a checkpoint's planners share weights: ``shared`` (one RowPolicy for every zone, the
+#: only kind train/ppo.py writes) or ``independent`` (one set of weights per planner).
+SHARING = ("shared", "independent")
+
+
+def check_planners(data: dict[str, Any], planners: int, path: str | os.PathLike = "") -> None:
+    """Refuse to run checkpoint ``data`` as ``planners`` planners when its policy cannot.
+
+    A shared-parameter RowPolicy scores rows of any number and any zone, so it runs as any
+    number of planners, whatever it was trained for (``data["planners"]``, 1 in checkpoints
+    that predate the flag); weights kept per planner run only as that many."""
+    trained = data.get("planners", 1)
+    sharing = data.get("sharing", "shared")
+    if isinstance(trained, bool) or not isinstance(trained, int) or trained < 1:
+        raise CheckpointError(f"checkpoint {path} records planners={trained!r}, not an "
+                              "integer >= 1: it is corrupt")
+    if sharing not in SHARING:
+        raise CheckpointError(f"checkpoint {path} records sharing={sharing!r}: this hierzoo "
+                              f"knows {', '.join(SHARING)}")
+    if sharing == "independent" and planners != trained:
+        raise CheckpointError(f"checkpoint {path} holds independent weights for {trained} "
+                              f"planners, asked to run {planners}: use --planners {trained} "
+                              "or a shared-parameter checkpoint")
+
+
 def _refused_global(exc: Exception) -> str | None:
     """The name torch's safe unpickler refused to import (its message spans many lines),
     ``None`` when it refused something else (a corrupt file's bytes)."""

@@ -11,7 +11,10 @@ over; ``vetoes`` counts steps whose proposal the shield did not execute, ``repla
 those of them where it executed a corrective action instead of do nothing;
 ``simulations`` counts power flows computed by grounding, shield and planner (the expert);
 ``shield_failures`` the steps where the shield broke its contract and do nothing ran
-(:mod:`hierzoo.cycle`); ``error`` the planner's error when ``failure_mode`` is ``error``.
+(:mod:`hierzoo.cycle`); ``error`` the planner's error when ``failure_mode`` is ``error``;
+``planners`` the zonal planners the controller ran as, ``merge_skipped`` the planners'
+proposals the merge dropped over the episode (a conflict with an earlier planner's, or
+over the grid's per-step limits on lines and substations changed).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ RECORD_FIELDS: tuple[str, ...] = (
     "failure_mode", "simulations", "wall_s",
     # additions beyond the issue's list
     "case_id", "initial_rho", "replaced", "illegal", "survived", "shield_failures", "error",
+    "planners", "merge_skipped",
 )
 
 
@@ -45,7 +49,7 @@ def _empty(t0: float) -> dict[str, Any]:
     """The fields of an episode that played no step."""
     return dict(steps=0, reward=0.0, initial_rho=None, max_rho=None, mean_margin=None,
                 min_margin=None, vetoes=0, replaced=0, illegal=0, simulations=0,
-                survived=False, shield_failures=0, error="",
+                survived=False, shield_failures=0, error="", merge_skipped=0,
                 wall_s=round(time.perf_counter() - t0, 4))
 
 
@@ -62,6 +66,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         "controller": controller, "scenario": scenario.name, "grid": scenario.grid,
         "episode": ep.index, "seed": seed, "chronic": ep.chronic, "start": ep.start,
         "outage_line": ep.outage_line, "case_id": ep.case_id, "max_steps": max_steps,
+        "planners": len(env.planners),
     }
     try:
         env.reset(seed=seed, options=scenario.reset_options(ep, max_steps))
@@ -70,7 +75,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         return record
     rhos = [float(env.grid_observation.rho.max())]
     sims0 = getattr(planner, "simulations", 0)
-    reward, vetoes, replaced, illegal, sims, failures = 0.0, 0, 0, 0, 0, 0
+    reward, vetoes, replaced, illegal, sims, failures, skipped = 0.0, 0, 0, 0, 0, 0, 0
     while True:
         try:
             info = play_cycle(env, planner)
@@ -84,6 +89,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         illegal += int(info["illegal"])
         sims += int(info["simulations"])
         failures += int(info["shield_failures"])
+        skipped += int(info["merge_skipped"])
         if not info["game_over"]:
             rhos.append(float(env.grid_observation.rho.max()))
         if env.terminations["shield_0"] or env.truncations["shield_0"]:
@@ -95,7 +101,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         min_margin=round(min(margins), 6), vetoes=vetoes, replaced=replaced, illegal=illegal,
         simulations=sims + getattr(planner, "simulations", 0) - sims0,
         failure_mode=env.failure_mode, survived=env.failure_mode == "time_limit",
-        shield_failures=failures, error="", wall_s=round(time.perf_counter() - t0, 4),
+        shield_failures=failures, error="", merge_skipped=skipped, wall_s=round(time.perf_counter() - t0, 4),
     )
     return record
 

@@ -20,7 +20,7 @@ from typing import IO, Any
 from scipy import stats
 
 METRICS = ("steps", "reward", "initial_rho", "max_rho", "mean_margin", "min_margin", "vetoes",
-           "replaced", "illegal", "simulations", "wall_s")
+           "replaced", "illegal", "simulations", "wall_s", "merge_skipped")
 
 
 def mean_ci(values: Sequence[float]) -> dict[str, float | None]:

@@ -64,6 +64,7 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict])
         lines.append(f"- Beyond one step (Table {t['number']}, {t['scenario']}), survival, "
                      "mean vetoes per episode and wall time per step: "
                      + "; ".join(f"{p}: {', '.join(v)}" for p, v in by.items()) + ".")
+    lines += zones_reading(summaries, tables)
     lines.append(f"- Of the paper's {total} numbers in Tables I–VI, {inside} lie inside "
                  "hierzoo's 95% interval for the same row (max ρ within 0.005).")
     full = [(t, row) for t in tables for row in t["rows"] if row["paper"]
@@ -98,6 +99,40 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict])
                  "locks it), so reconnecting is no way out: a 200.0 row under stress is a claim "
                  "about controlling a weakened grid, not about undoing the outage.")
     return "\n".join(lines) + "\n"
+
+
+def zones_reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict]) -> list[str]:
+    """Table X's reading: for each zonal controller, what 2 and 4 planners change against 1
+    (survival with intervals, max ρ, merge conflicts, power flows and wall time per step)."""
+    lines = []
+    for t in (t for t in tables if t["number"] == "X"):
+        scen = summaries[t["scenario"]]
+        by: dict[str, dict[int, str]] = {}
+        for row in t["rows"]:
+            base, _, n = row["controller"].partition("@")
+            by.setdefault(base, {})[int(n or 1)] = row["controller"]
+        for base, counts in by.items():
+            if 1 not in counts or len(counts) < 2:
+                continue
+            one = scen[counts[1]]
+            parts = []
+            for n in sorted(k for k in counts if k > 1):
+                s = scen[counts[n]]
+                ratio = (s["wall_ms_per_step"] / one["wall_ms_per_step"]
+                         if one["wall_ms_per_step"] else float("nan"))
+                skipped = (s.get("merge_skipped") or {}).get("mean")
+                parts.append(
+                    f"{n} planners: survival {_surv_gap(s, one)}; max ρ {s['max_rho']['mean']:.3f} "
+                    f"vs {one['max_rho']['mean']:.3f}; {0.0 if skipped is None else skipped:.1f} "
+                    f"proposals skipped by the merge per episode; "
+                    f"{s['simulations_per_step']:.1f} vs {one['simulations_per_step']:.1f} power "
+                    f"flows and {ratio:.2f}× the wall time per step")
+            lines.append(f"- Zonal planners (Table {t['number']}, {t['scenario']}), `{base}` "
+                         f"against one planner: " + "; ".join(parts) + ".")
+        if "donothing" in scen:
+            lines.append(f"- On {t['scenario']}, do-nothing: {_steps(scen['donothing'])} (the "
+                         "reference any zonal split must beat).")
+    return lines
 
 
 HEADLINE = ("hier+shield", "hier+projection", "flat", "flat+shield", "random+shield",

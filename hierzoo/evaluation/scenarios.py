@@ -13,6 +13,8 @@ scenario are spread over all of them.
 | ``stress_wide`` | ``l2rpn_case14_sandbox`` | 100 | the committed cases of ``stress_wide.json``: 70 single and 30 double locked outages at start points of no other scenario (:mod:`hierzoo.evaluation.stress_wide`) |
 | ``unseen`` | ``l2rpn_case14_sandbox_diff_grid`` | 20 | 3 chronics × starts 18, 72, …, 342 (zero-shot: other line parameters) |
 | ``icaps`` | ``l2rpn_icaps_2021`` | 20 | 2 chronics × starts 0, 8, …, 72, with the grid's own GeometricOpponent, seeded per episode (zero-shot) |
+| ``idf`` | ``l2rpn_idf_2023`` | 20 | 118 substations, storage: 2 chronics × starts 0, 36, …, 324, with the grid's own multi-area opponent, seeded per episode (zero-shot; the multi-planner table) |
+| ``grid:NAME`` | any bundled grid | ≤ 20 | the grid's chronics × starts 0, 36, … (as long as a 200-step episode fits), interleaved, the grid's own opponent on (``eval/evaluate.py --grid NAME``) |
 
 **The split.** Training uses ``l2rpn_case14_sandbox`` only (``unseen`` and ``icaps`` are
 zero-shot). On case14 the (chronic, start) points of ``nominal``, ``stress`` and
@@ -48,15 +50,21 @@ WIDE_FILE = STRESS_FILE.with_name("stress_wide.json")
 CASE14 = "l2rpn_case14_sandbox"
 UNSEEN = "l2rpn_case14_sandbox_diff_grid"
 ICAPS = "l2rpn_icaps_2021"
+IDF = "l2rpn_idf_2023"
 #: Bundled chronics, in grid2op's order (the index is the "time serie id").
 CHRONICS: dict[str, tuple[str, ...]] = {
     CASE14: ("0000", "0001", "0002"),
     UNSEEN: ("0000", "0001", "0002"),
     ICAPS: ("Scenario_april_17_wk1", "Scenario_august_21_wk1"),
+    IDF: ("2035-01-15_0", "2035-08-20_0"),
 }
 NOMINAL_STARTS = tuple(range(0, 360, 36))
 UNSEEN_STARTS = tuple(range(18, 396, 54))
 ICAPS_STARTS = tuple(range(0, 80, 8))
+#: Starts of a ``grid:NAME`` scenario: every 36 steps (3 hours), as nominal's.
+GRID_START_STRIDE = 36
+GRID_EPISODES = 20
+GRID_PREFIX = "grid:"
 TRAINING_GRIDS = (CASE14,)
 
 
@@ -114,8 +122,9 @@ def episode_seed(base_seed: int, index: int) -> int:
     return base_seed * SEED_STRIDE + index
 
 
-def _interleaved(grid: str, starts: tuple[int, ...], n: int) -> tuple[EpisodeSpec, ...]:
-    chronics = CHRONICS[grid]
+def _interleaved(grid: str, starts: tuple[int, ...], n: int,
+                 chronics: tuple[str, ...] | None = None) -> tuple[EpisodeSpec, ...]:
+    chronics = chronics or CHRONICS[grid]
     points = [(c, s) for s in starts for c in range(len(chronics))][:n]
     return tuple(EpisodeSpec(i, chronics[c], c, s) for i, (c, s) in enumerate(points))
 
@@ -159,15 +168,57 @@ def scenarios() -> dict[str, Scenario]:
                            _interleaved(UNSEEN, UNSEEN_STARTS, 20)),
         "icaps": Scenario("icaps", ICAPS, "icaps 2021 (36 subs) with its GeometricOpponent, "
                           "zero-shot", _interleaved(ICAPS, ICAPS_STARTS, 20)),
+        "idf": Scenario("idf", IDF, "idf 2023 (118 subs, storage) with its multi-area "
+                        "opponent, zero-shot", _interleaved(IDF, NOMINAL_STARTS, 20)),
     }
 
 
+@cache
+def grid_layout(grid: str) -> tuple[tuple[str, ...], int, int]:
+    """(chronic names in grid2op's order, steps per chronic, substations) of a bundled grid; builds the
+    grid once per process. Raises :class:`UnknownScenarioError` naming the bundled grids."""
+    import warnings
+
+    from hierzoo.grid.grids import UnknownGridError, make_grid_env
+
+    try:
+        env = make_grid_env(grid)
+    except UnknownGridError as exc:
+        raise UnknownScenarioError(str(exc)) from None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            paths = getattr(env.chronics_handler.real_data, "subpaths", None)
+            if paths is None:
+                raise UnknownScenarioError(f"grid {grid!r} does not keep its chronics in one "
+                                           "folder (a multi-mix grid): name one of its mixes")
+            return (tuple(Path(p).name for p in paths), int(env.chronics_handler.max_timestep()),
+                    int(env.n_sub))
+    finally:
+        env.close()
+
+
+def grid_scenario(grid: str) -> Scenario:
+    """Any bundled grid as a scenario (``grid:NAME``): its chronics × starts every
+    :data:`GRID_START_STRIDE` steps where a 200-step episode fits, interleaved, the first
+    :data:`GRID_EPISODES`, with the grid's own opponent (if it has one) on."""
+    chronics, length, _ = grid_layout(grid)
+    starts = tuple(range(0, max(length - EPISODE_STEPS, 0) + 1, GRID_START_STRIDE))
+    n = min(GRID_EPISODES, len(starts) * len(chronics))
+    return Scenario(GRID_PREFIX + grid, grid, f"{grid}, its own opponent on, {n} episodes "
+                    f"over {len(chronics)} chronics", _interleaved(grid, starts, n, chronics),
+                    max_steps=min(EPISODE_STEPS, length))
+
+
 def get_scenario(name: str) -> Scenario:
-    """The scenario called ``name``; an unknown name lists the known ones."""
+    """The scenario called ``name`` (``grid:NAME`` for any bundled grid); an unknown name
+    lists the known ones."""
+    if name.startswith(GRID_PREFIX):
+        return grid_scenario(name[len(GRID_PREFIX):])
     known = scenarios()
     if name not in known:
         raise UnknownScenarioError(f"unknown scenario {name!r}: known scenarios are "
-                                   f"{', '.join(known)}")
+                                   f"{', '.join(known)}, or grid:NAME for any bundled grid")
     return known[name]
 
 

@@ -119,12 +119,17 @@ def canonical_opponent(env: BaseEnv, seed: int, duration: int) -> None:
     episode the process ran before (measured: another attacked line at step 19).
     """
     adversary = opponent(env)
+    # GeometricOpponentMultiArea (l2rpn_idf_2023) holds one GeometricOpponent per area,
+    # each with the same stale duration
+    parts = [adversary, *(getattr(adversary, "list_opponents", None) or ())]
     env.seed(seed)
-    if hasattr(adversary, "_episode_max_time"):
-        adversary._episode_max_time = duration
+    for part in parts:
+        if hasattr(part, "_episode_max_time"):
+            part._episode_max_time = duration
     reset_opponent(env)
-    if hasattr(adversary, "_episode_max_time"):
-        adversary._episode_max_time = duration
+    for part in parts:
+        if hasattr(part, "_episode_max_time"):
+            part._episode_max_time = duration
 
 
 def lock_line_cooldowns(env: BaseEnv, lines: list[int], steps: int) -> Any:

@@ -1,0 +1,167 @@
+"""Several zonal planners on the 118-substation grid: training, evaluation, zones, limits."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import CASE14, without_wall
+from conftest import connected as _connected
+
+import hierzoo
+from hierzoo.agents.controllers import (
+    CHECKPOINT_DIR,
+    UnknownControllerError,
+    resolve_controller,
+)
+from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner
+from hierzoo.agents.policy import CheckpointError, check_planners, load_checkpoint
+from hierzoo.cycle import play_cycle
+from hierzoo.evaluation.episodes import run_episode, run_task
+from hierzoo.evaluation.scenarios import get_scenario, grid_scenario
+from hierzoo.grid.zones import split_zones
+
+REPO = Path(__file__).resolve().parents[1]
+IDF = "l2rpn_idf_2023"
+
+
+@pytest.fixture(scope="module")
+def idf4():
+    env = hierzoo.env(grid=IDF, planners=4, mode="flat", shield="none", max_steps=200)
+    yield env
+    env.close()
+
+
+def test_idf_zones_are_connected_and_cover_the_grid(idf4):
+    cls = type(idf4.unwrapped.grid_env)
+    for n in (1, 2, 4, 8):
+        zones = split_zones(cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid, n)
+        assert zones.shape == (118,) and set(zones.tolist()) == set(range(n))  # covers, none empty
+        for z in range(n):
+            assert _connected(set(np.flatnonzero(zones == z).tolist()), cls.line_or_to_subid,
+                              cls.line_ex_to_subid), (n, z)
+    assert np.array_equal(idf4.unwrapped.zones, split_zones(
+        cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid, 4))
+
+
+def test_merged_proposals_stay_within_the_grids_limits(idf4):
+    """Four random zonal planners (flat: line switches, splits) on a grid that allows one
+    line and one substation changed per step: the merge keeps within it, and has to skip."""
+    raw = idf4.unwrapped
+    max_lines, max_subs = raw.cycle.limits
+    assert (max_lines, max_subs) == (1, 1)  # idf 2023's rules
+    seen = {"skipped": 0, "cycles": 0, "acted": 0}
+
+    def check(env, decision):
+        proposal = decision.proposal
+        lines, subs = proposal.action.get_topological_impact(env.grid_observation.line_status)
+        assert lines.sum() <= max_lines and subs.sum() <= max_subs
+        seen["skipped"] += proposal.skipped
+        seen["acted"] += proposal.action.can_affect_something()
+        seen["cycles"] += 1
+
+    for seed in range(12):  # random switching ends most episodes within a few steps
+        if seen["cycles"] >= 20:
+            break
+        idf4.reset(seed=seed)
+        planner = RandomPlanner(seed)
+        for _ in range(15):
+            info = play_cycle(idf4, planner, check)
+            assert info["illegal"] == 0 and info["merge_skipped"] >= 0  # grid2op agrees
+            if idf4.terminations["shield_0"] or idf4.truncations["shield_0"]:
+                break
+    assert seen["cycles"] >= 20 and seen["acted"] > 0
+    assert seen["skipped"] > 0  # four planners proposing at once must collide here
+
+
+def test_controller_names_carry_the_planners():
+    spec = resolve_controller("expert", planners=4)
+    assert (spec.name, spec.planners) == ("expert@4", 4)
+    assert spec.env_kwargs() == {"mode": "flat", "shield": "none", "planners": 4,
+                                 "zones": "auto"}
+    assert resolve_controller("hier+shield@2") == resolve_controller("hier+shield", planners=2)
+    assert resolve_controller("expert", planners=1).name == "expert"
+    for bad, planners in (("expert@x", None), ("expert@2", 3), ("expert", 0)):
+        with pytest.raises(UnknownControllerError):
+            resolve_controller(bad, planners=planners)
+
+
+def test_checkpoint_planners_rules(tmp_path):
+    shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")  # predates the flag: 1, shared
+    for n in (1, 2, 4):
+        check_planners(shipped, n)
+    check_planners({"planners": 2, "sharing": "independent"}, 2)
+    with pytest.raises(CheckpointError, match="independent weights for 2 planners.*--planners 2"):
+        check_planners({"planners": 2, "sharing": "independent"}, 4)
+    with pytest.raises(CheckpointError, match="planners=0"):
+        check_planners({"planners": 0}, 1)
+
+
+def test_grid_scenarios_interleave_chronics_and_starts():
+    s = grid_scenario(IDF)
+    assert s.name == f"grid:{IDF}" and len(s.episodes) == 20 and s.max_steps == 200
+    assert [e.chronic_index for e in s.episodes[:4]] == [0, 1, 0, 1]
+    assert [e.start for e in s.episodes[:4]] == [0, 0, 36, 36]
+    idf = get_scenario("idf")  # the named scenario is the grid's own
+    assert [(e.chronic, e.start) for e in idf.episodes] == \
+        [(e.chronic, e.start) for e in s.episodes]
+    with pytest.raises(ValueError, match="bundled grids are .*l2rpn_idf_2023"):
+        get_scenario("grid:nowhere")
+
+
+def test_idf_episodes_with_its_opponent_are_seeded(idf4):
+    """Same seed, same record, whatever the env played before: the multi-area opponent's
+    per-area schedules too (each area's GeometricOpponent kept the previous episode's
+    duration: without resetting them, this episode's attacks changed)."""
+    scenario = get_scenario("idf")
+    planner = DoNothingPlanner()
+
+    def play(index: int, steps: int) -> dict:
+        return run_episode(idf4.unwrapped, planner, scenario, scenario.episodes[index],
+                           index, "donothing", steps)
+
+    first = play(1, 200)
+    play(0, 60)  # a shorter episode in between
+    again = play(1, 200)
+    assert first["steps"] == 200 and without_wall(first) == without_wall(again)
+
+
+def test_evaluate_cli_on_any_grid_with_planners(tmp_path):
+    out = tmp_path / "x.json"
+    cmd = [sys.executable, "eval/evaluate.py", "--grid", IDF, "--controller", "expert",
+           "--planners", "4", "--episodes", "2", "--max-steps", "10", "--quiet",
+           "--out", str(out)]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert doc["controller"]["name"] == "expert@4" and doc["controller"]["planners"] == 4
+    assert doc["scenario"]["name"] == f"grid:{IDF}" and doc["scenario"]["grid"] == IDF
+    assert [r["planners"] for r in doc["records"]] == [4, 4]
+    assert [(r["chronic"], r["start"]) for r in doc["records"]] == \
+        [("2035-01-15_0", 0), ("2035-08-20_0", 0)]
+    bad = subprocess.run([*cmd[:3], "nowhere", *cmd[4:]], cwd=REPO, capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    assert "l2rpn_idf_2023" in bad.stderr and "nowhere" in bad.stderr
+
+
+@pytest.mark.slow
+def test_ppo_trains_two_planners_then_runs_as_two_and_four_on_idf(tmp_path):
+    out = tmp_path / "zones2"
+    res = subprocess.run([sys.executable, "train/ppo.py", "--planners", "2", "--total-steps",
+                          "512", "--num-envs", "2", "--out", str(out), "--no-progress"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    ckpt = out / "checkpoint.pt"
+    data = load_checkpoint(ckpt)
+    assert (data["planners"], data["sharing"], data["global_step"]) == (2, "shared", 512)
+    assert data["args"]["planners"] == 2 and data["grid"] == CASE14
+    for n in (2, 4):
+        spec = resolve_controller("hier+shield", ckpt, planners=n)
+        rec = run_task((spec, "idf", 0, 0, 5))
+        assert rec["planners"] == n and rec["failure_mode"] != "error", rec["error"]
+        assert rec["steps"] == 5 or rec["failure_mode"] != "time_limit"
