@@ -153,6 +153,43 @@ def aec_pair(a: Callable[[], float], bare: Callable[[], float], repeats: int) ->
     return result
 
 
+def zonal_pair(planner: str, mode: str, quick: bool, repeats: int) -> dict[str, float]:
+    """CPU time per step of one controller as 4 zonal planners (A) and as 1 (B), each
+    replaying the same ``idf`` episode (l2rpn_idf_2023 with its opponent, episode 0: the
+    attacks start at step 43, so a whole episode is timed, not a calm start) with the
+    simulate shield. Alternated; the first pair is the warm-up."""
+    from hierzoo.evaluation.scenarios import get_scenario
+    from hierzoo.predict import grid2op_private
+
+    scenario = get_scenario("idf")
+    steps = 20 if quick else scenario.max_steps
+    planner_obj = planner_named(planner)
+
+    def side(planners: int) -> Callable[[], float]:
+        env = hierzoo.env(grid=IDF, shield="simulate", mode=mode, max_steps=steps,
+                          planners=planners)
+        spent = time_grid2op(env.unwrapped.grid_env)
+
+        def run() -> float:
+            grid2op_private.canonical_opponent(env.unwrapped.grid_env, 0, steps)
+            env.reset(seed=0, options=scenario.reset_options(scenario.episodes[0], steps))
+            planner_obj.reset(0)
+            spent[0], done, t = 0.0, 0, time.process_time()
+            while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+                play_cycle(env, planner_obj)
+                done += 1
+            run.grid_step_s.append(spent[0] / done)
+            return (time.process_time() - t) / done
+
+        run.grid_step_s = []  # type: ignore[attr-defined]
+        return run
+
+    a, b = side(4), side(1)
+    result = alternate(a, b, 1 if quick else max(1, repeats // 3))
+    result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
+    return result
+
+
 def screening_pair(grid: str, states: int, repeats: int) -> dict[str, float]:
     """Judge every line switch of a state with one simulate each (A) or one batch (B).
 
@@ -349,19 +386,10 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
             record(f"aec_{shield}_vs_simulate_random_hierarchical_{grid}",
                    "(searches 16 neighbours when the proposal fails)",
                    against_simulate(shield, grid))
-    def zonal(planner: str, mode: str) -> Callable[[], dict[str, float]]:
-        def run() -> dict[str, float]:  # the same controller as 4 zonal planners, then as 1
-            steps = 10 if quick else 60
-            a = aec_steps(IDF, steps, "simulate", mode, planner, planners=4)
-            b = aec_steps(IDF, steps, "simulate", mode, planner, planners=1)
-            result = alternate(a, b, 1 if quick else max(2, repeats // 2))
-            result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
-            return result
-        return run
-
     for planner, mode in (("hier", "hierarchical"), ("expert", "flat")):
         record(f"aec_4_zonal_planners_vs_1_{planner}_{IDF}", "<= 2" if planner == "hier" else
-               "(the expert per zone)", zonal(planner, mode))
+               "(the expert per zone)",
+               lambda planner=planner, mode=mode: zonal_pair(planner, mode, quick, repeats))
     if only and not out:
         raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out

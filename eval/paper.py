@@ -9,8 +9,8 @@ planner, on ``stress`` and ``icaps``, with power flows per step (wall time per s
 reading of ``docs/RESULTS.md``). Table X is the paper's multi-agent future work: 1, 2 and 4
 zonal planners (the expert per zone, and the shipped hierarchical planner with its weights
 shared over the zones) on the 118-substation ``l2rpn_idf_2023`` with its multi-area
-opponent (scenario ``idf``, zero-shot), with the proposals the merge skipped, power flows
-and wall time per step. Every (controller, scenario) run the tables need, plus the baselines
+opponent (scenario ``idf``, zero-shot; ``--grid NAME`` plays it on another bundled grid),
+with the proposals the merge skipped, power flows and wall time per step. Every (controller, scenario) run the tables need, plus the baselines
 the paper left out
 (``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
 processes, one episode per task (longest first, so two cores stay busy). Writes
@@ -28,6 +28,7 @@ cluster's actors (``--ray local`` starts one here), with the same records.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -46,7 +47,7 @@ from hierzoo.evaluation import report
 from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
 from hierzoo.evaluation.outputs import check_writable, versions
 from hierzoo.evaluation.runner import Played, play, run_identity
-from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
 BASELINES = ("donothing", "reconnect", "expert", "random+shield")
@@ -148,8 +149,17 @@ TABLES: tuple[Table, ...] = (
 )
 
 
-def runs() -> dict[str, list[str]]:
-    """Controllers to run per scenario: the tables' rows, then the baselines."""
+def zones_table(grid: str | None = None) -> Table:
+    """Table X on ``idf``, or on ``grid:NAME`` for ``--grid NAME``."""
+    if grid is None:
+        return ZONES_TABLE
+    return dataclasses.replace(ZONES_TABLE, scenario=f"{GRID_PREFIX}{grid}", caption=(
+        f"Beyond the paper: several zonal planners on {grid} (its own opponent, zero-shot)"))
+
+
+def runs(zones: Table = ZONES_TABLE) -> dict[str, list[str]]:
+    """Controllers to run per scenario: the tables' rows, then the baselines; Table X's
+    rows on its own (118-substation) scenario, without the baselines."""
     out: dict[str, list[str]] = {}
     for t in TABLES:
         for _label, ctrl, _paper in t.rows:
@@ -158,7 +168,9 @@ def runs() -> dict[str, list[str]]:
                 out[t.scenario].append(ctrl)
     for ctrls in out.values():
         ctrls.extend(b for b in BASELINES if b not in ctrls)
-    out[ZONES_SCENARIO] = [c for _label, c, _paper in ZONES_TABLE.rows]  # no baselines: 118 subs
+    out.setdefault(zones.scenario, [])
+    out[zones.scenario] += [c for _label, c, _paper in zones.rows
+                            if c not in out[zones.scenario]]
     return out
 
 
@@ -166,7 +178,8 @@ def _cost(task: Task) -> float:
     """Rough relative cost, to start the longest episodes first."""
     spec, scen, *_ = task
     slow = spec.shield in ("lookahead", "lookahead_projection", "n1_projection")  # measured
-    grid = {"icaps": 3.0, ZONES_SCENARIO: 10.0 * spec.planners}.get(scen, 1.0)
+    grid = {"icaps": 3.0, "nominal": 1.0, "stress": 1.0, "stress_wide": 1.0,
+            "unseen": 1.0}.get(scen, 10.0 * spec.planners)  # idf, grid:NAME: 118 subs
     return grid * (4.0 if spec.mode == "hierarchical" else 1.0) * (3.0 if slow else 1.0)
 
 
@@ -252,10 +265,11 @@ def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     return text + "\n"
 
 
-def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]]) -> str:
+def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]],
+                    zones: Table = ZONES_TABLE) -> str:
     text = "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
-    if ZONES_SCENARIO in summaries:
-        text += zones_table_markdown(ZONES_TABLE, summaries[ZONES_SCENARIO])
+    if zones.scenario in summaries:
+        text += zones_table_markdown(zones, summaries[zones.scenario])
     return text
 
 
@@ -277,13 +291,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--readme", type=Path, help="also refresh this README's headline block")
     p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
                    "(default: the shipped checkpoints/)")
+    p.add_argument("--grid", help="play Table X (zonal planners) on this bundled grid "
+                   "instead of l2rpn_idf_2023 (scenario grid:NAME)")
     p.add_argument("--resume", action="store_true",
                    help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
-    plan = runs()
+    try:
+        zones = zones_table(args.grid)
+        if args.grid is not None:
+            get_scenario(zones.scenario)  # an unknown grid lists the bundled ones
+    except ValueError as exc:
+        print(f"paper.py: error: --grid: {exc}", file=sys.stderr)
+        return 2
+    plan = runs(zones)
     try:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
@@ -318,12 +341,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "engine": played.engine, "retries": played.retries,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
-                             for lbl, c, pv in t.rows]} for t in (*TABLES, ZONES_TABLE)],
+                             for lbl, c, pv in t.rows]} for t in (*TABLES, zones)],
         "summaries": summaries, "figures": figures,
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }
-    tables = tables_markdown(summaries)
+    tables = tables_markdown(summaries, zones)
     atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
     atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
                                                                  allow_nan=False))

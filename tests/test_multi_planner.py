@@ -165,3 +165,17 @@ def test_ppo_trains_two_planners_then_runs_as_two_and_four_on_idf(tmp_path):
         rec = run_task((spec, "idf", 0, 0, 5))
         assert rec["planners"] == n and rec["failure_mode"] != "error", rec["error"]
         assert rec["steps"] == 5 or rec["failure_mode"] != "time_limit"
+
+
+def test_paper_table_x_rows_and_a_bad_grid(tmp_path, capsys):
+    sys.path.insert(0, str(REPO))
+    from eval import paper
+
+    plan = paper.runs()
+    assert plan["idf"] == ["donothing", "expert", "expert@2", "expert@4", "hier+shield",
+                           "hier+shield@2", "hier+shield@4"]
+    assert paper.runs(paper.zones_table("rte_case118_example"))["grid:rte_case118_example"] \
+        == plan["idf"]
+    assert paper.main(["--quick", "--grid", "nowhere", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nowhere" in err and "l2rpn_idf_2023" in err
