@@ -244,11 +244,14 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     return text + "\n"
 
 
-def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
+def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]],
+                         wall: bool = False) -> str:
     """Table X: what several zonal planners buy (survival, loading) and cost (merge
-    conflicts, power flows, wall time per step; wall time depends on the machine)."""
+    conflicts, power flows and, with ``wall``, wall time per step: RESULTS.md shows it,
+    tables.md does not, so that a replayed run's tables are the same on any machine)."""
     head = ["row", "controller", "planners", "survival", "Avg. Steps", "Avg. Max ρ",
-            "Avg. Vetoes", "merge skipped/ep", "flows/step", "wall ms/step", "failures"]
+            "Avg. Vetoes", "merge skipped/ep", "flows/step", *(["wall ms/step"] * wall),
+            "failures"]
     text = (f"### Table {t.number}: {t.caption}\n\n| " + " | ".join(head) + " |\n"
             + "|" + "---|" * len(head) + "\n")
     for label, ctrl, _paper in t.rows:
@@ -260,16 +263,18 @@ def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
                  report.mean_ci_text(s["steps"], 1), report.mean_ci_text(s["max_rho"], 3),
                  report.mean_ci_text(s["vetoes"], 1),
                  report.mean_ci_text(s.get("merge_skipped", {"mean": None}), 1),
-                 f"{s['simulations_per_step']:.1f}", f"{s['wall_ms_per_step']:.0f}", fails]
+                 f"{s['simulations_per_step']:.1f}",
+                 *([f"{s['wall_ms_per_step']:.0f}"] * wall), fails]
         text += "| " + " | ".join(cells) + " |\n"
     return text + "\n"
 
 
 def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]],
-                    zones: Table = ZONES_TABLE) -> str:
+                    zones: Table = ZONES_TABLE, wall: bool = False) -> str:
+    """Every table; ``wall`` adds Table X's wall time per step (RESULTS.md's version)."""
     text = "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
     if zones.scenario in summaries:
-        text += zones_table_markdown(zones, summaries[zones.scenario])
+        text += zones_table_markdown(zones, summaries[zones.scenario], wall)
     return text
 
 
@@ -353,7 +358,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.results_md:
         from hierzoo.evaluation.results_doc import results_markdown
 
-        text = results_markdown(doc, tables, figure_dir=args.out, doc_path=args.results_md)
+        text = results_markdown(doc, tables_markdown(summaries, zones, wall=True),
+                                figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.results_md, lambda fh: fh.write(text))
     if args.readme:

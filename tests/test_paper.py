@@ -61,6 +61,8 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
         assert (md.parent / "figures" / f"survival_{scen}.png").exists()
     text = md.read_text()
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
+    assert "wall ms/step" in text and "wall ms/step" not in tables  # tables.md replays
+    assert "Zonal planners (Table X, idf)" in text
 
 
 @pytest.mark.slow
