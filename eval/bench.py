@@ -37,7 +37,7 @@ from hierzoo.predict.screening import LineScreen
 from hierzoo.predict.simulation import predict
 
 warnings.filterwarnings("ignore")
-CASE14, ICAPS = "l2rpn_case14_sandbox", "l2rpn_icaps_2021"
+CASE14, ICAPS, IDF = "l2rpn_case14_sandbox", "l2rpn_icaps_2021", "l2rpn_idf_2023"
 
 
 def alternate(a: Callable[[], float], b: Callable[[], float], repeats: int) -> dict[str, float]:
@@ -90,7 +90,7 @@ def time_grid2op(grid_env: Any) -> list[float]:
 
 
 def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: bool = True,
-              observe: bool = True) -> Callable[[], float]:
+              observe: bool = True, planners: int = 1) -> Callable[[], float]:
     """Seconds per AEC cycle (one grid step, driven by :func:`hierzoo.cycle.play_cycle`), the planners
     playing ``planner``: ``donothing``, ``random`` or a learned one (``flat``, ``hier``).
 
@@ -100,7 +100,8 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
     optimiser on every later step, a game over costs a reset), so the cycle minus it is
     what hierzoo adds.
     """
-    env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched)
+    env = hierzoo.env(grid=grid, shield=shield, mode=mode, max_steps=None, batched=batched,
+                      planners=planners)
     env.reset(seed=0)
     actor = {"random": RandomPlanner(seed=0), "donothing": DoNothingPlanner()}.get(planner) \
         or planner_named(planner)
@@ -148,6 +149,43 @@ def aec_pair(a: Callable[[], float], bare: Callable[[], float], repeats: int) ->
     """:func:`alternate` for an AEC loop ``a`` of :func:`aec_steps`, with the median time
     grid2op spent inside it (the warm-up call left out)."""
     result = alternate(a, bare, repeats)
+    result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
+    return result
+
+
+def zonal_pair(planner: str, mode: str, quick: bool, repeats: int) -> dict[str, float]:
+    """CPU time per step of one controller as 4 zonal planners (A) and as 1 (B), each
+    replaying the same ``idf`` episode (l2rpn_idf_2023 with its opponent, episode 0: the
+    attacks start at step 43, so a whole episode is timed, not a calm start) with the
+    simulate shield. Alternated; the first pair is the warm-up."""
+    from hierzoo.evaluation.scenarios import get_scenario
+    from hierzoo.predict import grid2op_private
+
+    scenario = get_scenario("idf")
+    steps = 20 if quick else scenario.max_steps
+    planner_obj = planner_named(planner)
+
+    def side(planners: int) -> Callable[[], float]:
+        env = hierzoo.env(grid=IDF, shield="simulate", mode=mode, max_steps=steps,
+                          planners=planners)
+        spent = time_grid2op(env.unwrapped.grid_env)
+
+        def run() -> float:
+            grid2op_private.canonical_opponent(env.unwrapped.grid_env, 0, steps)
+            env.reset(seed=0, options=scenario.reset_options(scenario.episodes[0], steps))
+            planner_obj.reset(0)
+            spent[0], done, t = 0.0, 0, time.process_time()
+            while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+                play_cycle(env, planner_obj)
+                done += 1
+            run.grid_step_s.append(spent[0] / done)
+            return (time.process_time() - t) / done
+
+        run.grid_step_s = []  # type: ignore[attr-defined]
+        return run
+
+    a, b = side(4), side(1)
+    result = alternate(a, b, 1 if quick else max(1, repeats // 3))
     result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
     return result
 
@@ -422,6 +460,10 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
             record(f"aec_{shield}_vs_simulate_random_hierarchical_{grid}",
                    "(searches 16 neighbours when the proposal fails)",
                    against_simulate(shield, grid))
+    for planner, mode in (("hier", "hierarchical"), ("expert", "flat")):
+        record(f"aec_4_zonal_planners_vs_1_{planner}_{IDF}", "<= 2" if planner == "hier" else
+               "(the expert per zone)",
+               lambda planner=planner, mode=mode: zonal_pair(planner, mode, quick, repeats))
     if only and not out:
         raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out

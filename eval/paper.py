@@ -8,7 +8,12 @@ beside ``simulate`` and ``projection`` for do-nothing, the expert and the hierar
 planner, on ``stress`` and ``icaps``, and Table XI the same on ``stress_wide`` (100 locked
 single and double outages; the plain shields only, no baselines), with power flows per step
 (wall time per step and each shield paired with ``simulate`` in the reading of
-``docs/RESULTS.md``). Every (controller, scenario) run the tables need, plus the baselines
+``docs/RESULTS.md``). Table X is the paper's multi-agent future work: 1, 2 and 4
+zonal planners (the expert per zone, and the shipped hierarchical planner with its weights
+shared over the zones) on the 118-substation ``l2rpn_idf_2023`` with its multi-area
+opponent (scenario ``idf``, zero-shot; ``--grid NAME`` plays it on another bundled grid),
+with the proposals the merge skipped, power flows and wall time per step. Every (controller,
+scenario) run the tables need, plus the baselines
 the paper left out
 (``donothing``, ``reconnect``, ``expert``) on every scenario, goes into one pool of worker
 processes, one episode per task (longest first, so two cores stay busy). Writes
@@ -26,6 +31,7 @@ cluster's actors (``--ray local`` starts one here), with the same records.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -44,7 +50,7 @@ from hierzoo.evaluation import report
 from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
 from hierzoo.evaluation.outputs import check_writable, versions
 from hierzoo.evaluation.runner import Played, play, run_identity
-from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
 BASELINES = ("donothing", "reconnect", "expert", "random+shield")
@@ -89,6 +95,27 @@ def beyond_one_step(number: str, scenario: str, caption: str,
     return Table(number, caption, scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True,
                  against="simulate", baselines=baselines)
 
+
+#: Table X: zonal planners on the 118-substation grid (scenario, planner counts, rows).
+ZONES_SCENARIO = "idf"
+ZONE_PLANNERS = (1, 2, 4)
+ZONE_CONTROLLERS = (("expert", "Expert per zone"),
+                    ("hier+shield", "Hierarchical + shield, shared weights"))
+ZONES_CAPTION = ("Beyond the paper: several zonal planners on l2rpn_idf_2023 (118 substations, "
+                 "its multi-area opponent, 20 episodes, zero-shot)")
+
+
+def zone_rows() -> tuple[tuple[str, str, tuple[float, ...]], ...]:
+    """Do-nothing as the reference, then each zonal controller with 1, 2 and 4 planners."""
+    rows = [("Do-nothing (reference)", "donothing", ())]
+    for ctrl, label in ZONE_CONTROLLERS:
+        rows += [(f"{label}, {n} planner{'s' if n > 1 else ''}",
+                  ctrl if n == 1 else f"{ctrl}@{n}", ()) for n in ZONE_PLANNERS]
+    return tuple(rows)
+
+
+ZONES_TABLE = Table("X", ZONES_CAPTION, ZONES_SCENARIO, ("steps", "max_rho", "vetoes"),
+                    zone_rows(), per_step=True, baselines=False)
 
 TABLES: tuple[Table, ...] = (
     Table("I", "Nominal performance on Case14 (30 episodes)", "nominal",
@@ -136,8 +163,17 @@ TABLES: tuple[Table, ...] = (
 )
 
 
-def runs() -> dict[str, list[str]]:
-    """Controllers to run per scenario: the tables' rows, then the baselines."""
+def zones_table(grid: str | None = None) -> Table:
+    """Table X on ``idf``, or on ``grid:NAME`` for ``--grid NAME``."""
+    if grid is None:
+        return ZONES_TABLE
+    return dataclasses.replace(ZONES_TABLE, scenario=f"{GRID_PREFIX}{grid}", caption=(
+        f"Beyond the paper: several zonal planners on {grid} (its own opponent, zero-shot)"))
+
+
+def runs(zones: Table = ZONES_TABLE) -> dict[str, list[str]]:
+    """Controllers to run per scenario: the tables' rows, then the baselines; Table X's
+    rows on its own (118-substation) scenario, without the baselines."""
     out: dict[str, list[str]] = {}
     for t in TABLES:
         for _label, ctrl, _paper in t.rows:
@@ -146,6 +182,9 @@ def runs() -> dict[str, list[str]]:
                 out[t.scenario].append(ctrl)
     for scenario in {t.scenario for t in TABLES if t.baselines}:
         out[scenario].extend(b for b in BASELINES if b not in out[scenario])
+    out.setdefault(zones.scenario, [])
+    out[zones.scenario] += [c for _label, c, _paper in zones.rows
+                            if c not in out[zones.scenario]]
     return out
 
 
@@ -153,8 +192,9 @@ def _cost(task: Task) -> float:
     """Rough relative cost, to start the longest episodes first."""
     spec, scen, *_ = task
     slow = spec.shield in ("lookahead", "lookahead_projection", "n1_projection")  # measured
-    return ((3.0 if scen == "icaps" else 1.0) * (4.0 if spec.mode == "hierarchical" else 1.0)
-            * (3.0 if slow else 1.0))
+    grid = {"icaps": 3.0, "nominal": 1.0, "stress": 1.0, "stress_wide": 1.0,
+            "unseen": 1.0}.get(scen, 10.0 * spec.planners)  # idf, grid:NAME: 118 subs
+    return grid * (4.0 if spec.mode == "hierarchical" else 1.0) * (3.0 if slow else 1.0)
 
 
 def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], quick: bool,
@@ -186,23 +226,27 @@ def group(records: list[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, A
     return results
 
 
-def figure_panels(scenario: str) -> dict[str, list[str]]:
-    """The figures' panels on one scenario: one per table (a table beyond one step, one per
-    planner), then the baselines: one question a panel."""
+def figure_panels(scenario: str, tables: Sequence[Table] = TABLES) -> dict[str, list[str]]:
+    """The figures' panels on one scenario: one per table (a larger table, one per planner),
+    then the baselines: one question a panel."""
     panels: dict[str, list[str]] = {}
-    for t in TABLES:
+
+    def planner(ctrl: str) -> str:  # "hier+shield@4" -> "hier"
+        return ctrl.split("@")[0].split("+")[0]
+
+    for t in tables:
         if t.scenario != scenario:
             continue
         ctrls = [ctrl for _label, ctrl, _paper in t.rows]
-        planners = list(dict.fromkeys(c.split("+")[0] for c in ctrls))
+        planners = list(dict.fromkeys(planner(c) for c in ctrls))
         caption = t.caption.split(" (")[0]
         if len(ctrls) <= report.PANEL_SIZE or len(planners) == 1:
             panels[f"Table {t.number}: {caption}"] = ctrls
             continue
-        for planner in planners:
-            panels[f"Table {t.number}, {planner}: {caption}"] = [
-                c for c in ctrls if c.split("+")[0] == planner]
-    if any(t.baselines for t in TABLES if t.scenario == scenario):
+        for name in planners:
+            panels[f"Table {t.number}, {name}: {caption}"] = [
+                c for c in ctrls if planner(c) == name]
+    if any(t.baselines for t in tables if t.scenario == scenario):
         panels["baselines"] = list(BASELINES)
     return panels
 
@@ -240,8 +284,38 @@ def table_markdown(t: Table, summaries: dict[str, dict[str, Any]]) -> str:
     return text + "\n"
 
 
-def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]]) -> str:
-    return "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
+def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]],
+                         wall: bool = False) -> str:
+    """Table X: what several zonal planners buy (survival, loading) and cost (merge
+    conflicts, power flows and, with ``wall``, wall time per step: RESULTS.md shows it,
+    tables.md does not, so that a replayed run's tables are the same on any machine)."""
+    head = ["row", "controller", "planners", "survival", "Avg. Steps", "Avg. Max ρ",
+            "Avg. Vetoes", "merge skipped/ep", "flows/step", *(["wall ms/step"] * wall),
+            "failures"]
+    text = (f"### Table {t.number}: {t.caption}\n\n| " + " | ".join(head) + " |\n"
+            + "|" + "---|" * len(head) + "\n")
+    for label, ctrl, _paper in t.rows:
+        s = summaries[ctrl]
+        lo, hi = s["survival_ci95"]
+        planners = int(ctrl.partition("@")[2] or 1)
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
+        cells = [label, f"`{ctrl}`", str(planners), f"{s['survived']}/{s['n']} ({lo:.0%}–{hi:.0%})",
+                 report.mean_ci_text(s["steps"], 1), report.mean_ci_text(s["max_rho"], 3),
+                 report.mean_ci_text(s["vetoes"], 1),
+                 report.mean_ci_text(s.get("merge_skipped", {"mean": None}), 1),
+                 f"{s['simulations_per_step']:.1f}",
+                 *([f"{s['wall_ms_per_step']:.0f}"] * wall), fails]
+        text += "| " + " | ".join(cells) + " |\n"
+    return text + "\n"
+
+
+def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]],
+                    zones: Table = ZONES_TABLE, wall: bool = False) -> str:
+    """Every table; ``wall`` adds Table X's wall time per step (RESULTS.md's version)."""
+    text = "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
+    if zones.scenario in summaries:
+        text += zones_table_markdown(zones, summaries[zones.scenario], wall)
+    return text
 
 
 def _checkpoint(controller: str, folder: Path | None) -> Path | None:
@@ -262,13 +336,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--readme", type=Path, help="also refresh this README's headline block")
     p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
                    "(default: the shipped checkpoints/)")
+    p.add_argument("--grid", help="play Table X (zonal planners) on this bundled grid "
+                   "instead of l2rpn_idf_2023 (scenario grid:NAME)")
     p.add_argument("--resume", action="store_true",
                    help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
-    plan = runs()
+    try:
+        zones = zones_table(args.grid)
+        if args.grid is not None:
+            get_scenario(zones.scenario)  # an unknown grid lists the bundled ones
+    except ValueError as exc:
+        print(f"paper.py: error: --grid: {exc}", file=sys.stderr)
+        return 2
+    plan = runs(zones)
     try:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
@@ -295,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for scen, groups in results.items():
         steps = max(r["max_steps"] for recs in groups.values() for r in recs)
         figures += [png.name for png in report.plot_scenario(scen, groups, steps, args.out,
-                                                             figure_panels(scen))]
+                                                             figure_panels(scen, (*TABLES, zones)))]
     doc = {
         "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},
@@ -305,19 +388,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "against": t.against,
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
-                             for lbl, c, pv in t.rows]} for t in TABLES],
+                             for lbl, c, pv in t.rows]} for t in (*TABLES, zones)],
         "summaries": summaries, "figures": figures,
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }
-    tables = tables_markdown(summaries)
+    tables = tables_markdown(summaries, zones)
     atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
     atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
                                                                  allow_nan=False))
     if args.results_md:
         from hierzoo.evaluation.results_doc import results_markdown
 
-        text = results_markdown(doc, tables, figure_dir=args.out, doc_path=args.results_md)
+        text = results_markdown(doc, tables_markdown(summaries, zones, wall=True),
+                                figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.results_md, lambda fh: fh.write(text))
     if args.readme:

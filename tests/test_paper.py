@@ -49,16 +49,22 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     head = readme.read_text()
     assert "old" not in head and "`hier+shield`" in head and head.endswith("rest\n")
     tables = (out / "tables.md").read_text()
-    for number in ("I", "II", "III", "IV", "V", "VI"):
+    for number in ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "XI"):
         assert f"### Table {number}:" in tables
     doc = json.loads((out / "paper.json").read_text())
-    assert set(doc["summaries"]) == {"nominal", "stress", "unseen", "icaps"}
+    assert set(doc["summaries"]) == {"nominal", "stress", "unseen", "icaps", "idf", "stress_wide"}
+    assert "*donothing* (baseline)" not in tables.split("### Table XI:")[1]  # XI has none
+    assert "### Table X:" in tables and "`hier+shield@4`" in tables and "`expert@2`" in tables
+    assert {r["planners"] for r in doc["records"]["idf"]["hier+shield@4"]} == {4}
     assert {"hier+shield", "expert", "donothing"} <= set(doc["summaries"]["stress"])
     for scen in doc["summaries"]:
         assert (out / f"survival_{scen}.png").stat().st_size > 1000
         assert (md.parent / "figures" / f"survival_{scen}.png").exists()
     text = md.read_text()
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
+    assert "wall ms/step" in text and "wall ms/step" not in tables  # tables.md replays
+    assert "Zonal planners (Table X, idf)" in text
+    assert "Table XI (stress_wide), `hier` under each shield, paired with `simulate`" in text
 
 
 @pytest.mark.slow
