@@ -179,3 +179,23 @@ def test_paper_table_x_rows_and_a_bad_grid(tmp_path, capsys):
     assert paper.main(["--quick", "--grid", "nowhere", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "nowhere" in err and "l2rpn_idf_2023" in err
+
+
+@pytest.mark.slow
+def test_ppo_with_three_planners_resumes_to_the_same_weights(tmp_path):
+    """A killed 3-planner run replays its workers' episodes (one action per planner per
+    step) and ends on the uninterrupted run's weights."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from test_ppo import assert_same_run, ppo
+
+    tiny = ["--planners", "3", "--mode", "hierarchical", "--num-envs", "2", "--num-steps",
+            "8", "--total-steps", "48", "--save-every", "1", "--no-progress"]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert ppo.main([*tiny, "--out", str(full)]) == 0
+    assert ppo.main([*tiny, "--out", str(cut), "--stop-after", "2"]) == 0
+    stopped = load_checkpoint(cut / "checkpoint.pt")
+    assert stopped["update"] == 2 and stopped["planners"] == 3
+    assert any(isinstance(a, list) and len(a) == 3
+               for w in stopped["rng"]["workers"] for a in w["actions"])
+    assert ppo.main(["--resume", str(cut), "--no-progress"]) == 0
+    assert_same_run(full / "checkpoint.pt", cut / "checkpoint.pt")
