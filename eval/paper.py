@@ -171,20 +171,33 @@ def zones_table(grid: str | None = None) -> Table:
         f"Beyond the paper: several zonal planners on {grid} (its own opponent, zero-shot)"))
 
 
-def runs(zones: Table = ZONES_TABLE) -> dict[str, list[str]]:
-    """Controllers to run per scenario: the tables' rows, then the baselines; Table X's
-    rows on its own (118-substation) scenario, without the baselines."""
+#: ``--tables paper``: the paper's own section VI.
+PAPER_TABLES = ("I", "II", "III", "IV", "V", "VI")
+
+
+def select_tables(spec: str, zones: Table = ZONES_TABLE) -> tuple[Table, ...]:
+    """``all``, ``paper`` (Tables I-VI) or numbers separated by commas (``II,VIII,X``)."""
+    every = (*TABLES, zones)
+    if spec == "all":
+        return every
+    wanted = PAPER_TABLES if spec == "paper" else tuple(n.strip() for n in spec.split(","))
+    known = [t.number for t in every]
+    unknown = [n for n in wanted if n not in known]
+    if unknown or not wanted:
+        raise ValueError(f"--tables {spec!r}: no table {', '.join(unknown) or '(none given)'}; "
+                         f"give 'all', 'paper' or numbers among {', '.join(known)}")
+    return tuple(t for t in every if t.number in wanted)
+
+
+def runs(tables: Sequence[Table] = (*TABLES, ZONES_TABLE)) -> dict[str, list[str]]:
+    """Controllers to run per scenario: the tables' rows, then the baselines where a table
+    on the scenario shows them (Table X's 118-substation scenario has none)."""
     out: dict[str, list[str]] = {}
-    for t in TABLES:
-        for _label, ctrl, _paper in t.rows:
-            out.setdefault(t.scenario, [])
-            if ctrl not in out[t.scenario]:
-                out[t.scenario].append(ctrl)
-    for scenario in {t.scenario for t in TABLES if t.baselines}:
+    for t in tables:
+        out.setdefault(t.scenario, [])
+        out[t.scenario] += [c for _label, c, _paper in t.rows if c not in out[t.scenario]]
+    for scenario in {t.scenario for t in tables if t.baselines}:
         out[scenario].extend(b for b in BASELINES if b not in out[scenario])
-    out.setdefault(zones.scenario, [])
-    out[zones.scenario] += [c for _label, c, _paper in zones.rows
-                            if c not in out[zones.scenario]]
     return out
 
 
@@ -310,12 +323,11 @@ def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]],
 
 
 def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]],
-                    zones: Table = ZONES_TABLE, wall: bool = False) -> str:
-    """Every table; ``wall`` adds Table X's wall time per step (RESULTS.md's version)."""
-    text = "".join(table_markdown(t, summaries[t.scenario]) for t in TABLES)
-    if zones.scenario in summaries:
-        text += zones_table_markdown(zones, summaries[zones.scenario], wall)
-    return text
+                    tables: Sequence[Table] = (*TABLES, ZONES_TABLE),
+                    wall: bool = False) -> str:
+    """The tables; ``wall`` adds Table X's wall time per step (RESULTS.md's version)."""
+    return "".join(zones_table_markdown(t, summaries[t.scenario], wall) if t.number == "X"
+                   else table_markdown(t, summaries[t.scenario]) for t in tables)
 
 
 def _checkpoint(controller: str, folder: Path | None) -> Path | None:
@@ -338,6 +350,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                    "(default: the shipped checkpoints/)")
     p.add_argument("--grid", help="play Table X (zonal planners) on this bundled grid "
                    "instead of l2rpn_idf_2023 (scenario grid:NAME)")
+    p.add_argument("--tables", default="all", help="'all' (default), 'paper' (the paper's "
+                   "Tables I-VI, a few minutes) or numbers such as II,VIII,X")
     p.add_argument("--resume", action="store_true",
                    help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
@@ -347,11 +361,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         zones = zones_table(args.grid)
         if args.grid is not None:
-            get_scenario(zones.scenario)  # an unknown grid lists the bundled ones
+            try:
+                get_scenario(zones.scenario)  # an unknown grid lists the bundled ones
+            except ValueError as exc:
+                raise ValueError(f"--grid: {exc}") from None
+        chosen = select_tables(args.tables, zones)
     except ValueError as exc:
-        print(f"paper.py: error: --grid: {exc}", file=sys.stderr)
+        print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2
-    plan = runs(zones)
+    plan = runs(chosen)
     try:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
@@ -378,7 +396,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for scen, groups in results.items():
         steps = max(r["max_steps"] for recs in groups.values() for r in recs)
         figures += [png.name for png in report.plot_scenario(scen, groups, steps, args.out,
-                                                             figure_panels(scen, (*TABLES, zones)))]
+                                                             figure_panels(scen, chosen))]
     doc = {
         "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},
@@ -388,19 +406,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "against": t.against,
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
-                             for lbl, c, pv in t.rows]} for t in (*TABLES, zones)],
+                             for lbl, c, pv in t.rows]} for t in chosen],
         "summaries": summaries, "figures": figures,
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }
-    tables = tables_markdown(summaries, zones)
+    tables = tables_markdown(summaries, chosen)
     atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
     atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
                                                                  allow_nan=False))
     if args.results_md:
         from hierzoo.evaluation.results_doc import results_markdown
 
-        text = results_markdown(doc, tables_markdown(summaries, zones, wall=True),
+        text = results_markdown(doc, tables_markdown(summaries, chosen, wall=True),
                                 figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.results_md, lambda fh: fh.write(text))

@@ -135,3 +135,15 @@ def test_bench_only_updates_its_own_section_of_the_table():
     twice = bench.with_section(once, "ray", "| `ray_row` | 2.0 |\n")
     assert twice.count("## `--only ray`") == 1 and "2.0" in twice and "1.0" not in twice
     assert bench.with_section(twice, "zones", "| `z` |\n").count("<!-- bench --only") == 2
+
+
+def test_tables_select_the_run(capsys):
+    assert [t.number for t in paper.select_tables("paper")] == ["I", "II", "III", "IV", "V", "VI"]
+    assert [t.number for t in paper.select_tables("II, X")] == ["II", "X"]
+    plan = paper.runs(paper.select_tables("paper"))
+    assert set(plan) == {"nominal", "stress", "unseen", "icaps"}  # no stress_wide, no idf
+    assert "donothing+n1" not in plan["stress"] and "expert" in plan["stress"]  # baselines
+    with pytest.raises(ValueError, match="no table XII; give 'all', 'paper' or numbers"):
+        paper.select_tables("II,XII")
+    assert paper.main(["--quick", "--tables", "XII", "--out", "unused"]) == 2
+    assert "no table XII" in capsys.readouterr().err

@@ -165,7 +165,9 @@ START, END = "<!-- headline:start -->", "<!-- headline:end -->"
 
 def headline_markdown(doc: dict[str, Any]) -> str:
     """Stress survival of the proposed system beside the baselines (for the README)."""
-    st = doc["summaries"]["stress"]
+    st = doc["summaries"].get("stress", {})
+    if not any(c in st for c in HEADLINE):
+        return "_This run played no stress table (see its `--tables`)._\n"
     text = ("| stress, locked outage (20 episodes) | survival (95% CI) | steps | max ρ | vetoes |\n"
             "|---|---|---|---|---|\n")
     for c in (c for c in HEADLINE if c in st):
