@@ -47,3 +47,35 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
     save_checkpoint(path, {"model": net.state_dict(), "config": {"row_dim": 3, "hidden": 16}})
     with pytest.raises(CheckpointError, match="retrain"):
         load_policy(path)
+
+
+def test_act_above_masks_do_nothing_only_in_danger_and_rides_in_the_checkpoint(tmp_path):
+    import numpy as np
+
+    from hierzoo.agents.policy import act_mask
+
+    rows = np.zeros((3, 22), np.float32)
+    view = {"observation": rows, "action_mask": np.array([1, 1, 0], np.int8)}
+    rows[:, 0] = 0.94  # every row's first feature is the grid's max rho
+    assert act_mask(view, 0.95).tolist() == [True, True, False]
+    rows[:, 0] = 0.96
+    assert act_mask(view, 0.95).tolist() == [False, True, False]
+    assert act_mask(view, None).tolist() == [True, True, False]  # off: the view's mask
+    alone = {"observation": rows, "action_mask": np.array([1, 0, 0], np.int8)}
+    assert act_mask(alone, 0.95).tolist() == [True, False, False]  # nothing else legal
+
+    torch.manual_seed(0)
+    net = RowPolicy(hidden=8)
+    with torch.no_grad():  # a network that prefers do nothing everywhere
+        net.actor[2].bias.zero_()
+        net.actor[2].weight.zero_()
+    planner = PolicyPlanner(net, "hierarchical", act_above=0.95)
+    assert planner.act(view) == 1
+    rows[:, 0] = 0.5
+    assert planner.act(view) == 0
+    path = tmp_path / "p.pt"
+    save_checkpoint(path, {"model": net.state_dict(), "config": net.config(),
+                           "mode": "hierarchical", "act_above": 0.95})
+    assert PolicyPlanner.from_checkpoint(path).act_above == 0.95
+    save_checkpoint(path, {"model": net.state_dict(), "config": net.config(), "mode": "flat"})
+    assert PolicyPlanner.from_checkpoint(path).act_above is None  # older checkpoints: off

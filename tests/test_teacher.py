@@ -144,3 +144,36 @@ def test_imitation_resumes_to_the_same_weights(tmp_path):
     assert b["round"] == 1
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
+
+
+def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
+    imitate = _load("imitate")
+
+    class Scored:  # a teacher whose best choice in danger is do nothing, then topology
+        simulations = 0
+
+        def intent_scores(self, context, mask):
+            return {0: 1.0, 3: 1.2, 1: 1.5}
+
+    class Env:
+        def planner_context(self, agent):
+            return None
+
+    mask = np.array([1, 1, 0, 1, 0, 0], bool)
+    acting = mask.copy()
+    acting[0] = False
+    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, acting)
+    assert (label, own) == (3, 0) and target.tolist() == [0, 0, 0, 1, 0, 0]
+    assert imitate.teacher_target(Scored(), Env(), mask, 0.0)[:1] == (0,)  # rule off
+    only = np.zeros(6, bool)
+    only[5] = True  # nothing the teacher scored is allowed: no loss on this state
+    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, only)
+    assert (label, own) == (0, 0) and not target.any()
+
+    out = tmp_path / "act"
+    assert imitate.main(["--out", str(out), "--workers", "1", "--teacher-episodes", "1",
+                         "--dagger-rounds", "0", "--epochs", "1", "--max-steps", "8",
+                         "--act-above", "0.95"]) == 0
+    data = load_checkpoint(out / "checkpoint.pt")
+    assert data["act_above"] == 0.95
+    assert resolve_controller("hier+safer", out / "checkpoint.pt").make_planner().act_above == 0.95

@@ -49,7 +49,12 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 from hierzoo.actions.features import KIND_INDEX  # noqa: E402
-from hierzoo.agents.policy import RowPolicy, load_checkpoint, save_checkpoint  # noqa: E402
+from hierzoo.agents.policy import (  # noqa: E402
+    RowPolicy,
+    act_mask,
+    load_checkpoint,
+    save_checkpoint,
+)
 from hierzoo.cycle import play_cycle  # noqa: E402
 from hierzoo.evaluation.training_episodes import (  # noqa: E402
     CASE14,
@@ -110,6 +115,11 @@ class Args:
     danger costs more than an action the shield can still refuse"""
     danger_rho: float = 0.95
     """max rho above which a state counts as in danger"""
+    act_above: float = -1.0
+    """deployment rule learned with (hierzoo.agents.policy.PolicyPlanner's act_above, saved in
+    the checkpoint): above this max rho the student may not do nothing, so its labels there
+    are the teacher's best *acting* intent and the shield judges whether acting pays (the
+    teacher itself still plays its own choice in round 0); negative: off"""
     value_coef: float = 0.5
     """weight of the critic's regression on discounted returns"""
     gamma: float = 0.99
@@ -149,6 +159,7 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
 
     args, rnd, index, weights, beta = task
     env, teacher = _worker_env(args, "none" if weights is None else args["shield"])
+    act_above = args["act_above"] if args["act_above"] >= 0 else None
     grid_env = env.grid_env
     pool, held = training_pool(CASE14)
     sampler = EpisodeSampler(seed=args["seed"], index=10_000 * (rnd + 1) + index, grid=CASE14,
@@ -174,13 +185,15 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
     sims0 = teacher.simulations
     while True:
         ob = env.observe("planner_0")
-        masks.append(ob["action_mask"].astype(bool))
-        label, target = teacher_target(teacher, env, masks[-1], args["label_temperature"])
+        full = ob["action_mask"].astype(bool)
+        masks.append(act_mask(ob, act_above).numpy())
+        label, target, own = teacher_target(teacher, env, full, args["label_temperature"],
+                                            masks[-1])
         rows.append(ob["observation"])
         labels.append(label)
         targets.append(target)
         danger.append(float(env.grid_observation.rho.max()) > args["danger_rho"])
-        action = label
+        action = own if weights is None else label
         if student is not None and rng.random() >= beta:
             with torch.no_grad():
                 logits, _ = student(torch.as_tensor(ob["observation"])[None],
@@ -201,24 +214,35 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
             "options": spec["options"], "teacher_simulations": teacher.simulations - sims0}
 
 
-def teacher_target(teacher: Any, env: Any, mask: np.ndarray,
-                   temperature: float) -> tuple[int, np.ndarray]:
-    """The teacher's intent and the target distribution over the intents (one-hot at T=0)."""
+def teacher_target(teacher: Any, env: Any, mask: np.ndarray, temperature: float,
+                   student_mask: np.ndarray | None = None) -> tuple[int, np.ndarray, int]:
+    """(label, target distribution over the intents (one-hot at T=0), the teacher's own choice).
+
+    The label and target are the teacher's best among the intents ``student_mask`` allows
+    (default ``mask``): with do nothing masked out in danger, its best acting intent. When
+    the teacher scored none of them (nothing safe to ground) the target is all zeros (no
+    loss) and the label is the teacher's own choice."""
+    student_mask = mask if student_mask is None else student_mask
     target = np.zeros(len(mask), np.float32)
     if not hasattr(teacher, "intent_scores"):  # a teacher without scores: its choice only
         label = teacher.act({"action_mask": mask}, env.planner_context("planner_0"))
-        target[label] = 1.0
-        return label, target
+        if student_mask[label]:
+            target[label] = 1.0
+        return label, target, label
     scores = teacher.intent_scores(env.planner_context("planner_0"), mask)
+    own = int(min(scores, key=lambda k: (scores[k], k)))
+    scores = {k: v for k, v in scores.items() if student_mask[k]}
+    if not scores:
+        return own, target, own
     label = int(min(scores, key=lambda k: (scores[k], k)))
     finite = {k: v for k, v in scores.items() if np.isfinite(v)}
     if temperature <= 0 or len(finite) < 2:
         target[label] = 1.0
-        return label, target
+        return label, target, own
     best = scores[label]
     for k, v in finite.items():
         target[k] = np.exp(-(v - best) / temperature)
-    return label, target / target.sum()
+    return label, target / target.sum(), own
 
 
 def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -288,6 +312,7 @@ def save(out: Path, net: RowPolicy, optimizer: Any, args: Args, rnd: int,
         "grid": CASE14, "shield": args.shield, "split": SPLIT, "args": asdict(args),
         "optimizer": optimizer.state_dict(), "round": rnd, "trainer": "train/imitate.py",
         "gen": gen.get_state(), "torch_rng": torch.get_rng_state(),
+        **({"act_above": float(args.act_above)} if args.act_above >= 0 else {}),
     })
 
 

@@ -136,6 +136,17 @@ def load_policy(path: str | os.PathLike) -> tuple[RowPolicy, dict[str, Any]]:
     return net, data
 
 
+def act_mask(observation: dict[str, np.ndarray], act_above: float | None) -> torch.Tensor:
+    """The view's action mask, with do nothing (action 0) masked out when the view's max ρ
+    is above ``act_above`` and another action is legal (see :class:`PolicyPlanner`)."""
+    mask = torch.as_tensor(np.asarray(observation["action_mask"]), dtype=torch.bool)
+    if (act_above is not None and mask[1:].any()
+            and float(observation["observation"][0][0]) > act_above):
+        mask = mask.clone()
+        mask[0] = False
+    return mask
+
+
 class PolicyPlanner(Planner):
     """A learned planner: the network's most likely legal action (or a sample).
 
@@ -147,14 +158,21 @@ class PolicyPlanner(Planner):
 
     name = "policy"
 
-    def __init__(self, net: RowPolicy, mode: str, greedy: bool = True, seed: int | None = None):
+    def __init__(self, net: RowPolicy, mode: str, greedy: bool = True, seed: int | None = None,
+                 act_above: float | None = None):
+        """``act_above``: when the view's max ρ (every row's first feature) is above it and
+        some other action is legal, do nothing is masked out: in danger the network chooses
+        *what* to do, and the shield (``safer`` keeps an action only if it is predicted safe
+        or less loaded than doing nothing) judges *whether* it pays. ``None``: never masked
+        (the checkpoint's ``act_above`` key, absent from older checkpoints)."""
         self.net, self.mode, self.greedy = net, mode, greedy
+        self.act_above = act_above
         self.gen = torch.Generator().manual_seed(seed or 0)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
         net, data = load_policy(path)
-        return cls(net, data.get("mode", "hierarchical"), greedy)
+        return cls(net, data.get("mode", "hierarchical"), greedy, act_above=data.get("act_above"))
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
@@ -163,7 +181,7 @@ class PolicyPlanner(Planner):
     @torch.no_grad()
     def act(self, observation: dict[str, np.ndarray], env: Any = None) -> int:
         rows = torch.as_tensor(observation["observation"]).unsqueeze(0)
-        mask = torch.as_tensor(observation["action_mask"], dtype=torch.bool).unsqueeze(0)
+        mask = act_mask(observation, self.act_above).unsqueeze(0)
         logits, _ = self.net(rows, mask)
         if self.greedy:
             return int(logits.argmax(dim=-1))
