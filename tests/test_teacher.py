@@ -177,3 +177,25 @@ def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
     data = load_checkpoint(out / "checkpoint.pt")
     assert data["act_above"] == 0.95
     assert resolve_controller("hier+safer", out / "checkpoint.pt").make_planner().act_above == 0.95
+
+
+def test_acting_teacher_takes_its_best_acting_intent_in_danger():
+    spec = resolve_controller("teacher_act+safer")
+    assert spec.mode == "hierarchical"
+    teacher = spec.make_planner()
+    scen = get_scenario("stress")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 6}, **spec.env_kwargs())
+    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 6))  # rho 1.26
+    checked = 0
+    while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+        ob, ctx = env.observe("planner_0"), env.planner_context("planner_0")
+        action = teacher.act(ob, ctx)
+        scores = teacher.intent_scores(ctx, ob["action_mask"].astype(bool))  # cached groundings
+        acting = {k: v for k, v in scores.items() if k}
+        if env.grid_observation.rho.max() > teacher.rho_danger and acting:
+            assert action == min(acting, key=lambda k: (acting[k], k))
+            checked += 1
+        env.step(action)
+        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
+    env.close()
+    assert checked > 0

@@ -54,12 +54,15 @@ class SearchTeacher(Planner):
 
     def __init__(self, rho_danger: float = 0.95, rho_safe: float = 1.0, horizon: int = 1,
                  min_gain: float = 0.01, revert_below: float = 0.8, trip_penalty: float = 10.0,
-                 late_trip_penalty: float = 0.0):
+                 late_trip_penalty: float = 0.0, act_in_danger: bool = False):
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1 step, got {horizon}")
         self.rho_danger, self.rho_safe, self.horizon = rho_danger, rho_safe, horizon
         self.min_gain, self.revert_below = min_gain, revert_below
         self.trip_penalty, self.late_trip_penalty = trip_penalty, late_trip_penalty
+        self.act_in_danger = act_in_danger
+        """In danger, choose the best *acting* intent even when doing nothing scores better
+        (the learned planner's ``act_above`` rule: the shield then judges whether it pays)."""
         self.simulations = 0
         """Power flows computed by the teacher itself (read by the evaluation loop)."""
 
@@ -69,6 +72,8 @@ class SearchTeacher(Planner):
             raise ValueError("the search teacher chooses intents: run it in mode='hierarchical'")
         mask = observation["action_mask"].astype(bool)
         scores = self.intent_scores(context, mask)
+        if self.act_in_danger and len(scores) > 1:
+            scores = {k: v for k, v in scores.items() if k}
         return int(min(scores, key=lambda k: (scores[k], k))) if scores else 0
 
     def intent_scores(self, context: PlannerContext, mask: np.ndarray) -> dict[int, float]:
@@ -154,3 +159,13 @@ class SearchTeacher(Planner):
             if trips:
                 return worst + trips * (self.trip_penalty if h == 0 else self.late_trip_penalty)
         return worst
+
+
+class ActingTeacher(SearchTeacher):
+    """The search teacher that never does nothing in danger when an intent grounds: the
+    bound of a student deployed with ``act_above`` behind a shield that judges it."""
+
+    name = "teacher_act"
+
+    def __init__(self, **options: Any):
+        super().__init__(**{"act_in_danger": True, **options})
