@@ -159,20 +159,30 @@ class PolicyPlanner(Planner):
     name = "policy"
 
     def __init__(self, net: RowPolicy, mode: str, greedy: bool = True, seed: int | None = None,
-                 act_above: float | None = None):
+                 act_above: float | None = None, second_choice: bool = False,
+                 rho_max: float = 0.98):
         """``act_above``: when the view's max ρ (every row's first feature) is above it and
         some other action is legal, do nothing is masked out: in danger the network chooses
         *what* to do, and the shield (``safer`` keeps an action only if it is predicted safe
         or less loaded than doing nothing) judges *whether* it pays. ``None``: never masked
-        (the checkpoint's ``act_above`` key, absent from older checkpoints)."""
+        (the checkpoint's ``act_above`` key, absent from older checkpoints).
+
+        ``second_choice`` (hierarchical, greedy, with ``act_above``): in danger, when the
+        network's first intent grounds to nothing predicted at or below ``rho_max``, its
+        second intent is grounded too and the one predicted less loaded is chosen: at most
+        two groundings a step in danger (counted in :attr:`simulations`; the executor's
+        grounding of the chosen intent is then the cached one, free)."""
         self.net, self.mode, self.greedy = net, mode, greedy
-        self.act_above = act_above
+        self.act_above, self.second_choice, self.rho_max = act_above, second_choice, rho_max
+        self.simulations = 0
+        """Power flows of the planner's own groundings (``second_choice`` only)."""
         self.gen = torch.Generator().manual_seed(seed or 0)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
         net, data = load_policy(path)
-        return cls(net, data.get("mode", "hierarchical"), greedy, act_above=data.get("act_above"))
+        return cls(net, data.get("mode", "hierarchical"), greedy, act_above=data.get("act_above"),
+                   second_choice=bool(data.get("second_choice", False)))
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:
@@ -183,6 +193,24 @@ class PolicyPlanner(Planner):
         rows = torch.as_tensor(observation["observation"]).unsqueeze(0)
         mask = act_mask(observation, self.act_above).unsqueeze(0)
         logits, _ = self.net(rows, mask)
-        if self.greedy:
-            return int(logits.argmax(dim=-1))
-        return int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))
+        if not self.greedy:
+            return int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))
+        first = int(logits.argmax(dim=-1))
+        if (not self.second_choice or env is None or self.mode != "hierarchical"
+                or mask[0, 0] or int(mask.sum()) < 2):
+            return first  # not in danger under the act_above rule, or a single choice
+        return self._better_of_two(logits[0], first, env)
+
+    def _better_of_two(self, logits: torch.Tensor, first: int, context: Any) -> int:
+        from hierzoo.actions.intents import INTENTS
+
+        one = context.ground(INTENTS[first])
+        self.simulations += one.simulations
+        rho1 = one.prediction.max_rho if one.kind != "do_nothing" and one.prediction else np.inf
+        if rho1 <= self.rho_max:
+            return first
+        second = int(torch.topk(logits, 2).indices[1])
+        two = context.ground(INTENTS[second])
+        self.simulations += two.simulations
+        rho2 = two.prediction.max_rho if two.kind != "do_nothing" and two.prediction else np.inf
+        return second if rho2 < rho1 else first
