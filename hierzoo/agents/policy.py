@@ -174,9 +174,14 @@ class PolicyPlanner(Planner):
         grounding of the chosen intent is then the cached one, free)."""
         self.net, self.mode, self.greedy = net, mode, greedy
         self.act_above, self.second_choice, self.rho_max = act_above, second_choice, rho_max
-        self.simulations = 0
-        """Power flows of the planner's own groundings (``second_choice`` only)."""
+        self._grounding_flows = 0
         self.gen = torch.Generator().manual_seed(seed or 0)
+
+    @property
+    def simulations(self) -> int:
+        """Power flows of the planner's own groundings (``second_choice`` only; read by the
+        evaluation loop like the expert's)."""
+        return self._grounding_flows
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
@@ -205,12 +210,12 @@ class PolicyPlanner(Planner):
         from hierzoo.actions.intents import INTENTS
 
         one = context.ground(INTENTS[first])
-        self.simulations += one.simulations
+        self._grounding_flows += one.simulations
         rho1 = one.prediction.max_rho if one.kind != "do_nothing" and one.prediction else np.inf
         if rho1 <= self.rho_max:
             return first
         second = int(torch.topk(logits, 2).indices[1])
         two = context.ground(INTENTS[second])
-        self.simulations += two.simulations
+        self._grounding_flows += two.simulations
         rho2 = two.prediction.max_rho if two.kind != "do_nothing" and two.prediction else np.inf
         return second if rho2 < rho1 else first
