@@ -144,3 +144,58 @@ def test_imitation_resumes_to_the_same_weights(tmp_path):
     assert b["round"] == 1
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
+
+
+def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
+    imitate = _load("imitate")
+
+    class Scored:  # a teacher whose best choice in danger is do nothing, then topology
+        simulations = 0
+
+        def intent_scores(self, context, mask):
+            return {0: 1.0, 3: 1.2, 1: 1.5}
+
+    class Env:
+        def planner_context(self, agent):
+            return None
+
+    mask = np.array([1, 1, 0, 1, 0, 0], bool)
+    acting = mask.copy()
+    acting[0] = False
+    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, acting)
+    assert (label, own) == (3, 0) and target.tolist() == [0, 0, 0, 1, 0, 0]
+    assert imitate.teacher_target(Scored(), Env(), mask, 0.0)[:1] == (0,)  # rule off
+    only = np.zeros(6, bool)
+    only[5] = True  # nothing the teacher scored is allowed: no loss on this state
+    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, only)
+    assert (label, own) == (0, 0) and not target.any()
+
+    out = tmp_path / "act"
+    assert imitate.main(["--out", str(out), "--workers", "1", "--teacher-episodes", "1",
+                         "--dagger-rounds", "0", "--epochs", "1", "--max-steps", "8",
+                         "--act-above", "0.95"]) == 0
+    data = load_checkpoint(out / "checkpoint.pt")
+    assert data["act_above"] == 0.95
+    assert resolve_controller("hier+safer", out / "checkpoint.pt").make_planner().act_above == 0.95
+
+
+def test_acting_teacher_takes_its_best_acting_intent_in_danger():
+    spec = resolve_controller("teacher_act+safer")
+    assert spec.mode == "hierarchical"
+    teacher = spec.make_planner()
+    scen = get_scenario("stress")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 6}, **spec.env_kwargs())
+    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 6))  # rho 1.26
+    checked = 0
+    while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+        ob, ctx = env.observe("planner_0"), env.planner_context("planner_0")
+        action = teacher.act(ob, ctx)
+        scores = teacher.intent_scores(ctx, ob["action_mask"].astype(bool))  # cached groundings
+        acting = {k: v for k, v in scores.items() if k}
+        if env.grid_observation.rho.max() > teacher.rho_danger and acting:
+            assert action == min(acting, key=lambda k: (acting[k], k))
+            checked += 1
+        env.step(action)
+        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
+    env.close()
+    assert checked > 0
