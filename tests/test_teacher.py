@@ -199,3 +199,19 @@ def test_acting_teacher_takes_its_best_acting_intent_in_danger():
         env.step(int(env.observe("shield_0")["action_mask"].argmax()))
     env.close()
     assert checked > 0
+
+
+def test_cautious_teacher_adds_its_penalty_to_disconnections_only():
+    from hierzoo.agents.teacher import DISCONNECT, SearchTeacher
+
+    scen = get_scenario("stress")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 5}, mode="hierarchical")
+    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 5))  # rho 1.26
+    ctx, mask = env.planner_context("planner_0"), env.observe("planner_0")["action_mask"]
+    plain = SearchTeacher().intent_scores(ctx, mask.astype(bool))
+    cautious = resolve_controller("teacher_dp").make_planner()
+    scores = cautious.intent_scores(ctx, mask.astype(bool))
+    assert DISCONNECT in plain and set(scores) == set(plain)
+    for k, v in plain.items():
+        assert scores[k] == pytest.approx(v + (0.05 if k == DISCONNECT else 0.0))
+    env.close()

@@ -4,7 +4,8 @@ A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing`
 ``reconnect`` (grid2op's RecoPowerlineAgent: reconnect a line whenever one can be),
 ``random`` (uniform over the flat mask), ``expert`` (:mod:`hierzoo.agents.expert`) and ``teacher``
 (:mod:`hierzoo.agents.teacher`, the only scripted ones that play intents; ``teacher_act``
-never does nothing in danger when an intent grounds), and the
+never does nothing in danger when an intent grounds, ``teacher_dp`` adds 0.05 to a
+disconnection's score), and the
 learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
 (or ``checkpoint=``) by :meth:`hierzoo.agents.policy.PolicyPlanner.from_checkpoint`, and
 ``guided`` (:mod:`hierzoo.agents.guided`: a hierarchical policy ranks, a bounded search decides). Shields: any
@@ -26,7 +27,7 @@ from typing import Any
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
-from hierzoo.agents.teacher import ActingTeacher, SearchTeacher
+from hierzoo.agents.teacher import ActingTeacher, CautiousTeacher, SearchTeacher
 from hierzoo.shields import SHIELDS
 
 #: Scripted planners and the layout they play in (flat: concrete actions, no grounding).
@@ -37,6 +38,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "expert": ExpertPlanner,
     "teacher": SearchTeacher,
     "teacher_act": ActingTeacher,
+    "teacher_dp": CautiousTeacher,
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}

@@ -43,6 +43,7 @@ from hierzoo.agents.planners import Planner, PlannerContext
 from hierzoo.predict import grid2op_private
 
 RECONNECT = INTENTS.index("reconnect_line")
+DISCONNECT = INTENTS.index("disconnect_line")
 REVERT = INTENTS.index("revert_topology")
 
 
@@ -54,13 +55,19 @@ class SearchTeacher(Planner):
 
     def __init__(self, rho_danger: float = 0.95, rho_safe: float = 1.0, horizon: int = 1,
                  min_gain: float = 0.01, revert_below: float = 0.8, trip_penalty: float = 10.0,
-                 late_trip_penalty: float = 0.0, act_in_danger: bool = False):
+                 late_trip_penalty: float = 0.0, act_in_danger: bool = False,
+                 disconnect_penalty: float = 0.0):
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1 step, got {horizon}")
         self.rho_danger, self.rho_safe, self.horizon = rho_danger, rho_safe, horizon
         self.min_gain, self.revert_below = min_gain, revert_below
         self.trip_penalty, self.late_trip_penalty = trip_penalty, late_trip_penalty
         self.act_in_danger = act_in_danger
+        self.disconnect_penalty = disconnect_penalty
+        """Added to the score of ``disconnect_line`` in danger: a switched-off line weakens
+        the grid for the steps after the one the score sees (measured on stress case
+        0001@48/L17: every one-step teacher switched off line 7 at step 196-198, predicted
+        0.03 below the expert's split, and lost the grid a step later)."""
         """In danger, choose the best *acting* intent even when doing nothing scores better
         (the learned planner's ``act_above`` rule: the shield then judges whether it pays)."""
         self.simulations = 0
@@ -108,6 +115,8 @@ class SearchTeacher(Planner):
             if proposal.kind == "do_nothing":  # nothing safe in this intent
                 continue
             scores[k] = self._look_ahead(sim, proposal.action, noop, flows) + self.min_gain
+            if k == DISCONNECT:
+                scores[k] += self.disconnect_penalty
         return scores
 
     # ----- helpers -----------------------------------------------------------------------
@@ -169,3 +178,12 @@ class ActingTeacher(SearchTeacher):
 
     def __init__(self, **options: Any):
         super().__init__(**{"act_in_danger": True, **options})
+
+
+class CautiousTeacher(SearchTeacher):
+    """The search teacher with a disconnection penalty of 0.05 in danger."""
+
+    name = "teacher_dp"
+
+    def __init__(self, **options: Any):
+        super().__init__(**{"disconnect_penalty": 0.05, **options})
