@@ -215,3 +215,15 @@ def test_cautious_teacher_adds_its_penalty_to_disconnections_only():
     for k, v in plain.items():
         assert scores[k] == pytest.approx(v + (0.05 if k == DISCONNECT else 0.0))
     env.close()
+
+
+def test_imitation_curriculum_keeps_only_the_hard_cases():
+    imitate = _load("imitate")
+    from hierzoo.evaluation.training_episodes import CASE14, training_pool
+
+    pool, _ = training_pool(CASE14)
+    hard = imitate.hard_cases(pool, 1.0)
+    assert 0 < len(hard) < len(pool) and all(c["initial_max_rho"] >= 1.0 for c in hard)
+    assert imitate.hard_cases(pool, 0.0) is pool
+    with pytest.raises(ValueError, match="no training case"):
+        imitate.hard_cases(pool, 99.0)

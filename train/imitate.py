@@ -93,6 +93,9 @@ class Args:
     intent predicted above rho 0.98, even one better than doing nothing)"""
     outage_frac: float = 0.8
     """fraction of episodes that start with a locked outage from the training pool"""
+    min_initial_rho: float = 0.0
+    """curriculum: draw outages only from the pool's cases whose initial max rho (in
+    eval/stress_cases.json) is at least this (0: the whole pool)"""
     max_steps: int = 200
     """episode step cap"""
     budget: int = 16
@@ -162,6 +165,7 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
     act_above = args["act_above"] if args["act_above"] >= 0 else None
     grid_env = env.grid_env
     pool, held = training_pool(CASE14)
+    pool = hard_cases(pool, args["min_initial_rho"])
     sampler = EpisodeSampler(seed=args["seed"], index=10_000 * (rnd + 1) + index, grid=CASE14,
                              n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
                              chronic_len=int(grid_env.chronics_handler.max_timestep()),
@@ -212,6 +216,16 @@ def play_episode(task: tuple[dict[str, Any], int, int, dict | None, float]) -> d
             "rewards": np.array(rewards, np.float32), "danger": np.array(danger),
             "game_over": bool(env.terminations["planner_0"]), "length": len(rows),
             "options": spec["options"], "teacher_simulations": teacher.simulations - sims0}
+
+
+def hard_cases(pool: list[dict[str, Any]], min_initial_rho: float) -> list[dict[str, Any]]:
+    """The pool's cases whose initial max rho is at least ``min_initial_rho``."""
+    if min_initial_rho <= 0:
+        return pool
+    hard = [c for c in pool if c["initial_max_rho"] >= min_initial_rho]
+    if not hard:
+        raise ValueError(f"no training case starts at max rho >= {min_initial_rho}")
+    return hard
 
 
 def teacher_target(teacher: Any, env: Any, mask: np.ndarray, temperature: float,
