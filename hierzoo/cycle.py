@@ -140,7 +140,6 @@ class DecisionCycle:
         self.use_shield(shield, **(shield_options or {}))
         self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
 
-
     def use_shield(self, shield: str | Shield | None, **options: Any) -> None:
         """Put ``shield`` (a name with options, or an instance) in charge from the next check."""
         self.shield = make_shield(shield, **options)

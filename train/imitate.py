@@ -50,6 +50,7 @@ from torch import nn  # noqa: E402
 
 from hierzoo.actions.features import KIND_INDEX  # noqa: E402
 from hierzoo.agents.policy import (  # noqa: E402
+    RUN_CHECKPOINT,
     RowPolicy,
     act_mask,
     load_checkpoint,
@@ -64,7 +65,7 @@ from hierzoo.evaluation.training_episodes import (  # noqa: E402
     training_pool,
 )
 
-CHECKPOINT = "checkpoint.pt"
+CHECKPOINT = RUN_CHECKPOINT
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
 
 

@@ -103,10 +103,12 @@ from tqdm import tqdm  # noqa: E402
 
 from hierzoo.actions.features import KIND_INDEX  # noqa: E402
 from hierzoo.agents.policy import (  # noqa: E402
+    RUN_CHECKPOINT,
     CheckpointError,
     PolicyPlanner,
     RowPolicy,
     check_planners,
+    checkpoint_file,
     load_checkpoint,
     save_checkpoint,
 )
@@ -124,7 +126,7 @@ from hierzoo.evaluation.training_episodes import (  # noqa: E402
 )
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
 
-CHECKPOINT = "checkpoint.pt"
+CHECKPOINT = RUN_CHECKPOINT
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
 #: Flags that may differ between a run and its resumption; every other one must match.
 RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after",
@@ -549,8 +551,6 @@ class RolloutWorkers:
             self.logs[i] = [("set_state", data)]
         elif cmd in ("step", "reset"):
             self.logs[i].append((cmd, data))
-        if cmd == "step":  # Ray hands back read-only views of its object store
-            out = (out[0].copy(), out[1].copy(), *out[2:])
         return out
 
     def _replace(self, i: int, why: WorkerLost) -> None:
@@ -652,9 +652,12 @@ class RayWorkers(RolloutWorkers):
 
     def _recv(self, i: int) -> tuple[str, Any]:
         try:
-            return self.ray.get(self.refs.pop(i))
+            status, out = self.ray.get(self.refs.pop(i))
         except self.ray.exceptions.RayActorError as exc:
             raise WorkerLost(type(exc).__name__) from None
+        if isinstance(out, tuple):  # a step: Ray hands back read-only views of its store
+            out = tuple(x.copy() if isinstance(x, np.ndarray) else x for x in out)
+        return status, out
 
     def _stop(self, i: int) -> None:
         self.ray.kill(self.actors[i])
@@ -687,8 +690,7 @@ def code_version() -> str:
 
 def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[dict, Args]:
     """The checkpoint to resume and the run's arguments; any mismatch is a CheckpointError."""
-    if path.is_dir():
-        path = path / CHECKPOINT
+    path = checkpoint_file(path)
     data = load_checkpoint(path)
     missing = [k for k in ("args", "optimizer", "rng", "update", "global_step") if k not in data]
     if missing:
@@ -714,8 +716,7 @@ def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[d
 def load_initial_weights(net: nn.Module, path: Path, args: Args) -> None:
     """``--init-from``: the weights of a policy checkpoint (e.g. ``train/imitate.py``'s), whose
     mode and width must be this run's; the optimiser and everything else start fresh."""
-    if path.is_dir():
-        path = path / CHECKPOINT
+    path = checkpoint_file(path)
     data = load_checkpoint(path)
     if data.get("mode", "hierarchical") != args.mode:
         raise CheckpointError(f"--init-from {path} holds a {data.get('mode')} policy, this run "

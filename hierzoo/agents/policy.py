@@ -248,13 +248,14 @@ class PolicyPlanner(Planner):
     def _better_of_two(self, logits: torch.Tensor, first: int, context: Any) -> int:
         from hierzoo.actions.intents import INTENTS
 
-        one = context.ground(INTENTS[first])
-        self._grounding_flows += one.simulations
-        rho1 = one.prediction.max_rho if one.kind != "do_nothing" and one.prediction else np.inf
+        def grounded_rho(intent: int) -> float:
+            """Predicted max ρ of the intent's grounding (inf: it grounds to nothing)."""
+            p = context.ground(INTENTS[intent])
+            self._grounding_flows += p.simulations
+            return p.prediction.max_rho if p.kind != "do_nothing" and p.prediction else np.inf
+
+        rho1 = grounded_rho(first)
         if rho1 <= self.rho_max:
             return first
         second = int(torch.topk(logits, 2).indices[1])
-        two = context.ground(INTENTS[second])
-        self._grounding_flows += two.simulations
-        rho2 = two.prediction.max_rho if two.kind != "do_nothing" and two.prediction else np.inf
-        return second if rho2 < rho1 else first
+        return second if grounded_rho(second) < rho1 else first
