@@ -75,6 +75,8 @@ class Table:
     """For a planner x shield table: the shield every other is paired with in the reading."""
     baselines: bool = True
     """Run and show :data:`BASELINES` beside the rows (a 100-episode table does without)."""
+    versus: tuple[str, ...] = ()
+    """Controllers the first row is paired with in the reading (the operators to beat)."""
 
 
 #: The shields of the tables beyond one step, with their row labels.
@@ -116,6 +118,24 @@ def zone_rows() -> tuple[tuple[str, str, tuple[float, ...]], ...]:
 
 ZONES_TABLE = Table("X", ZONES_CAPTION, ZONES_SCENARIO, ("steps", "max_rho", "vetoes"),
                     zone_rows(), per_step=True, baselines=False)
+
+#: The operators the shipped planner must beat (issue 13), paired with it in the reading.
+OPERATORS = ("expert", "donothing+projection")
+
+
+def versus_operators(number: str, scenario: str, episodes: str, teacher: bool) -> Table:
+    """The shipped learned planner (``hier.pt``: the imitated policy ranking, a bounded search
+    deciding, behind ``safer``) beside the paper's shield, the operators it must beat and,
+    under stress, the search teacher it imitates (the bound of imitation)."""
+    rows = (("Hierarchical, guided search + safer (shipped)", "hier+safer", ()),
+            ("Hierarchical + shield (the paper's veto)", "hier+shield", ()),
+            *((("Search teacher it imitates (teacher_dp)", "teacher_dp", ()),) if teacher else ()),
+            ("Expert operator", "expert", ()),
+            ("Do-nothing + projection (no planner)", "donothing+projection", ()))
+    return Table(number, f"The learned planner against the operators ({scenario}, {episodes})",
+                 scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True,
+                 baselines=False, versus=OPERATORS)
+
 
 TABLES: tuple[Table, ...] = (
     Table("I", "Nominal performance on Case14 (30 episodes)", "nominal",
@@ -160,6 +180,11 @@ TABLES: tuple[Table, ...] = (
                     "single and double outages at starts training never plays (stress_wide)",
                     tuple(s for s in BEYOND_SHIELDS if not s[0].endswith("_projection")),
                     baselines=False),
+    versus_operators("XII", "stress", "20 locked outages", teacher=True),
+    versus_operators("XIII", "stress_wide", "100 locked single and double outages", teacher=True),
+    versus_operators("XIV", "icaps", "zero-shot, opponent on, 20 episodes", teacher=False),
+    versus_operators("XV", "nominal", "30 episodes", teacher=False),
+    versus_operators("XVI", "unseen", "20 episodes", teacher=False),
 )
 
 
@@ -404,7 +429,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "command": ["eval/paper.py", *(a for a in (argv or sys.argv[1:]) if a != "--resume")],
         "engine": played.engine, "retries": played.retries,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
-                    "against": t.against,
+                    "against": t.against, "versus": list(t.versus),
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
                              for lbl, c, pv in t.rows]} for t in chosen],
         "summaries": summaries, "figures": figures,

@@ -143,7 +143,7 @@ def test_tables_select_the_run(capsys):
     plan = paper.runs(paper.select_tables("paper"))
     assert set(plan) == {"nominal", "stress", "unseen", "icaps"}  # no stress_wide, no idf
     assert "donothing+n1" not in plan["stress"] and "expert" in plan["stress"]  # baselines
-    with pytest.raises(ValueError, match="no table XII; give 'all', 'paper' or numbers"):
-        paper.select_tables("II,XII")
-    assert paper.main(["--quick", "--tables", "XII", "--out", "unused"]) == 2
-    assert "no table XII" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="no table XXII; give 'all', 'paper' or numbers"):
+        paper.select_tables("II,XXII")
+    assert paper.main(["--quick", "--tables", "XXII", "--out", "unused"]) == 2
+    assert "no table XXII" in capsys.readouterr().err

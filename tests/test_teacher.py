@@ -99,38 +99,6 @@ def test_a_second_grounding_of_the_same_step_is_free_and_the_same():
     env.close()
 
 
-def test_guided_planner_searches_only_its_top_intents_in_danger(tmp_path):
-    from hierzoo.agents.guided import GuidedPlanner
-    from hierzoo.agents.policy import RowPolicy, save_checkpoint
-
-    torch.manual_seed(0)
-    net = RowPolicy()
-    save_checkpoint(tmp_path / "p.pt", {"model": net.state_dict(), "config": net.config(),
-                                        "mode": "hierarchical"})
-    spec = resolve_controller("guided+safer", tmp_path / "p.pt")
-    planner = spec.make_planner()
-    assert isinstance(planner, GuidedPlanner) and planner.top_k == 2
-    scen = get_scenario("stress")
-    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 15}, **spec.env_kwargs())
-    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 15))
-    in_danger = 0
-    while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
-        obs, ob = env.grid_observation, env.observe("planner_0")
-        before = planner.simulations
-        action = planner.act(ob, env.planner_context("planner_0"))
-        spent = planner.simulations - before
-        assert ob["action_mask"][action]
-        if obs.rho.max() <= planner.scorer.rho_danger:
-            assert spent == 0
-        else:
-            in_danger += 1
-            assert 0 < spent <= 2 * (env.grounder.budget + 1) + 3
-        env.step(action)
-        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
-    assert in_danger > 0
-    env.close()
-
-
 def test_imitation_resumes_to_the_same_weights(tmp_path):
     imitate = _load("imitate")
     tiny = ["--workers", "1", "--teacher-episodes", "1", "--dagger-rounds", "1",

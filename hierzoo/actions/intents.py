@@ -78,6 +78,8 @@ class Context:
         self.grounder, self.obs = grounder, obs
         self.grounded: dict[str, Proposal] = {}
         """Intents grounded on this observation (a planner that searched one paid for it)."""
+        self.noop_prediction: Prediction | None = None
+        """Do nothing's prediction on this observation, once someone paid for it."""
 
     @cached_property
     def globals(self) -> np.ndarray:
@@ -269,6 +271,15 @@ class Grounder:
         ``obs.simulate``."""
         return predict(obs, action) if self.screen is None else self.screen.predict(obs, action)
 
+    def predict_do_nothing(self, obs: BaseObservation) -> tuple[Prediction, int]:
+        """Do nothing's one-step prediction, simulated once per observation, and the power
+        flows this call spent (0 when a planner or the shield paid for it already)."""
+        context = self.context(obs)
+        if context.noop_prediction is not None:
+            return context.noop_prediction, 0
+        context.noop_prediction = self.predict(obs, self._noop)
+        return context.noop_prediction, 1
+
     def predict_many(self, obs: BaseObservation, cands: list[Candidate]) -> tuple[list[Prediction], int]:
         """One-step predictions of ``cands`` and the power flows they cost.
 
@@ -310,8 +321,8 @@ class Grounder:
         cost reported counts power flows: with batched screening, one AC solve per screened
         line plus the screen's do-nothing base (so up to ``budget + 1``).
         """
-        if kind == "do_nothing":
-            return Proposal(self.do_nothing(), kind)
+        if kind == "do_nothing":  # with its prediction when a planner made one (free here)
+            return Proposal(self.do_nothing(), kind, prediction=self.context(obs).noop_prediction)
         grounded = self.context(obs).grounded
         if kind in grounded:  # a planner searched it already this step: same answer, paid once
             done = grounded[kind]

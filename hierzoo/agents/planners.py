@@ -50,6 +50,11 @@ class PlannerContext:
         """One-step prediction of ``action`` (batched base or ``obs.simulate``)."""
         return self._grounder.predict(self.observation, action)
 
+    def predict_do_nothing(self) -> tuple[Prediction, int]:
+        """Do nothing's one-step prediction, shared with the shield on this step, and the
+        power flows this call spent (0 when it was made already)."""
+        return self._grounder.predict_do_nothing(self.observation)
+
     def ground(self, intent: str) -> Proposal:
         """What the executor would make of ``intent`` now (bounded search, counted)."""
         return self._grounder.ground(self.observation, intent)

@@ -224,7 +224,14 @@ class PolicyPlanner(Planner):
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
+        """The planner a checkpoint deploys: a checkpoint with a ``search`` key (the shipped
+        ``hier.pt``) deploys :class:`hierzoo.agents.guided.GuidedPlanner`, the policy-guided
+        bounded search, with those options; any other plays the network alone."""
         net, data = load_policy(path)
+        if "search" in data and cls is PolicyPlanner:
+            from hierzoo.agents.guided import GuidedPlanner
+
+            return GuidedPlanner.from_checkpoint(path, greedy)
         return cls(net, data.get("mode", "hierarchical"), greedy, act_above=data.get("act_above"),
                    second_choice=bool(data.get("second_choice", False)))
 

@@ -87,6 +87,7 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict],
     for t in tables:
         if t.get("against"):
             lines += shield_grid_reading(t, summaries[t["scenario"]], records[t["scenario"]])
+    lines += versus_reading(summaries, tables, records)
     lines += zones_reading(summaries, tables)
     lines.append(f"- Of the paper's {total} numbers in Tables I–VI, {inside} lie inside "
                  "hierzoo's 95% interval for the same row (max ρ within 0.005).")
@@ -124,6 +125,31 @@ def reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict],
     return "\n".join(lines) + "\n"
 
 
+def versus_reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict],
+                   records: dict[str, dict[str, list[dict[str, Any]]]]) -> list[str]:
+    """For each table with ``versus``: its first row paired with each operator on the same
+    episodes (gained, lost, difference with its 95% interval), max ρ and power flows per step."""
+    lines = []
+    for t in (t for t in tables if t.get("versus")):
+        scen, recs = summaries[t["scenario"]], records[t["scenario"]]
+        first = t["rows"][0]["controller"]
+        s = scen[first]
+        parts = []
+        for other in t["versus"]:
+            o = scen[other]
+            p = paired_survival(recs[first], recs[other])
+            sep = " (excludes zero)" if abs(p["diff"]) > p["ci95"] else ""
+            parts.append(f"against `{other}` ({o['survived']}/{o['n']}, max ρ "
+                         f"{o['max_rho']['mean']:.3f}, {o['simulations_per_step']:.2f} flows/step): "
+                         f"+{p['gained']} −{p['lost']} episodes, {100 * p['diff']:+.0f} ± "
+                         f"{100 * p['ci95']:.0f} points{sep}")
+        lines.append(f"- Table {t['number']} ({t['scenario']}), `{first}` survives "
+                     f"{s['survived']}/{s['n']}, max ρ {s['max_rho']['mean']:.3f}, "
+                     f"{s['simulations_per_step']:.2f} flows/step; paired on the same episodes "
+                     + "; ".join(parts) + ".")
+    return lines
+
+
 def zones_reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict]) -> list[str]:
     """Table X's reading: for each zonal controller, what 2 and 4 planners change against 1
     (survival with intervals, max ρ, merge conflicts, power flows and wall time per step)."""
@@ -158,7 +184,7 @@ def zones_reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[
     return lines
 
 
-HEADLINE = ("hier+shield", "hier+projection", "flat", "flat+shield", "random+shield",
+HEADLINE = ("hier+safer", "hier+shield", "hier+projection", "flat", "flat+shield", "random+shield",
             "donothing", "reconnect", "expert")
 START, END = "<!-- headline:start -->", "<!-- headline:end -->"
 

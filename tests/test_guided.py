@@ -1,0 +1,90 @@
+"""The policy-guided search (the shipped hier.pt's planner): bounded, quiet out of danger,
+sharing do nothing's prediction with the shield, configured by its checkpoint."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import hierzoo
+from hierzoo.agents.controllers import resolve_controller
+from hierzoo.agents.guided import GuidedPlanner
+from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, save_checkpoint
+from hierzoo.evaluation.scenarios import get_scenario
+from hierzoo.shields import NOT_PREDICTED
+
+
+def _checkpoint(path, **keys):
+    torch.manual_seed(0)
+    net = RowPolicy()
+    save_checkpoint(path, {"model": net.state_dict(), "config": net.config(),
+                           "mode": "hierarchical", **keys})
+    return path
+
+
+def _play(planner, spec, episode=4, steps=15):
+    """Play a stress episode; yield (obs, view, chosen intent, flows the planner spent,
+    decision, grounding budget) at every step."""
+    scen = get_scenario("stress")
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": steps}, **spec.env_kwargs())
+    env.reset(seed=0, options=scen.reset_options(scen.episodes[episode], steps))
+    while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+        obs, view = env.grid_observation, env.observe("planner_0")
+        before = getattr(planner, "simulations", 0)
+        action = planner.act(view, env.planner_context("planner_0"))
+        spent = getattr(planner, "simulations", 0) - before
+        env.step(action)
+        yield obs, view, action, spent, env.decision, env.grounder.budget
+        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
+    env.close()
+
+
+def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
+    path = _checkpoint(tmp_path / "p.pt", search={"top_k": 2, "stop_below": 0.98})
+    planner = PolicyPlanner.from_checkpoint(path)
+    assert isinstance(planner, GuidedPlanner)
+    assert (planner.top_k, planner.stop_below, planner.disconnect_penalty) == (2, 0.98, 0.05)
+    assert resolve_controller("hier+safer", path).make_planner().top_k == 2
+    plain = _checkpoint(tmp_path / "plain.pt")
+    assert type(PolicyPlanner.from_checkpoint(plain)) is PolicyPlanner
+    assert GuidedPlanner.from_checkpoint(plain).top_k == 3  # the guided controller's default
+
+
+@pytest.mark.parametrize("search, problem", [({"top_k": 0}, "top_k must be"),
+                                             ({"depth": 2}, "depth"), ("fast", "fast")])
+def test_a_bad_search_key_is_one_clear_error(tmp_path, search, problem):
+    path = _checkpoint(tmp_path / "bad.pt", search=search)
+    with pytest.raises(CheckpointError, match=problem) as err:
+        resolve_controller("hier+safer", path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+@pytest.mark.parametrize("stop_below", [None, 5.0])
+def test_the_search_is_bounded_and_only_in_danger(tmp_path, stop_below):
+    path = _checkpoint(tmp_path / "p.pt", search={"top_k": 3, "stop_below": stop_below})
+    spec = resolve_controller("hier+safer", path)
+    planner = spec.make_planner()
+    in_danger = 0
+    for obs, view, action, spent, decision, budget in _play(planner, spec):
+        assert view["action_mask"][action]
+        if obs.rho.max() <= planner.rho_danger:
+            assert spent == 0  # out of danger: the policy's own choice, no search
+            continue
+        in_danger += 1
+        per_intent = budget + 1  # a batched line screen adds its do-nothing base
+        if stop_below is not None:  # a grounding predicted below 5 stops the search at once
+            assert spent <= per_intent + 1
+        else:
+            assert 0 < spent <= 3 * per_intent + 1
+        if action == 0:  # do nothing's prediction, made by the planner, reaches the shield
+            assert decision.verdict.simulations == 0
+            assert decision.verdict.proposal_rho != NOT_PREDICTED
+    assert in_danger > 0
+
+
+def test_simulate_accepts_do_nothing_without_a_power_flow(tmp_path):
+    spec = resolve_controller("donothing+simulate")
+    planner = spec.make_planner()
+    decisions = [d for *_, d, _budget in _play(planner, spec, steps=6)]
+    assert decisions and all(d.verdict.simulations == 0 and not d.verdict.vetoed
+                             and d.verdict.proposal_rho == NOT_PREDICTED for d in decisions)
