@@ -303,6 +303,34 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
             "overall_a_ms": 1e3 * statistics.median(to), "repeats": repeats}
 
 
+def imitation_seconds_per_state(quick: bool) -> float:
+    """One small ``train/imitate.py`` run of the shipped recipe (teacher_dp, act_above 0.95,
+    2 workers): wall seconds per labelled state, teacher episodes, DAgger and fitting included."""
+    episodes = ["--teacher-episodes", "2", "--dagger-episodes", "2", "--dagger-rounds", "1",
+                "--max-steps", "50", "--epochs", "3"] if quick else \
+               ["--teacher-episodes", "8", "--dagger-episodes", "4", "--dagger-rounds", "1"]
+    with tempfile.TemporaryDirectory() as out:
+        subprocess.run([sys.executable, str(REPO / "train" / "imitate.py"), "--teacher",
+                        "teacher_dp", "--act-above", "0.95", "--workers", "2", "--out", out,
+                        *episodes], check=True, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, cwd=REPO)
+        with open(Path(out) / "progress.csv") as fh:
+            rows = list(csv.DictReader(fh))
+    return sum(float(r["wall_s"]) for r in rows) / int(rows[-1]["states"])
+
+
+def imitation_throughput(quick: bool, repeats: int) -> dict[str, float]:
+    """Labelled states per second of the imitation phase against bare grid2op steps of one
+    process, alternately (the teacher grounds every intent in danger: this is its price)."""
+    bare = bare_steps(CASE14, 200 if quick else 1000)
+    ta, tb = [], []
+    for _ in range(repeats):
+        ta.append(imitation_seconds_per_state(quick))
+        tb.append(bare())
+    a, b = statistics.median(ta), statistics.median(tb)
+    return {"ratio": b / a, "a_ms": 1e3 * a, "b_ms": 1e3 * b, "repeats": repeats}
+
+
 def ray_vs_pool(quick: bool, repeats: int) -> dict[str, float]:
     """``ratio`` = pool seconds per episode / Ray's (>= 1: Ray as fast); ``a_ms`` the pool's
     ms per episode, ``b_ms`` Ray's, ``overhead_ms`` Ray's round trip per call that plays
@@ -431,6 +459,8 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
     for mode in ("flat", "hierarchical"):
         record(f"training_{mode}_rollout_steps_per_s_vs_bare", ">= 0.7",
                lambda mode=mode: training_throughput(mode, quick, 1 if quick else 2))
+    record("training_imitation_labelled_states_per_s_vs_bare", "(the teacher's search)",
+           lambda: imitation_throughput(quick, 1 if quick else 2))
     for batched in (True, False):
         tag = "batched" if batched else "unbatched"
         for mode in ("flat", "hierarchical"):

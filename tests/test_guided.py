@@ -3,10 +3,13 @@ sharing do nothing's prediction with the shield, configured by its checkpoint.""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
 import hierzoo
+from hierzoo.actions.intents import INTENTS
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.agents.guided import GuidedPlanner
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, save_checkpoint
@@ -40,10 +43,12 @@ def _play(planner, spec, episode=4, steps=15):
 
 
 def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
-    path = _checkpoint(tmp_path / "p.pt", search={"top_k": 2, "stop_below": 0.98})
+    path = _checkpoint(tmp_path / "p.pt", search={"top_k": 2, "stop_below": 0.98,
+                                                  "penalties": {"redispatch": 0.1}})
     planner = PolicyPlanner.from_checkpoint(path)
     assert isinstance(planner, GuidedPlanner)
-    assert (planner.top_k, planner.stop_below, planner.disconnect_penalty) == (2, 0.98, 0.05)
+    assert (planner.top_k, planner.stop_below) == (2, 0.98)
+    assert planner.penalty == [0.1 if k == "redispatch" else 0.0 for k in INTENTS]
     assert resolve_controller("hier+safer", path).make_planner().top_k == 2
     plain = _checkpoint(tmp_path / "plain.pt")
     assert type(PolicyPlanner.from_checkpoint(plain)) is PolicyPlanner
@@ -51,6 +56,7 @@ def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
 
 
 @pytest.mark.parametrize("search, problem", [({"top_k": 0}, "top_k must be"),
+                                             ({"penalties": {"split": 1.0}}, "split"),
                                              ({"depth": 2}, "depth"), ("fast", "fast")])
 def test_a_bad_search_key_is_one_clear_error(tmp_path, search, problem):
     path = _checkpoint(tmp_path / "bad.pt", search=search)
@@ -61,7 +67,8 @@ def test_a_bad_search_key_is_one_clear_error(tmp_path, search, problem):
 
 @pytest.mark.parametrize("stop_below", [None, 5.0])
 def test_the_search_is_bounded_and_only_in_danger(tmp_path, stop_below):
-    path = _checkpoint(tmp_path / "p.pt", search={"top_k": 3, "stop_below": stop_below})
+    path = _checkpoint(tmp_path / "p.pt", search={"top_k": 3, "stop_below": stop_below,
+                                                  "penalties": {"redispatch": math.inf}})
     spec = resolve_controller("hier+safer", path)
     planner = spec.make_planner()
     in_danger = 0
@@ -71,6 +78,7 @@ def test_the_search_is_bounded_and_only_in_danger(tmp_path, stop_below):
             assert spent == 0  # out of danger: the policy's own choice, no search
             continue
         in_danger += 1
+        assert INTENTS[action] != "redispatch"  # priced inf: never grounded, never chosen
         per_intent = budget + 1  # a batched line screen adds its do-nothing base
         if stop_below is not None:  # a grounding predicted below 5 stops the search at once
             assert spent <= per_intent + 1
@@ -88,3 +96,32 @@ def test_simulate_accepts_do_nothing_without_a_power_flow(tmp_path):
     decisions = [d for *_, d, _budget in _play(planner, spec, steps=6)]
     assert decisions and all(d.verdict.simulations == 0 and not d.verdict.vetoed
                              and d.verdict.proposal_rho == NOT_PREDICTED for d in decisions)
+
+
+@pytest.mark.parametrize("predicted, reconnects", [(0.9, True), (1.2, False)])
+def test_out_of_danger_a_line_is_switched_back_when_predicted_below_the_limit(
+        tmp_path, predicted, reconnects):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from hierzoo.actions.intents import Proposal
+    from hierzoo.predict.simulation import Prediction
+
+    path = _checkpoint(tmp_path / "p.pt", search={"reconnect_below": 1.0})
+    planner = PolicyPlanner.from_checkpoint(path)
+    asked = []
+
+    def ground(intent):
+        asked.append(intent)
+        return Proposal(object(), intent, 3, Prediction(predicted, True), simulations=4)
+
+    context = SimpleNamespace(observation=SimpleNamespace(rho=np.array([0.5, 0.7])),
+                              ground=ground)
+    view = {"observation": np.zeros((len(INTENTS), 22), np.float32),
+            "action_mask": np.array([1, 0, 1, 0, 0, 0], np.int8)}
+    action = planner.act(view, context)
+    assert asked == ["reconnect_line"] and planner.simulations == 4
+    rows, mask = torch.as_tensor(view["observation"])[None], torch.as_tensor(view["action_mask"] > 0)[None]
+    policy_choice = int(planner.net(rows, mask)[0].argmax())
+    assert action == (INTENTS.index("reconnect_line") if reconnects else policy_choice)

@@ -124,6 +124,10 @@ class Args:
     the checkpoint): above this max rho the student may not do nothing, so its labels there
     are the teacher's best *acting* intent and the shield judges whether acting pays (the
     teacher itself still plays its own choice in round 0); negative: off"""
+    search: str = ""
+    """deployment search saved in the checkpoint: a JSON object of
+    hierzoo.agents.guided.GuidedPlanner options, e.g. '{"top_k": 3}' (the policy ranks, a
+    bounded search decides in danger; training does not use it); empty: the network alone"""
     value_coef: float = 0.5
     """weight of the critic's regression on discounted returns"""
     gamma: float = 0.99
@@ -328,6 +332,7 @@ def save(out: Path, net: RowPolicy, optimizer: Any, args: Args, rnd: int,
         "optimizer": optimizer.state_dict(), "round": rnd, "trainer": "train/imitate.py",
         "gen": gen.get_state(), "torch_rng": torch.get_rng_state(),
         **({"act_above": float(args.act_above)} if args.act_above >= 0 else {}),
+        **({"search": json.loads(args.search)} if args.search else {}),
     })
 
 
@@ -349,7 +354,24 @@ def parse_args(argv: list[str] | None = None) -> Args:
         parser.error(f"--teacher must be a scripted planner that plays intents, not {args.teacher!r}")
     if min(args.teacher_episodes, args.epochs, args.batch_size, args.workers) < 1:
         parser.error("--teacher-episodes, --epochs, --batch-size and --workers must be >= 1")
+    if args.search:
+        problem = search_problem(args.search)
+        if problem:
+            parser.error(f"--search {args.search!r}: {problem}")
     return args
+
+
+def search_problem(text: str) -> str:
+    """Why ``text`` is no JSON object of GuidedPlanner options ("" when it is one)."""
+    from hierzoo.agents.guided import GuidedPlanner, search_options
+
+    try:
+        GuidedPlanner(RowPolicy(), **search_options(json.loads(text)))
+    except json.JSONDecodeError as exc:
+        return f"not JSON ({exc.msg}): give an object such as '{{\"top_k\": 3}}'"
+    except (ValueError, TypeError) as exc:
+        return str(exc)
+    return ""
 
 
 def main(argv: list[str] | None = None) -> int:

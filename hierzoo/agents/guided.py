@@ -7,8 +7,8 @@ this planner grounds only the policy's ``top_k`` legal acting intents and keeps 
 predicted least loaded, or do nothing when none beats doing nothing by ``min_gain``; out of
 danger it plays the policy's own choice, with no search at all.
 
-The score is the search teacher's one-step rule (:class:`hierzoo.agents.teacher.CautiousTeacher`
-with ``disconnect_penalty``), read from predictions already paid for: a grounded intent's
+The score is the search teacher's one-step rule (:class:`hierzoo.agents.teacher.CautiousTeacher`:
+a disconnection pays 0.05), read from predictions already paid for: a grounded intent's
 score is its grounding's predicted max ρ (the grounding rejects any candidate whose
 simulation trips a line), and do nothing's prediction is shared with the shield
 (:meth:`hierzoo.actions.intents.Grounder.predict_do_nothing`). A step in danger therefore
@@ -20,6 +20,7 @@ from __future__ import annotations
 import inspect
 import math
 import os
+from typing import Any
 
 import numpy as np
 import torch
@@ -28,7 +29,7 @@ from hierzoo.actions.intents import INTENTS
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
 
-DISCONNECT = INTENTS.index("disconnect_line")
+RECONNECT = INTENTS.index("reconnect_line")
 
 
 class GuidedPlanner(PolicyPlanner):
@@ -37,34 +38,41 @@ class GuidedPlanner(PolicyPlanner):
     name = "guided"
 
     def __init__(self, net: RowPolicy, mode: str = "hierarchical", top_k: int = 3,
-                 rho_danger: float = 0.95, disconnect_penalty: float = 0.05,
-                 min_gain: float = 0.01, stop_below: float | None = None):
-        """``disconnect_penalty`` is added to a disconnection's score (a switched-off line
-        weakens the grid for the steps the one-step score does not see: the teacher_dp rule).
+                 rho_danger: float = 0.95, penalties: dict[str, float] | None = None,
+                 min_gain: float = 0.01, stop_below: float | None = None,
+                 reconnect_below: float | None = None):
+        """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
+        teacher_dp rule) price what the one-step score cannot see: a switched-off line
+        weakens the grid for the steps after, a redispatch is a setpoint that stays; an
+        intent priced ``inf`` is never grounded.
         ``stop_below``: the search stops at the first intent, in the policy's order, whose
-        grounding is predicted at or below it (``None``: always ground all ``top_k``)."""
+        prediction plus penalty is at or below it (``None``: always ground all ``top_k``);
+        a penalised intent predicted safe does not end the search for an unpenalised one.
+        ``reconnect_below``: out of danger, a line that can be switched back is, when its
+        grounded reconnection is predicted at or below this max ρ (the search teacher's
+        rule; ``None``: the policy alone decides)."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
             raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
+        penalties = {"disconnect_line": 0.05} if penalties is None else dict(penalties)
+        unknown = sorted(set(penalties) - set(INTENTS[1:]))
+        if unknown:
+            raise ValueError(f"penalties name no acting intent: {unknown}; choose among "
+                             f"{', '.join(INTENTS[1:])}")
         super().__init__(net, mode, greedy=True)
-        self.top_k, self.rho_danger = top_k, rho_danger
-        self.disconnect_penalty, self.min_gain = disconnect_penalty, min_gain
+        self.top_k, self.rho_danger, self.min_gain = top_k, rho_danger, min_gain
+        self.penalty = [float(penalties.get(k, 0.0)) for k in INTENTS]
         self.stop_below = stop_below
+        self.reconnect_below = reconnect_below
         self._search_flows = 0
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> GuidedPlanner:
         """The checkpoint's ``search`` key (a dict of this class's options) sets the search."""
         net, data = load_policy(path)
-        search = data.get("search", {})
-        known = inspect.signature(cls.__init__).parameters.keys() - {"self", "net", "mode"}
-        if not isinstance(search, dict) or set(search) - known:
-            bad = sorted(set(search) - known) if isinstance(search, dict) else search
-            raise CheckpointError(f"checkpoint {path}: search key holds {bad!r}, not options "
-                                  f"among {', '.join(sorted(known))}: fix or retrain it")
         try:
-            return cls(net, data.get("mode", "hierarchical"), **search)
+            return cls(net, data.get("mode", "hierarchical"), **search_options(data.get("search", {})))
         except ValueError as exc:
             raise CheckpointError(f"checkpoint {path}: {exc}") from None
 
@@ -81,8 +89,15 @@ class GuidedPlanner(PolicyPlanner):
         if context is None:
             raise ValueError("the guided planner searches: call act(observation, context)")
         if float(context.observation.rho.max()) <= self.rho_danger:
+            if self.reconnect_below is not None and mask[0, RECONNECT]:
+                proposal = context.ground("reconnect_line")
+                self._search_flows += proposal.simulations
+                if (proposal.kind == "reconnect_line" and proposal.prediction is not None
+                        and proposal.prediction.max_rho <= self.reconnect_below):
+                    return RECONNECT
             return int(logits.argmax())
-        legal = [int(k) for k in np.argsort(-logits, kind="stable") if k and mask[0, k]]
+        legal = [int(k) for k in np.argsort(-logits, kind="stable")
+                 if k and mask[0, k] and math.isfinite(self.penalty[k])]
         noop, flows = context.predict_do_nothing()
         self._search_flows += flows
         best, best_score = 0, noop.max_rho if noop.ok else math.inf
@@ -91,10 +106,19 @@ class GuidedPlanner(PolicyPlanner):
             self._search_flows += proposal.simulations
             if proposal.kind == "do_nothing" or proposal.prediction is None:
                 continue  # nothing safe to run in this intent
-            score = proposal.prediction.max_rho + self.min_gain
-            score += self.disconnect_penalty if k == DISCONNECT else 0.0
-            if score < best_score:
-                best, best_score = k, score
-            if self.stop_below is not None and proposal.prediction.max_rho <= self.stop_below:
+            priced = proposal.prediction.max_rho + self.penalty[k]
+            if priced + self.min_gain < best_score:
+                best, best_score = k, priced + self.min_gain
+            if self.stop_below is not None and priced <= self.stop_below:
                 break
         return best
+
+
+def search_options(options: Any) -> dict[str, Any]:
+    """``options`` (a checkpoint's ``search`` key) as :class:`GuidedPlanner` keyword
+    arguments, or a ValueError naming what is wrong with them."""
+    known = inspect.signature(GuidedPlanner.__init__).parameters.keys() - {"self", "net", "mode"}
+    if not isinstance(options, dict) or set(options) - known:
+        bad = sorted(set(options) - known) if isinstance(options, dict) else options
+        raise ValueError(f"search options {bad!r} are not among {', '.join(sorted(known))}")
+    return options
