@@ -82,11 +82,14 @@ def test_numpy_payload_is_refused_at_save_and_at_load(tmp_path):
         load_checkpoint(tmp_path / "b.pt")
 
 
-@pytest.mark.parametrize("name", ["hier", "flat"])
+@pytest.mark.parametrize("name", ["hier", "hier_ppo", "flat"])
 def test_shipped_checkpoints_load_weights_only(name):
     path = REPO / "checkpoints" / f"{name}.pt"
     data = torch.load(path, map_location="cpu", weights_only=True)
     assert data["format"] == CHECKPOINT_FORMAT
     net, meta = load_policy(path)
-    assert meta["mode"] == ("hierarchical" if name == "hier" else "flat")
-    assert isinstance(meta["rng"]["numpy"][1], torch.Tensor)
+    assert meta["mode"] == ("hierarchical" if name.startswith("hier") else "flat")
+    if meta.get("trainer") == "train/imitate.py":  # its generators' states are tensors
+        assert isinstance(meta["gen"], torch.Tensor) and isinstance(meta["search"], dict)
+    else:  # train/ppo.py's numpy RNG state, converted once to a tensor (see checkpoints/README.md)
+        assert isinstance(meta["rng"]["numpy"][1], torch.Tensor)
