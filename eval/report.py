@@ -1,7 +1,7 @@
 """Markdown tables and PNG plots from evaluation results (:mod:`hierzoo.evaluation.report`).
 
     python eval/report.py results/*.json --out report/
-    python eval/report.py --curves runs/hier runs/flat --out report/   # learning curves
+    python eval/report.py --curves runs/hier runs/flat --out report/   # learning curves (PPO or imitation runs)
 """
 
 from __future__ import annotations
@@ -20,15 +20,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("report"), help="output directory")
     p.add_argument("--curves", nargs="+", type=Path, metavar="RUN", default=[],
                    help="training run directories (or their progress.csv): draw "
-                   "learning_curves.png")
+                   "learning_curves.png (train/ppo.py runs) and imitation_curves.png "
+                   "(train/imitate.py runs)")
     args = p.parse_args(argv)
     if not args.results and not args.curves:
         p.error("give results JSON files, or --curves RUN_DIR ...")
     try:
         if args.curves:
             args.out.mkdir(parents=True, exist_ok=True)
-            runs = {str(r): r / "progress.csv" if r.is_dir() else r for r in args.curves}
-            print(f"wrote {plot_learning_curves(runs, args.out)}", file=sys.stderr)
+            runs = {(r.name if r.is_dir() else r.stem.removesuffix(".progress")):
+                    r / "progress.csv" if r.is_dir() else r for r in args.curves}
+            for png in plot_learning_curves(runs, args.out):
+                print(f"wrote {png}", file=sys.stderr)
         if not args.results:
             return 0
         md = build_report(args.results, args.out)

@@ -66,6 +66,17 @@ def test_learning_curves_from_run_directories(tmp_path, capsys):
     assert report.main(["--curves", str(tmp_path / "empty.csv"), "--out", str(out)]) == 2
     assert "has no rows" in capsys.readouterr().err
     assert report.main(["--curves", str(tmp_path / "nope"), "--out", str(out)]) == 2
+    (tmp_path / "imitate").mkdir()  # a train/imitate.py run: one row per round
+    (tmp_path / "imitate" / "progress.csv").write_text(
+        "round,episodes,states,survival,mean_length,acted_frac,teacher_sims_per_step,accuracy,"
+        "danger_accuracy,value_mse,wall_s\n0,4,700,0.75,150,0.03,3.0,0.96,0.40,2.3,5.1\n"
+        "1,2,1000,0.5,120,0.06,2.8,0.97,0.51,2.2,3.0\n")
+    assert report.main(["--curves", str(tmp_path / "imitate"), str(tmp_path / "a"),
+                        "--out", str(out)]) == 0
+    assert (out / "imitation_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (tmp_path / "other.csv").write_text("step,loss\n1,2\n")
+    assert report.main(["--curves", str(tmp_path / "other.csv"), "--out", str(out)]) == 2
+    assert "no progress.csv of train/ppo.py or train/imitate.py" in capsys.readouterr().err
 
 
 def test_paired_survival_matches_episodes_by_index():

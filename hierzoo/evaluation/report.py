@@ -213,43 +213,67 @@ def plot_scenario(scenario: str, groups: dict[str, list[dict[str, Any]]], max_st
 #: Learning-curve panels: (progress.csv column, y label); a run that lacks one skips it.
 CURVES = (("charts/episodic_return", "episode return"), ("charts/survival", "survival (rollouts)"),
           ("charts/val_survival", "survival (validation set)"), ("charts/vetoes", "vetoes / episode"))
+#: The same for train/imitate.py's progress.csv: one point per round (0: the teacher plays).
+IMITATION_CURVES = (("survival", "survival of the round's episodes"),
+                    ("danger_accuracy", "student = teacher, in danger"),
+                    ("accuracy", "student = teacher, all states"),
+                    ("acted_frac", "share of steps that act"))
+#: kind -> (x column, x label, panels, figure name, title)
+CURVE_KINDS = {
+    "ppo": ("global_step", "environment steps", CURVES, "learning_curves.png",
+            "learning curves (progress.csv of each PPO run)"),
+    "imitation": ("states", "labelled states (round 0: the teacher's episodes, then DAgger)",
+                  IMITATION_CURVES, "imitation_curves.png",
+                  "imitation rounds (progress.csv of each train/imitate.py run)"),
+}
 
 
-def plot_learning_curves(runs: dict[str, Path], out: Path) -> Path:
-    """Return, survival (rollouts and the validation set) and vetoes against environment
-    steps, one panel each, one line per training run (``runs``: label -> progress.csv)."""
+def plot_learning_curves(runs: dict[str, Path], out: Path) -> list[Path]:
+    """One figure per kind of run among ``runs`` (label -> progress.csv): PPO runs' return,
+    survival (rollouts and the validation set) and vetoes against environment steps
+    (``learning_curves.png``); imitation runs' survival, agreement with the teacher and
+    acting share per round against labelled states (``imitation_curves.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tables = {}
+    tables: dict[str, dict[str, list[dict[str, str]]]] = {}
     for label, path in runs.items():
         with Path(path).open() as fh:
-            tables[label] = list(csv.DictReader(fh))
-        if not tables[label]:
+            rows = list(csv.DictReader(fh))
+        if not rows:
             raise ValueError(f"{path} has no rows: its run logged no update yet")
-    fig, axes = plt.subplots(len(CURVES), 1, figsize=(10.5, 2.6 * len(CURVES) + 0.4),
-                             sharex=True, squeeze=False)
-    for ax, (column, ylabel) in zip((row[0] for row in axes), CURVES, strict=True):
-        for i, (label, rows) in enumerate(tables.items()):
-            points = [(int(r["global_step"]), float(r[column])) for r in rows
-                      if r.get(column) not in (None, "")]
-            if points:
-                ax.plot(*zip(*points, strict=True), color=f"C{i % 10}",
-                        ls=("-", "--", "-.", ":")[i % 4], lw=1.6, label=label,
-                        marker="o" if column == "charts/val_survival" else None, ms=3)
-        ax.set(ylabel=ylabel)
-        ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    axes[-1][0].set_xlabel("environment steps")
-    fig.suptitle("learning curves (progress.csv of each run)")
-    png = out / "learning_curves.png"
-    fig.tight_layout(rect=(0, 0, 1, 0.985))
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-    return png
+        kind = next((k for k, spec in CURVE_KINDS.items() if spec[0] in rows[0]), None)
+        if kind is None:
+            raise ValueError(f"{path} is no progress.csv of train/ppo.py or train/imitate.py")
+        tables.setdefault(kind, {})[label] = rows
+    pngs = []
+    for kind, by_label in tables.items():
+        x, xlabel, panels, name, title = CURVE_KINDS[kind]
+        fig, axes = plt.subplots(len(panels), 1, figsize=(10.5, 2.6 * len(panels) + 0.4),
+                                 sharex=True, squeeze=False)
+        for ax, (column, ylabel) in zip((row[0] for row in axes), panels, strict=True):
+            for i, (label, rows) in enumerate(by_label.items()):
+                points = [(int(r[x]), float(r[column])) for r in rows
+                          if r.get(column) not in (None, "")]
+                if points:
+                    ax.plot(*zip(*points, strict=True), color=f"C{i % 10}",
+                            ls=("-", "--", "-.", ":")[i % 4], lw=1.6, label=label,
+                            marker="o" if kind == "imitation" or column == "charts/val_survival"
+                            else None, ms=3)
+            ax.set(ylabel=ylabel)
+            ax.grid(alpha=0.3)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        axes[-1][0].set_xlabel(xlabel)
+        fig.suptitle(title)
+        png = out / name
+        fig.tight_layout(rect=(0, 0, 1, 0.985))
+        fig.savefig(png, dpi=110)
+        plt.close(fig)
+        pngs.append(png)
+    return pngs
 
 
 def build_report(paths: Sequence[Path], out: Path) -> Path:
