@@ -196,8 +196,8 @@ plain types is refused with a one-line `CheckpointError` naming what it would ha
 imported, and nothing of it runs. `save_checkpoint` reads its own bytes back the same way
 before writing, so no such file is written. The training checkpoint stores numpy's legacy
 RNG state as an int64 tensor (the Python, torch, sampling and per-env sampler states, the
-episode specs and the arguments were already plain). The shipped `checkpoints/hier.pt` and
-`flat.pt` were converted once by `train/convert_checkpoint.py` (numpy arrays allowed only
+episode specs and the arguments were already plain). The PPO checkpoints `checkpoints/hier_ppo.pt`
+(then `hier.pt`) and `flat.pt` were converted once by `train/convert_checkpoint.py` (numpy arrays allowed only
 for that read): weights bit-identical, and `eval/evaluate.py --controller hier+shield`
 (and `flat+shield`) `--scenario stress --episodes 4` gave identical records before and
 after. `tests/test_checkpoint_security.py` crafts a `.pt` whose unpickling opens a file
