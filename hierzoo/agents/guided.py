@@ -5,7 +5,8 @@ outcomes: its first choice matches the search teacher's in about half the states
 its first three in most (``docs/IMITATION.md``). So in danger (max ρ above ``rho_danger``)
 this planner grounds only the policy's ``top_k`` legal acting intents and keeps the one
 predicted least loaded, or do nothing when none beats doing nothing by ``min_gain``; out of
-danger it plays the policy's own choice, with no search at all.
+danger it plays the policy's own choice (with ``reconnect_below``, after one grounding of a
+reconnection when a line can come back: the search teacher's rule).
 
 The score is the search teacher's one-step rule (:class:`hierzoo.agents.teacher.CautiousTeacher`:
 a disconnection pays 0.05), read from predictions already paid for: a grounded intent's
