@@ -266,17 +266,21 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
             "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
 
 
+def training_progress(script: str, *args: str) -> list[dict[str, str]]:
+    """The ``progress.csv`` rows of one ``train/SCRIPT.py`` run in a temporary directory."""
+    with tempfile.TemporaryDirectory() as out:
+        subprocess.run([sys.executable, str(REPO / "train" / f"{script}.py"), "--out", out,
+                        *args], check=True, stdout=subprocess.DEVNULL, cwd=REPO)
+        with open(Path(out) / "progress.csv") as fh:
+            return list(csv.DictReader(fh))
+
+
 def ppo_seconds_per_step(mode: str, steps: int, *extra: str) -> tuple[float, float]:
     """One ``train/ppo.py`` run of ``steps`` steps on 2 workers: seconds per step of rollout
     collection (the updates' charts/rollout_SPS, summed as time) and of the whole run
     (charts/SPS: the workers' start-up excluded)."""
-    with tempfile.TemporaryDirectory() as out:
-        subprocess.run([sys.executable, str(REPO / "train" / "ppo.py"), "--mode", mode,
-                        "--total-steps", str(steps), "--num-envs", "2", "--out", out,
-                        "--no-progress", "--save-every", "10000", *extra], check=True,
-                       stdout=subprocess.DEVNULL, cwd=REPO)
-        with open(Path(out) / "progress.csv") as fh:
-            rows = list(csv.DictReader(fh))
+    rows = training_progress("ppo", "--mode", mode, "--total-steps", str(steps), "--num-envs",
+                             "2", "--no-progress", "--save-every", "10000", *extra)
     done, rollout = 0, 0.0
     for row in rows:
         n, done = int(row["global_step"]) - done, int(row["global_step"])
@@ -309,13 +313,8 @@ def imitation_seconds_per_state(quick: bool) -> float:
     episodes = ["--teacher-episodes", "2", "--dagger-episodes", "2", "--dagger-rounds", "1",
                 "--max-steps", "50", "--epochs", "3"] if quick else \
                ["--teacher-episodes", "8", "--dagger-episodes", "4", "--dagger-rounds", "1"]
-    with tempfile.TemporaryDirectory() as out:
-        subprocess.run([sys.executable, str(REPO / "train" / "imitate.py"), "--teacher",
-                        "teacher_dp", "--act-above", "0.95", "--workers", "2", "--out", out,
-                        *episodes], check=True, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, cwd=REPO)
-        with open(Path(out) / "progress.csv") as fh:
-            rows = list(csv.DictReader(fh))
+    rows = training_progress("imitate", "--teacher", "teacher_dp", "--act-above", "0.95",
+                             "--workers", "2", *episodes)
     return sum(float(r["wall_s"]) for r in rows) / int(rows[-1]["states"])
 
 

@@ -29,6 +29,7 @@ import torch
 from hierzoo.actions.intents import INTENTS
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
+from hierzoo.agents.teacher import DISCONNECT_PENALTY
 
 RECONNECT = INTENTS.index("reconnect_line")
 
@@ -56,7 +57,7 @@ class GuidedPlanner(PolicyPlanner):
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
             raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
-        penalties = {"disconnect_line": 0.05} if penalties is None else dict(penalties)
+        penalties = {"disconnect_line": DISCONNECT_PENALTY} if penalties is None else dict(penalties)
         unknown = sorted(set(penalties) - set(INTENTS[1:]))
         if unknown:
             raise ValueError(f"penalties name no acting intent: {unknown}; choose among "

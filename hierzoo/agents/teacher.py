@@ -45,6 +45,8 @@ from hierzoo.predict import grid2op_private
 RECONNECT = INTENTS.index("reconnect_line")
 DISCONNECT = INTENTS.index("disconnect_line")
 REVERT = INTENTS.index("revert_topology")
+#: ``teacher_dp``'s price of a disconnection in danger (also the guided planner's default).
+DISCONNECT_PENALTY = 0.05
 
 
 class SearchTeacher(Planner):
@@ -63,13 +65,13 @@ class SearchTeacher(Planner):
         self.min_gain, self.revert_below = min_gain, revert_below
         self.trip_penalty, self.late_trip_penalty = trip_penalty, late_trip_penalty
         self.act_in_danger = act_in_danger
+        """In danger, choose the best *acting* intent even when doing nothing scores better
+        (the learned planner's ``act_above`` rule: the shield then judges whether it pays)."""
         self.disconnect_penalty = disconnect_penalty
         """Added to the score of ``disconnect_line`` in danger: a switched-off line weakens
         the grid for the steps after the one the score sees (measured on stress case
         0001@48/L17: every one-step teacher switched off line 7 at step 196-198, predicted
         0.03 below the expert's split, and lost the grid a step later)."""
-        """In danger, choose the best *acting* intent even when doing nothing scores better
-        (the learned planner's ``act_above`` rule: the shield then judges whether it pays)."""
         self.simulations = 0
         """Power flows computed by the teacher itself (read by the evaluation loop)."""
 
@@ -181,9 +183,9 @@ class ActingTeacher(SearchTeacher):
 
 
 class CautiousTeacher(SearchTeacher):
-    """The search teacher with a disconnection penalty of 0.05 in danger."""
+    """The search teacher with a disconnection penalty (:data:`DISCONNECT_PENALTY`) in danger."""
 
     name = "teacher_dp"
 
     def __init__(self, **options: Any):
-        super().__init__(**{"disconnect_penalty": 0.05, **options})
+        super().__init__(**{"disconnect_penalty": DISCONNECT_PENALTY, **options})

@@ -66,6 +66,14 @@ class Shield(ABC):
             return proposal.prediction, 0
         return self.grounder.predict(obs, proposal.action), 1
 
+    @staticmethod
+    def unjudged(proposal: Proposal) -> Verdict:
+        """Accept ``proposal`` without a power flow (a do-nothing proposal of a shield whose
+        fallback is do nothing: no verdict could differ), reporting the prediction a planner
+        made of it, if any."""
+        rho = proposal.prediction.max_rho if proposal.prediction else NOT_PREDICTED
+        return Verdict(proposal.action, False, False, rho, rho, 0)
+
     def fallback(self) -> BaseAction:
         """The conservative action executed after a veto: do nothing."""
         return self.grounder.do_nothing()

@@ -23,7 +23,7 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import Candidate, Proposal
 from hierzoo.predict.simulation import Prediction
-from hierzoo.shields.base import NOT_PREDICTED, Shield, Verdict, is_do_nothing
+from hierzoo.shields.base import Shield, Verdict, is_do_nothing
 from hierzoo.shields.projection import NEIGHBOURHOOD, distance
 
 
@@ -80,8 +80,7 @@ class SearchShield(Shield):
 
     def check(self, obs: BaseObservation, proposal: Proposal) -> Verdict:
         if is_do_nothing(proposal.action) and not self.search and not self.report_do_nothing:
-            rho = proposal.prediction.max_rho if proposal.prediction else NOT_PREDICTED
-            return Verdict(proposal.action, False, False, rho, rho, 0)  # executed unjudged
+            return self.unjudged(proposal)
         pred, sims = self.predict(obs, proposal)
         first = self._judge(obs, proposal.action, pred)
         sims += first.simulations

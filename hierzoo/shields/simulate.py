@@ -11,7 +11,7 @@ from __future__ import annotations
 from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import Proposal
-from hierzoo.shields.base import NOT_PREDICTED, Shield, Verdict, is_do_nothing
+from hierzoo.shields.base import Shield, Verdict, is_do_nothing
 
 
 class SimulateShield(Shield):
@@ -26,8 +26,7 @@ class SimulateShield(Shield):
 
     def check(self, obs: BaseObservation, proposal: Proposal) -> Verdict:
         if is_do_nothing(proposal.action):  # its own fallback: no veto to decide, no power flow
-            rho = proposal.prediction.max_rho if proposal.prediction else NOT_PREDICTED
-            return Verdict(proposal.action, False, False, rho, rho, 0)
+            return self.unjudged(proposal)
         pred, sims = self.predict(obs, proposal)
         if pred.ok and pred.max_rho <= self.rho_max:
             return Verdict(proposal.action, False, False, pred.max_rho, pred.max_rho, sims)
