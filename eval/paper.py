@@ -102,7 +102,8 @@ def beyond_one_step(number: str, scenario: str, caption: str,
 ZONES_SCENARIO = "idf"
 ZONE_PLANNERS = (1, 2, 4)
 ZONE_CONTROLLERS = (("expert", "Expert per zone"),
-                    ("hier+shield", "Hierarchical + shield, shared weights"))
+                    ("hier+shield", "Hierarchical + shield, shared weights"),
+                    ("hier+safer", "Hierarchical + safer (the shipped pairing), shared weights"))
 ZONES_CAPTION = ("Beyond the paper: several zonal planners on l2rpn_idf_2023 (118 substations, "
                  "its multi-area opponent, 20 episodes, zero-shot)")
 
@@ -123,13 +124,15 @@ ZONES_TABLE = Table("X", ZONES_CAPTION, ZONES_SCENARIO, ("steps", "max_rho", "ve
 OPERATORS = ("expert", "donothing+projection")
 
 
-def versus_operators(number: str, scenario: str, episodes: str, teacher: bool) -> Table:
+def versus_operators(number: str, scenario: str, episodes: str, stress: bool) -> Table:
     """The shipped learned planner (``hier.pt``: the imitated policy ranking, a bounded search
     deciding, behind ``safer``) beside the paper's shield, the operators it must beat and,
-    under stress, the search teacher it imitates (the bound of imitation)."""
+    under stress, the search teacher it imitates (the bound of imitation) and the expert
+    behind the paper's shield (what that veto costs a controller that is not learned)."""
     rows = (("Hierarchical, guided search + safer (shipped)", "hier+safer", ()),
             ("Hierarchical + shield (the paper's veto)", "hier+shield", ()),
-            *((("Search teacher it imitates (teacher_dp)", "teacher_dp", ()),) if teacher else ()),
+            *((("Search teacher it imitates (teacher_dp)", "teacher_dp", ()),
+               ("Expert + shield (the paper's veto)", "expert+shield", ())) if stress else ()),
             ("Expert operator", "expert", ()),
             ("Do-nothing + projection (no planner)", "donothing+projection", ()))
     return Table(number, f"The learned planner against the operators ({scenario}, {episodes})",
@@ -180,11 +183,11 @@ TABLES: tuple[Table, ...] = (
                     "single and double outages at starts training never plays (stress_wide)",
                     tuple(s for s in BEYOND_SHIELDS if not s[0].endswith("_projection")),
                     baselines=False),
-    versus_operators("XII", "stress", "20 locked outages", teacher=True),
-    versus_operators("XIII", "stress_wide", "100 locked single and double outages", teacher=True),
-    versus_operators("XIV", "icaps", "zero-shot, opponent on, 20 episodes", teacher=False),
-    versus_operators("XV", "nominal", "30 episodes", teacher=False),
-    versus_operators("XVI", "unseen", "20 episodes", teacher=False),
+    versus_operators("XII", "stress", "20 locked outages", stress=True),
+    versus_operators("XIII", "stress_wide", "100 locked single and double outages", stress=True),
+    versus_operators("XIV", "icaps", "zero-shot, opponent on, 20 episodes", stress=False),
+    versus_operators("XV", "nominal", "30 episodes", stress=False),
+    versus_operators("XVI", "unseen", "20 episodes", stress=False),
 )
 
 

@@ -125,3 +125,50 @@ def test_out_of_danger_a_line_is_switched_back_when_predicted_below_the_limit(
     rows, mask = torch.as_tensor(view["observation"])[None], torch.as_tensor(view["action_mask"] > 0)[None]
     policy_choice = int(planner.net(rows, mask)[0].argmax())
     assert action == (INTENTS.index("reconnect_line") if reconnects else policy_choice)
+
+
+def _fake_context(rho, noop_rho, grounded_rho, asked):
+    """A planner context at max ρ ``rho`` whose groundings predict ``grounded_rho``."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from hierzoo.actions.intents import Proposal
+    from hierzoo.predict.simulation import Prediction
+
+    def ground(intent):
+        asked.append(intent)
+        return Proposal(object(), intent, 3, Prediction(grounded_rho, True), simulations=2)
+
+    return SimpleNamespace(observation=SimpleNamespace(rho=np.array([0.3, rho])), ground=ground,
+                           predict_do_nothing=lambda: (Prediction(noop_rho, True), 1))
+
+
+@pytest.mark.parametrize("grounded_rho, acts", [(0.80, True), (0.93, False)])
+def test_the_watch_band_tries_once_per_visit_and_acts_only_on_a_gain(tmp_path, grounded_rho, acts):
+    import numpy as np
+
+    path = _checkpoint(tmp_path / "p.pt", search={"watch_above": 0.9, "watch_reset": 0.05})
+    planner = PolicyPlanner.from_checkpoint(path)
+    view = {"observation": np.zeros((len(INTENTS), 22), np.float32),
+            "action_mask": np.array([1, 1, 0, 1, 0, 0], np.int8)}
+    rows, mask = torch.as_tensor(view["observation"])[None], torch.as_tensor(view["action_mask"] > 0)[None]
+    policy_choice = int(planner.net(rows, mask)[0].argmax())
+    # max ρ along the visit: enter the band, linger, rise into danger (the full search),
+    # come back, fall to 0.85 (the visit ends at watch_above - watch_reset), enter again
+    tries = []
+    for rho in (0.5, 0.92, 0.93, 0.96, 0.93, 0.86, 0.85, 0.91):
+        asked = []
+        action = planner.act(view, _fake_context(rho, 0.92, grounded_rho, asked))
+        tries.append(len(asked))
+        assert "do_nothing" not in asked
+        if rho <= 0.95 and asked:  # the preventive try: the policy's first acting intent
+            assert len(asked) == 1
+            assert action == (INTENTS.index(asked[0]) if acts else policy_choice)
+        elif rho <= 0.95:
+            assert action == policy_choice
+    assert tries == [0, 1, 0, 2, 0, 0, 0, 1]  # danger grounds both legal acting intents
+    asked = []
+    planner.reset(0)  # the last step opened a visit; a new episode starts afresh
+    planner.act(view, _fake_context(0.92, 0.92, grounded_rho, asked))
+    assert len(asked) == 1

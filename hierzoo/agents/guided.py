@@ -42,7 +42,8 @@ class GuidedPlanner(PolicyPlanner):
     def __init__(self, net: RowPolicy, mode: str = "hierarchical", top_k: int = 3,
                  rho_danger: float = 0.95, penalties: dict[str, float] | None = None,
                  min_gain: float = 0.01, stop_below: float | None = None,
-                 reconnect_below: float | None = None):
+                 reconnect_below: float | None = None, watch_above: float | None = None,
+                 watch_reset: float = 0.05):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
         weakens the grid for the steps after, a redispatch is a setpoint that stays; an
@@ -52,7 +53,13 @@ class GuidedPlanner(PolicyPlanner):
         a penalised intent predicted safe does not end the search for an unpenalised one.
         ``reconnect_below``: out of danger, a line that can be switched back is, when its
         grounded reconnection is predicted at or below this max ρ (the search teacher's
-        rule; ``None``: the policy alone decides)."""
+        rule; ``None``: the policy alone decides).
+        ``watch_above``: between it and ``rho_danger`` the planner grounds the policy's first
+        acting intent and plays it when it beats doing nothing by ``min_gain``: margin kept
+        before a jump in load, not restored after it (``None``: no preventive action). It
+        tries once per visit of the band, a visit ending when max ρ falls to
+        ``watch_above - watch_reset``: a grid that lingers in the band pays for one try,
+        not one a step."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -67,7 +74,13 @@ class GuidedPlanner(PolicyPlanner):
         self.penalty = [float(penalties.get(k, 0.0)) for k in INTENTS]
         self.stop_below = stop_below
         self.reconnect_below = reconnect_below
+        self.watch_above, self.watch_reset = watch_above, watch_reset
         self._search_flows = 0
+        self._watched = False  # a preventive attempt was made in this visit of the band
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._watched = False
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> GuidedPlanner:
@@ -90,20 +103,35 @@ class GuidedPlanner(PolicyPlanner):
         logits = self.net(rows, mask)[0][0].numpy()
         if context is None:
             raise ValueError("the guided planner searches: call act(observation, context)")
-        if float(context.observation.rho.max()) <= self.rho_danger:
-            if self.reconnect_below is not None and mask[0, RECONNECT]:
-                proposal = context.ground("reconnect_line")
-                self._search_flows += proposal.simulations
-                if (proposal.kind == "reconnect_line" and proposal.prediction is not None
-                        and proposal.prediction.max_rho <= self.reconnect_below):
-                    return RECONNECT
-            return int(logits.argmax())
+        rho = float(context.observation.rho.max())
+        if rho > self.rho_danger:
+            return self._best_of(logits, mask, context, self.top_k)
+        if self.watch_above is not None:
+            if rho > self.watch_above and not self._watched:
+                self._watched = True
+                choice = self._best_of(logits, mask, context, 1)
+                if choice:
+                    return choice
+            elif rho <= self.watch_above - self.watch_reset:
+                self._watched = False
+        if self.reconnect_below is not None and mask[0, RECONNECT]:
+            proposal = context.ground("reconnect_line")
+            self._search_flows += proposal.simulations
+            if (proposal.kind == "reconnect_line" and proposal.prediction is not None
+                    and proposal.prediction.max_rho <= self.reconnect_below):
+                return RECONNECT
+        return int(logits.argmax())
+
+    def _best_of(self, logits: np.ndarray, mask: torch.Tensor, context: PlannerContext,
+                 top_k: int) -> int:
+        """The least loaded of the policy's ``top_k`` legal acting intents, by prediction
+        plus penalty, or do nothing (0) when none beats doing nothing by ``min_gain``."""
         legal = [int(k) for k in np.argsort(-logits, kind="stable")
                  if k and mask[0, k] and math.isfinite(self.penalty[k])]
         noop, flows = context.predict_do_nothing()
         self._search_flows += flows
         best, best_score = 0, noop.max_rho if noop.ok else math.inf
-        for k in legal[: self.top_k]:
+        for k in legal[:top_k]:
             proposal = context.ground(INTENTS[k])
             self._search_flows += proposal.simulations
             if proposal.kind == "do_nothing" or proposal.prediction is None:
