@@ -48,7 +48,7 @@ from hierzoo.agents.policy import CheckpointError
 from hierzoo.atomic import atomic_write
 from hierzoo.evaluation import report
 from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
-from hierzoo.evaluation.outputs import check_writable, versions
+from hierzoo.evaluation.outputs import check_writable, git_version, versions
 from hierzoo.evaluation.runner import Played, play, run_identity
 from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
 
@@ -365,6 +365,49 @@ def _checkpoint(controller: str, folder: Path | None) -> Path | None:
     return folder / f"{planner}.pt"
 
 
+def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Sequence[Table]) -> None:
+    """tables.md, paper.json and, when asked, RESULTS.md and the README headline."""
+    tables = tables_markdown(doc["summaries"], chosen)
+    atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
+    atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
+                                                                 allow_nan=False))
+    if args.results_md:
+        from hierzoo.evaluation.results_doc import results_markdown
+
+        text = results_markdown(doc, tables_markdown(doc["summaries"], chosen, wall=True),
+                                figure_dir=args.out, doc_path=args.results_md)
+        args.results_md.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(args.results_md, lambda fh: fh.write(text))
+    if args.readme:
+        from hierzoo.evaluation.results_doc import update_readme
+
+        update_readme(args.readme, doc)
+
+
+def rewrite(args: argparse.Namespace) -> int:
+    """``--rewrite``: the documents of a finished run, read again from its records."""
+    path = args.out / "paper.json"
+    try:
+        doc = json.loads(path.read_text())
+        every = {t.number: t for t in select_tables("all", zones_table(args.grid))}
+        chosen = [every[t["number"]] for t in doc["tables"] if t["number"] in every]
+        if len(chosen) != len(doc["tables"]) or any(
+                [r["controller"] for r in t["rows"]] != [c for _l, c, _p in every[t["number"]].rows]
+                for t in doc["tables"]):
+            raise ValueError(f"{path} holds other tables than this code's: play them again "
+                             "(without --rewrite)")
+        doc["summaries"] = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
+                            for s, ctrls in doc["records"].items()}
+        doc["rewritten_at"] = git_version()
+        write_documents(args, doc, chosen)
+    except (OSError, ValueError, KeyError, TypeError) as exc:  # JSONDecodeError is a ValueError
+        print(f"paper.py: error: --rewrite: {path}: {type(exc).__name__}: {exc}"
+              .splitlines()[0], file=sys.stderr)
+        return 2
+    print(f"paper.py: rewrote {args.out}/tables.md from {path}, playing nothing", file=sys.stderr)
+    return 0
+
+
 # ----- main --------------------------------------------------------------------------------------
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="paper.py", description=__doc__.splitlines()[0])
@@ -384,8 +427,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
+    p.add_argument("--rewrite", action="store_true",
+                   help="play nothing: write tables.md, --results-md and --readme again from "
+                        "DIR/paper.json's records (after a change to how results are read)")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
+    if args.rewrite:
+        return rewrite(args)
     try:
         zones = zones_table(args.grid)
         if args.grid is not None:
@@ -439,21 +487,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }
-    tables = tables_markdown(summaries, chosen)
-    atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
-    atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
-                                                                 allow_nan=False))
-    if args.results_md:
-        from hierzoo.evaluation.results_doc import results_markdown
-
-        text = results_markdown(doc, tables_markdown(summaries, chosen, wall=True),
-                                figure_dir=args.out, doc_path=args.results_md)
-        args.results_md.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(args.results_md, lambda fh: fh.write(text))
-    if args.readme:
-        from hierzoo.evaluation.results_doc import update_readme
-
-        update_readme(args.readme, doc)
+    write_documents(args, doc, chosen)
     print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "
           f"{wall:.0f} s; wrote {args.out}/tables.md, paper.json, {len(figures)} figures",
           file=sys.stderr)

@@ -87,3 +87,11 @@ def test_paired_survival_matches_episodes_by_index():
     assert p["ci95"] == pytest.approx(1.959964 * (((0.75**2 * 2 + 0.25**2 + 1.25**2) / 3) / 4) ** 0.5)
     same = stats.paired_survival(a, a)
     assert same["diff"] == 0 and same["ci95"] == 0
+
+
+def test_paired_metric_skips_episodes_without_a_value():
+    a = [{"episode": i, "max_rho": v} for i, v in enumerate([0.9, 1.0, None, 0.8])]
+    b = [{"episode": i, "max_rho": v} for i, v in enumerate([0.95, 0.9, 0.7, 0.8])]
+    p = stats.paired_metric(a, b, lambda r: r["max_rho"])
+    assert (p["n"], p["lower"], p["higher"]) == (3, 1, 1)  # episode 2 has no value in a
+    assert p["diff"] == pytest.approx((-0.05 + 0.1 + 0.0) / 3)

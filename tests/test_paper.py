@@ -64,7 +64,33 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
     assert "wall ms/step" in text and "wall ms/step" not in tables  # tables.md replays
     assert "Zonal planners (Table X, idf)" in text
+    assert "`hier+safer` survives" in text and "episodes); against `donothing+projection`" in text
     assert "Table XI (stress_wide), `hier` under each shield, paired with `simulate`" in text
+
+
+def test_rewrite_reads_the_documents_again_from_the_records_playing_nothing(quick_run, tmp_path,
+                                                                          capsys):
+    import shutil
+
+    out, md, _, _ = quick_run
+    copy, again = tmp_path / "paper", tmp_path / "docs" / "RESULTS.md"
+    shutil.copytree(out, copy)
+    (copy / "paper.journal.jsonl").unlink()  # nothing to replay from: only paper.json is read
+    (copy / "tables.md").unlink()
+    assert paper.main(["--out", str(copy), "--results-md", str(again), "--rewrite"]) == 0
+    assert (copy / "tables.md").read_text() == (out / "tables.md").read_text()
+    head, body = again.read_text().split("\n", 3)[2], again.read_text().split("\n", 3)[3]
+    assert "by `--rewrite`" in head and body == md.read_text().split("\n", 3)[3]
+    doc = json.loads((copy / "paper.json").read_text())
+    doc["tables"][0]["rows"].pop()
+    (copy / "paper.json").write_text(json.dumps(doc))
+    capsys.readouterr()
+    assert paper.main(["--out", str(copy), "--rewrite"]) == 2
+    err = capsys.readouterr().err
+    assert "other tables than this code's" in err and err.count("\n") == 1
+    (copy / "paper.json").write_text("{not json")
+    assert paper.main(["--out", str(copy), "--rewrite"]) == 2
+    assert "JSONDecodeError" in capsys.readouterr().err
 
 
 @pytest.mark.slow

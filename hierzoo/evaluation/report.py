@@ -13,7 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -50,13 +50,23 @@ def paired_survival(a: Sequence[dict[str, Any]], b: Sequence[dict[str, Any]]
     """Survival of ``a`` against ``b`` on the same episodes (matched by index): episodes
     only ``a`` survives (``gained``), only ``b`` (``lost``), and the mean per-episode
     difference with its 95% normal half-width (points of survival rate)."""
-    by_b = {r["episode"]: bool(r["survived"]) for r in b}
-    diffs = [int(bool(r["survived"])) - int(by_b[r["episode"]]) for r in a
-             if r["episode"] in by_b]
+    p = paired_metric(a, b, lambda r: int(bool(r["survived"])))
+    return {"n": p["n"], "gained": p["higher"], "lost": p["lower"], "diff": p["diff"],
+            "ci95": p["ci95"]}
+
+
+def paired_metric(a: Sequence[dict[str, Any]], b: Sequence[dict[str, Any]],
+                  value: Callable[[dict[str, Any]], float | None]) -> dict[str, Any]:
+    """``value`` of ``a`` minus that of ``b`` on the same episodes (matched by index, those
+    where both have one): how many are higher and lower, and the mean difference with its
+    95% normal half-width."""
+    by_b = {r["episode"]: value(r) for r in b}
+    diffs = [va - by_b[r["episode"]] for r in a
+             if (va := value(r)) is not None and by_b.get(r["episode"]) is not None]
     n = len(diffs)
     mean = sum(diffs) / n if n else 0.0
     var = sum((d - mean) ** 2 for d in diffs) / (n - 1) if n > 1 else 0.0
-    return {"n": n, "gained": diffs.count(1), "lost": diffs.count(-1),
+    return {"n": n, "higher": sum(d > 0 for d in diffs), "lower": sum(d < 0 for d in diffs),
             "diff": mean, "ci95": 1.959964 * math.sqrt(var / n) if n else 0.0}
 
 
