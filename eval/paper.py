@@ -365,6 +365,17 @@ def _checkpoint(controller: str, folder: Path | None) -> Path | None:
     return folder / f"{planner}.pt"
 
 
+def draw_figures(results: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
+                 chosen: Sequence[Table]) -> list[str]:
+    """Each scenario's survival and max-ρ figures in ``out``; their file names."""
+    figures = []
+    for scen, groups in results.items():
+        steps = max(r["max_steps"] for recs in groups.values() for r in recs)
+        figures += [png.name for png in report.plot_scenario(scen, groups, steps, out,
+                                                             figure_panels(scen, chosen))]
+    return figures
+
+
 def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Sequence[Table]) -> None:
     """tables.md, paper.json and, when asked, RESULTS.md and the README headline."""
     tables = tables_markdown(doc["summaries"], chosen)
@@ -399,6 +410,7 @@ def rewrite(args: argparse.Namespace) -> int:
         doc["summaries"] = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
                             for s, ctrls in doc["records"].items()}
         doc["rewritten_at"] = git_version()
+        doc["figures"] = draw_figures(doc["records"], args.out, chosen)
         write_documents(args, doc, chosen)
     except (OSError, ValueError, KeyError, TypeError) as exc:  # JSONDecodeError is a ValueError
         print(f"paper.py: error: --rewrite: {path}: {type(exc).__name__}: {exc}"
@@ -428,8 +440,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     p.add_argument("--rewrite", action="store_true",
-                   help="play nothing: write tables.md, --results-md and --readme again from "
-                        "DIR/paper.json's records (after a change to how results are read)")
+                   help="play nothing: draw the figures and write tables.md, --results-md and "
+                        "--readme again from DIR/paper.json's records (after a change to how "
+                        "results are read or drawn)")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
     if args.rewrite:
@@ -468,11 +481,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = group(records)
     summaries = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
                  for s, ctrls in results.items()}
-    figures = []
-    for scen, groups in results.items():
-        steps = max(r["max_steps"] for recs in groups.values() for r in recs)
-        figures += [png.name for png in report.plot_scenario(scen, groups, steps, args.out,
-                                                             figure_panels(scen, chosen))]
+    figures = draw_figures(results, args.out, chosen)
     doc = {
         "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},

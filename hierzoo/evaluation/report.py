@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import textwrap
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -183,7 +184,7 @@ def plot_scenario(scenario: str, groups: dict[str, list[dict[str, Any]]], max_st
 
     panels = {title: [c for c in ctrls if c in groups]
               for title, ctrls in (panels or default_panels(list(groups))).items()}
-    panels = {title: ctrls for title, ctrls in panels.items() if ctrls}
+    panels = {textwrap.fill(title, 75): ctrls for title, ctrls in panels.items() if ctrls}
     styles = ("-", "--", "-.", ":")
     fig, axes = _figure(plt, panels, 10.5)
     for ax, (title, names) in zip(axes, panels.items(), strict=True):
