@@ -6,7 +6,10 @@ its first three in most (``docs/IMITATION.md``). So in danger (max ρ above ``rh
 this planner grounds only the policy's ``top_k`` legal acting intents and keeps the one
 predicted least loaded, or do nothing when none beats doing nothing by ``min_gain``; out of
 danger it plays the policy's own choice (with ``reconnect_below``, after one grounding of a
-reconnection when a line can come back: the search teacher's rule).
+reconnection when a line can come back: the search teacher's rule). With ``watch_above``,
+once per visit of the band just below danger it grounds the policy's first acting intent
+and plays it if it beats doing nothing: margin kept before a jump in load that a planner
+waiting for ``rho_danger`` would meet a step late.
 
 The score is the search teacher's one-step rule (:class:`hierzoo.agents.teacher.CautiousTeacher`:
 a disconnection pays 0.05), read from predictions already paid for: a grounded intent's
