@@ -127,7 +127,7 @@ def test_out_of_danger_a_line_is_switched_back_when_predicted_below_the_limit(
     assert action == (INTENTS.index("reconnect_line") if reconnects else policy_choice)
 
 
-def _fake_context(rho, noop_rho, grounded_rho, asked):
+def _fake_context(rho, noop_rho, grounded_rho, asked, zone=0):
     """A planner context at max ρ ``rho`` whose groundings predict ``grounded_rho``."""
     from types import SimpleNamespace
 
@@ -141,7 +141,8 @@ def _fake_context(rho, noop_rho, grounded_rho, asked):
         return Proposal(object(), intent, 3, Prediction(grounded_rho, True), simulations=2)
 
     return SimpleNamespace(observation=SimpleNamespace(rho=np.array([0.3, rho])), ground=ground,
-                           predict_do_nothing=lambda: (Prediction(noop_rho, True), 1))
+                           predict_do_nothing=lambda: (Prediction(noop_rho, True), 1),
+                           zone_lines=np.arange(zone, zone + 2))
 
 
 @pytest.mark.parametrize("grounded_rho, acts", [(0.80, True), (0.93, False)])
@@ -168,6 +169,9 @@ def test_the_watch_band_tries_once_per_visit_and_acts_only_on_a_gain(tmp_path, g
         elif rho <= 0.95:
             assert action == policy_choice
     assert tries == [0, 1, 0, 2, 0, 0, 0, 1]  # danger grounds both legal acting intents
+    asked = []
+    planner.act(view, _fake_context(0.92, 0.92, grounded_rho, asked, zone=5))
+    assert len(asked) == 1  # another zone's planner (the same object) has a visit of its own
     asked = []
     planner.reset(0)  # the last step opened a visit; a new episode starts afresh
     planner.act(view, _fake_context(0.92, 0.92, grounded_rho, asked))

@@ -79,11 +79,13 @@ class GuidedPlanner(PolicyPlanner):
         self.reconnect_below = reconnect_below
         self.watch_above, self.watch_reset = watch_above, watch_reset
         self._search_flows = 0
-        self._watched = False  # a preventive attempt was made in this visit of the band
+        # the zones (by their lines) that made their preventive try in this visit of the band:
+        # one planner object plays every zonal planner agent
+        self._watched: set[bytes] = set()
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
-        self._watched = False
+        self._watched.clear()
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> GuidedPlanner:
@@ -110,13 +112,14 @@ class GuidedPlanner(PolicyPlanner):
         if rho > self.rho_danger:
             return self._best_of(logits, mask, context, self.top_k)
         if self.watch_above is not None:
-            if rho > self.watch_above and not self._watched:
-                self._watched = True
+            zone = np.asarray(context.zone_lines).tobytes()
+            if rho > self.watch_above and zone not in self._watched:
+                self._watched.add(zone)
                 choice = self._best_of(logits, mask, context, 1)
                 if choice:
                     return choice
             elif rho <= self.watch_above - self.watch_reset:
-                self._watched = False
+                self._watched.discard(zone)
         if self.reconnect_below is not None and mask[0, RECONNECT]:
             proposal = context.ground("reconnect_line")
             self._search_flows += proposal.simulations
