@@ -365,6 +365,13 @@ def _checkpoint(controller: str, folder: Path | None) -> Path | None:
     return folder / f"{planner}.pt"
 
 
+def summarize_all(results: dict[str, dict[str, list[dict[str, Any]]]]
+                  ) -> dict[str, dict[str, dict[str, Any]]]:
+    """Each scenario's summary of each controller's records."""
+    return {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
+            for s, ctrls in results.items()}
+
+
 def draw_figures(results: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
                  chosen: Sequence[Table]) -> list[str]:
     """Each scenario's survival and max-ρ figures in ``out``; their file names."""
@@ -407,8 +414,7 @@ def rewrite(args: argparse.Namespace) -> int:
                 for t in doc["tables"]):
             raise ValueError(f"{path} holds other tables than this code's: play them again "
                              "(without --rewrite)")
-        doc["summaries"] = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
-                            for s, ctrls in doc["records"].items()}
+        doc["summaries"] = summarize_all(doc["records"])
         doc["rewritten_at"] = git_version()
         doc["figures"] = draw_figures(doc["records"], args.out, chosen)
         write_documents(args, doc, chosen)
@@ -479,8 +485,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     records, wall = played.records, time.perf_counter() - t0
     results = group(records)
-    summaries = {s: {c: report.summarize(recs) for c, recs in ctrls.items()}
-                 for s, ctrls in results.items()}
+    summaries = summarize_all(results)
     figures = draw_figures(results, args.out, chosen)
     doc = {
         "quick": args.quick, "wall_s": round(wall, 1), "workers": args.workers,

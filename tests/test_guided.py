@@ -98,37 +98,10 @@ def test_simulate_accepts_do_nothing_without_a_power_flow(tmp_path):
                              and d.verdict.proposal_rho == NOT_PREDICTED for d in decisions)
 
 
-@pytest.mark.parametrize("predicted, reconnects", [(0.9, True), (1.2, False)])
-def test_out_of_danger_a_line_is_switched_back_when_predicted_below_the_limit(
-        tmp_path, predicted, reconnects):
-    from types import SimpleNamespace
-
-    import numpy as np
-
-    from hierzoo.actions.intents import Proposal
-    from hierzoo.predict.simulation import Prediction
-
-    path = _checkpoint(tmp_path / "p.pt", search={"reconnect_below": 1.0})
-    planner = PolicyPlanner.from_checkpoint(path)
-    asked = []
-
-    def ground(intent):
-        asked.append(intent)
-        return Proposal(object(), intent, 3, Prediction(predicted, True), simulations=4)
-
-    context = SimpleNamespace(observation=SimpleNamespace(rho=np.array([0.5, 0.7])),
-                              ground=ground)
-    view = {"observation": np.zeros((len(INTENTS), 22), np.float32),
-            "action_mask": np.array([1, 0, 1, 0, 0, 0], np.int8)}
-    action = planner.act(view, context)
-    assert asked == ["reconnect_line"] and planner.simulations == 4
-    rows, mask = torch.as_tensor(view["observation"])[None], torch.as_tensor(view["action_mask"] > 0)[None]
-    policy_choice = int(planner.net(rows, mask)[0].argmax())
-    assert action == (INTENTS.index("reconnect_line") if reconnects else policy_choice)
-
-
-def _fake_context(rho, noop_rho, grounded_rho, asked, zone=0):
-    """A planner context at max ρ ``rho`` whose groundings predict ``grounded_rho``."""
+def _fake_context(rho, grounded_rho, asked, noop_rho=0.92, zone=0, flows=2):
+    """A planner context at max ρ ``rho`` whose groundings predict ``grounded_rho`` for
+    ``flows`` power flows each, and do nothing ``noop_rho``; ``asked`` collects the intents
+    grounded."""
     from types import SimpleNamespace
 
     import numpy as np
@@ -138,29 +111,46 @@ def _fake_context(rho, noop_rho, grounded_rho, asked, zone=0):
 
     def ground(intent):
         asked.append(intent)
-        return Proposal(object(), intent, 3, Prediction(grounded_rho, True), simulations=2)
+        return Proposal(object(), intent, 3, Prediction(grounded_rho, True), simulations=flows)
 
     return SimpleNamespace(observation=SimpleNamespace(rho=np.array([0.3, rho])), ground=ground,
                            predict_do_nothing=lambda: (Prediction(noop_rho, True), 1),
                            zone_lines=np.arange(zone, zone + 2))
 
 
-@pytest.mark.parametrize("grounded_rho, acts", [(0.80, True), (0.93, False)])
-def test_the_watch_band_tries_once_per_visit_and_acts_only_on_a_gain(tmp_path, grounded_rho, acts):
+def _view_and_choice(planner, action_mask):
+    """A planner view with this mask (all-zero rows) and the policy's own choice on it."""
     import numpy as np
 
+    view = {"observation": np.zeros((len(INTENTS), 22), np.float32),
+            "action_mask": np.array(action_mask, np.int8)}
+    rows, mask = torch.as_tensor(view["observation"])[None], torch.as_tensor(view["action_mask"] > 0)[None]
+    return view, int(planner.net(rows, mask)[0].argmax())
+
+
+@pytest.mark.parametrize("predicted, reconnects", [(0.9, True), (1.2, False)])
+def test_out_of_danger_a_line_is_switched_back_when_predicted_below_the_limit(
+        tmp_path, predicted, reconnects):
+    path = _checkpoint(tmp_path / "p.pt", search={"reconnect_below": 1.0})
+    planner = PolicyPlanner.from_checkpoint(path)
+    asked = []
+    view, policy_choice = _view_and_choice(planner, [1, 0, 1, 0, 0, 0])
+    action = planner.act(view, _fake_context(0.7, predicted, asked, flows=4))
+    assert asked == ["reconnect_line"] and planner.simulations == 4
+    assert action == (INTENTS.index("reconnect_line") if reconnects else policy_choice)
+
+
+@pytest.mark.parametrize("grounded_rho, acts", [(0.80, True), (0.93, False)])
+def test_the_watch_band_tries_once_per_visit_and_acts_only_on_a_gain(tmp_path, grounded_rho, acts):
     path = _checkpoint(tmp_path / "p.pt", search={"watch_above": 0.9, "watch_reset": 0.05})
     planner = PolicyPlanner.from_checkpoint(path)
-    view = {"observation": np.zeros((len(INTENTS), 22), np.float32),
-            "action_mask": np.array([1, 1, 0, 1, 0, 0], np.int8)}
-    rows, mask = torch.as_tensor(view["observation"])[None], torch.as_tensor(view["action_mask"] > 0)[None]
-    policy_choice = int(planner.net(rows, mask)[0].argmax())
+    view, policy_choice = _view_and_choice(planner, [1, 1, 0, 1, 0, 0])
     # max ρ along the visit: enter the band, linger, rise into danger (the full search),
     # come back, fall to 0.85 (the visit ends at watch_above - watch_reset), enter again
     tries = []
     for rho in (0.5, 0.92, 0.93, 0.96, 0.93, 0.86, 0.85, 0.91):
         asked = []
-        action = planner.act(view, _fake_context(rho, 0.92, grounded_rho, asked))
+        action = planner.act(view, _fake_context(rho, grounded_rho, asked))
         tries.append(len(asked))
         assert "do_nothing" not in asked
         if rho <= 0.95 and asked:  # the preventive try: the policy's first acting intent
@@ -170,9 +160,9 @@ def test_the_watch_band_tries_once_per_visit_and_acts_only_on_a_gain(tmp_path, g
             assert action == policy_choice
     assert tries == [0, 1, 0, 2, 0, 0, 0, 1]  # danger grounds both legal acting intents
     asked = []
-    planner.act(view, _fake_context(0.92, 0.92, grounded_rho, asked, zone=5))
+    planner.act(view, _fake_context(0.92, grounded_rho, asked, zone=5))
     assert len(asked) == 1  # another zone's planner (the same object) has a visit of its own
     asked = []
     planner.reset(0)  # the last step opened a visit; a new episode starts afresh
-    planner.act(view, _fake_context(0.92, 0.92, grounded_rho, asked))
+    planner.act(view, _fake_context(0.92, grounded_rho, asked))
     assert len(asked) == 1

@@ -71,6 +71,11 @@ def paired_metric(a: Sequence[dict[str, Any]], b: Sequence[dict[str, Any]],
             "diff": mean, "ci95": 1.959964 * math.sqrt(var / n) if n else 0.0}
 
 
+def excludes_zero(paired: dict[str, Any]) -> bool:
+    """Whether a paired difference's 95% interval leaves out zero."""
+    return abs(paired["diff"]) > paired["ci95"]
+
+
 def summarize(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Survival and per-metric statistics of one controller on one scenario."""
     n = len(records)

@@ -12,7 +12,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from hierzoo.evaluation.report import agrees, paired_metric, paired_survival
+from hierzoo.evaluation.report import agrees, excludes_zero, paired_metric, paired_survival
 from hierzoo.evaluation.scenarios import get_scenario
 
 
@@ -51,7 +51,7 @@ def shield_grid_reading(t: dict, summaries: dict[str, dict[str, Any]],
             p = paired_survival(records[row["controller"]], records[f"{planner}+{ref}"])
             text += (f" (vs `{ref}`: +{p['gained']} −{p['lost']} episodes, "
                      f"{100 * p['diff']:+.0f} ± {100 * p['ci95']:.0f} points)")
-            if abs(p["diff"]) > p["ci95"]:
+            if excludes_zero(p):
                 separated.append(f"`{row['controller']}` ({100 * p['diff']:+.0f} points)")
         by.setdefault(planner, []).append(text)
     verdict = (f"- Table {t['number']}, paired intervals that exclude zero: "
@@ -154,7 +154,7 @@ def versus_reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list
 
 
 def _excludes_zero(paired: dict[str, Any]) -> str:
-    return " (excludes zero)" if abs(paired["diff"]) > paired["ci95"] else ""
+    return " (excludes zero)" if excludes_zero(paired) else ""
 
 
 def zones_reading(summaries: dict[str, dict[str, dict[str, Any]]], tables: list[dict]) -> list[str]:
