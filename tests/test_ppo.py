@@ -19,6 +19,8 @@ from conftest import CASE14, ICAPS, run_cycles
 import hierzoo
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
 from hierzoo.predict import grid2op_private
+from hierzoo.training.collector import EpisodeRunner, EpisodeSampler
+from hierzoo.workers import KILL_ENV
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train" / "ppo.py"
@@ -155,9 +157,9 @@ def test_episodes_avoid_the_evaluation():
 
     pool, held = ppo.training_pool(CASE14)
     assert len(held) == 20 and pool and all(not c["eval"] for c in pool)
-    sampler = ppo.EpisodeSampler(seed=0, index=0, grid=CASE14, n_chronics=3, chronic_len=575,
-                                 n_line=20, max_steps=200, outage_frac=0.5, pool=pool,
-                                 held_out=held)
+    sampler = EpisodeSampler(seed=0, index=0, grid=CASE14, n_chronics=3, chronic_len=575,
+                             n_line=20, max_steps=200, outage_frac=0.5, pool=pool,
+                             held_out=held)
     specs = [sampler.sample()["options"] for _ in range(2000)]
     points = {(s["time serie id"], s["init ts"]) for s in specs}
     assert all(training_start_allowed(c, t) and 1 <= t <= 375 for c, t in points)
@@ -207,8 +209,8 @@ def test_cached_chronics_keep_the_training_episodes():
               "locked_outages": True}
         if not shortcut:
             kw["cached_chronics"] = False
-        return ppo.EpisodeRunner(kw, {"seed": 3, "index": 0, "grid": CASE14, "max_steps": 200,
-                                      "outage_frac": 0.5, "pool": pool, "held_out": held})
+        return EpisodeRunner(kw, {"seed": 3, "index": 0, "grid": CASE14, "max_steps": 200,
+                                  "outage_frac": 0.5, "pool": pool, "held_out": held})
 
     plain, fast = runner(False), runner(True)
     assert all("fast_forward" in vars(d) for d in
@@ -228,37 +230,18 @@ def test_cached_chronics_keep_the_training_episodes():
 
 @pytest.mark.slow
 def test_a_dead_rollout_worker_is_replaced_and_the_run_unchanged(tmp_path, monkeypatch, capsys):
-    """Worker 1 dies at its 40th step (in the third update, mid-episode): its replacement
-    replays from the update's anchor, and the run ends with the weights of an unbroken one."""
+    """Worker 1 dies at its 45th command (the 8th step of the third update, mid-episode):
+    its replacement replays from the update's anchor, and the run ends with the weights of
+    an unbroken one. (The pool's give-up after too many deaths: tests/test_workers.py.)"""
     plain, broken = tmp_path / "plain", tmp_path / "broken"
     short = [*TINY[:-3], "--total-steps", "96", "--no-progress"]
     assert ppo.main([*short, "--out", str(plain)]) == 0
-    monkeypatch.setenv(ppo.KILL_ROLLOUT_ENV, "1:40")
+    monkeypatch.setenv(KILL_ENV, "1:45")
     assert ppo.main([*short, "--out", str(broken)]) == 0
     err = capsys.readouterr().err
-    assert "rollout worker 1 died (exit code -9); replaced" in err
-    assert "1 dead rollout workers replaced" in err
+    assert "a worker died (exit code -9) running worker 1's 'step'; replaced" in err
+    assert "1 dead or hung rollout workers replaced" in err
     assert_same_run(plain / "checkpoint.pt", broken / "checkpoint.pt")
-
-
-@pytest.mark.slow
-def test_a_worker_that_keeps_dying_ends_the_run_with_a_message(monkeypatch):
-    """The replacement replays into the same death: after MAX_REPLACEMENTS, one error."""
-    monkeypatch.setattr(ppo, "kill_step", lambda index, incarnation: 2 if index == 0 else None)
-    workers = ppo.ProcessWorkers({"grid": CASE14, "mode": "flat", "max_steps": 20,
-                                  "locked_outages": True},
-                                 [{"seed": 0, "index": 0, "grid": CASE14, "max_steps": 20,
-                                   "outage_frac": 0.0, "pool": [], "held_out": []}])
-    try:
-        workers.call("reset")
-        workers.send(0, "step", 0)
-        workers.recv(0)
-        workers.send(0, "step", 0)
-        with pytest.raises(RuntimeError, match="rollout worker 0 died 4 times on 'step'"):
-            workers.recv(0)
-        assert workers.replacements == ppo.MAX_REPLACEMENTS
-    finally:
-        workers.close()
 
 
 @pytest.mark.slow

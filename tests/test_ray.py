@@ -75,7 +75,8 @@ def test_the_bench_rows_measure_ray_against_the_pool(cluster):
 
 def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeypatch, capsys):
     """The same run through local workers, through Ray actors, and through Ray actors one of
-    which dies mid-episode (killed at its 12th step, in the second update) and is replaced."""
+    which dies mid-episode (killed at its 16th command, the 4th step of the second update)
+    and is replaced."""
     from hierzoo.agents.policy import load_checkpoint
     from train import ppo  # by name: Ray actors import the runner from train.ppo
 
@@ -90,9 +91,10 @@ def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeyp
     assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
     assert a["rng"]["workers"] == b["rng"]["workers"]  # the same episodes, where they stand
 
-    monkeypatch.setenv(ppo.KILL_ROLLOUT_ENV, "0:12")
+    monkeypatch.setenv(KILL_ENV, "0:16")
     assert ppo.main([*tiny, "--ray", "local", "--out", str(tmp_path / "killed")]) == 0
-    assert "rollout worker 0 died (ActorDiedError); replaced" in capsys.readouterr().err
+    assert "a worker died (ActorDiedError) running worker 0's 'step'; replaced" in \
+        capsys.readouterr().err
     c = load_checkpoint(tmp_path / "killed" / "checkpoint.pt")
     assert all(torch.equal(v, c["model"][k]) for k, v in a["model"].items())
     assert a["rng"]["workers"] == c["rng"]["workers"]

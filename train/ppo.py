@@ -83,13 +83,9 @@ import argparse  # noqa: E402
 import csv  # noqa: E402
 import dataclasses  # noqa: E402
 import math  # noqa: E402
-import multiprocessing as mp  # noqa: E402
-import multiprocessing.connection  # noqa: E402,F401 - mp.connection.wait
-import os  # noqa: E402
 import random  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import traceback  # noqa: E402
 import typing  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -101,7 +97,6 @@ from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from hierzoo.actions.features import KIND_INDEX  # noqa: E402
 from hierzoo.agents.policy import (  # noqa: E402
     RUN_CHECKPOINT,
     CheckpointError,
@@ -112,25 +107,23 @@ from hierzoo.agents.policy import (  # noqa: E402
     load_checkpoint,
     save_checkpoint,
 )
-from hierzoo.cycle import play_cycle  # noqa: E402
 from hierzoo.evaluation.episodes import run_episode  # noqa: E402
 from hierzoo.evaluation.outputs import git_version  # noqa: E402
-from hierzoo.evaluation.pool import die_now  # noqa: E402
 from hierzoo.evaluation.scenarios import episode_seed  # noqa: E402
 from hierzoo.evaluation.training_episodes import (  # noqa: E402
     SPLIT,
-    EpisodeSampler,
     field_docs,
     training_pool,
     validation_scenario,
 )
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
+from hierzoo.training.collector import Rollouts  # noqa: E402
 
 CHECKPOINT = RUN_CHECKPOINT
-DO_NOTHING = float(KIND_INDEX["do_nothing"])
 #: Flags that may differ between a run and its resumption; every other one must match.
 RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after",
-                       "ray", "eval_every", "eval_episodes"})
+                       "ray", "eval_every", "eval_episodes",
+                       "task_timeout"})
 
 
 @dataclass
@@ -157,6 +150,8 @@ class Args:
     """policy checkpoint (or run directory) whose weights start the run, with a fresh optimiser"""
     ray: str = ""
     """rollout workers as Ray actors: 'local' (a cluster here) or 'auto' (a running one)"""
+    task_timeout: float = 0.0
+    """seconds a rollout worker may take per command before it is killed and replaced (0: no limit)"""
     save_every: int = 10
     """write the checkpoint every this many updates (and at the end)"""
     learning_rate: float = 3e-4
@@ -301,378 +296,6 @@ def shield_of(args: Args) -> str:
     if args.shield != "auto":
         return args.shield
     return "none" if args.mode == "flat" else "simulate"
-
-
-class EpisodeRunner:
-    """One AEC env in a worker: plays whole cycles, starts episodes, replays one on resume."""
-
-    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: dict[str, Any],
-                 action_cost: float = 0.0):
-        import hierzoo  # workers import grid2op themselves
-
-        self.env = hierzoo.env(**env_kwargs)
-        grid_env = self.env.unwrapped.grid_env  # chronics in memory (hierzoo.grid.chronics)
-        self.sampler = EpisodeSampler(
-            n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
-            chronic_len=int(grid_env.chronics_handler.max_timestep()),
-            n_line=int(grid_env.n_line), **sampler_kwargs,
-        )
-        self.reward_max = float(grid_env.reward_range[1]) or 1.0
-        self.action_cost = action_cost
-        self.spec: dict[str, Any] = {}
-        self.actions: list[int | list[int]] = []
-        self.agents = list(self.env.unwrapped.planners)
-
-    def describe(self) -> dict[str, Any]:
-        space = self.env.observation_space("planner_0")["observation"]
-        return {"n_actions": int(space.shape[0]), "row_dim": int(space.shape[1]),
-                "reward_max": self.reward_max}
-
-    def _observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every planner's rows [N, A, D] and mask [N, A]."""
-        views = [self.env.observe(a) for a in self.agents]
-        return (np.stack([v["observation"] for v in views]),
-                np.stack([v["action_mask"] for v in views]).astype(bool))
-
-    def _begin(self, spec: dict[str, Any]) -> None:
-        self.env.reset(seed=spec["seed"], options=dict(spec["options"]))
-        self.spec, self.actions = spec, []
-        self.stats = {"return": 0.0, "length": 0, "vetoes": 0.0, "simulations": 0.0,
-                      "max_rho": float(self.env.unwrapped.grid_observation.rho.max()),
-                      "outage": float(bool(spec["options"]["outage_lines"])), "lines_out": 0.0}
-
-    def new_episode(self) -> tuple[np.ndarray, np.ndarray]:
-        from hierzoo.grid.outages import InfeasibleOutageError
-
-        while True:
-            spec = self.sampler.sample()
-            try:
-                self._begin(spec)
-                return self._observe()
-            except InfeasibleOutageError:  # islanding or cascading outage at this start
-                continue
-
-    def cycle(self, action: int | list[int]) -> tuple[float, bool, bool]:
-        """One AEC cycle: the planners act (one action, or one each), the shield follows its
-        one-hot mask, the grid steps."""
-        env = self.env
-        acts = [int(a) for a in action] if isinstance(action, (list, tuple)) else [int(action)]
-        info = play_cycle(env, dict(zip(self.agents, acts, strict=True)))
-        self.actions.append(acts if len(acts) > 1 else acts[0])
-        reward = float(env.rewards["planner_0"])
-        if info["executed_kind"] != DO_NOTHING and not env.terminations["planner_0"]:
-            reward -= self.action_cost * self.reward_max
-        s = self.stats
-        s["return"] += reward
-        s["length"] += 1
-        s["vetoes"] += info["vetoed"]
-        s["simulations"] += info["simulations"]
-        if math.isfinite(info["max_rho"]):
-            s["max_rho"] = max(s["max_rho"], info["max_rho"])
-        if not env.terminations["planner_0"]:  # lines open after the step, averaged later
-            s["lines_out"] += float(np.sum(~env.unwrapped.grid_observation.line_status))
-        return reward, bool(env.terminations["planner_0"]), bool(env.truncations["planner_0"])
-
-    def step(self, action: int | list[int]) -> tuple:
-        reward, term, trunc = self.cycle(action)
-        final = None
-        if term or trunc:
-            final = {**self.stats, "game_over": float(term)}
-            final["lines_out"] /= max(final["length"] - term, 1)
-            if trunc:  # the learner bootstraps from the final observation's value
-                final["obs"], final["mask"] = self._observe()
-            rows, mask = self.new_episode()
-        else:
-            rows, mask = self._observe()
-        return rows, mask, reward, term, trunc, final
-
-    def state(self) -> dict[str, Any]:
-        return {"sampler": self.sampler.state(), "spec": self.spec, "actions": list(self.actions)}
-
-    def restore(self, state: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        self.sampler.set_state(state["sampler"])
-        self._begin(state["spec"])
-        for a in state["actions"]:
-            self.cycle(a)
-        return self._observe()
-
-
-def dispatch(runner: EpisodeRunner, cmd: str, data: Any) -> Any:
-    """One command of the learner to a worker's runner (a process's or a Ray actor's)."""
-    if cmd == "step":
-        return runner.step(data)
-    if cmd == "reset":
-        return runner.new_episode()
-    if cmd == "get_state":
-        return runner.state()
-    if cmd == "set_state":
-        return runner.restore(data)
-    if cmd == "describe":
-        return runner.describe()
-    raise ValueError(f"unknown worker command {cmd!r}")
-
-
-#: Times one worker may die on one command before its deaths end the run.
-MAX_REPLACEMENTS = 3
-#: Test hook: ``"WORKER:STEP"`` makes that worker's first process (or actor) kill itself when
-#: it is sent its STEP-th step command, as the OOM killer or a solver crash would.
-KILL_ROLLOUT_ENV = "HIERZOO_TEST_KILL_ROLLOUT"
-
-
-class WorkerLost(RuntimeError):
-    """A rollout worker's process or actor is gone (its answer will never come)."""
-
-
-def kill_step(index: int, incarnation: int) -> int | None:
-    """The step at which the test hook asks worker ``index`` to die (first incarnation only)."""
-    target = os.environ.get(KILL_ROLLOUT_ENV, "").strip()
-    if not target or incarnation:
-        return None
-    worker, step = (int(part) for part in target.split(":"))
-    return step if worker == index else None
-
-
-class Serving:
-    """A worker's side: its runner, built on the first command, and the test hook's count."""
-
-    def __init__(self, env_kwargs: dict, sampler_kwargs: dict, action_cost: float,
-                 kill_at: int | None) -> None:
-        self.args = (env_kwargs, sampler_kwargs, action_cost)
-        self.runner: EpisodeRunner | None = None
-        self.kill_at, self.steps = kill_at, 0
-
-    def do(self, cmd: str, data: Any) -> tuple[str, Any]:
-        try:
-            if self.runner is None:
-                self.runner = EpisodeRunner(*self.args)
-            if cmd == "step":
-                self.steps += 1
-                if self.steps == self.kill_at:
-                    die_now()
-            return "ok", dispatch(self.runner, cmd, data)
-        except Exception:  # noqa: BLE001 - report any worker failure to the learner
-            return "error", traceback.format_exc()
-
-
-def _worker(remote: Any, parent_remote: Any, serving: Serving) -> None:
-    parent_remote.close()
-    while True:
-        try:
-            cmd, data = remote.recv()
-        except (EOFError, KeyboardInterrupt):
-            return
-        if cmd == "close":
-            remote.send(("ok", None))
-            return
-        remote.send(serving.do(cmd, data))
-
-
-class RunnerActor:
-    """A Ray actor serving one EpisodeRunner; imports this file as ``train.ppo`` (a script
-    run as ``__main__`` is not importable by name in the actor)."""
-
-    def __init__(self, env_kwargs: dict, sampler_kwargs: dict, action_cost: float,
-                 kill_at: int | None) -> None:
-        import importlib
-
-        mod = importlib.import_module("train.ppo")
-        mod.torch.set_num_threads(1)
-        self.serving = mod.Serving(env_kwargs, sampler_kwargs, action_cost, kill_at)
-
-    def do(self, cmd: str, data: Any) -> tuple[str, Any]:
-        return self.serving.do(cmd, data)
-
-
-class RolloutWorkers:
-    """The learner's side of ``num_envs`` EpisodeRunners, wherever they run (processes or
-    Ray actors), each stepped as soon as it answers.
-
-    A worker that dies (the OOM killer, a solver crash, a lost node) is replaced and brought
-    back to where it stood: the new one replays the worker's log (the last state fetched
-    or restored, then the commands answered since), then gets the pending command again.
-    Runners are deterministic, so the run goes on bit for bit; the learner calls
-    :meth:`anchor` once per rollout so that a replay stays short.
-    """
-
-    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
-                 action_cost: float = 0.0):
-        self.spawn_args = [(env_kwargs, kw, action_cost) for kw in sampler_kwargs]
-        self.logs: list[list[tuple[str, Any]]] = [[] for _ in sampler_kwargs]
-        self.pending: dict[int, tuple[str, Any]] = {}
-        self.incarnations = [0] * len(sampler_kwargs)
-        self.replacements = 0
-        for i in range(len(sampler_kwargs)):
-            self._start(i)
-
-    def _start(self, i: int) -> None:
-        """Start worker ``i`` (fresh runner)."""
-        raise NotImplementedError
-
-    def _send(self, i: int, cmd: str, data: Any) -> None:
-        raise NotImplementedError
-
-    def _recv(self, i: int) -> tuple[str, Any]:
-        """Worker ``i``'s answer; :class:`WorkerLost` if it died."""
-        raise NotImplementedError
-
-    def _stop(self, i: int) -> None:
-        raise NotImplementedError
-
-    def call(self, cmd: str, data: list | None = None) -> list:
-        for i in range(len(self.logs)):
-            self.send(i, cmd, None if data is None else data[i])
-        return [self.recv(i) for i in range(len(self.logs))]
-
-    def anchor(self) -> None:
-        """Fetch every worker's state: a replacement replays from here."""
-        self.call("get_state")
-
-    def send(self, i: int, cmd: str, data: Any = None) -> None:
-        self.pending[i] = (cmd, data)
-        self._send(i, cmd, data)
-
-    def recv(self, i: int) -> Any:
-        cmd, data = self.pending.pop(i)
-        for lost in range(MAX_REPLACEMENTS + 1):
-            try:
-                status, out = self._recv(i)
-                break
-            except WorkerLost as exc:
-                if lost == MAX_REPLACEMENTS:
-                    raise RuntimeError(f"rollout worker {i} died {lost + 1} times on {cmd!r} "
-                                       f"({exc}): giving up; resume with --resume") from None
-                self._replace(i, exc)
-                self._send(i, cmd, data)
-        if status == "error":
-            raise RuntimeError(f"worker {i} failed on {cmd!r}:\n{out}")
-        if cmd == "get_state":
-            self.logs[i] = [("set_state", out)]
-        elif cmd == "set_state":
-            self.logs[i] = [("set_state", data)]
-        elif cmd in ("step", "reset"):
-            self.logs[i].append((cmd, data))
-        return out
-
-    def _replace(self, i: int, why: WorkerLost) -> None:
-        """A new worker ``i``, replayed to where the dead one stood."""
-        self._stop(i)
-        self.incarnations[i] += 1
-        self.replacements += 1
-        self._start(i)
-        for cmd, data in self.logs[i]:
-            self._send(i, cmd, data)
-            status, out = self._recv(i)
-            if status == "error":
-                raise RuntimeError(f"worker {i}'s replacement failed replaying {cmd!r}:\n{out}")
-        print(f"rollout worker {i} died ({why}); replaced, {len(self.logs[i])} commands "
-              "replayed", file=sys.stderr)
-
-
-class ProcessWorkers(RolloutWorkers):
-    """Worker processes talking over pipes, like gymnasium's ``AsyncVectorEnv``."""
-
-    def __init__(self, env_kwargs: dict[str, Any], sampler_kwargs: list[dict[str, Any]],
-                 action_cost: float = 0.0):
-        self.ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        self.remotes: dict[int, Any] = {}
-        self.processes: dict[int, Any] = {}
-        super().__init__(env_kwargs, sampler_kwargs, action_cost)
-
-    def _start(self, i: int) -> None:
-        parent, child = self.ctx.Pipe()
-        serving = Serving(*self.spawn_args[i], kill_step(i, self.incarnations[i]))
-        p = self.ctx.Process(target=_worker, args=(child, parent, serving), daemon=True)
-        p.start()
-        child.close()
-        self.remotes[i], self.processes[i] = parent, p
-
-    def _send(self, i: int, cmd: str, data: Any) -> None:
-        try:
-            self.remotes[i].send((cmd, data))
-        except (BrokenPipeError, ConnectionResetError):
-            pass  # a dead worker: _recv says so
-
-    def _recv(self, i: int) -> tuple[str, Any]:
-        try:
-            return self.remotes[i].recv()
-        except (EOFError, OSError):
-            self.processes[i].join(timeout=5)  # its pipe can close before the OS reaps it
-            raise WorkerLost(f"exit code {self.processes[i].exitcode}") from None
-
-    def _stop(self, i: int) -> None:
-        self.remotes[i].close()
-        if self.processes[i].is_alive():
-            self.processes[i].kill()
-        self.processes[i].join(timeout=5)
-
-    def ready(self, busy: set[int]) -> list[int]:
-        """The busy workers whose answer (or death) has arrived; blocks until one has."""
-        conns = {self.remotes[i]: i for i in busy}
-        return sorted(conns[c] for c in mp.connection.wait(list(conns)))
-
-    def close(self) -> None:
-        for remote in self.remotes.values():
-            try:
-                remote.send(("close", None))
-                remote.recv()
-            except (BrokenPipeError, EOFError, OSError):
-                pass
-        for p in self.processes.values():
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
-
-
-class RayWorkers(RolloutWorkers):
-    """Ray actors, one per worker, each with one CPU: the learner stays in this process."""
-
-    def __init__(self, address: str, env_kwargs: dict[str, Any],
-                 sampler_kwargs: list[dict[str, Any]], action_cost: float = 0.0):
-        from hierzoo.evaluation.ray_engine import connect
-
-        self.ray = connect(address, len(sampler_kwargs))
-        deadline = time.time() + 30  # a previous run's killed actors free theirs late
-        while (free := self.ray.available_resources().get("CPU", 0)) < len(sampler_kwargs) \
-                and time.time() < deadline:
-            time.sleep(0.2)
-        if free < len(sampler_kwargs):  # the actors would wait for CPUs forever
-            raise RuntimeError(f"--ray {address}: {len(sampler_kwargs)} rollout actors need as "
-                               f"many free CPUs, the cluster has {free:g}")
-        self.remote = self.ray.remote(num_cpus=1, max_restarts=0)(RunnerActor)
-        self.actors: dict[int, Any] = {}
-        self.refs: dict[int, Any] = {}
-        super().__init__(env_kwargs, sampler_kwargs, action_cost)
-
-    def _start(self, i: int) -> None:
-        self.actors[i] = self.remote.remote(*self.spawn_args[i],
-                                            kill_step(i, self.incarnations[i]))
-
-    def _send(self, i: int, cmd: str, data: Any) -> None:
-        self.refs[i] = self.actors[i].do.remote(cmd, data)
-
-    def _recv(self, i: int) -> tuple[str, Any]:
-        try:
-            status, out = self.ray.get(self.refs.pop(i))
-        except self.ray.exceptions.RayActorError as exc:
-            raise WorkerLost(type(exc).__name__) from None
-        if isinstance(out, tuple):  # a step: Ray hands back read-only views of its store
-            out = tuple(x.copy() if isinstance(x, np.ndarray) else x for x in out)
-        return status, out
-
-    def _stop(self, i: int) -> None:
-        self.ray.kill(self.actors[i])
-
-    def ready(self, busy: set[int]) -> list[int]:
-        """The busy actors whose answer (or death) has arrived; blocks until one has."""
-        refs = {self.refs[i]: i for i in busy}
-        self.ray.wait(list(refs), num_returns=1)
-        done, _ = self.ray.wait(list(refs), num_returns=len(refs), timeout=0)
-        return sorted(refs[r] for r in done)
-
-    def close(self) -> None:
-        for actor in self.actors.values():
-            self.ray.kill(actor)
-        self.actors = {}
 
 
 def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -851,12 +474,11 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         env_kwargs.update(planners=args.planners, zones="auto")
     if REWARDS[args.reward] is not None:
         env_kwargs["reward_class"] = REWARDS[args.reward]
-    make = ProcessWorkers if not args.ray else lambda *a, **k: RayWorkers(args.ray, *a, **k)
-    envs = make(env_kwargs, [
+    envs = Rollouts(env_kwargs, [
         {"seed": args.seed, "index": i, "grid": args.grid, "max_steps": args.max_steps,
          "outage_frac": args.outage_frac, "pool": pool, "held_out": held_out}
         for i in range(args.num_envs)
-    ], action_cost=args.action_cost)
+    ], action_cost=args.action_cost, ray=args.ray or None, task_timeout=args.task_timeout or None)
     try:
         return _train(args, resumed, out, shield, envs, gen, batch_size, minibatch_size,
                       num_updates)
@@ -864,7 +486,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         envs.close()
 
 
-def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: RolloutWorkers,
+def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollouts,
            gen: torch.Generator, batch_size: int, minibatch_size: int, num_updates: int) -> Path:
     info = envs.call("describe")[0]
     n_act, row_dim = info["n_actions"], info["row_dim"]
@@ -1085,7 +707,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
     print(f"{global_step} steps, {update} updates, {total / 60:.1f} min in total "
           f"({(global_step - step0) / max(time.time() - t0, 1e-9):.0f} steps/s this run); "
           f"checkpoint {out / CHECKPOINT}"
-          + (f"; {envs.replacements} dead rollout workers replaced" if envs.replacements else ""),
+          + (f"; {envs.replacements} dead or hung rollout workers replaced"
+             if envs.replacements else ""),
           file=sys.stderr)
     return out / CHECKPOINT
 

@@ -15,15 +15,12 @@ import os
 import sys
 from collections import deque
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 from hierzoo.evaluation.pool import MAX_ATTEMPTS, WorkerDiedError, crash_requested, die_now
+from hierzoo.workers import WORKER_NICENESS, connect  # noqa: F401 - this module's API
 
 _ACTORS: list[Any] = []
-#: The niceness of a ``--ray local`` cluster's workers (Ray's default is 15). For a cluster of
-#: your own, ``RAY_worker_niceness=0 ray start ...`` does the same.
-WORKER_NICENESS = 0
 
 
 class EpisodeActor:
@@ -46,28 +43,6 @@ class EpisodeActor:
 
     def niceness(self) -> int:
         return os.nice(0)
-
-
-def connect(address: str, num_cpus: int) -> Any:
-    """Ray, initialised once per process: ``local`` starts a ``num_cpus`` cluster here."""
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError("--ray needs Ray: pip install -e '.[ray]'") from None
-    if not ray.is_initialized():
-        kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False,
-                                      logging_level="error")
-        if address == "local":  # actors import this checkout's hierzoo, as the driver does
-            root = str(Path(__file__).resolve().parents[2])
-            path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-            # Ray runs its workers at nice 15: on a machine shared with other work they get
-            # a sliver of the CPU (measured here: episodes 7.6x slower than the local pool's
-            # under a load of 10); a cluster started for this run runs them as its driver.
-            ray.init(num_cpus=num_cpus, runtime_env={"env_vars": {"PYTHONPATH": path}},
-                     _system_config={"worker_niceness": WORKER_NICENESS}, **kwargs)
-        else:
-            ray.init(address=address, **kwargs)
-    return ray
 
 
 def actors(ray: Any, wanted: int) -> list[Any]:

@@ -1,0 +1,1 @@
+"""Training's package side: what train/ppo.py and train/imitate.py share."""
