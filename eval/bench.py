@@ -336,13 +336,11 @@ def ray_vs_pool(quick: bool, repeats: int) -> dict[str, float]:
     nothing minus the pool's."""
     from hierzoo.agents.controllers import resolve_controller
     from hierzoo.evaluation import episodes as ev
-    from hierzoo.evaluation import ray_engine
     from hierzoo.evaluation.scenarios import episode_seed
 
     spec = resolve_controller("expert")
     n, steps = (2, 10) if quick else (20, 200)
     tasks = [(spec, "stress", i, episode_seed(0, i), steps) for i in range(n)]
-    ray = ray_engine.connect("local", 2)
 
     def pool() -> float:
         t = time.perf_counter()
@@ -351,7 +349,7 @@ def ray_vs_pool(quick: bool, repeats: int) -> dict[str, float]:
 
     def on_ray() -> float:
         t = time.perf_counter()
-        ray_engine.ray_tasks(tasks, "local", 2)
+        ev.run_tasks(tasks, 2, ray="local")
         return (time.perf_counter() - t) / n
 
     pool(), on_ray()  # warm up: processes, actors, envs
@@ -361,23 +359,13 @@ def ray_vs_pool(quick: bool, repeats: int) -> dict[str, float]:
         tb.append(on_ray())
     return {"ratio": statistics.median(ta) / statistics.median(tb),
             "a_ms": 1e3 * statistics.median(ta), "b_ms": 1e3 * statistics.median(tb),
-            "ray_call_ms": (ray_ms := _round_trip_ms(ray, ray_engine)),
-            "pool_call_ms": (pool_ms := _pool_round_trip_ms(ev)),
+            "ray_call_ms": (ray_ms := _round_trip_ms(ev.worker_pool(2, ray="local"))),
+            "pool_call_ms": (pool_ms := _round_trip_ms(ev.worker_pool(2))),
             "overhead_ms": ray_ms - pool_ms, "repeats": repeats}
 
 
-def _round_trip_ms(ray: Any, ray_engine: Any, calls: int = 50) -> float:
-    actor = ray_engine.actors(ray, 1)[0]
-    ray.get(actor.pid.remote())
-    t = time.perf_counter()
-    for _ in range(calls):
-        ray.get(actor.pid.remote())
-    return 1e3 * (time.perf_counter() - t) / calls
-
-
-def _pool_round_trip_ms(ev: Any, calls: int = 50) -> float:
-    """A task the workers answer without playing: a pipe round trip per call."""
-    pool = ev.worker_pool(2)
+def _round_trip_ms(pool: Any, calls: int = 50) -> float:
+    """A call the worker answers without playing: the engine's round trip per call."""
     pool.ping()
     t = time.perf_counter()
     for _ in range(calls):
@@ -389,9 +377,11 @@ def ppo_ray_vs_workers(mode: str, quick: bool, repeats: int) -> dict[str, float]
     """``ratio`` = the worker processes' rollout seconds per step / the Ray actors' (>= 1: Ray
     as fast); each run is a ``train/ppo.py`` process of its own (``--ray local`` starts its
     own 2-CPU cluster, whose start is outside charts/rollout_SPS)."""
-    from hierzoo.evaluation import ray_engine
+    from hierzoo.evaluation import episodes as ev
+    from hierzoo.workers import shutdown_ray
 
-    ray_engine.shutdown()  # the evaluation row's cluster: the runs start their own
+    ev.release_actors()
+    shutdown_ray()  # the evaluation row's cluster: the runs start their own
     steps = 64 if quick else 4096
     ta, tb = [], []
     for _ in range(repeats):

@@ -76,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="keep the episodes in the journal beside --out, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
+    p.add_argument("--task-timeout", type=float, metavar="SECONDS",
+                   help="kill and replace a worker silent this long on one episode, and "
+                        "play the episode again (default: wait forever)")
     return p
 
 
@@ -97,6 +100,8 @@ def _checked_inputs(args: argparse.Namespace) -> tuple[ControllerSpec, Scenario,
                               f"(scenario {scenario.name}), got {n}")
     if args.workers < 1:
         raise EvaluationError(f"--workers must be >= 1, got {args.workers}")
+    if args.task_timeout is not None and not args.task_timeout > 0:
+        raise EvaluationError(f"--task-timeout must be > 0 seconds, got {args.task_timeout}")
     if args.max_steps is not None and not 1 <= args.max_steps <= scenario.max_steps:
         raise EvaluationError(f"--max-steps must be between 1 and {scenario.max_steps}")
     check_writable(args.out)
@@ -122,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with tqdm(total=n, desc=f"{spec.name} on {scenario.name}", unit="ep",
                   disable=args.quiet, file=sys.stderr) as bar:
             played = play(tasks, args.workers, journal_path(args.out), run, args.resume,
-                          args.ray, bar)
+                          args.ray, bar, args.task_timeout)
     except JournalError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2
@@ -139,6 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "command": ["eval/evaluate.py", *(a for a in (argv if argv is not None else sys.argv[1:])
                                           if a != "--resume")],
         "workers": args.workers, "engine": played.engine, "retries": played.retries,
+        "timeouts": played.timeouts,
         "wall_s": round(time.perf_counter() - t0, 2),
         "summary": report.summarize(records),
         "records": [{k: r[k] for k in RECORD_FIELDS} for r in records],

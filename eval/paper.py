@@ -252,11 +252,12 @@ def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], qui
 
 
 def run_all(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
-            resume: bool = False, ray: str | None = None) -> Played:
+            resume: bool = False, ray: str | None = None,
+            task_timeout: float | None = None) -> Played:
     """Play ``tasks``, the longest first so that every worker stays busy to the end."""
     with tqdm(total=len(tasks), desc="paper", unit="ep", file=sys.stderr) as bar:
         return play(sorted(tasks, key=_cost, reverse=True), workers, journal, run, resume,
-                    ray, bar)
+                    ray, bar, task_timeout)
 
 
 def group(records: list[dict[str, Any]]) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -445,6 +446,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
+    p.add_argument("--task-timeout", type=float, metavar="SECONDS",
+                   help="kill and replace a worker silent this long on one episode, and "
+                        "play the episode again (default: wait forever)")
     p.add_argument("--rewrite", action="store_true",
                    help="play nothing: draw the figures and write tables.md, --results-md and "
                         "--readme again from DIR/paper.json's records (after a change to how "
@@ -468,6 +472,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        if args.task_timeout is not None and not args.task_timeout > 0:
+            raise ValueError(f"--task-timeout must be > 0 seconds, got {args.task_timeout}")
         specs = {c: resolve_controller(c, _checkpoint(c, args.checkpoints))
                  for ctrls in plan.values() for c in ctrls}
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
@@ -479,7 +485,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            list(plan), args.seed, "quick" if args.quick else "scenario's")
         t0 = time.perf_counter()
         played = run_all(tasks, args.workers, args.out / "paper.journal.jsonl", run,
-                         args.resume, args.ray)
+                         args.resume, args.ray, args.task_timeout)
     except (ValueError, CheckpointError, OSError) as exc:  # JournalError is a ValueError
         print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2
@@ -492,7 +498,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "seeds": {"base": args.seed, "rule": "episode seed = base * 1000 + episode index"},
         "versions": versions(),
         "command": ["eval/paper.py", *(a for a in (argv or sys.argv[1:]) if a != "--resume")],
-        "engine": played.engine, "retries": played.retries,
+        "engine": played.engine, "retries": played.retries, "timeouts": played.timeouts,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "against": t.against, "versus": list(t.versus),
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}

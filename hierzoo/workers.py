@@ -261,6 +261,13 @@ class RayEngine:
         self.ray = connect(address, num_cpus)
         self.remote = self.ray.remote(num_cpus=1, max_restarts=0)(WorkerActor)
         self.name = f"Ray cluster ({address})"
+        deadline = time.time() + 30  # a previous pool's killed actors free theirs late
+        while (free := self.ray.available_resources().get("CPU", 0)) < num_cpus \
+                and time.time() < deadline:
+            time.sleep(0.2)
+        if free < num_cpus:  # the actors would wait for CPUs forever
+            raise RuntimeError(f"--ray {address}: {num_cpus} actors need as many free CPUs, "
+                               f"the cluster has {free:g}")
 
     def start(self, task: Callable, initializer: Callable | None, initargs: tuple) -> _Actor:
         return _Actor(self.remote.remote(task, initializer, initargs))
@@ -288,6 +295,8 @@ class RayEngine:
         self.ray.kill(w.handle, no_restart=True)
 
     def stop(self, ws: Sequence[_Actor]) -> None:
+        if not self.ray.is_initialized():  # at exit, Ray may have shut down first
+            return
         for w in ws:
             self.kill(w)
 

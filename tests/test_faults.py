@@ -17,8 +17,8 @@ from eval import evaluate as cli
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
 from hierzoo.evaluation import journal as jr
-from hierzoo.evaluation.pool import KILL_ENV
 from hierzoo.evaluation.scenarios import episode_seed
+from hierzoo.workers import KILL_ENV
 
 REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--controller", "expert", "--scenario", "stress", "--episodes", "4", "--max-steps", "60",
@@ -89,6 +89,6 @@ def test_a_worker_killed_mid_episode_is_replaced_and_its_episode_replayed(monkey
     pids = set(pool.pids())
     records = sorted(ev.run_tasks(tasks, 2), key=lambda r: r["episode"])
     assert pool.retries == 1 and len(set(pool.pids()) - pids) == 1
-    assert "a worker died (exit code -9) playing episode 1" in capsys.readouterr().err
+    assert "a worker died (exit code -9) running episode 1 of expert" in capsys.readouterr().err
     assert without_wall(records) == without_wall(alone)
     ev.close_workers()

@@ -8,21 +8,21 @@ import torch
 
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
-from hierzoo.evaluation.pool import KILL_ENV
 from hierzoo.evaluation.scenarios import episode_seed
+from hierzoo.workers import KILL_ENV, WORKER_NICENESS, connect, shutdown_ray
 
 ray = pytest.importorskip("ray")
-from hierzoo.evaluation import ray_engine  # noqa: E402 - only with Ray installed
 
 pytestmark = pytest.mark.slow  # a cluster start costs 15-40 s on the loaded 2 cores
 
 
 @pytest.fixture(scope="module")
 def cluster():
-    ray_engine.connect("local", 2)
+    connect("local", 2)
     assert ray.cluster_resources()["CPU"] == 2
     yield
-    ray_engine.shutdown()
+    ev.close_workers()
+    shutdown_ray()
     assert not ray.is_initialized()
 
 
@@ -40,25 +40,28 @@ def test_local_actors_run_at_the_drivers_niceness(cluster):
     """Ray's default (nice 15) starves its actors on a machine shared with other work."""
     import os
 
-    actor = ray_engine.actors(ray, 1)[0]
-    assert ray.get(actor.niceness.remote()) == os.nice(0) + ray_engine.WORKER_NICENESS
+    pool = ev.worker_pool(2, ray="local")
+    assert pool.niceness() == [os.nice(0) + WORKER_NICENESS] * 2
 
 
 def test_ray_gives_the_local_pools_records(cluster):
     tasks = _tasks(3)
     seen = []
-    records, retries = ray_engine.ray_tasks(tasks, "local", 2, on_record=seen.append)
-    assert retries == 0 and len(seen) == 3
+    pool = ev.worker_pool(2, ray="local")
+    records = ev.run_tasks(tasks, 2, on_record=seen.append, ray="local")
+    assert pool.retries == 0 and len(seen) == 3
     assert _strip(records) == _strip(ev.run_tasks(tasks, 1))
 
 
 def test_a_dead_actor_has_its_episode_replayed(cluster, monkeypatch, capsys):
     tasks = _tasks(3)
-    pids = {ray.get(a.pid.remote()) for a in ray_engine.actors(ray, 2)}
+    pool = ev.worker_pool(2, ray="local")
+    pids, retries = set(pool.pids()), pool.retries
     monkeypatch.setenv(KILL_ENV, "2")
-    records, retries = ray_engine.ray_tasks(tasks, "local", 2)
-    assert retries == 1 and "a Ray actor died playing episode 2" in capsys.readouterr().err
-    assert {ray.get(a.pid.remote()) for a in ray_engine.actors(ray, 2)} != pids
+    records = ev.run_tasks(tasks, 2, ray="local")
+    assert pool.retries == retries + 1
+    assert "a worker died (ActorDiedError) running episode 2" in capsys.readouterr().err
+    assert set(pool.pids()) != pids
     monkeypatch.delenv(KILL_ENV)
     assert _strip(records) == _strip(ev.run_tasks(tasks, 1))
 
@@ -80,7 +83,7 @@ def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeyp
     from hierzoo.agents.policy import load_checkpoint
     from train import ppo  # by name: Ray actors import the runner from train.ppo
 
-    ray_engine.release_actors()  # their two CPUs are the rollout actors'
+    ev.release_actors()  # their two CPUs are the rollout actors'
     tiny = ["--mode", "flat", "--num-envs", "2", "--num-steps", "8", "--total-steps", "32",
             "--no-progress"]
     assert ppo.main([*tiny, "--out", str(tmp_path / "local")]) == 0

@@ -287,6 +287,8 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
         parser.error("--num-envs, --num-steps and --total-steps must be >= 1")
     if args.planners < 1:
         parser.error(f"--planners must be >= 1, not {args.planners}")
+    if args.task_timeout < 0:
+        parser.error(f"--task-timeout must be >= 0 seconds (0: no limit), not {args.task_timeout}")
     if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
         parser.error("--num-minibatches must divide num_envs * num_steps * planners")
     return args, set(given)

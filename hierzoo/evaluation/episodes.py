@@ -1,7 +1,8 @@
 """Playing evaluation episodes: one episode's record, and many episodes on worker processes.
 
-Episodes run in worker processes (spawned once per process and reused by later runs, each
-keeping its envs: :func:`run_tasks`) and are merged in episode order; each is seeded with
+Episodes run on the supervised pool (:mod:`hierzoo.workers`: processes spawned once per
+process and reused by later runs, each keeping its envs, or Ray actors; :func:`run_tasks`)
+and are merged in task order; each is seeded with
 :func:`hierzoo.evaluation.scenarios.episode_seed` before its reset, so the same seed gives
 the same records (``wall_s`` aside) with any worker count.
 
@@ -24,7 +25,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 from tqdm import tqdm
 
@@ -34,6 +35,7 @@ from hierzoo.cycle import play_cycle
 from hierzoo.evaluation.scenarios import EpisodeSpec, Scenario, episode_seed, get_scenario
 from hierzoo.grid.outages import InfeasibleOutageError
 from hierzoo.predict import grid2op_private
+from hierzoo.workers import WorkerPool, ray_cpus
 
 RECORD_FIELDS: tuple[str, ...] = (
     "controller", "scenario", "grid", "episode", "seed", "chronic", "start", "outage_line",
@@ -107,15 +109,27 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
 
 
 # ----- workers -------------------------------------------------------------------------------
-#: One task: (controller, scenario name, episode index, episode seed, step cap).
-Task = tuple[ControllerSpec, str, int, int, int]
+class Task(NamedTuple):
+    """One episode to play: the pool's unit of work (picklable, seeded on its own)."""
+
+    spec: ControllerSpec
+    scenario: str
+    episode: int
+    seed: int
+    max_steps: int
+
+    def describe(self) -> str:
+        return f"episode {self.episode} of {self.spec.name} on {self.scenario}"
+
+
 #: Envs kept per process (one per controller, scenario and cap), least recently used dropped.
 CACHE_SIZE = 4
 _CACHE: dict[tuple[ControllerSpec, str, int], tuple[Any, Planner, Scenario]] = {}
-_POOLS: dict[int, Any] = {}
+_POOLS: dict[tuple[str | None, int, float | None], WorkerPool] = {}
 
 
-def _init_worker() -> None:
+def init_worker() -> None:
+    """The pool's initializer: one torch thread per worker, no warnings on stderr."""
     import torch
 
     torch.set_num_threads(1)
@@ -144,24 +158,34 @@ def run_task(task: Task) -> dict[str, Any]:
                        max_steps)
 
 
-def worker_pool(workers: int) -> Any:
-    """``workers`` spawned processes, started on first use and reused by every later run of
-    this process: a start costs seconds (imports, envs) that runs of a few episodes, or the
-    many (controller, scenario) runs of the paper's tables, would otherwise pay each time.
-    A worker that dies mid-episode is replaced and its episode replayed
-    (:class:`hierzoo.evaluation.pool.LocalPool`)."""
-    from hierzoo.evaluation.pool import LocalPool
+def worker_pool(workers: int, ray: str | None = None,
+                task_timeout: float | None = None) -> WorkerPool:
+    """The episode workers (:class:`hierzoo.workers.WorkerPool`): ``workers`` processes, or
+    with ``ray`` one actor per CPU of that cluster. Started on first use and reused by every
+    later run of this process: a start costs seconds (imports, envs) that runs of a few
+    episodes, or the many (controller, scenario) runs of the paper's tables, would otherwise
+    pay each time."""
+    key = (ray, workers if ray is None else 0, task_timeout)
+    if key not in _POOLS:
+        if ray is not None:  # one set of actors per cluster: they hold its CPUs
+            release_actors()
+            workers = ray_cpus(ray, workers)
+        _POOLS[key] = WorkerPool(run_task, workers, initializer=init_worker, ray=ray,
+                                 task_timeout=task_timeout)
+    return _POOLS[key]
 
-    if workers not in _POOLS:
-        _POOLS[workers] = LocalPool(workers)
-    return _POOLS[workers]
+
+def release_actors() -> None:
+    """Stop the Ray actors, so that their CPUs go to others (PPO's rollout actors)."""
+    for key in [k for k in _POOLS if k[0] is not None]:
+        _POOLS.pop(key).close()
 
 
 @atexit.register
 def close_workers() -> None:
     """Stop the worker pools and drop this process's cached envs (the next run starts cold)."""
     for pool in _POOLS.values():
-        pool.terminate()
+        pool.close()
     _POOLS.clear()
     for env, _, _ in _CACHE.values():
         env.close()
@@ -169,17 +193,24 @@ def close_workers() -> None:
 
 
 def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None,
-              on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Records of ``tasks`` (in completion order), here or on ``workers`` processes;
-    ``on_record`` sees each record as it lands (the journal)."""
-    records = []
-    if workers == 1:
-        _init_worker()
-        results: Iterable[dict[str, Any]] = map(run_task, tasks)
+              on_record: Callable[[dict[str, Any]], None] | None = None,
+              ray: str | None = None, task_timeout: float | None = None
+              ) -> list[dict[str, Any]]:
+    """Records of ``tasks``, in task order: here (one worker, no deadline), or on the
+    pool of ``workers`` processes (or ``ray`` actors); ``on_record`` sees each record as it
+    lands (the journal)."""
+    tasks = [Task(*t) for t in tasks]
+    if not tasks:  # a resume with nothing left to play starts no worker
+        return []
+    if workers == 1 and ray is None and task_timeout is None:
+        init_worker()
+        results: Iterable[tuple[int, dict[str, Any]]] = enumerate(map(run_task, tasks))
     else:
-        results = worker_pool(workers).imap_unordered(tasks)
-    for rec in results:
-        records.append(rec)
+        pool = worker_pool(workers, ray, task_timeout)
+        results = pool.imap(tasks, label=Task.describe, key=lambda t: t.episode)
+    records: list[Any] = [None] * len(tasks)
+    for i, rec in results:
+        records[i] = rec
         if on_record is not None:
             on_record(rec)
         if bar is not None:
@@ -192,10 +223,9 @@ def evaluate(spec: ControllerSpec, scenario: Scenario, episodes: int, workers: i
              ) -> list[dict[str, Any]]:
     """Records of the first ``episodes`` episodes of ``scenario``, in episode order."""
     steps = max_steps or scenario.max_steps
-    tasks = [(spec, scenario.name, i, episode_seed(seed, i), steps) for i in range(episodes)]
+    tasks = [Task(spec, scenario.name, i, episode_seed(seed, i), steps) for i in range(episodes)]
     with tqdm(total=len(tasks), desc=f"{spec.name} on {scenario.name}", unit="ep",
               disable=not progress, file=sys.stderr) as bar:
-        records = run_tasks(tasks, workers, bar)
-    return sorted(records, key=lambda r: r["episode"])
+        return run_tasks(tasks, workers, bar)
 
 

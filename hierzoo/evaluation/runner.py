@@ -27,6 +27,8 @@ class Played:
     """Records taken from the journal."""
     retries: int
     """Episodes played again because their worker (process or Ray actor) died."""
+    timeouts: int
+    """Episodes played again because their worker missed the deadline (killed, replaced)."""
     engine: str
 
 
@@ -38,33 +40,34 @@ def run_identity(controllers: dict[str, Any], scenarios: list[str], seed: int,
 
 
 def play(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
-         resume: bool = False, ray: str | None = None, bar: Any = None) -> Played:
+         resume: bool = False, ray: str | None = None, bar: Any = None,
+         task_timeout: float | None = None) -> Played:
     """Records of ``tasks``: the journal's (with ``resume``), then the missing ones played
-    on ``workers`` local processes or, with ``ray`` (an address, or ``local``), Ray actors."""
+    on ``workers`` local processes or, with ``ray`` (an address, or ``local``), Ray actors;
+    a worker that misses ``task_timeout`` seconds on an episode is killed and replaced."""
+    tasks = [Task(*t) for t in tasks]
     done = jr.read(journal, run) if resume else {}
-    todo = [t for t in tasks if (t[0].name, t[1], t[2]) not in done]
-    have = [done[(t[0].name, t[1], t[2])] for t in tasks if (t[0].name, t[1], t[2]) in done]
+    todo = [t for t in tasks if (t.spec.name, t.scenario, t.episode) not in done]
+    have = [done[k] for t in tasks if (k := (t.spec.name, t.scenario, t.episode)) in done]
     if resume:
         print(f"hierzoo: resuming from {journal}: {len(have)} of {len(tasks)} episodes "
               "done", file=sys.stderr)
     if bar is not None:
         bar.update(len(have))
+    n = workers if ray is not None else min(workers, max(len(todo), 1))
+    pooled = bool(todo) and (ray is not None or n > 1 or task_timeout is not None)
+    pool = worker_pool(n, ray, task_timeout) if pooled else None
+    before = (pool.retries, pool.timeouts) if pool else (0, 0)
     log = jr.Journal(journal, run, resume)
     try:
-        if ray is not None:
-            from hierzoo.evaluation.ray_engine import ray_tasks
-
-            new, retries = ray_tasks(todo, ray, workers, bar, log.append)
-            engine = f"Ray cluster ({ray})"
-        else:
-            n = min(workers, max(len(todo), 1))
-            before = worker_pool(n).retries if n > 1 else 0
-            new = run_tasks(todo, n, bar, log.append)
-            retries = worker_pool(n).retries - before if n > 1 else 0
-            engine = f"local pool of {n} worker{'s' if n > 1 else ''}"
+        new = run_tasks(todo, n, bar, log.append, ray, task_timeout)
     finally:
         log.close()
-    if retries:
-        print(f"hierzoo: {retries} episode(s) replayed after their worker died",
-              file=sys.stderr)
-    return Played(have + new, len(have), retries, engine)
+    retries, timeouts = ((pool.retries - before[0], pool.timeouts - before[1]) if pool
+                         else (0, 0))
+    engine = (f"Ray cluster ({ray})" if ray is not None
+              else f"local pool of {n} worker{'s' if n > 1 else ''}")
+    if retries or timeouts:
+        print(f"hierzoo: {retries} episode(s) replayed after their worker died, {timeouts} "
+              "after it missed the deadline", file=sys.stderr)
+    return Played(have + new, len(have), retries, timeouts, engine)
