@@ -19,6 +19,11 @@ Each finished episode is appended to ``X.journal.jsonl`` beside ``--out X.json``
 kill, the same command with ``--resume`` plays only the missing episodes and writes the
 outputs an uninterrupted run would have (``wall_s`` aside). ``--ray local`` plays the
 episodes on Ray actors on this machine, ``--ray auto`` on a running cluster: same records.
+
+``--trace DIR`` then writes one trace per episode into DIR (:mod:`hierzoo.evaluation.trace`:
+decisions, verdicts, executed actions, every line's ρ) and the same episodes as grid2op
+``EpisodeData`` (``DIR/grid2op/``), played again here and checked to give the same records;
+``eval/report.py X.json --html report.html`` then draws them.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ from hierzoo.evaluation.scenarios import (
     get_scenario,
     grid_layout,
 )
+from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
 
 
 # ----- command line -----------------------------------------------------------------------
@@ -76,6 +82,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="keep the episodes in the journal beside --out, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
+    p.add_argument("--trace", type=Path, metavar="DIR",
+                   help="write every episode's trace (and grid2op EpisodeData) into DIR")
     return p
 
 
@@ -143,6 +151,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "summary": report.summarize(records),
         "records": [{k: r[k] for k in RECORD_FIELDS} for r in records],
     }
+    if args.trace is not None:
+        try:
+            trace_tasks(tasks, records, args.trace)
+        except (TraceMismatchError, OSError) as exc:
+            print(f"evaluate.py: error: --trace: {exc}", file=sys.stderr)
+            return 2
+        document["traces"] = trace_reference(args.trace, args.out)
     try:
         write_results(args.out, document)
     except OSError as exc:

@@ -2,6 +2,7 @@
 
     python eval/report.py results/*.json --out report/
     python eval/report.py --curves runs/hier runs/flat --out report/   # learning curves (PPO or imitation runs)
+    python eval/report.py results/*.json --html report.html   # one self-contained page, traces drawn
 """
 
 from __future__ import annotations
@@ -11,7 +12,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from hierzoo.evaluation.html_report import build_html
 from hierzoo.evaluation.report import build_report, plot_learning_curves
+from hierzoo.evaluation.trace import TraceError
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -22,6 +25,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="training run directories (or their progress.csv): draw "
                    "learning_curves.png (train/ppo.py runs) and imitation_curves.png "
                    "(train/imitate.py runs)")
+    p.add_argument("--html", type=Path, metavar="FILE",
+                   help="write one self-contained HTML page (summary, plots, traced episodes)")
+    p.add_argument("--traces", nargs="+", type=Path, metavar="DIR", default=[],
+                   help="more trace directories for --html (those the results name are read)")
     args = p.parse_args(argv)
     if not args.results and not args.curves:
         p.error("give results JSON files, or --curves RUN_DIR ...")
@@ -34,7 +41,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"wrote {png}", file=sys.stderr)
         if not args.results:
             return 0
+        if args.html:
+            page = build_html(args.results, args.html, args.traces)
+            print(f"wrote {page}", file=sys.stderr)
+            return 0
         md = build_report(args.results, args.out)
+    except TraceError as exc:
+        print(f"report.py: error: {exc}", file=sys.stderr)
+        return 2
     except (OSError, ValueError, KeyError) as exc:
         print(f"report.py: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2

@@ -24,7 +24,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -58,6 +58,8 @@ class Decision:
     verdict: Verdict
     failure: str = ""
     """Why the shield failed ("" when it did not); the verdict is then do nothing."""
+    choices: Mapping[str, int] = field(default_factory=dict)
+    """Each planner's action, by agent (what traces show)."""
 
     @property
     def code(self) -> int:
@@ -192,7 +194,7 @@ class DecisionCycle:
         return Decision(proposal, verdict)
 
     def decide(self, obs: BaseObservation, choices: Mapping[str, int]) -> Decision:
-        return self.check(obs, self.propose(obs, choices))
+        return replace(self.check(obs, self.propose(obs, choices)), choices=dict(choices))
 
     @staticmethod
     def executable(decision: Decision) -> BaseAction:

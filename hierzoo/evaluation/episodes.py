@@ -54,8 +54,9 @@ def _empty(t0: float) -> dict[str, Any]:
 
 
 def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec, seed: int,
-                controller: str, max_steps: int) -> dict[str, Any]:
+                controller: str, max_steps: int, tracer: Any = None) -> dict[str, Any]:
     """Play one episode of ``scenario`` in the raw AEC env; the shield follows its mask.
+    ``tracer`` (:class:`hierzoo.evaluation.trace.EpisodeTracer`) watches without acting.
 
     A planner that raises ends its episode with ``failure_mode="error"`` and the error in
     the record, not the run."""
@@ -74,11 +75,13 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         record.update(_empty(t0), failure_mode="infeasible")
         return record
     rhos = [float(env.grid_observation.rho.max())]
+    if tracer is not None:
+        tracer.start(env, planner, record)
     sims0 = getattr(planner, "simulations", 0)
     reward, vetoes, replaced, illegal, sims, failures, skipped = 0.0, 0, 0, 0, 0, 0, 0
     while True:
         try:
-            info = play_cycle(env, planner)
+            info = play_cycle(env, planner, tracer and tracer.before_grid_step)
         except Exception as exc:  # noqa: BLE001 - a broken planner fails its episode, not the run
             record.update(_empty(t0), steps=env.steps, failure_mode="error",
                           error=f"{type(exc).__name__}: {exc}".splitlines()[0][:200])
@@ -90,6 +93,8 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         sims += int(info["simulations"])
         failures += int(info["shield_failures"])
         skipped += int(info["merge_skipped"])
+        if tracer is not None:
+            tracer.after_step(env, info)
         if not info["game_over"]:
             rhos.append(float(env.grid_observation.rho.max()))
         if env.terminations["shield_0"] or env.truncations["shield_0"]:

@@ -168,3 +168,14 @@ def skip_rows(self: GridStateFromFile, nb_timestep: int) -> None:
     self.curr_iter += nb_timestep
     self.current_datetime += nb_timestep * self.time_interval
     return None
+
+
+def episode_spaces(env: BaseEnv) -> tuple[Any, Any]:
+    """The env's action space of its own modifications and its opponent's action space
+    (what grid2op's ``EpisodeData`` stores beside the agent's; the Runner reads them so)."""
+    return env._helper_action_env, env._opponent_action_space
+
+
+def episode_step_parts(env: BaseEnv) -> tuple[Any, Any]:
+    """The last step's env modification and opponent attack, as the Runner stores them."""
+    return env._env_modification, env._oppSpace.last_attack
