@@ -1,0 +1,106 @@
+"""The HTML report: self-contained, and drawn by a real browser (Debian's headless Chromium).
+
+The browser test skips with a one-line reason when Chromium or playwright is missing,
+except under ``CI=true`` (``.ci/run`` installs both), where that is a failure."""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from eval.evaluate import main as evaluate
+from eval.report import main as report
+from hierzoo.evaluation.trace import SUFFIX
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory):
+    """A page of two controllers traced on the same short stress episode."""
+    out = tmp_path_factory.mktemp("report")
+    results = []
+    for controller in ("donothing", "hier+safer"):
+        path = out / f"{controller}.json"
+        assert evaluate(["--controller", controller, "--scenario", "stress", "--episodes", "1",
+                         "--max-steps", "6", "--trace", str(out / "T"), "--out", str(path),
+                         "--quiet"]) == 0
+        results.append(str(path))
+    html = out / "report.html"
+    assert report([*results, "--html", str(html)]) == 0
+    return html, results, out
+
+
+def test_the_page_requests_nothing_from_a_server(page):
+    text = page[0].read_text()
+    tags = re.findall(r"<(?:script|link|img|iframe)\b[^>]*>", text, flags=re.I)
+    assert tags and not [t for t in tags if re.search(r"(src|href)\s*=", t, flags=re.I)]
+    assert "Plotly.newPlot" in text and "donothing" in text and "hier+safer" in text
+
+
+def test_a_truncated_trace_is_a_one_line_error(page, tmp_path, capsys):
+    _, results, out = page
+    trace = next((out / "T").glob(f"*{SUFFIX}"))
+    bad = tmp_path / trace.name
+    bad.write_text("\n".join(trace.read_text().splitlines()[:-1]))
+    assert report([results[0], "--html", str(tmp_path / "r.html"), "--traces", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "truncated trace" in err and not (tmp_path / "r.html").exists()
+
+
+def _browser():
+    """playwright's sync API, or the reason there is no browser to drive."""
+    if not Path(CHROMIUM).exists():
+        return None, f"no {CHROMIUM} (apt-get install -y chromium)"
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        return None, "playwright is not installed (pip install -e '.[test]')"
+    return sync_playwright, ""
+
+
+def test_chromium_draws_the_page_and_the_slider_moves_the_grid(page, tmp_path):
+    sync_playwright, reason = _browser()
+    if sync_playwright is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true needs the browser test: {reason}")
+        pytest.skip(reason)
+    from PIL import Image
+
+    errors, requests = [], []
+    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+        browser = pw.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
+            viewport={"width": 1280, "height": 900})
+        try:
+            tab = browser.new_page()
+            tab.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            tab.on("pageerror", lambda e: errors.append(str(e)))
+            tab.on("request", lambda r: requests.append(r.url))
+            tab.goto(page[0].as_uri())
+            titles = tab.locator("section.episode .grid .gtitle")
+            titles.first.wait_for()
+            assert titles.count() == 2  # both controllers' grids, side by side
+            before = titles.first.text_content()
+            tab.locator("section.episode .slider").first.fill("4")
+            tab.wait_for_function("document.querySelector('section.episode').dataset.step === '4'")
+            after = titles.first.text_content()
+            text = tab.locator("section.episode .step-text").first.text_content()
+            tab.locator("section.episode").first.scroll_into_view_if_needed()
+            shot = tmp_path / "shot.png"
+            tab.screenshot(path=str(shot))
+        finally:
+            browser.close()
+    assert not errors, errors
+    assert all(u.startswith(("file:", "data:", "blob:")) for u in requests), requests
+    assert "step 0" in before and "step 4" in after, (before, after)
+    assert "shield:" in text and "executed (grid2op)" in text
+    image = Image.open(shot).convert("RGB")
+    colours = image.getcolors(maxcolors=1 << 20)
+    assert image.size == (1280, 900) and len(colours) > 50  # drawn, not blank
