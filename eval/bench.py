@@ -330,6 +330,37 @@ def imitation_throughput(quick: bool, repeats: int) -> dict[str, float]:
     return {"ratio": b / a, "a_ms": 1e3 * a, "b_ms": 1e3 * b, "repeats": repeats}
 
 
+def traced_vs_untraced(quick: bool, repeats: int) -> dict[str, float]:
+    """CPU seconds per step of one stress episode of hier+safer traced (A: the trace and
+    grid2op's EpisodeData written) against the same episode untraced (B): what
+    ``eval/evaluate.py --trace`` adds to a step (its replay plays each episode once more)."""
+    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.evaluation.episodes import run_episode
+    from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+    from hierzoo.evaluation.trace import EpisodeTracer
+
+    steps = 10 if quick else 100
+    spec, scenario = resolve_controller("hier+safer"), get_scenario("stress")
+    env = hierzoo.raw_env(**{**scenario.env_kwargs(), **spec.env_kwargs(), "max_steps": steps})
+    planner, tmp = spec.make_planner(), Path(tempfile.mkdtemp(prefix="hierzoo-bench-trace-"))
+
+    def play(traced: bool) -> Callable[[], float]:
+        def run() -> float:
+            tracer = EpisodeTracer(tmp / "ep.trace.jsonl", tmp / "grid2op") if traced else None
+            t0 = time.process_time()
+            record = run_episode(env, planner, scenario, scenario.episodes[0], episode_seed(0, 0),
+                                 spec.name, steps, tracer=tracer)
+            if tracer is not None:
+                tracer.finish(record)
+            return (time.process_time() - t0) / record["steps"]
+        return run
+
+    try:
+        return alternate(play(True), play(False), repeats)
+    finally:
+        env.close()
+
+
 def ray_vs_pool(quick: bool, repeats: int) -> dict[str, float]:
     """``ratio`` = pool seconds per episode / Ray's (>= 1: Ray as fast); ``a_ms`` the pool's
     ms per episode, ``b_ms`` Ray's, ``overhead_ms`` Ray's round trip per call that plays
@@ -460,6 +491,8 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
                lambda mode=mode: training_throughput(mode, quick, 1 if quick else 2))
     record("training_imitation_labelled_states_per_s_vs_bare", "(the teacher's search)",
            lambda: imitation_throughput(quick, 1 if quick else 2))
+    record("trace_hier_safer_traced_vs_untraced_per_step", "(what --trace adds to a step)",
+           lambda: traced_vs_untraced(quick, repeats))
     for batched in (True, False):
         tag = "batched" if batched else "unbatched"
         for mode in ("flat", "hierarchical"):

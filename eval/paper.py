@@ -51,6 +51,7 @@ from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
 from hierzoo.evaluation.outputs import check_writable, git_version, versions
 from hierzoo.evaluation.runner import Played, play, run_identity
 from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
+from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
 BASELINES = ("donothing", "reconnect", "expert", "random+shield")
@@ -251,6 +252,22 @@ def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], qui
     return tasks
 
 
+def traced_tasks(tasks: list[Task], directory: Path | None, rows: str) -> list[Task]:
+    """The tasks of the ``--trace-rows`` rows (``CTRL@SCEN,...``); none without ``--trace``."""
+    wanted = {tuple(r.strip().rsplit("@", 1)) for r in rows.split(",") if r.strip()}
+    if directory is None:
+        if wanted:
+            raise ValueError("--trace-rows needs --trace DIR")
+        return []
+    if not wanted:
+        raise ValueError("--trace DIR needs --trace-rows CTRL@SCEN,... (the rows to trace)")
+    found = {(t[0].name, t[1]) for t in tasks}
+    if unknown := sorted("@".join(w) for w in wanted - found):
+        raise ValueError(f"--trace-rows {', '.join(unknown)}: not a row of the chosen tables "
+                         f"(rows look like {'@'.join(sorted(found)[0])})")
+    return [t for t in tasks if (t[0].name, t[1]) in wanted]
+
+
 def run_all(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
             resume: bool = False, ray: str | None = None) -> Played:
     """Play ``tasks``, the longest first so that every worker stays busy to the end."""
@@ -445,6 +462,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="keep the episodes in DIR/paper.journal.jsonl, play the rest")
     p.add_argument("--ray", metavar="ADDRESS",
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
+    p.add_argument("--trace", type=Path, metavar="DIR",
+                   help="trace the episodes of the --trace-rows rows into DIR (see evaluate.py)")
+    p.add_argument("--trace-rows", default="", metavar="CTRL@SCEN,...",
+                   help="the rows to trace, e.g. hier+safer@stress,expert+shield@stress")
     p.add_argument("--rewrite", action="store_true",
                    help="play nothing: draw the figures and write tables.md, --results-md and "
                         "--readme again from DIR/paper.json's records (after a change to how "
@@ -477,6 +498,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--readme {args.readme} has no <!-- headline:start --> block")
         run = run_identity({c: spec.describe() for c, spec in sorted(specs.items())},
                            list(plan), args.seed, "quick" if args.quick else "scenario's")
+        traced = traced_tasks(tasks, args.trace, args.trace_rows)
         t0 = time.perf_counter()
         played = run_all(tasks, args.workers, args.out / "paper.journal.jsonl", run,
                          args.resume, args.ray)
@@ -484,6 +506,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2
     records, wall = played.records, time.perf_counter() - t0
+    if traced:
+        try:
+            trace_tasks(traced, records, args.trace)
+        except (TraceMismatchError, OSError) as exc:
+            print(f"paper.py: error: --trace: {exc}", file=sys.stderr)
+            return 2
     results = group(records)
     summaries = summarize_all(results)
     figures = draw_figures(results, args.out, chosen)
@@ -498,6 +526,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}
                              for lbl, c, pv in t.rows]} for t in chosen],
         "summaries": summaries, "figures": figures,
+        **({"traces": trace_reference(args.trace, args.out / "paper.json")} if traced else {}),
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }

@@ -7,8 +7,8 @@
   }
   const episodes = JSON.parse(document.getElementById("hz-episodes").textContent);
   const root = document.getElementById("episodes");
-  const MARKS = {accept: ["circle", "#1f77b4", "action"], veto: ["x", "#d62728", "veto"],
-                 replace: ["diamond", "#ff7f0e", "replacement"]};
+  const MARKS = {accept: ["circle", "action"], veto: ["x", "veto"], replace: ["diamond", "replacement"]};
+  const COLOURS = ["#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf"];
 
   function rhoColour(rho) {  // green below 0.8, yellow to red up to 1, dark red beyond
     if (rho === null || rho === undefined) return "#999";
@@ -19,15 +19,17 @@
 
   function timeline(ep, div) {
     const data = [];
-    ep.runs.forEach((run) => {
-      const x = run.max_rho.map((_, i) => i);
-      data.push({x, y: run.max_rho, name: run.controller, mode: "lines", legendgroup: run.controller});
-      for (const [decision, [symbol, colour, label]] of Object.entries(MARKS)) {
+    ep.runs.forEach((run, r) => {
+      const x = run.max_rho.map((_, i) => i), colour = COLOURS[r % COLOURS.length];
+      data.push({x, y: run.max_rho, name: run.controller, mode: "lines", legendgroup: run.controller,
+                 line: {color: colour}});
+      for (const [decision, [symbol, label]] of Object.entries(MARKS)) {
         const idx = x.filter((i) => run.decision[i] === decision &&
                                     (decision !== "accept" || run.kind[i] !== "do_nothing"));
         if (!idx.length) continue;
         data.push({x: idx, y: idx.map((i) => run.max_rho[i] ?? 1.0), mode: "markers",
-                   marker: {symbol, color: colour, size: 8}, legendgroup: run.controller,
+                   marker: {symbol, color: colour, size: decision === "accept" ? 7 : 10,
+                            line: {color: "#000", width: decision === "accept" ? 0 : 1}}, legendgroup: run.controller,
                    name: `${run.controller}: ${label}`, text: idx.map((i) => run.kind[i]),
                    hovertemplate: `${label} step %{x}: %{text}<extra>${run.controller}</extra>`});
       }

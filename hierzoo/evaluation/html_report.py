@@ -30,17 +30,26 @@ from hierzoo.evaluation.trace import load_traces, traces_of
 ASSETS = Path(__file__).with_name("html_report.js")
 
 
-def _read_results(paths: Sequence[Path]) -> list[tuple[Path, dict[str, Any]]]:
-    docs = []
+def _read_results(paths: Sequence[Path]) -> list[tuple[str, str, list[dict[str, Any]], Path | None]]:
+    """(scenario, controller, records, trace directory) of every results file: those of
+    ``eval/evaluate.py`` (one controller on one scenario) and ``eval/paper.py``'s paper.json."""
+    runs = []
     for p in map(Path, paths):
         try:
             doc = json.loads(p.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ValueError(f"{p}: not a results JSON of eval/evaluate.py ({exc})") from None
-        if not isinstance(doc, dict) or not {"controller", "scenario", "records"} <= set(doc):
-            raise ValueError(f"{p}: not a results JSON of eval/evaluate.py (no records)")
-        docs.append((p, doc))
-    return docs
+        records = doc.get("records") if isinstance(doc, dict) else None
+        if isinstance(records, list) and "scenario" in doc and "controller" in doc:
+            runs.append((doc["scenario"]["name"], doc["controller"]["name"], records,
+                         traces_of(p, doc)))
+        elif isinstance(records, dict):  # paper.json: scenario -> controller -> records
+            runs += [(scen, ctrl, recs, traces_of(p, doc))
+                     for scen, ctrls in records.items() for ctrl, recs in ctrls.items()]
+        else:
+            raise ValueError(f"{p}: not a results JSON of eval/evaluate.py or eval/paper.py "
+                             "(no records)")
+    return runs
 
 
 def _summary_table(groups: dict[str, dict[str, list[dict[str, Any]]]]) -> str:
@@ -190,18 +199,17 @@ max-height:22em;overflow:auto}.slider{width:60%}"""
 def build_html(results: Sequence[Path], out: Path, trace_dirs: Sequence[Path] = ()) -> Path:
     """Write the page to ``out`` (a temporary file renamed); returns ``out``. Traces come
     from the directories the results name (``eval/evaluate.py --trace``) and ``trace_dirs``."""
-    docs = _read_results(results)
+    runs = _read_results(results)
     groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
     max_steps: dict[str, int] = {}
-    wanted: list[tuple[Path, set[tuple[str, str]] | None]] = [(Path(d), None) for d in trace_dirs]
-    for path, d in docs:
-        scen, ctrl = d["scenario"]["name"], d["controller"]["name"]
-        groups.setdefault(scen, {}).setdefault(ctrl, []).extend(d["records"])
-        max_steps[scen] = max(max_steps.get(scen, 0), d["scenario"]["max_steps"])
-        if (tdir := traces_of(path, d)) is not None:
-            wanted.append((tdir, {(ctrl, scen)}))
+    wanted: dict[Path, set[tuple[str, str]] | None] = {Path(d): None for d in trace_dirs}
+    for scen, ctrl, records, tdir in runs:
+        groups.setdefault(scen, {}).setdefault(ctrl, []).extend(records)
+        max_steps[scen] = max([max_steps.get(scen, 0), *(r["max_steps"] for r in records)])
+        if tdir is not None and wanted.get(tdir, set()) is not None:
+            wanted.setdefault(tdir, set()).add((ctrl, scen))  # type: ignore[union-attr]
     traces, seen = [], set()
-    for tdir, keep in wanted:
+    for tdir, keep in wanted.items():
         for t in load_traces([tdir]):
             h = t["header"]
             key = (h["controller"], h["scenario"], h["episode"])
@@ -215,7 +223,7 @@ def build_html(results: Sequence[Path], out: Path, trace_dirs: Sequence[Path] = 
     page = f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>hierzoo report</title>
 <style>{STYLE}</style><script>{get_plotlyjs()}</script></head><body>
 <h1>hierzoo evaluation report</h1>
-<p>{len(docs)} results files; {sum(len(e['runs']) for e in episodes)} traced runs of
+<p>{len(results)} results files; {sum(len(e['runs']) for e in episodes)} traced runs of
 {len(episodes)} episodes. Intervals are 95%: Wilson for survival, Student t for means, normal
 for paired differences. Click a legend entry to hide its curve.</p>
 <h2>Summary</h2>{_summary_table(groups)}

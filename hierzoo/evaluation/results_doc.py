@@ -259,4 +259,16 @@ def results_markdown(doc: dict[str, Any], tables_md: str, figure_dir: Path,
     figs = "".join(f"![{n}](figures/{n})\n" for n in doc["figures"])
     return (head + "## Headline\n\n" + headline_markdown(doc) +
             "\n## Reading\n\n" + reading(doc["summaries"], doc["tables"], doc["records"]) +
-            "\n## Tables\n\n" + tables_md + "## Figures\n\n" + figs)
+            "\n## Tables\n\n" + tables_md + "## Figures\n\n" + figs + INTERACTIVE)
+
+
+#: How to see these results, and chosen rows' episodes step by step, in one HTML page.
+INTERACTIVE = (
+    "\n## Interactive report\n\n"
+    "One self-contained HTML page of this run (summaries, paired comparisons, survival and "
+    "max-ρ plots; the traced rows' episodes step by step, grid drawn, controllers side by "
+    "side). It is not committed: plotly.js inlined makes any such page about 5 MB. Make it "
+    "with:\n\n```bash\n"
+    "python eval/paper.py --out paper --trace paper/traces --trace-rows "
+    "hier+safer@stress,expert+shield@stress\n"
+    "python eval/report.py paper/paper.json --html paper/report.html\n```\n")
