@@ -103,3 +103,19 @@ def test_loading_a_trace_runs_no_code(tmp_path):
     with pytest.raises(TraceError, match="not a hierzoo trace"):
         load_trace(evil)
     assert not marker.exists()
+
+
+def test_paper_traces_only_the_chosen_rows(tmp_path):
+    from types import SimpleNamespace
+
+    from eval.paper import traced_tasks
+
+    a, b = SimpleNamespace(name="hier+safer"), SimpleNamespace(name="expert")
+    tasks = [(a, "stress", 0, 0, 10), (b, "stress", 0, 0, 10), (a, "icaps", 0, 0, 10)]
+    assert traced_tasks(tasks, tmp_path, "hier+safer@stress") == [tasks[0]]
+    assert traced_tasks(tasks, None, "") == []
+    for directory, rows, message in ((None, "expert@stress", "needs --trace DIR"),
+                                     (tmp_path, "", "needs --trace-rows"),
+                                     (tmp_path, "expert@icaps", "not a row")):
+        with pytest.raises(ValueError, match=message):
+            traced_tasks(tasks, directory, rows)
