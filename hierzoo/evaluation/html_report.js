@@ -10,6 +10,8 @@
   const MARKS = {accept: ["circle", "action"], veto: ["x", "veto"], replace: ["diamond", "replacement"]};
   const COLOURS = ["#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf"];
 
+  const esc = (v) => String(v).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+
   function rhoColour(rho) {  // green below 0.8, yellow to red up to 1, dark red beyond
     if (rho === null || rho === undefined) return "#999";
     const t = Math.max(0, Math.min(1, (rho - 0.5) / 0.5));
@@ -89,9 +91,9 @@
     const longest = Math.max(...ep.runs.map((r) => r.steps));
     const ends = ep.runs.map((r) => `${r.controller}: ${r.failure_mode} after ${r.steps} steps` +
       (r.first_trip ? `, first trip line ${r.first_trip.line} (${r.first_trip.name}) at step ${r.first_trip.step}` : ""));
-    sec.innerHTML = `<h3>${ep.scenario} episode ${ep.episode} (${ep.grid}, outage line ${ep.outage_line})</h3>
-      <p>${ends.join("; ")}</p><div class="timeline"></div>
-      <label>step <input type="range" class="slider" min="0" max="${longest}" value="0">
+    sec.innerHTML = `<h3>${esc(ep.scenario)} episode ${esc(ep.episode)} (${esc(ep.grid)}, outage line ${esc(ep.outage_line)})</h3>
+      <p>${esc(ends.join("; "))}</p><div class="timeline"></div>
+      <label>step <input type="range" class="slider" min="0" max="${Number(longest)}" value="0">
       <span class="step-label">0</span></label><div class="cols"></div>`;
     root.appendChild(sec);
     const cols = sec.querySelector(".cols");
