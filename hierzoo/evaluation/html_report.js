@@ -48,12 +48,14 @@
     let rho = run.rho[t], status = run.status[t], over = false;
     if (rho === null) { over = true; rho = run.rho[t - 1]; status = run.status[t - 1]; }
     const pos = ep.layout, data = [], seen = {};
+    const xs = pos.map((p) => p[0]), ys = pos.map((p) => p[1]);
+    const extent = Math.max(Math.max(...xs) - Math.min(...xs), Math.max(...ys) - Math.min(...ys)) || 1;
     ep.line_names.forEach((name, l) => {
       const a = pos[ep.line_or[l]], b = pos[ep.line_ex[l]];
       const key = [ep.line_or[l], ep.line_ex[l]].sort().join("-");
       const k = (seen[key] = (seen[key] ?? -1) + 1);  // parallel lines drawn apart
       const dx = b[0] - a[0], dy = b[1] - a[1], len = Math.hypot(dx, dy) || 1;
-      const off = 6 * k, ox = -dy / len * off, oy = dx / len * off;
+      const off = 0.012 * extent * k, ox = -dy / len * off, oy = dx / len * off;
       const on = status[l] === 1, out = l === ep.outage_line;
       data.push({x: [a[0] + ox, b[0] + ox], y: [a[1] + oy, b[1] + oy], mode: "lines",
                  line: {color: on ? rhoColour(rho[l]) : "#999", width: on ? 4 : 2,
@@ -91,7 +93,7 @@
     const longest = Math.max(...ep.runs.map((r) => r.steps));
     const ends = ep.runs.map((r) => `${r.controller}: ${r.failure_mode} after ${r.steps} steps` +
       (r.first_trip ? `, first trip line ${r.first_trip.line} (${r.first_trip.name}) at step ${r.first_trip.step}` : ""));
-    sec.innerHTML = `<h3>${esc(ep.scenario)} episode ${esc(ep.episode)} (${esc(ep.grid)}, outage line ${esc(ep.outage_line)})</h3>
+    sec.innerHTML = `<h3>${esc(ep.scenario)} episode ${esc(ep.episode)} (${esc(ep.grid)}, ${ep.outage_line === null ? "no locked outage" : "outage line " + esc(ep.outage_line)})</h3>
       <p>${esc(ends.join("; "))}</p><div class="timeline"></div>
       <label>step <input type="range" class="slider" min="0" max="${Number(longest)}" value="0">
       <span class="step-label">0</span></label><div class="cols"></div>`;
