@@ -31,13 +31,15 @@ import hierzoo
 from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner
 from hierzoo.atomic import atomic_write
 from hierzoo.cycle import play_cycle
-from hierzoo.evaluation.outputs import REPO, versions
+from hierzoo.evaluation.outputs import versions
 from hierzoo.grid.grids import make_grid_env
 from hierzoo.predict.screening import LineScreen
 from hierzoo.predict.simulation import predict
 
 warnings.filterwarnings("ignore")
 CASE14, ICAPS, IDF = "l2rpn_case14_sandbox", "l2rpn_icaps_2021", "l2rpn_idf_2023"
+#: The checkout this script runs from (the bench times its train/ scripts).
+REPO = Path(__file__).resolve().parents[1]
 
 
 def alternate(a: Callable[[], float], b: Callable[[], float], repeats: int) -> dict[str, float]:

@@ -11,7 +11,8 @@ on them: they are not single-line cases.
 
 From the endangering cases a fixed set of evaluation cases is chosen deterministically
 (see :func:`hierzoo.evaluation.stress_selection.choose_eval_cases`); the rest stay as a candidate pool for training.
-The result is written atomically to ``eval/stress_cases.json``.
+The result is written atomically over the shipped ``hierzoo/data/stress_cases.json`` (the
+package's data, :mod:`hierzoo.data`), which the ``stress`` scenario and training read.
 
     python eval/find_stress_cases.py            # full scan, about a minute on one core
     python eval/find_stress_cases.py --wide     # the wide set instead (hierzoo/evaluation/stress_wide.py)
@@ -30,6 +31,7 @@ import lightsim2grid
 import numpy as np
 from tqdm import tqdm
 
+from hierzoo.data import STRESS_CASES, STRESS_WIDE, data_dir
 from hierzoo.evaluation.stress_selection import (
     SELECTION_RULE,
     choose_eval_cases,
@@ -46,7 +48,7 @@ GRID = "l2rpn_case14_sandbox"
 STARTS = (48, 144, 240, 336)
 EPISODE_STEPS = 200
 N_EVAL = 20
-OUT = Path(__file__).with_name("stress_cases.json")
+
 
 def scan(env: Any, starts: tuple[int, ...]) -> dict[str, list[dict]]:
     """Every (chronic, start, line), sorted into feasible / cascading / infeasible cases.
@@ -124,18 +126,19 @@ def summarize(cases: list[dict], eval_ids: list[str], scanned: dict[str, list[di
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--out", type=Path, help="where to write (default: the shipped "
+                        f"hierzoo/data/{STRESS_CASES}, or {STRESS_WIDE} with --wide)")
     parser.add_argument("--n-eval", type=int, default=N_EVAL)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--wide", action="store_true", help="build eval/stress_wide.json: "
+    parser.add_argument("--wide", action="store_true", help=f"build {STRESS_WIDE}: "
                         "100 single and double outages at starts of no other scenario")
     args = parser.parse_args()
     if args.wide:
-        from hierzoo.evaluation.stress_wide import OUT as WIDE_OUT
         from hierzoo.evaluation.stress_wide import build
 
-        build(args.seed, args.out if args.out != OUT else WIDE_OUT)
+        build(args.seed, args.out)
         return
+    out = args.out or data_dir() / STRESS_CASES
 
     env = make_grid_env(GRID, seed=args.seed, locked_outages=True)
     names = chronic_names(env)
@@ -168,10 +171,10 @@ def main() -> None:
         "infeasible": scanned["infeasible"],
         "nominal": scanned["nominal"],
     }
-    write_json_atomically(data, args.out)
+    write_json_atomically(data, out)
     print(json.dumps(summary, indent=1))
     print("eval cases:", ", ".join(eval_ids))
-    print(f"wrote {args.out}")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

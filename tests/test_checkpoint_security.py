@@ -78,7 +78,7 @@ def test_numpy_payload_is_refused_at_save_and_at_load(tmp_path):
     assert not (tmp_path / "a.pt").exists()
     torch.save({"format": CHECKPOINT_FORMAT, "model": net.state_dict(),
                 "config": net.config(), "rng": np.zeros(3)}, tmp_path / "b.pt")
-    with pytest.raises(CheckpointError, match="convert_checkpoint.py"):
+    with pytest.raises(CheckpointError, match="holds numpy.*retrain it.*of commit fec2e0e"):
         load_checkpoint(tmp_path / "b.pt")
 
 

@@ -63,7 +63,7 @@ def test_scenarios_are_fixed_and_fit_their_chronics():
         assert {ep.chronic for ep in s.episodes} == set(CHRONICS[s.grid])
         assert all(ep.start + s.max_steps <= lengths[s.grid] for ep in s.episodes)
         assert grid_layout(s.grid)[:2] == (CHRONICS[s.grid], lengths[s.grid])  # grid2op's own
-    committed = json.loads((ROOT / "eval" / "stress_cases.json").read_text())["eval_ids"]
+    committed = json.loads((ROOT / "hierzoo" / "data" / "stress_cases.json").read_text())["eval_ids"]
     assert [ep.case_id for ep in get_scenario("stress").episodes] == committed
 
 
@@ -138,7 +138,7 @@ class _Disconnect(Planner):
     def __init__(self, line: int):
         self.line = line
 
-    def act(self, observation, env) -> int:
+    def act(self, observation, context=None) -> int:
         return 1 + self.line if observation["action_mask"][1 + self.line] else 0
 
 

@@ -10,7 +10,7 @@ import torch
 
 import hierzoo
 from hierzoo.actions.intents import INTENTS
-from hierzoo.agents.controllers import resolve_controller
+from hierzoo.agents.controllers import load_planner, resolve_controller
 from hierzoo.agents.guided import GuidedPlanner
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, save_checkpoint
 from hierzoo.evaluation.scenarios import get_scenario
@@ -33,9 +33,9 @@ def _play(planner, spec, episode=4, steps=15):
     env.reset(seed=0, options=scen.reset_options(scen.episodes[episode], steps))
     while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
         obs, view = env.grid_observation, env.observe("planner_0")
-        before = getattr(planner, "simulations", 0)
+        before = planner.simulations
         action = planner.act(view, env.planner_context("planner_0"))
-        spent = getattr(planner, "simulations", 0) - before
+        spent = planner.simulations - before
         env.step(action)
         yield obs, view, action, spent, env.decision, env.grounder.budget
         env.step(int(env.observe("shield_0")["action_mask"].argmax()))
@@ -45,14 +45,15 @@ def _play(planner, spec, episode=4, steps=15):
 def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
     path = _checkpoint(tmp_path / "p.pt", search={"top_k": 2, "stop_below": 0.98,
                                                   "penalties": {"redispatch": 0.1}})
-    planner = PolicyPlanner.from_checkpoint(path)
+    planner = load_planner(path)
     assert isinstance(planner, GuidedPlanner)
     assert (planner.top_k, planner.stop_below) == (2, 0.98)
     assert planner.penalty == [0.1 if k == "redispatch" else 0.0 for k in INTENTS]
     assert resolve_controller("hier+safer", path).make_planner().top_k == 2
     plain = _checkpoint(tmp_path / "plain.pt")
-    assert type(PolicyPlanner.from_checkpoint(plain)) is PolicyPlanner
-    assert GuidedPlanner.from_checkpoint(plain).top_k == 3  # the guided controller's default
+    assert type(load_planner(plain)) is PolicyPlanner
+    assert load_planner(plain, search=True).top_k == 3  # the guided controller's default
+    assert type(PolicyPlanner.from_checkpoint(path)) is PolicyPlanner  # the class it is asked
 
 
 @pytest.mark.parametrize("search, problem", [({"top_k": 0}, "top_k must be"),
@@ -132,7 +133,7 @@ def _view_and_choice(planner, action_mask):
 def test_out_of_danger_a_line_is_switched_back_when_predicted_below_the_limit(
         tmp_path, predicted, reconnects):
     path = _checkpoint(tmp_path / "p.pt", search={"reconnect_below": 1.0})
-    planner = PolicyPlanner.from_checkpoint(path)
+    planner = load_planner(path)
     asked = []
     view, policy_choice = _view_and_choice(planner, [1, 0, 1, 0, 0, 0])
     action = planner.act(view, _fake_context(0.7, predicted, asked, flows=4))
@@ -143,7 +144,7 @@ def test_out_of_danger_a_line_is_switched_back_when_predicted_below_the_limit(
 @pytest.mark.parametrize("grounded_rho, acts", [(0.80, True), (0.93, False)])
 def test_the_watch_band_tries_once_per_visit_and_acts_only_on_a_gain(tmp_path, grounded_rho, acts):
     path = _checkpoint(tmp_path / "p.pt", search={"watch_above": 0.9, "watch_reset": 0.05})
-    planner = PolicyPlanner.from_checkpoint(path)
+    planner = load_planner(path)
     view, policy_choice = _view_and_choice(planner, [1, 1, 0, 1, 0, 0])
     # max ρ along the visit: enter the band, linger, rise into danger (the full search),
     # come back, fall to 0.85 (the visit ends at watch_above - watch_reset), enter again

@@ -16,7 +16,7 @@ from hierzoo.evaluation.scenarios import (
 from hierzoo.evaluation.stress_wide import START_GAP, WIDE_STARTS
 
 ROOT = Path(__file__).resolve().parents[1]
-WIDE = json.loads((ROOT / "eval" / "stress_wide.json").read_text())
+WIDE = json.loads((ROOT / "hierzoo" / "data" / "stress_wide.json").read_text())
 
 
 def test_wide_has_100_single_and_double_cases_at_starts_of_its_own():

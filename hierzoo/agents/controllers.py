@@ -6,8 +6,8 @@ A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing`
 (:mod:`hierzoo.agents.teacher`, the only scripted ones that play intents; ``teacher_act``
 never does nothing in danger when an intent grounds, ``teacher_dp`` adds 0.05 to a
 disconnection's score), and the
-learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
-(or ``checkpoint=``) by :meth:`hierzoo.agents.policy.PolicyPlanner.from_checkpoint`, and
+learned ``flat`` and ``hier``, loaded from the shipped ``checkpoints/flat.pt`` /
+``checkpoints/hier.pt`` (:mod:`hierzoo.data`; or ``checkpoint=``) by :func:`load_planner`, and
 ``guided`` (:mod:`hierzoo.agents.guided`: a hierarchical policy ranks, a bounded search decides). Shields: any
 of :data:`hierzoo.shields.SHIELDS`; ``shield`` means ``simulate`` (so ``random+shield`` is
 the paper's "Random Safe" / "CBF-only" baseline). No shield means ``none``.
@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.guided import GuidedPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
 from hierzoo.agents.policy import (
     CheckpointError,
@@ -42,6 +43,7 @@ from hierzoo.agents.policy import (
     load_checkpoint,
 )
 from hierzoo.agents.teacher import ActingTeacher, CautiousTeacher, SearchTeacher
+from hierzoo.data import CHECKPOINTS, data_dir
 from hierzoo.shields import SHIELDS
 
 #: Scripted planners and the layout they play in (flat: concrete actions, no grounding).
@@ -57,7 +59,17 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}
 SHIELD_ALIASES: dict[str, str] = {"shield": "simulate"}
-CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+#: The shipped planners (a checkout's top-level ``checkpoints`` links here).
+CHECKPOINT_DIR = data_dir() / CHECKPOINTS
+
+
+def load_planner(checkpoint: str | Path, search: bool = False) -> PolicyPlanner:
+    """The planner a checkpoint deploys: the policy-guided bounded search
+    (:class:`~hierzoo.agents.guided.GuidedPlanner`) when the checkpoint holds a ``search``
+    key (the shipped ``hier.pt``, with those options) or ``search`` asks for it (the
+    ``guided`` controller), else the network alone."""
+    planner = GuidedPlanner if search or "search" in load_checkpoint(checkpoint) else PolicyPlanner
+    return planner.from_checkpoint(checkpoint)
 
 
 class UnknownControllerError(ValueError):
@@ -80,11 +92,7 @@ class ControllerSpec:
         if self.planner in SCRIPTED:
             return SCRIPTED[self.planner]()
         assert self.checkpoint is not None
-        if self.planner == "guided":  # the policy ranks, a bounded search decides
-            from hierzoo.agents.guided import GuidedPlanner
-
-            return GuidedPlanner.from_checkpoint(self.checkpoint)
-        return PolicyPlanner.from_checkpoint(self.checkpoint)
+        return load_planner(self.checkpoint, search=self.planner == "guided")
 
     def env_kwargs(self) -> dict[str, Any]:
         """Options of :class:`hierzoo.raw_env` this controller needs."""
@@ -171,5 +179,5 @@ def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
     if mode != LEARNED[planner]:
         raise CheckpointError(f"checkpoint {path} holds a {mode} policy, controller {name!r} "
                               f"needs a {LEARNED[planner]} one")
-    PolicyPlanner.from_checkpoint(path)  # the weights must fit the network too
+    load_planner(path, search=planner == "guided")  # the weights must fit the network too
     return ControllerSpec(name, planner, shield, mode, str(path.resolve()))

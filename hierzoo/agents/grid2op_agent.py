@@ -75,7 +75,7 @@ class HierzooAgent(BaseAgent):
 
     def act(self, observation: BaseObservation, reward: float, done: bool = False) -> BaseAction:
         cycle = self.cycle
-        before = getattr(self.planner, "simulations", 0)
+        before = self.planner.simulations
         choices = {}
         for agent in cycle.planners:
             view = cycle.view(agent, observation)
@@ -84,7 +84,7 @@ class HierzooAgent(BaseAgent):
         decision = cycle.decide(observation, choices)
         self.last_decision = decision
         self.simulations += (decision.proposal.simulations + decision.verdict.simulations
-                             + getattr(self.planner, "simulations", 0) - before)
+                             + self.planner.simulations - before)
         return cycle.executable(decision)
 
     def __repr__(self) -> str:

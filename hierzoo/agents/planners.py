@@ -77,13 +77,17 @@ class Planner(ABC):
     """Chooses one planner action per AEC cycle."""
 
     name = "planner"
+    simulations: int = 0
+    """Power flows the planner computed itself since it was made (the expert's predictions,
+    a search's groundings); the evaluation loop counts its growth over an episode."""
 
     def reset(self, seed: int | None = None) -> None:  # noqa: B027 - optional hook
         """Called at the start of each episode; seed any randomness here."""
 
     @abstractmethod
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
-        """An action allowed by ``observation["action_mask"]``."""
+        """An action allowed by ``observation["action_mask"]``; ``context`` is this step's
+        :class:`PlannerContext` (``None`` only where no grid is live, as in unit tests)."""
 
 
 class DoNothingPlanner(Planner):

@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from hierzoo.actions.features import ROW_DIM
-from hierzoo.agents.planners import Planner
+from hierzoo.agents.planners import Planner, PlannerContext
 from hierzoo.atomic import atomic_write
 
 CHECKPOINT_FORMAT = "hierzoo-policy-v1"
@@ -112,8 +112,9 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         if what is None:  # not a global refused: bytes that are no pickle torch writes
             raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file "
                                   "(UnpicklingError): retrain or restore it") from None
-        hint = (": convert a trusted older checkpoint once with train/convert_checkpoint.py"
-                if what.startswith("numpy") else "")
+        hint = (": a checkpoint from before numpy arrays were dropped (issue 15); retrain it, "
+                "or convert a trusted one once with train/convert_checkpoint.py of commit "
+                "fec2e0e" if what.startswith("numpy") else "")
         raise CheckpointError(f"checkpoint {path} holds {what}, not only tensors and plain "
                               f"types: refused unread (nothing in it was run){hint}") from None
     except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
@@ -224,14 +225,9 @@ class PolicyPlanner(Planner):
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
-        """The planner a checkpoint deploys: a checkpoint with a ``search`` key (the shipped
-        ``hier.pt``) deploys :class:`hierzoo.agents.guided.GuidedPlanner`, the policy-guided
-        bounded search, with those options; any other plays the network alone."""
+        """The network alone, with the checkpoint's options (which planner a checkpoint
+        deploys is :func:`hierzoo.agents.controllers.load_planner`'s choice)."""
         net, data = load_policy(path)
-        if "search" in data and cls is PolicyPlanner:
-            from hierzoo.agents.guided import GuidedPlanner
-
-            return GuidedPlanner.from_checkpoint(path, greedy)
         return cls(net, data.get("mode", "hierarchical"), greedy, act_above=data.get("act_above"),
                    second_choice=bool(data.get("second_choice", False)))
 
@@ -240,19 +236,19 @@ class PolicyPlanner(Planner):
             self.gen.manual_seed(seed)
 
     @torch.no_grad()
-    def act(self, observation: dict[str, np.ndarray], env: Any = None) -> int:
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         rows = torch.as_tensor(observation["observation"]).unsqueeze(0)
         mask = act_mask(observation, self.act_above).unsqueeze(0)
         logits, _ = self.net(rows, mask)
         if not self.greedy:
             return int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen))
         first = int(logits.argmax(dim=-1))
-        if (not self.second_choice or env is None or self.mode != "hierarchical"
+        if (not self.second_choice or context is None or self.mode != "hierarchical"
                 or mask[0, 0] or int(mask.sum()) < 2):
             return first  # not in danger under the act_above rule, or a single choice
-        return self._better_of_two(logits[0], first, env)
+        return self._better_of_two(logits[0], first, context)
 
-    def _better_of_two(self, logits: torch.Tensor, first: int, context: Any) -> int:
+    def _better_of_two(self, logits: torch.Tensor, first: int, context: PlannerContext) -> int:
         from hierzoo.actions.intents import INTENTS
 
         def grounded_rho(intent: int) -> float:

@@ -74,7 +74,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         record.update(_empty(t0), failure_mode="infeasible")
         return record
     rhos = [float(env.grid_observation.rho.max())]
-    sims0 = getattr(planner, "simulations", 0)
+    sims0 = planner.simulations
     reward, vetoes, replaced, illegal, sims, failures, skipped = 0.0, 0, 0, 0, 0, 0, 0
     while True:
         try:
@@ -99,7 +99,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         steps=env.steps, reward=round(reward, 6), initial_rho=round(rhos[0], 6),
         max_rho=round(max(rhos), 6), mean_margin=round(sum(margins) / len(margins), 6),
         min_margin=round(min(margins), 6), vetoes=vetoes, replaced=replaced, illegal=illegal,
-        simulations=sims + getattr(planner, "simulations", 0) - sims0,
+        simulations=sims + planner.simulations - sims0,
         failure_mode=env.failure_mode, survived=env.failure_mode == "time_limit",
         shield_failures=failures, error="", merge_skipped=skipped, wall_s=round(time.perf_counter() - t0, 4),
     )

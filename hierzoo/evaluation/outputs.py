@@ -11,10 +11,12 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
+import hierzoo
 from hierzoo.atomic import atomic_write
 from hierzoo.evaluation import report
 
-REPO = Path(__file__).resolve().parents[2]
+#: The folder the package is imported from: a checkout's root, or site-packages.
+SOURCE_ROOT = Path(hierzoo.__file__).resolve().parent.parent
 
 
 class EvaluationError(ValueError):
@@ -22,15 +24,19 @@ class EvaluationError(ValueError):
 
 
 def git_version(short: bool = True) -> str:
-    """The repository's commit (``-dirty`` when tracked files differ), or "" outside git."""
+    """The commit of the checkout hierzoo runs from (``-dirty`` when tracked files differ),
+    or "" for an installed copy (even one whose site-packages sits inside a repository)."""
     try:
-        commit = subprocess.run(["git", "rev-parse", *(["--short"] if short else []), "HEAD"],
-                                cwd=REPO, capture_output=True, text=True, check=True,
-                                timeout=5).stdout.strip()
+        top, commit = subprocess.run(
+            ["git", "rev-parse", "--show-toplevel", *(["--short"] if short else []), "HEAD"],
+            cwd=SOURCE_ROOT, capture_output=True, text=True, check=True,
+            timeout=5).stdout.split()
+        if Path(top).resolve() != SOURCE_ROOT:
+            return ""
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=REPO, capture_output=True, text=True, check=True,
+                               cwd=SOURCE_ROOT, capture_output=True, text=True, check=True,
                                timeout=5).stdout
-    except (OSError, subprocess.SubprocessError):
+    except (OSError, subprocess.SubprocessError, ValueError):
         return ""
     return commit + ("-dirty" if dirty.strip() and not short else "")
 

@@ -15,7 +15,6 @@ import os
 import sys
 from collections import deque
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 from hierzoo.evaluation.pool import MAX_ATTEMPTS, WorkerDiedError, crash_requested, die_now
@@ -58,8 +57,10 @@ def connect(address: str, num_cpus: int) -> Any:
         kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False,
                                       logging_level="error")
         if address == "local":  # actors import this checkout's hierzoo, as the driver does
-            root = str(Path(__file__).resolve().parents[2])
-            path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+            from hierzoo.evaluation.outputs import SOURCE_ROOT
+
+            path = os.pathsep.join(p for p in (str(SOURCE_ROOT), os.environ.get("PYTHONPATH"))
+                                   if p)
             # Ray runs its workers at nice 15: on a machine shared with other work they get
             # a sliver of the CPU (measured here: episodes 7.6x slower than the local pool's
             # under a load of 10); a cluster started for this run runs them as its driver.

@@ -9,8 +9,8 @@ scenario are spread over all of them.
 | scenario | grid | episodes | what varies |
 |---|---|---|---|
 | ``nominal`` | ``l2rpn_case14_sandbox`` | 30 | 3 chronics × starts 0, 36, …, 324 |
-| ``stress`` | ``l2rpn_case14_sandbox`` | 20 | the committed cases of ``stress_cases.json`` (``eval: true``): one line forced out at the first step and locked all episode |
-| ``stress_wide`` | ``l2rpn_case14_sandbox`` | 100 | the committed cases of ``stress_wide.json``: 70 single and 30 double locked outages at start points of no other scenario (:mod:`hierzoo.evaluation.stress_wide`) |
+| ``stress`` | ``l2rpn_case14_sandbox`` | 20 | the committed cases of ``hierzoo/data/stress_cases.json`` (``eval: true``): one line forced out at the first step and locked all episode |
+| ``stress_wide`` | ``l2rpn_case14_sandbox`` | 100 | the committed cases of ``hierzoo/data/stress_wide.json``: 70 single and 30 double locked outages at start points of no other scenario (:mod:`hierzoo.evaluation.stress_wide`) |
 | ``unseen`` | ``l2rpn_case14_sandbox_diff_grid`` | 20 | 3 chronics × starts 18, 72, …, 342 (zero-shot: other line parameters) |
 | ``icaps`` | ``l2rpn_icaps_2021`` | 20 | 2 chronics × starts 0, 8, …, 72, with the grid's own GeometricOpponent, seeded per episode (zero-shot) |
 | ``idf`` | ``l2rpn_idf_2023`` | 20 | 118 substations, storage: 2 chronics × starts 0, 36, …, 324, with the grid's own multi-area opponent, seeded per episode (zero-shot; the multi-planner table) |
@@ -40,12 +40,11 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+from hierzoo.data import STRESS_CASES, STRESS_WIDE, data_file
+
 EPISODE_STEPS = 200
 SEED_STRIDE = 1000
 MAX_BASE_SEED = 2_000_000  # keeps every episode seed below 2**31 - 1, grid2op's largest seed
-#: The committed stress cases (data beside the scripts that find them: eval/).
-STRESS_FILE = Path(__file__).resolve().parents[2] / "eval" / "stress_cases.json"
-WIDE_FILE = STRESS_FILE.with_name("stress_wide.json")
 
 CASE14 = "l2rpn_case14_sandbox"
 UNSEEN = "l2rpn_case14_sandbox_diff_grid"
@@ -130,12 +129,13 @@ def _interleaved(grid: str, starts: tuple[int, ...], n: int,
 
 
 @cache
-def _stress_data() -> dict[str, Any]:
-    return json.loads(STRESS_FILE.read_text())
+def stress_data() -> dict[str, Any]:
+    """The committed stress cases (``hierzoo/data/stress_cases.json``), read once."""
+    return json.loads(data_file(STRESS_CASES).read_text())
 
 
 def _stress_episodes() -> tuple[EpisodeSpec, ...]:
-    data = _stress_data()
+    data = stress_data()
     by_id = {c["id"]: c for c in data["cases"]}
     cases = [by_id[i] for i in data["eval_ids"]]
     return tuple(EpisodeSpec(i, c["chronic"], c["chronic_index"], c["start"], c["line"], c["id"])
@@ -144,9 +144,7 @@ def _stress_episodes() -> tuple[EpisodeSpec, ...]:
 
 @cache
 def _wide_episodes() -> tuple[EpisodeSpec, ...]:
-    if not WIDE_FILE.is_file():
-        return ()
-    data = json.loads(WIDE_FILE.read_text())
+    data = json.loads(data_file(STRESS_WIDE).read_text())
     by_id = {c["id"]: c for c in data["cases"]}
     cases = [by_id[i] for i in data["eval_ids"]]
     return tuple(EpisodeSpec(i, c["chronic"], c["chronic_index"], c["start"], c["lines"][0],
@@ -253,7 +251,7 @@ def training_start_allowed(chronic: str | int, start: int, grid: str = CASE14,
 
 def stress_training_pool() -> list[dict[str, Any]]:
     """The committed stress cases free for training (``eval: false``), as in the JSON."""
-    return [c for c in _stress_data()["cases"] if not c["eval"]]
+    return [c for c in stress_data()["cases"] if not c["eval"]]
 
 
 def stress_case_allowed(chronic: str | int, start: int, line: int) -> bool:

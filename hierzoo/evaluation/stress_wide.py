@@ -15,7 +15,7 @@ a wide case's (chronic, start) point with an outage:
    doubles are chosen by :func:`hierzoo.evaluation.stress_selection.choose_eval_cases`
    (round robin over chronics, least used line or pair first).
 
-    python eval/find_stress_cases.py --wide     # writes eval/stress_wide.json (a few minutes)
+    python eval/find_stress_cases.py --wide     # writes hierzoo/data/stress_wide.json (a few minutes)
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import lightsim2grid
 import numpy as np
 from tqdm import tqdm
 
+from hierzoo.data import STRESS_WIDE, data_dir
 from hierzoo.evaluation.stress_selection import (
     choose_eval_cases,
     chronic_names,
@@ -51,7 +52,6 @@ PAIRS_PER_POINT = 12
 N_SINGLE = 70
 N_DOUBLE = 30
 EPISODE_STEPS = 200
-OUT = Path(__file__).resolve().parents[2] / "eval" / "stress_wide.json"
 SELECTION = (
     "Eligible as for stress: do-nothing ends in game over, or its max rho exceeds that of "
     "the same (chronic, start) without outage. N_SINGLE singles and N_DOUBLE doubles (pairs "
@@ -119,8 +119,10 @@ def choose(cases: list[dict], n_single: int, n_double: int) -> list[str]:
     return choose_eval_cases(singles, n_single) + choose_eval_cases(doubles, n_double)
 
 
-def build(seed: int = 0, out: Path = OUT) -> dict[str, Any]:
-    """Scan, choose and write the wide set; returns the summary."""
+def build(seed: int = 0, out: Path | None = None) -> dict[str, Any]:
+    """Scan, choose and write the wide set (by default over the shipped one, which the
+    ``stress_wide`` scenario reads); returns the summary."""
+    out = out or data_dir() / STRESS_WIDE
     scanned = scan_wide(seed)
     cases = endangering_cases(scanned)
     chosen = set(choose(cases, N_SINGLE, N_DOUBLE))

@@ -10,16 +10,15 @@ from __future__ import annotations
 
 import ast
 import inspect
-import json
 from typing import Any
 
 import numpy as np
 
 from hierzoo.evaluation.scenarios import (
     EPISODE_STEPS,
-    STRESS_FILE,
     EpisodeSpec,
     Scenario,
+    stress_data,
     training_start_allowed,
 )
 
@@ -42,10 +41,9 @@ def start_allowed(grid: str, chronic: int, start: int) -> bool:
 
 
 def training_pool(grid: str) -> tuple[list[dict], set[tuple[int, int, int]]]:
-    """Locked-outage cases free for training on ``grid``, and the evaluation's cases."""
-    if not STRESS_FILE.is_file():
-        return [], set()
-    data = json.loads(STRESS_FILE.read_text())
+    """Locked-outage cases free for training on ``grid``, and the evaluation's cases (none
+    for a grid the committed cases are not on; a missing case file is an error)."""
+    data = stress_data()
     if data.get("grid") != grid:
         return [], set()
     pool = [c for c in data["cases"] if not c["eval"]]
