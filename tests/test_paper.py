@@ -63,9 +63,16 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     text = md.read_text()
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
     assert "wall ms/step" in text and "wall ms/step" not in tables  # tables.md replays
-    assert "Zonal planners (Table X, idf)" in text
-    assert "`hier+safer` survives" in text and "episodes); against `donothing+projection`" in text
-    assert "Table XI (stress_wide), `hier` under each shield, paired with `simulate`" in text
+    claims, by_table = text.split("## Reading")[1].split("## Tables")[0].split("**Table by table.**")
+    assert "**The paper's claims.**" in claims and "Table II: hierarchical + shield" in claims
+    sentences = [line for line in by_table.splitlines() if line.startswith("- Table ")]
+    assert [line.split(" (")[0][8:] for line in sentences] == [
+        "I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X", "XI", "XII", "XIII", "XIV",
+        "XV", "XVI"]  # one sentence per table, in table order
+    assert "- Table X (idf): more zonal planners change" in by_table
+    assert "- Table XII (stress): `hier+safer` survives" in by_table
+    assert "`donothing+projection`" in sentences[11]
+    assert sentences[10].startswith("- Table XI (stress_wide): ") and "`simulate`" in sentences[10]
 
 
 def test_rewrite_reads_the_documents_again_from_the_records_playing_nothing(quick_run, tmp_path,
