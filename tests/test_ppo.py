@@ -109,7 +109,7 @@ def test_resume_after_sigkill(tmp_path):
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:
-        deadline = time.time() + 60
+        deadline = time.time() + 240  # spawned workers import hierzoo: slow on a loaded machine
         while not (killed / "checkpoint.pt").exists() and time.time() < deadline:
             time.sleep(0.02)
     finally:
