@@ -325,6 +325,8 @@ class WorkerPool:
         """Tasks run again because their worker died, over the pool's life."""
         self.timeouts = 0
         """Tasks run again because their worker missed the deadline (and was killed)."""
+        self.replays: dict[int, dict[str, int]] = {}
+        """The last :meth:`imap`'s replayed tasks: index → ``{"retries", "timeouts"}``."""
         self._workers: list[Any] = [None] * self.size
         self._info: list[tuple[int, int]] = [(0, 0)] * self.size
         self._logs: list[list[Any]] = [[] for _ in range(self.size)]
@@ -431,6 +433,7 @@ class WorkerPool:
         labels = [f"task {i}" if label is None else label(t) for i, t in enumerate(tasks)]
         hooks = [_hook(str(i if key is None else key(t))) for i, t in enumerate(tasks)]
         pending = deque((i, 0) for i in range(len(tasks)))
+        self.replays = {}
         busy: dict[int, tuple[int, int, float | None]] = {}  # slot → (task, attempt, deadline)
         try:
             while pending or busy:
@@ -463,6 +466,8 @@ class WorkerPool:
                         raise TaskError(f"{labels[i]} failed in a worker:\n{out}")
                     else:
                         self._failed(s, status, out, labels[i], attempt)
+                        counts = self.replays.setdefault(i, {"retries": 0, "timeouts": 0})
+                        counts["retries" if status == "died" else "timeouts"] += 1
                         pending.appendleft((i, attempt + 1))
         finally:
             for s in busy:  # abandoned mid-run: those workers' results would come late

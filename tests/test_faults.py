@@ -90,5 +90,7 @@ def test_a_worker_killed_mid_episode_is_replaced_and_its_episode_replayed(monkey
     records = sorted(ev.run_tasks(tasks, 2), key=lambda r: r["episode"])
     assert pool.retries == 1 and len(set(pool.pids()) - pids) == 1
     assert "a worker died (exit code -9) running episode 1 of expert" in capsys.readouterr().err
-    assert without_wall(records) == without_wall(alone)
+    assert [r["retries"] for r in records] == [0, 1, 0, 0]
+    assert ([{k: v for k, v in r.items() if k != "retries"} for r in without_wall(records)]
+            == [{k: v for k, v in r.items() if k != "retries"} for r in without_wall(alone)])
     ev.close_workers()

@@ -32,7 +32,8 @@ def _tasks(n: int):
 
 
 def _strip(records):
-    return sorted(({k: v for k, v in r.items() if k != "wall_s"} for r in records),
+    return sorted(({k: v for k, v in r.items() if k not in ("wall_s", "retries", "timeouts")}
+                   for r in records),
                   key=lambda r: r["episode"])
 
 
@@ -59,7 +60,7 @@ def test_a_dead_actor_has_its_episode_replayed(cluster, monkeypatch, capsys):
     pids, retries = set(pool.pids()), pool.retries
     monkeypatch.setenv(KILL_ENV, "2")
     records = ev.run_tasks(tasks, 2, ray="local")
-    assert pool.retries == retries + 1
+    assert pool.retries == retries + 1 and [r["retries"] for r in records] == [0, 0, 1]
     assert "a worker died (ActorDiedError) running episode 2" in capsys.readouterr().err
     assert set(pool.pids()) != pids
     monkeypatch.delenv(KILL_ENV)

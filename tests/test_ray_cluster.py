@@ -50,7 +50,8 @@ def kill_node_of(c: Cluster, pid: int) -> None:
 
 
 def _strip(records):
-    return [{k: v for k, v in r.items() if k != "wall_s"} for r in records]
+    return [{k: v for k, v in r.items() if k not in ("wall_s", "retries", "timeouts")}
+            for r in records]
 
 
 def test_a_lost_node_changes_no_record_and_no_weight(cluster, tmp_path, monkeypatch, capsys):

@@ -121,6 +121,8 @@ def test_evaluate_cli_with_a_hung_worker_gives_the_unhung_records(tmp_path):
     alone = ev.run_tasks([ev.Task(spec, "stress", i, episode_seed(0, i), 5) for i in range(3)],
                          1)
     ev.close_workers()
-    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in doc["records"]]
-    assert strip == [{k: v for k, v in json.loads(json.dumps(r)).items() if k != "wall_s"}
+    assert doc["records"][2]["timeouts"] >= 1 and doc["records"][2]["retries"] == 0
+    replay = ("wall_s", "retries", "timeouts")
+    strip = [{k: v for k, v in r.items() if k not in replay} for r in doc["records"]]
+    assert strip == [{k: v for k, v in json.loads(json.dumps(r)).items() if k not in replay}
                      for r in alone]

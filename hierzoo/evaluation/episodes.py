@@ -15,7 +15,10 @@ those of them where it executed a corrective action instead of do nothing;
 (:mod:`hierzoo.cycle`); ``error`` the planner's error when ``failure_mode`` is ``error``;
 ``planners`` the zonal planners the controller ran as, ``merge_skipped`` the planners'
 proposals the merge dropped over the episode (a conflict with an earlier planner's, or
-over the grid's per-step limits on lines and substations changed).
+over the grid's per-step limits on lines and substations changed); ``retries`` and
+``timeouts`` the times the episode was played again because its worker died or missed the
+``--task-timeout`` deadline (:class:`hierzoo.workers.WorkerPool`; a replay is seeded alike, so
+every other field is the first try's).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ RECORD_FIELDS: tuple[str, ...] = (
     "failure_mode", "simulations", "wall_s",
     # additions beyond the issue's list
     "case_id", "initial_rho", "replaced", "illegal", "survived", "shield_failures", "error",
-    "planners", "merge_skipped",
+    "planners", "merge_skipped", "retries", "timeouts",
 )
 
 
@@ -207,6 +210,7 @@ def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None,
     tasks = [Task(*t) for t in tasks]
     if not tasks:  # a resume with nothing left to play starts no worker
         return []
+    pool = None
     if workers == 1 and ray is None and task_timeout is None:
         init_worker()
         results: Iterable[tuple[int, dict[str, Any]]] = enumerate(map(run_task, tasks))
@@ -215,6 +219,8 @@ def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None,
         results = pool.imap(tasks, label=Task.describe, key=lambda t: t.episode)
     records: list[Any] = [None] * len(tasks)
     for i, rec in results:
+        replays = pool.replays.get(i, {}) if pool is not None else {}
+        rec.update(retries=replays.get("retries", 0), timeouts=replays.get("timeouts", 0))
         records[i] = rec
         if on_record is not None:
             on_record(rec)
