@@ -3,9 +3,11 @@
 A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing``,
 ``reconnect`` (grid2op's RecoPowerlineAgent: reconnect a line whenever one can be),
 ``random`` (uniform over the flat mask), ``expert`` (:mod:`hierzoo.agents.expert`) and ``teacher``
-(:mod:`hierzoo.agents.teacher`, the only scripted ones that play intents; ``teacher_act``
+(:mod:`hierzoo.agents.teacher`, which plays intents; ``teacher_act``
 never does nothing in danger when an intent grounds, ``teacher_dp`` adds 0.05 to a
-disconnection's score), and the
+disconnection's score), ``optim`` (:mod:`hierzoo.agents.optim`: redispatch, curtailment and
+storage sized by a convex program, after l2rpn-baselines' OptimCVXPY; it plays intents
+too, offering its own action as the ``redispatch`` one), and the
 learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
 (or ``checkpoint=``) by :meth:`hierzoo.agents.policy.PolicyPlanner.from_checkpoint`, and
 ``guided`` (:mod:`hierzoo.agents.guided`: a hierarchical policy ranks, a bounded search decides). Shields: any
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
 from hierzoo.agents.policy import (
     CheckpointError,
@@ -53,6 +56,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "teacher": SearchTeacher,
     "teacher_act": ActingTeacher,
     "teacher_dp": CautiousTeacher,
+    "optim": OptimPlanner,
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}

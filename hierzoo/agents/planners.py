@@ -63,6 +63,15 @@ class PlannerContext:
         """The empty action of this grid."""
         return self._grounder.do_nothing()
 
+    def offer(self, intent: str, proposal: Proposal) -> None:
+        """Make ``proposal`` this step's grounding of ``intent`` (hierarchical mode), so that
+        choosing ``intent`` plays it: how a scripted planner that builds its own concrete
+        action (sized by optimisation: :mod:`hierzoo.agents.optim`) plays it. The planner
+        counts the power flows it spent; grounding the offer costs none."""
+        if intent not in INTENTS or intent == "do_nothing":
+            raise ValueError(f"cannot offer an action as {intent!r}: use one of {INTENTS[1:]}")
+        self._grounder.context(self.observation).grounded[intent] = proposal
+
     @property
     def zone_lines(self) -> np.ndarray:
         """Indices of the lines touching the planner's zone (every line with one planner)."""

@@ -168,3 +168,19 @@ def skip_rows(self: GridStateFromFile, nb_timestep: int) -> None:
     self.curr_iter += nb_timestep
     self.current_datetime += nb_timestep * self.time_interval
     return None
+
+
+# ----- DC model ----------------------------------------------------------------------------------
+def dc_susceptances(obs: Any) -> Any:
+    """Each grid2op line's DC susceptance (per unit; transformers include their ratio), read
+    from the lightsim2grid model of the observation's simulation backend (grid2op and
+    lightsim2grid 1.2 put lines first, transformers after, in grid2op's line order).
+    Raises ``TypeError`` for a backend that is not lightsim2grid's."""
+    import numpy as np
+
+    grid = getattr(getattr(getattr(obs, "_obs_env", None), "backend", None), "_grid", None)
+    if grid is None or not hasattr(grid, "get_trafos"):
+        raise TypeError("the DC model reads line susceptances from a LightSimBackend: build the "
+                        "env with backend=LightSimBackend()")
+    branches = [*grid.get_lines(), *grid.get_trafos()]
+    return np.array([float(np.real(b.ydc_11)) for b in branches])
