@@ -107,6 +107,10 @@ ZONE_CONTROLLERS = (("expert", "Expert per zone"),
 ZONES_CAPTION = ("Beyond the paper: several zonal planners on l2rpn_idf_2023 (118 substations, "
                  "its multi-area opponent, 20 episodes, zero-shot)")
 
+#: The operator users would pick instead (issue 23), beside the expert on these scenarios.
+OPTIM_ROW = ("Optimised dispatch, after OptimCVXPY (optim)", "optim", ())
+OPTIM_SCENARIOS = ("stress", "stress_wide", "icaps", ZONES_SCENARIO)
+
 
 def zone_rows() -> tuple[tuple[str, str, tuple[float, ...]], ...]:
     """Do-nothing as the reference, then each zonal controller with 1, 2 and 4 planners."""
@@ -114,7 +118,7 @@ def zone_rows() -> tuple[tuple[str, str, tuple[float, ...]], ...]:
     for ctrl, label in ZONE_CONTROLLERS:
         rows += [(f"{label}, {n} planner{'s' if n > 1 else ''}",
                   ctrl if n == 1 else f"{ctrl}@{n}", ()) for n in ZONE_PLANNERS]
-    return tuple(rows)
+    return (*rows, OPTIM_ROW)  # a whole-grid operator: one planner
 
 
 ZONES_TABLE = Table("X", ZONES_CAPTION, ZONES_SCENARIO, ("steps", "max_rho", "vetoes"),
@@ -134,6 +138,7 @@ def versus_operators(number: str, scenario: str, episodes: str, stress: bool) ->
             *((("Search teacher it imitates (teacher_dp)", "teacher_dp", ()),
                ("Expert + shield (the paper's veto)", "expert+shield", ())) if stress else ()),
             ("Expert operator", "expert", ()),
+            *((OPTIM_ROW,) if scenario in OPTIM_SCENARIOS else ()),
             ("Do-nothing + projection (no planner)", "donothing+projection", ()))
     return Table(number, f"The learned planner against the operators ({scenario}, {episodes})",
                  scenario, ("steps", "max_rho", "vetoes"), rows, per_step=True,

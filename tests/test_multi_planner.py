@@ -174,7 +174,7 @@ def test_paper_table_x_rows_and_a_bad_grid(tmp_path, capsys):
     plan = paper.runs()
     assert plan["idf"] == ["donothing", "expert", "expert@2", "expert@4", "hier+shield",
                            "hier+shield@2", "hier+shield@4", "hier+safer", "hier+safer@2",
-                           "hier+safer@4"]
+                           "hier+safer@4", "optim"]
     other = paper.select_tables("all", paper.zones_table("rte_case118_example"))
     assert paper.runs(other)["grid:rte_case118_example"] == plan["idf"]
     assert paper.main(["--quick", "--grid", "nowhere", "--out", str(tmp_path)]) == 2

@@ -9,7 +9,7 @@ flows linearly, ``f = base_flow + sensitivity @ x``, and together they stay bala
     subject to lower ≤ x ≤ upper,  balance @ x = 0,
                |f_l| ≤ margin · limit_l + overload_l,  overload ≥ 0   (monitored lines)
 
-a quadratic program (convex), solved by cvxpy with CLARABEL, then OSQP, then SCS. Relieving
+a quadratic program (convex), solved by cvxpy with OSQP, then CLARABEL, then SCS. Relieving
 an overload is ``target = 0`` with small weights (move as little as needed); going back to
 the reference state is ``target`` = the moves that undo today's dispatch with a large
 ``flow_weight`` (undo only what keeps the lines within their margin). Overloads are soft so
@@ -25,7 +25,7 @@ import cvxpy as cp
 import numpy as np
 
 #: Solvers tried in order (all ship with cvxpy 1.9.4).
-SOLVERS = ("CLARABEL", "OSQP", "SCS")
+SOLVERS = ("OSQP", "CLARABEL", "SCS")
 
 
 @dataclass(frozen=True)
