@@ -98,3 +98,38 @@ def test_a_solver_failure_is_do_nothing(congested, monkeypatch):
     choice = planner.act(congested.observe("planner_0"), congested.planner_context("planner_0"))
     assert choice == 0 and planner.solver_failures == 1
     assert optim.optimal_redispatch(congested.grid_observation) is None
+
+
+class _Context:
+    """What optim reads of a planner context, over a plain grid2op observation."""
+
+    def __init__(self, obs):
+        self.observation, self.offered = obs, {}
+
+    def do_nothing(self):
+        return self.observation.action_helper({})
+
+    def offer(self, intent, proposal):
+        self.offered[intent] = proposal
+
+
+def test_optim_recovers_the_reference_state_when_safe_and_is_quiet_there():
+    import grid2op
+    from lightsim2grid import LightSimBackend
+
+    env = grid2op.make("l2rpn_case14_sandbox", test=True, backend=LightSimBackend())
+    try:
+        obs = env.reset(seed=0, options={"time serie id": 0})
+        planner, view = optim.OptimPlanner(), {"action_mask": np.ones(len(INTENTS), np.int8)}
+        assert obs.rho.max() < planner.settings.rho_safe
+        assert planner.act(view, _Context(obs)) == 0 and planner.simulations == 0
+        gens = np.flatnonzero(env.gen_redispatchable)[:2]
+        obs, *_ = env.step(env.action_space({"redispatch": [(int(gens[0]), 4.0),
+                                                            (int(gens[1]), -4.0)]}))
+        assert np.abs(obs.target_dispatch).sum() > 7.0 and obs.rho.max() < 0.85
+        context = _Context(obs)
+        assert planner.act(view, context) == INTENTS.index("redispatch")
+        back = context.offered["redispatch"].action.redispatch
+        assert np.abs(obs.target_dispatch + back).sum() < np.abs(obs.target_dispatch).sum() - 1.0
+    finally:
+        env.close()

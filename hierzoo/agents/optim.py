@@ -70,6 +70,8 @@ class OptimSettings:
     penalty_redispatch: float = 0.03
     penalty_curtailment: float = 0.1
     penalty_storage: float = 0.3
+    relieve_flow_weight: float = 1.0
+    """Price per MW² of a line over its margin when relieving (OptimCVXPY's 1)."""
     recover_weight: float = 1.0
     """Price per MW² of staying away from the reference state when recovering."""
     recover_flow_weight: float = 1000.0
@@ -192,7 +194,8 @@ def optimal_redispatch(obs: BaseObservation, base: BaseObservation | None = None
     controls = _controls(obs, obs if base is None else base, _susceptances(obs), False, settings)
     zero = np.zeros(controls.problem.lower.size)
     weight = _prices(controls, settings)
-    solution = solve_dispatch(controls.problem, zero, weight, settings.margin)
+    solution = solve_dispatch(controls.problem, zero, weight, settings.margin,
+                              settings.relieve_flow_weight)
     return None if solution is None else _to_action(obs, controls, solution.controls,
                                                     settings.margin_sparse)
 
@@ -236,7 +239,7 @@ class OptimPlanner(Planner):
         base, pred = self._base(obs, noop)
         controls = _controls(obs, base or obs, _susceptances(obs), False, s)
         action = self._solve(obs, controls, np.zeros(controls.problem.lower.size),
-                             _prices(controls, s), 1.0)
+                             _prices(controls, s), s.relieve_flow_weight)
         if action is None or not mask[REDISPATCH]:
             return 0
         check = self._predict(obs, action)
