@@ -5,7 +5,8 @@ Continuous controls sized by a convex program on a DC model of the grid
 
 1. **Danger** (max ρ > ``rho_danger``, 0.95): relieve. Redispatch, curtailment and storage
    that bring every line's DC flow under ``margin`` (0.9) of its limit, each move priced
-   (redispatch 0.03, curtailment 0.1, storage 0.3 per MW², OptimCVXPY's defaults).
+   (redispatch 0.03, curtailment 0.1, storage 0.3 per MW², OptimCVXPY's defaults) against
+   10 per MW² over a line's margin (OptimCVXPY: 1; see ``relieve_flow_weight``).
 2. **Safe** (max ρ < ``rho_safe``, 0.85): recover. Reconnect the first line out and off
    cooldown (as OptimCVXPY does), and move back toward the reference state: no redispatch,
    no curtailment, storage at half its capacity, as far as the lines stay within
@@ -70,8 +71,10 @@ class OptimSettings:
     penalty_redispatch: float = 0.03
     penalty_curtailment: float = 0.1
     penalty_storage: float = 0.3
-    relieve_flow_weight: float = 1.0
-    """Price per MW² of a line over its margin when relieving (OptimCVXPY's 1)."""
+    relieve_flow_weight: float = 10.0
+    """Price per MW² of a line over its margin when relieving. OptimCVXPY's 1 leaves most
+    of a case14 overload in place (its sensitivities are small beside the move prices);
+    tuned on ``stress`` only: 1 → 14/20, 10 → 15/20, 100 → 15/20."""
     recover_weight: float = 1.0
     """Price per MW² of staying away from the reference state when recovering."""
     recover_flow_weight: float = 1000.0
