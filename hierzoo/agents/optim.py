@@ -257,7 +257,7 @@ class OptimPlanner(Planner):
                      if free.size and mask[RECONNECT] else None)
         if reconnect is None and not self._off_reference(obs):
             return 0
-        base, pred = self._base(obs, reconnect or context.do_nothing())
+        base, pred = self._base(obs, context.do_nothing() if reconnect is None else reconnect)
         if base is None:
             return 0
         controls = _controls(obs, base, _susceptances(obs), True, s)
