@@ -138,6 +138,8 @@ class DecisionCycle:
             self.zones = np.zeros(cls.n_sub, dtype=int)
             self.grounders = dict.fromkeys(self.planners, self.grounder)
         self.use_shield(shield, **(shield_options or {}))
+        self.override: BaseAction | None = None
+        """A concrete action a privileged teacher set for this step (:mod:`hierzoo.agents.privileged`)."""
         self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
 
     def use_shield(self, shield: str | Shield | None, **options: Any) -> None:
@@ -164,7 +166,11 @@ class DecisionCycle:
 
     # ----- from choices to the executed action ------------------------------------------------
     def propose(self, obs: BaseObservation, choices: Mapping[str, int]) -> Proposal:
-        """Ground every planner's choice in its zone and merge them within the grid's limits."""
+        """Ground every planner's choice in its zone and merge them within the grid's limits
+        (a privileged teacher's :attr:`override`, when set, replaces them for this step)."""
+        if self.override is not None:
+            action, self.override = self.override, None
+            return Proposal(action, kind_of(action))
         proposals = []
         for agent in self.planners:
             g, choice = self.grounders[agent], int(choices[agent])

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
 from hierzoo.agents.policy import (
     CheckpointError,
@@ -53,6 +54,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "teacher": SearchTeacher,
     "teacher_act": ActingTeacher,
     "teacher_dp": CautiousTeacher,
+    "foresight": ForesightPlanner,  # teacher only: sees the real future (agents/privileged.py)
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}

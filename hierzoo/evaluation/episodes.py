@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from hierzoo.agents.controllers import ControllerSpec
 from hierzoo.agents.planners import Planner
+from hierzoo.agents.privileged import bind_privileged
 from hierzoo.cycle import play_cycle
 from hierzoo.evaluation.scenarios import EpisodeSpec, Scenario, episode_seed, get_scenario
 from hierzoo.grid.outages import InfeasibleOutageError
@@ -62,6 +63,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
     t0 = time.perf_counter()
     grid2op_private.canonical_opponent(env.grid_env, seed, max_steps)
     planner.reset(seed)
+    bind_privileged(planner, env)  # the real future, for a teacher that declares it only
     record: dict[str, Any] = {
         "controller": controller, "scenario": scenario.name, "grid": scenario.grid,
         "episode": ep.index, "seed": seed, "chronic": ep.chronic, "start": ep.start,

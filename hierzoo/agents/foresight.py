@@ -1,0 +1,292 @@
+"""A teacher with foresight: it plays sequences searched on copies of the real future.
+
+It bounds what a student can learn, and may see what no deployed planner sees
+(:mod:`hierzoo.agents.privileged`): copies of the grid2op env that replay the same chronic,
+locked outage and opponent exactly. It keeps a **plan**, the actions of the next
+``horizon`` steps and the loadings they lead to, played on one copy kept ahead in time:
+
+1. Every step the ahead copy is stepped once more by the **continuation policy** (the
+   expert's one-step rule, :class:`hierzoo.agents.expert.ExpertPlanner`: it keeps acting in
+   danger), so the plan always looks ``horizon`` steps ahead. The real step replays the
+   plan's first action; copies are exact, so the real state is the one the plan predicted
+   (checked every step: a mismatch drops the plan, counted in :attr:`divergences`).
+2. When the plan ends in a game over within the horizon, it **searches** from the real
+   state: candidate first actions (do nothing, disconnections of the most loaded lines,
+   reconnections, the catalogued splits of the substations around the most loaded lines,
+   reverts of split substations, each generator's largest redispatch up and down, and the
+   best splits combined with the best redispatches), ranked by a one-step prediction, the
+   ``width`` best rolled out on copies (the candidate, then the continuation policy) to the
+   horizon. When no rollout survives, the ``beam`` longest (the dying plan among them) are
+   branched again: right after the actions the search chose, and at and a few steps
+   before the action that ended them, with the same candidates there, up to
+   ``max_rollouts`` rollouts per search. The sequence that survives to the horizon (or to
+   the episode's end) with the lowest worst max ρ becomes the plan; when none does, the
+   longest-lived one does, and the next search waits 2, 4, 8 … steps with half the
+   rollouts each time (a grid no sequence saves would otherwise pay a search a step).
+
+Its actions are concrete grid2op actions (executed through the hook), so it plays in the
+flat layout and returns do nothing as its index. Every power flow it computes is counted in
+:attr:`simulations`: a copy's ``env.step``, each one-step prediction of the search and of
+the continuation policy. Copies (about 30 ms each on case14) are counted in :attr:`copies`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import islice
+
+import numpy as np
+from grid2op.Action import BaseAction
+from grid2op.Environment import BaseEnv
+from grid2op.Observation import BaseObservation
+
+from hierzoo.actions.catalog import build_catalog
+from hierzoo.actions.intents import Candidate, Grounder
+from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.planners import Planner, PlannerContext
+from hierzoo.agents.privileged import FuturePort
+from hierzoo.predict.screening import LineScreen
+
+#: Steps before a rollout's game over at which a failed rollout is branched again.
+BRANCH_BEFORE_END = (0, 2, 5)
+#: Disconnections tried at a search node: of the most loaded lines.
+HOT_LINES = 5
+
+
+@dataclass
+class Rollout:
+    """A sequence from the real state, played on a copy: its actions and where they lead."""
+
+    actions: list[BaseAction] = field(default_factory=list)
+    rhos: list[np.ndarray] = field(default_factory=list)
+    """Line loadings after each action survived (one fewer than the actions after a game over)."""
+    env: BaseEnv | None = None
+    """The copy, in the state after the last action (None once closed)."""
+    fixed: int = 0
+    """Leading actions a branch of this rollout keeps (those chosen by the search)."""
+    over: bool = False
+    """Its last action ended the game."""
+    ended: bool = False
+    """It reached the episode's end alive."""
+
+    def score(self, horizon: int) -> tuple[int, float, int]:
+        """Larger is better: steps survived (the horizon once there), then the lowest worst
+        max ρ, then the fewest actions that change something."""
+        alive = horizon if self.ended else min(len(self.rhos), horizon)
+        worst = max((float(r.max()) for r in self.rhos), default=np.inf)
+        return alive, -worst, -sum(a.can_affect_something() for a in self.actions)
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+            self.env = None
+
+
+class ForesightPlanner(Planner):
+    """Plans ``horizon`` steps ahead on copies of the real future; searches when the plan dies."""
+
+    name = "foresight"
+    mode = "flat"
+    privileged = True
+    """It is given the real future (:func:`hierzoo.agents.privileged.bind_privileged`)."""
+
+    def __init__(self, horizon: int = 12, width: int = 8, beam: int = 3,
+                 max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30):
+        """``continuation_simulations``: the continuation expert's one-step predictions per
+        step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
+        0000@204/L15 at step 28, which 30 saves)."""
+        if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
+            raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
+        self.horizon, self.width, self.beam = horizon, width, beam
+        self.max_rollouts, self.combined = max_rollouts, combined
+        self.simulations = 0
+        """Power flows computed so far: copies' steps and one-step predictions (read by the
+        episode loop)."""
+        self.copies = 0
+        self.searches = 0
+        self.rollouts = 0
+        self.divergences = 0
+        """Real steps whose state differed from the plan's prediction (0 when copies are exact)."""
+        self._port: FuturePort | None = None
+        self._grounder: Grounder | None = None
+        self._expert = ExpertPlanner(max_simulations=continuation_simulations)
+        self._plan: Rollout | None = None
+        self._expected: np.ndarray | None = None
+        self._step_index = 0
+        self._failures = 0
+        self._retry_at = 0
+
+    # ----- the privileged hook ----------------------------------------------------------------
+    def bind_future(self, port: FuturePort) -> None:
+        """Called by the episode loop before each episode (teachers only)."""
+        self._port = port
+
+    def reset(self, seed: int | None = None) -> None:
+        self._drop()
+        self._step_index = self._failures = self._retry_at = 0
+
+    # ----- one step -------------------------------------------------------------------------
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
+        if self._port is None:
+            raise RuntimeError("the foresight teacher needs the real future: play it through "
+                               "hierzoo.evaluation's episode loop, which binds it")
+        assert context is not None, "the foresight teacher reads the live observation"
+        obs = context.observation
+        if self._expected is not None and not np.allclose(self._expected, obs.rho, atol=1e-6):
+            self.divergences += 1
+            self._drop()
+        if self._plan is None or not self._plan.actions:
+            self._drop()
+            self._plan = Rollout(env=self._copy(None))
+        plan = self._plan
+        while plan.env is not None and not (plan.over or plan.ended) and len(plan.actions) < self.horizon:
+            self._step(plan, self._continuation(plan.env.current_obs))
+        if plan.over and self._step_index >= self._retry_at:
+            plan = self._plan = self._search(obs, plan)
+            # a search that finds no surviving sequence is retried later, ever less often
+            # (a grid that no sequence saves would otherwise pay for one every step)
+            self._failures = 0 if self._survives(plan) else self._failures + 1
+            self._retry_at = self._step_index + 2 ** self._failures
+        self._step_index += 1
+        action = plan.actions.pop(0)
+        self._expected = plan.rhos.pop(0) if plan.rhos else None
+        plan.fixed = max(0, plan.fixed - 1)
+        self._port.execute(action)
+        return 0
+
+    def _drop(self) -> None:
+        if self._plan is not None:
+            self._plan.close()
+        self._plan, self._expected = None, None
+
+    # ----- the search -------------------------------------------------------------------------
+    def _search(self, obs: BaseObservation, baseline: Rollout) -> Rollout:
+        """The best sequence found from the real state (``baseline``: the plan that dies)."""
+        self.searches += 1
+        budget = max(self.max_rollouts >> self._failures, self.width)
+        roots = self._expand(Rollout(), obs, None, budget, skip=baseline.actions[0])
+        budget -= len(roots)
+        done = [baseline, *roots]
+        frontier = sorted(done, key=self._key, reverse=True)[: self.beam]
+        while budget > 0 and frontier and not self._survives(max(done, key=self._key)):
+            grown: list[Rollout] = []
+            for parent in frontier:
+                for b in self._branch_points(parent):
+                    node = self._replay(parent.actions[:b]) if budget > 0 else None
+                    if node is None:
+                        continue
+                    head = Rollout(parent.actions[:b], parent.rhos[:b])
+                    kids = self._expand(head, node.current_obs, node, budget,
+                                        skip=parent.actions[b])
+                    budget -= len(kids)
+                    grown += kids
+                    if any(map(self._survives, kids)):
+                        break
+            done += grown
+            frontier = sorted(grown, key=self._key, reverse=True)[: self.beam]
+        winner = max(done, key=self._key)
+        for r in done:
+            if r is not winner:
+                r.close()
+        return winner
+
+    def _key(self, r: Rollout) -> tuple[int, float, int]:
+        return r.score(self.horizon)
+
+    def _survives(self, r: Rollout) -> bool:
+        return r.ended or (not r.over and len(r.rhos) >= self.horizon)
+
+    @staticmethod
+    def _branch_points(r: Rollout) -> list[int]:
+        """Where to try another action in a failed rollout (the actions before are kept): right
+        after the search's choices, and at and a few steps before the action that ended it."""
+        dead = len(r.rhos)
+        points = {r.fixed, *(dead - k for k in BRANCH_BEFORE_END)}
+        return sorted(b for b in points if max(r.fixed, 1) <= b < len(r.actions))
+
+    def _expand(self, head: Rollout, obs: BaseObservation, node: BaseEnv | None, budget: int,
+                skip: BaseAction | None = None) -> list[Rollout]:
+        """Roll out the best ``width`` candidates at ``obs``, the state after ``head``'s actions
+        (``node``: a copy there, closed here; None: the real state)."""
+        cands = [a for a in self._candidates(obs) if skip is None or a != skip]
+        out = []
+        for action in cands[: min(self.width, budget)]:
+            r = Rollout(list(head.actions), list(head.rhos), self._copy(node),
+                        fixed=len(head.actions) + 1)
+            self.rollouts += 1
+            self._step(r, action)
+            while r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon:
+                self._step(r, self._continuation(r.env.current_obs))
+            out.append(r)
+        if node is not None:
+            node.close()
+        return out
+
+    def _replay(self, actions: list[BaseAction]) -> BaseEnv | None:
+        """A copy of the real env after ``actions`` (None if they end the game)."""
+        env = self._copy(None)
+        for a in actions:
+            _, _, done, _ = env.step(a)
+            self.simulations += 1
+            if done:
+                env.close()
+                return None
+        return env
+
+    # ----- stepping copies ---------------------------------------------------------------------
+    def _copy(self, env: BaseEnv | None) -> BaseEnv:
+        """A copy of ``env``, or of the real env when None."""
+        assert self._port is not None
+        self.copies += 1
+        return self._port.copy() if env is None else env.copy()
+
+    def _step(self, r: Rollout, action: BaseAction) -> None:
+        assert r.env is not None
+        obs, _, done, info = r.env.step(action)
+        self.simulations += 1
+        r.actions.append(action)
+        if done and not (obs.current_step >= obs.max_step and not info.get("exception")):
+            r.over = True
+            return
+        r.rhos.append(np.array(obs.rho, dtype=float))
+        r.ended = bool(done)
+
+    # ----- candidates and the continuation policy ----------------------------------------------
+    def _grounder_for(self) -> Grounder:
+        if self._grounder is None:
+            env = self._copy(None)
+            self._grounder = Grounder(env.action_space, build_catalog(env), budget=16,
+                                      screen=LineScreen(env, fallback=True))
+            env.close()
+        return self._grounder
+
+    def _continuation(self, obs: BaseObservation) -> BaseAction:
+        """The expert's one-step rule at ``obs`` (a copy's), its power flows counted."""
+        g = self._grounder_for()
+        before = self._expert.simulations
+        index = self._expert.act({"action_mask": g.flat_mask(obs)}, PlannerContext(obs, "flat", g))
+        self.simulations += self._expert.simulations - before
+        return g.flat_proposal(obs, index).action
+
+    def _candidates(self, obs: BaseObservation) -> list[BaseAction]:
+        """First actions worth rolling out at ``obs``: do nothing, then the rest by their
+        one-step predicted max ρ (those predicted unsafe left out)."""
+        g = self._grounder_for()
+        lines = list(islice(g.candidates(obs, "disconnect_line"), HOT_LINES))
+        cands = [*lines, *g.candidates(obs, "reconnect_line"), *g.candidates(obs, "topology"),
+                 *g.candidates(obs, "revert_topology"), *g.candidates(obs, "redispatch")]
+        scored = self._predicted(g, obs, cands)
+        splits = [c for _, c in scored if c.kind == "topology"][: self.combined]
+        moves = [c for _, c in scored if c.kind == "redispatch"][: max(self.combined - 1, 0)]
+        scored += self._predicted(g, obs, [Candidate("combined", -1, s.action + m.action)
+                                           for s in splits for m in moves])
+        scored.sort(key=lambda s: s[0])
+        return [g.do_nothing(), *(c.action for _, c in scored)]
+
+    def _predicted(self, g: Grounder, obs: BaseObservation, cands: list[Candidate]
+                   ) -> list[tuple[float, Candidate]]:
+        """(predicted max ρ, candidate) of the candidates predicted safe, lowest first."""
+        preds, flows = g.predict_many(obs, cands)
+        self.simulations += flows
+        return sorted(((p.max_rho, c) for p, c in zip(preds, cands, strict=True) if p.ok),
+                      key=lambda s: s[0])

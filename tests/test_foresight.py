@@ -1,0 +1,99 @@
+"""The foresight teacher: exact copies of the real future, a hook only teachers get, it acts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hierzoo
+from hierzoo.agents.controllers import LEARNED, SCRIPTED, resolve_controller
+from hierzoo.agents.foresight import ForesightPlanner
+from hierzoo.agents.guided import GuidedPlanner
+from hierzoo.agents.planners import DoNothingPlanner, Planner, PlannerContext
+from hierzoo.agents.policy import PolicyPlanner
+from hierzoo.agents.privileged import bind_privileged, is_privileged
+from hierzoo.evaluation.episodes import run_episode
+from hierzoo.evaluation.scenarios import get_scenario
+from hierzoo.predict import grid2op_private
+from tests.conftest import without_wall
+
+WIDE = get_scenario("stress_wide")
+#: stress_wide episode 18, 0000@204/L15: do nothing ends in a game over at step 15, the
+#: expert at step 22.
+SAVED = 18
+
+
+def _env(steps: int, index: int, seed: int = 0) -> hierzoo.raw_env:
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
+    grid2op_private.canonical_opponent(env.grid_env, seed, steps)
+    env.reset(seed=seed, options=WIDE.reset_options(WIDE.episodes[index], steps))
+    return env
+
+
+def test_a_copy_replays_the_real_future_exactly_with_the_outage_locked():
+    env = _env(200, 3)  # 0000@9/L1+L12: a double outage, locked by the opponent
+    real = env.grid_env
+    locked = list(WIDE.episodes[3].outage_lines)
+    copy = real.copy()
+    assert grid2op_private.opponent(copy).get_state() == grid2op_private.opponent(real).get_state()
+    noop = real.action_space({})
+    for _ in range(12):
+        a, _, done_a, _ = real.step(noop)
+        b, _, done_b, _ = copy.step(noop)
+        assert done_a == done_b is False
+        assert np.array_equal(a.rho, b.rho) and np.array_equal(a.line_status, b.line_status)
+        assert not b.line_status[locked].any()
+    again = real.copy()
+    _, _, _, info = again.step(real.action_space({"set_line_status": [(locked[0], 1)]}))
+    assert info["is_illegal"] and not again.current_obs.line_status[locked[0]]
+    for e in (copy, again):
+        e.close()
+
+
+class _Snooper(Planner):
+    """An ordinary planner that would like the env: it has the method, not the flag."""
+
+    bound = False
+
+    def bind_future(self, port):  # pragma: no cover - must never be called
+        self.bound = True
+
+    def act(self, observation, context=None):
+        return 0
+
+
+def test_only_a_planner_that_declares_itself_privileged_gets_the_future():
+    env = _env(3, 0)
+    snooper = _Snooper()
+    snooper.privileged = True  # an instance cannot promote itself: the class decides
+    bind_privileged(snooper, env)
+    assert not snooper.bound
+    # nothing a planner is given otherwise holds the env
+    assert "env" not in " ".join(PlannerContext.__slots__)
+    privileged = [n for n, make in SCRIPTED.items() if is_privileged(make)]
+    assert privileged == ["foresight"]
+    for cls in (DoNothingPlanner, PolicyPlanner, GuidedPlanner):
+        assert not is_privileged(cls)
+    assert set(LEARNED) == {"flat", "hier", "guided"}  # learned ones load PolicyPlanner/Guided
+    with pytest.raises(RuntimeError, match="real future"):
+        ForesightPlanner().act(env.observe("planner_0"), env.planner_context("planner_0"))
+
+
+def _play(planner: Planner, steps: int, index: int) -> dict:
+    env = _env(steps, index)
+    spec = resolve_controller("foresight")
+    return run_episode(env, planner, WIDE, WIDE.episodes[index], 0, spec.name, steps)
+
+
+def test_foresight_acts_before_the_game_over_and_replays_the_same_record():
+    steps = 24
+    lost = _play(DoNothingPlanner(), steps, SAVED)
+    assert lost["failure_mode"] != "time_limit" and lost["steps"] < 20
+    teacher = ForesightPlanner(width=4, max_rollouts=8)
+    first = _play(teacher, steps, SAVED)
+    assert first["survived"] and first["steps"] == steps
+    assert teacher.searches >= 1 and teacher.divergences == 0
+    # every power flow counted: at least one copy step per real step, plus the search's
+    assert first["simulations"] >= steps + teacher.rollouts
+    second = _play(ForesightPlanner(width=4, max_rollouts=8), steps, SAVED)
+    assert without_wall(first) == without_wall(second)
