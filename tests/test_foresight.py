@@ -97,3 +97,17 @@ def test_foresight_acts_before_the_game_over_and_replays_the_same_record():
     assert first["simulations"] >= steps + teacher.rollouts
     second = _play(ForesightPlanner(width=4, max_rollouts=8), steps, SAVED)
     assert without_wall(first) == without_wall(second)
+
+
+def test_the_optimised_candidate_is_a_dispatch_sized_at_the_state_it_meets():
+    env = _env(24, SAVED)
+    teacher = ForesightPlanner(optimised=True)
+    bind_privileged(teacher, env)
+    noop = env.grid_env.action_space({})
+    for _ in range(12):  # do nothing until the load peak nears a line's limit
+        env.grid_env.step(noop)
+    obs = env.grid_env.current_obs
+    assert obs.rho.max() > 0.95
+    move, noop_rho = teacher._optimised(obs, noop)
+    assert move is not None and noop_rho > 0.95 and np.abs(move.redispatch).sum() > 0
+    assert teacher.simulations == 1  # the base it is sized at: one simulate

@@ -24,6 +24,11 @@ locked outage and opponent exactly. It keeps a **plan**, the actions of the next
    longest-lived one does, and the next search waits 2, 4, 8 … steps with half the
    rollouts each time (a grid no sequence saves would otherwise pay a search a step).
 
+With ``optimised=True`` the relieving move of the ``optim`` operator (redispatch,
+curtailment and storage sized by a DC program, :func:`hierzoo.agents.optim.optimal_redispatch`)
+joins the candidates, alone and added to the best splits (each sized at the state the split
+leads to), and the continuation policy plays it in danger when the expert would do nothing.
+
 Its actions are concrete grid2op actions (executed through the hook), so it plays in the
 flat layout and returns do nothing as its index. Every power flow it computes is counted in
 :attr:`simulations`: a copy's ``env.step``, each one-step prediction of the search and of
@@ -43,9 +48,11 @@ from grid2op.Observation import BaseObservation
 from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import Candidate, Grounder
 from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.optim import optimal_redispatch
 from hierzoo.agents.planners import Planner, PlannerContext
 from hierzoo.agents.privileged import FuturePort
 from hierzoo.predict.screening import LineScreen
+from hierzoo.predict.simulation import predict, simulate_step, summarise
 
 #: Steps before a rollout's game over at which a failed rollout is branched again.
 BRANCH_BEFORE_END = (0, 2, 5)
@@ -91,14 +98,20 @@ class ForesightPlanner(Planner):
     """It is given the real future (:func:`hierzoo.agents.privileged.bind_privileged`)."""
 
     def __init__(self, horizon: int = 12, width: int = 8, beam: int = 3,
-                 max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30):
+                 max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30,
+                 optimised: bool = False):
         """``continuation_simulations``: the continuation expert's one-step predictions per
         step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
-        0000@204/L15 at step 28, which 30 saves)."""
+        0000@204/L15 at step 28, which 30 saves). ``optimised``: the relieving move of
+        :func:`hierzoo.agents.optim.optimal_redispatch` (redispatch, curtailment and storage
+        sized by a DC program) is a candidate, alone and joined to the best splits, and the
+        continuation policy plays it in danger when the expert would do nothing (off by
+        default: the measured ``foresight`` runs are without it, docs/FORESIGHT.md)."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         self.horizon, self.width, self.beam = horizon, width, beam
         self.max_rollouts, self.combined = max_rollouts, combined
+        self.optimised = optimised
         self.simulations = 0
         """Power flows computed so far: copies' steps and one-step predictions (read by the
         episode loop)."""
@@ -266,7 +279,29 @@ class ForesightPlanner(Planner):
         before = self._expert.simulations
         index = self._expert.act({"action_mask": g.flat_mask(obs)}, PlannerContext(obs, "flat", g))
         self.simulations += self._expert.simulations - before
-        return g.flat_proposal(obs, index).action
+        if index or not self.optimised or float(obs.rho.max()) <= self._expert.rho_danger:
+            return g.flat_proposal(obs, index).action
+        move, noop = self._optimised(obs, g.do_nothing())
+        if move is None or noop is None:
+            return g.do_nothing()
+        self.simulations += 1
+        check = predict(obs, move)
+        return move if check.ok and check.max_rho < noop - self._expert.min_gain else g.do_nothing()
+
+    def _optimised(self, obs: BaseObservation, action: BaseAction
+                   ) -> tuple[BaseAction | None, float | None]:
+        """``action`` joined by optim's relieving move sized at the state ``action`` leads to
+        (one simulate), and that state's predicted max ρ; (None, None) when it fails."""
+        self.simulations += 1
+        try:
+            base, _, done, info = simulate_step(obs, action)
+            summary = summarise(base, done, info)
+            move = optimal_redispatch(obs, base) if summary.ok else None
+        except Exception:  # noqa: BLE001 - a failed simulation or program offers nothing
+            return None, None
+        if move is None:
+            return None, summary.max_rho if summary.ok else None
+        return (action + move if action.can_affect_something() else move), summary.max_rho
 
     def _candidates(self, obs: BaseObservation) -> list[BaseAction]:
         """First actions worth rolling out at ``obs``: do nothing, then the rest by their
@@ -278,8 +313,11 @@ class ForesightPlanner(Planner):
         scored = self._predicted(g, obs, cands)
         splits = [c for _, c in scored if c.kind == "topology"][: self.combined]
         moves = [c for _, c in scored if c.kind == "redispatch"][: max(self.combined - 1, 0)]
-        scored += self._predicted(g, obs, [Candidate("combined", -1, s.action + m.action)
-                                           for s in splits for m in moves])
+        mixed = [Candidate("combined", -1, s.action + m.action) for s in splits for m in moves]
+        if self.optimised:
+            joined = (self._optimised(obs, a)[0] for a in [g.do_nothing(), *(s.action for s in splits)])
+            mixed += [Candidate("optimised", -1, a) for a in joined if a is not None]
+        scored += self._predicted(g, obs, mixed)
         scored.sort(key=lambda s: s[0])
         return [g.do_nothing(), *(c.action for _, c in scored)]
 
