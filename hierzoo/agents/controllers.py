@@ -7,7 +7,9 @@ A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing`
 never does nothing in danger when an intent grounds, ``teacher_dp`` adds 0.05 to a
 disconnection's score), ``optim`` (:mod:`hierzoo.agents.optim`: redispatch, curtailment and
 storage sized by a convex program, after l2rpn-baselines' OptimCVXPY; it plays intents
-too, offering its own action as the ``redispatch`` one), and the
+too, offering its own action as the ``redispatch`` one), the teacher ``foresight``
+(:mod:`hierzoo.agents.foresight`: plans 12 steps ahead on copies of the real future, a
+privilege no deployed planner has, :mod:`hierzoo.agents.privileged`), and the
 learned ``flat`` and ``hier``, loaded from ``checkpoints/flat.pt`` / ``checkpoints/hier.pt``
 (or ``checkpoint=``) by :meth:`hierzoo.agents.policy.PolicyPlanner.from_checkpoint`, and
 ``guided`` (:mod:`hierzoo.agents.guided`: a hierarchical policy ranks, a bounded search decides). Shields: any
