@@ -1,0 +1,70 @@
+"""Play the foresight teacher on a few episodes of a scenario and print what its search cost.
+
+    python eval/foresight_probe.py --scenario stress_wide --episodes 18,20 --max-steps 40
+    python eval/foresight_probe.py --scenario stress_wide --episodes 14 --option optimised=True
+
+One line per episode: steps, failure mode, power flows, wall time, and the teacher's own
+counters (searches, rollouts, env copies, divergences between plan and real state), which
+the evaluation's records do not hold. ``--option NAME=VALUE`` sets a
+:class:`hierzoo.agents.foresight.ForesightPlanner` option (an int, or True/False).
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import warnings
+
+import hierzoo
+from hierzoo.agents.foresight import ForesightPlanner
+from hierzoo.evaluation.episodes import run_episode
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+
+OPTIONS = inspect.signature(ForesightPlanner.__init__).parameters.keys() - {"self"}
+
+
+def option(text: str) -> tuple[str, int | bool]:
+    name, _, value = text.partition("=")
+    if name not in OPTIONS or not value:
+        raise argparse.ArgumentTypeError(f"{text!r}: use NAME=VALUE with NAME among "
+                                         f"{', '.join(sorted(OPTIONS))}")
+    if value in ("True", "False"):
+        return name, value == "True"
+    try:
+        return name, int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: the value must be an integer, True or False") from None
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="stress_wide")
+    p.add_argument("--episodes", required=True, help="comma-separated episode indices")
+    p.add_argument("--max-steps", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--option", type=option, action="append", default=[])
+    args = p.parse_args(argv)
+    warnings.filterwarnings("ignore")
+    scenario = get_scenario(args.scenario)
+    try:
+        episodes = [int(x) for x in args.episodes.split(",")]
+    except ValueError:
+        p.error(f"--episodes {args.episodes!r}: give indices like 3,18")
+    if any(not 0 <= i < len(scenario.episodes) for i in episodes):
+        p.error(f"--episodes must lie in [0, {len(scenario.episodes)})")
+    env = hierzoo.raw_env(**scenario.env_kwargs() | {"max_steps": args.max_steps},
+                          mode="flat", shield="none")
+    for i in episodes:
+        teacher = ForesightPlanner(**dict(args.option))
+        r = run_episode(env, teacher, scenario, scenario.episodes[i],
+                        episode_seed(args.seed, i), "foresight", args.max_steps)
+        print(f"{i} {r['case_id']}: {r['steps']} steps, {r['failure_mode']}, "
+              f"{r['simulations']} flows, {r['wall_s']:.1f} s; searches {teacher.searches}, "
+              f"rollouts {teacher.rollouts}, copies {teacher.copies}, "
+              f"divergences {teacher.divergences}", flush=True)
+    env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
