@@ -7,7 +7,9 @@ A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing`
 never does nothing in danger when an intent grounds, ``teacher_dp`` adds 0.05 to a
 disconnection's score), ``optim`` (:mod:`hierzoo.agents.optim`: redispatch, curtailment and
 storage sized by a convex program, after l2rpn-baselines' OptimCVXPY; it plays intents
-too, offering its own action as the ``redispatch`` one), and the
+too, offering its own action as the ``redispatch`` one), the teacher ``foresight``
+(:mod:`hierzoo.agents.foresight`: plans 12 steps ahead on copies of the real future, a
+privilege no deployed planner has, :mod:`hierzoo.agents.privileged`), and the
 learned ``flat`` and ``hier``, loaded from the shipped ``checkpoints/flat.pt`` /
 ``checkpoints/hier.pt`` (:mod:`hierzoo.data`; or ``checkpoint=``) by :func:`load_planner`, and
 ``guided`` (:mod:`hierzoo.agents.guided`: a hierarchical policy ranks, a bounded search decides). Shields: any
@@ -35,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.guided import GuidedPlanner
 from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
@@ -59,6 +62,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "teacher_act": ActingTeacher,
     "teacher_dp": CautiousTeacher,
     "optim": OptimPlanner,
+    "foresight": ForesightPlanner,  # teacher only: sees the real future (agents/privileged.py)
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}
