@@ -172,7 +172,7 @@ def test_episodes_avoid_the_evaluation():
 def test_row_policy_and_rollout_actor_compute_the_definition():
     """RowPolicy's forward (the context's share computed once) and the rollout's numpy copy
     both compute the definition: logit = actor([h_row, mean(h_legal), max(h_legal)])."""
-    from hierzoo.agents.policy import RowPolicy
+    from hierzoo.agents.policy import RolloutActor, RowPolicy
 
     torch.manual_seed(0)
     net = RowPolicy(hidden=16)
@@ -190,7 +190,7 @@ def test_row_policy_and_rollout_actor_compute_the_definition():
             want = want.masked_fill(~mask[k], -1e9)
             assert torch.allclose(logits[k], want, atol=1e-5)
             assert abs(float(values[k]) - float(net.critic(context))) < 1e-5
-    actor = ppo.RolloutActor(net)  # the rollout's numpy copy, one sample at a time
+    actor = RolloutActor(net)  # the rollout's numpy copy, one sample at a time
     for k in range(len(rows)):
         got, value = actor(rows[k].numpy(), mask[k].numpy())
         assert np.allclose(got, logits[k].detach().numpy(), atol=1e-5)

@@ -115,6 +115,8 @@ def test_imitation_resumes_to_the_same_weights(tmp_path):
 
 
 def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
+    from hierzoo.agents.teacher import teacher_target
+
     imitate = _load("imitate")
 
     class Scored:  # a teacher whose best choice in danger is do nothing, then topology
@@ -130,12 +132,12 @@ def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
     mask = np.array([1, 1, 0, 1, 0, 0], bool)
     acting = mask.copy()
     acting[0] = False
-    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, acting)
+    label, target, own = teacher_target(Scored(), Env(), mask, 0.0, acting)
     assert (label, own) == (3, 0) and target.tolist() == [0, 0, 0, 1, 0, 0]
-    assert imitate.teacher_target(Scored(), Env(), mask, 0.0)[:1] == (0,)  # rule off
+    assert teacher_target(Scored(), Env(), mask, 0.0)[:1] == (0,)  # rule off
     only = np.zeros(6, bool)
     only[5] = True  # nothing the teacher scored is allowed: no loss on this state
-    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, only)
+    label, target, own = teacher_target(Scored(), Env(), mask, 0.0, only)
     assert (label, own) == (0, 0) and not target.any()
 
     out = tmp_path / "act"

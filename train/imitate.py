@@ -56,6 +56,7 @@ from hierzoo.agents.policy import (  # noqa: E402
     load_checkpoint,
     save_checkpoint,
 )
+from hierzoo.agents.teacher import teacher_target  # noqa: E402
 from hierzoo.cycle import play_cycle  # noqa: E402
 from hierzoo.evaluation.training_episodes import (  # noqa: E402
     CASE14,
@@ -231,37 +232,6 @@ def hard_cases(pool: list[dict[str, Any]], min_initial_rho: float) -> list[dict[
     if not hard:
         raise ValueError(f"no training case starts at max rho >= {min_initial_rho}")
     return hard
-
-
-def teacher_target(teacher: Any, env: Any, mask: np.ndarray, temperature: float,
-                   student_mask: np.ndarray | None = None) -> tuple[int, np.ndarray, int]:
-    """(label, target distribution over the intents (one-hot at T=0), the teacher's own choice).
-
-    The label and target are the teacher's best among the intents ``student_mask`` allows
-    (default ``mask``): with do nothing masked out in danger, its best acting intent. When
-    the teacher scored none of them (nothing safe to ground) the target is all zeros (no
-    loss) and the label is the teacher's own choice."""
-    student_mask = mask if student_mask is None else student_mask
-    target = np.zeros(len(mask), np.float32)
-    if not hasattr(teacher, "intent_scores"):  # a teacher without scores: its choice only
-        label = teacher.act({"action_mask": mask}, env.planner_context("planner_0"))
-        if student_mask[label]:
-            target[label] = 1.0
-        return label, target, label
-    scores = teacher.intent_scores(env.planner_context("planner_0"), mask)
-    own = int(min(scores, key=lambda k: (scores[k], k)))
-    scores = {k: v for k, v in scores.items() if student_mask[k]}
-    if not scores:
-        return own, target, own
-    label = int(min(scores, key=lambda k: (scores[k], k)))
-    finite = {k: v for k, v in scores.items() if np.isfinite(v)}
-    if temperature <= 0 or len(finite) < 2:
-        target[label] = 1.0
-        return label, target, own
-    best = scores[label]
-    for k, v in finite.items():
-        target[k] = np.exp(-(v - best) / temperature)
-    return label, target / target.sum(), own
 
 
 def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:

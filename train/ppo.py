@@ -6,71 +6,9 @@
     python train/ppo.py --planners 4 --out runs/zones4   # 4 zonal planners, shared weights
     tensorboard --logdir runs                         # charts/* and losses/*
 
-The planner is :class:`hierzoo.agents.policy.RowPolicy`: one logit per action row and a value from
-the pooled rows, so the same weights run on any grid. Rollouts come from ``--num-envs``
-copies of the AEC environment (``hierzoo.env``), each in its own worker process, talking
-over pipes like gymnasium's ``AsyncVectorEnv``. A worker plays whole AEC cycles: the
-planner's action, then ``shield_0`` follows its mask (which holds exactly the shield's
-verdict), then the grid steps; the worker returns the next planner observation, the
-reward, termination, truncation and the finished episode's statistics. Workers are not
-stepped in lock-step: each gets its next action as soon as it answers (a hierarchical step
-costs 0 to 16 simulations, a flat reset several steps' time), and each env samples its
-actions from its own generator, so a seed's run does not depend on which worker answered
-first. Speed (``charts/SPS`` counts everything, ``charts/rollout_SPS`` rollout collection
-alone): workers keep the chronics in memory and jump to an episode's start row, the
-learner's per-step inference runs in numpy (:class:`RolloutActor`, RowPolicy's function for
-a batch of one, tested equal to it), the PPO epochs run RowPolicy itself.
-
-Choices where the issue is silent (an RL researcher's defaults):
-
-- Shield in training rollouts (``--shield auto``): ``none`` for flat (the paper's "flat"
-  ablation has no shield), ``simulate`` for hierarchical (the planner learns in the loop
-  it is deployed in, ``hier+shield``). The reward is always the env's, no safety term.
-- The reward: ``--reward l2rpn`` is grid2op's L2RPNReward, which scores an open line as a
-  line with full margin, so disconnecting lines pays: a planner trained on it on case14
-  learned to keep about 7 of 20 lines open (and lost nominal episodes that do-nothing
-  survives). The default ``--reward margin`` is the env's own default,
-  :class:`hierzoo.grid.rewards.MarginReward`: the same sum of squared margins with open lines
-  scoring 0; still no safety term, no veto or overload penalty, only the loophole closed.
-- ``--action-cost c`` (default 0) subtracts ``c`` reward maxima from every step whose
-  executed action changes the grid (an operator's cost of acting; vetoed proposals execute
-  do-nothing and cost nothing). Without it, a hierarchical planner redispatches at almost
-  every step for a sliver of margin: harmless on case14, fatal on icaps, where generators
-  end up at their limits (grid2op's ImpossibleRedispatching game over). The shipped
-  ``checkpoints/hier.pt`` uses 0.005; at 0.02 the planner learned to do nothing at all.
-- Rewards are divided by the grid reward's maximum (20 on case14) and multiplied by
-  ``--reward-scale`` (0.1): a step is worth at most 0.1 and returns stay below 10, the
-  range where PPO's value loss and clipping behave. Constant scaling keeps the optimum.
-- Episodes: random chronic, random start offset, ``--max-steps`` (200) cap. A fraction
-  ``--outage-frac`` (0.5) of episodes start with a locked single-line outage drawn from the
-  training pool of ``eval/stress_cases.json`` (cases with ``eval: false``), its start moved
-  by 1 to 24 steps; other grids draw a random line. No case14 episode starts at a point
-  the evaluation reserves (``hierzoo.evaluation.scenarios.training_start_allowed``: the nominal, stress
-  and unseen starts), so none is an evaluation stress case either.
-- A step cap or the chronic's end is a truncation: its reward is bootstrapped with the
-  value of the final observation; a game over is a termination (no bootstrap).
-- Learning curves: ``--eval-every K`` plays a fixed validation set (``--eval-episodes``
-  training-pool outages at their own starts, greedy, behind the rollout shield) every K
-  updates and at the end, logged as ``charts/val_survival`` and friends; it touches no
-  training generator, so the weights equal a run without it. ``eval/report.py --curves``
-  draws them.
-- Several planners (``--planners N``): the env is built with ``zones="auto"`` (one
-  connected zone per planner, :mod:`hierzoo.grid.zones`) and the N planners share one
-  RowPolicy, actor and critic (parameter sharing, the usual start of cooperative MARL,
-  MAPPO-style): every planner's rows are a sample of the batch, all with the team's reward
-  and the episode's termination, each with its own log-probability and value. The rows are
-  already a zonal view (each intent's features are computed on the planner's zone: its
-  lines, its substations, its generators) beside the whole grid's global features, so the
-  critic sees the grid's state and the actor its zone. No "in my zone" row flag is added:
-  it would change the row width, and every existing checkpoint would stop loading. The
-  checkpoint records ``planners`` and ``sharing: "shared"``; a shared policy runs as any
-  number of planners (:func:`hierzoo.agents.policy.check_planners`). Independent learners
-  (weights per planner) are not implemented.
-- Resuming: a checkpoint holds, beside weights, optimiser and RNG states, each worker's
-  episode sampler state, the current episode's reset (seed, options) and the actions
-  played in it. Workers replay the episode (grid2op and lightsim2grid are deterministic),
-  so the resumed run continues exactly where the killed one stood. All of it is tensors
-  and plain types, read back weights-only (:func:`hierzoo.agents.policy.load_checkpoint`).
+PPO (clipped surrogate, GAE, entropy bonus) on :class:`hierzoo.agents.policy.RowPolicy`, with
+rollouts from ``--num-envs`` AEC environments in worker processes. The choices (shield,
+reward, action cost, episodes, several planners, resuming) are in docs/TRAINING.md.
 """
 
 from __future__ import annotations
@@ -79,9 +17,6 @@ import warnings
 
 warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 
-import argparse  # noqa: E402
-import csv  # noqa: E402
-import dataclasses  # noqa: E402
 import math  # noqa: E402
 import multiprocessing as mp  # noqa: E402
 import multiprocessing.connection  # noqa: E402,F401 - mp.connection.wait
@@ -90,7 +25,6 @@ import random  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
-import typing  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
@@ -105,26 +39,30 @@ from hierzoo.actions.features import KIND_INDEX  # noqa: E402
 from hierzoo.agents.policy import (  # noqa: E402
     RUN_CHECKPOINT,
     CheckpointError,
-    PolicyPlanner,
+    RolloutActor,
     RowPolicy,
-    check_planners,
-    checkpoint_file,
-    load_checkpoint,
+    sample_action,
     save_checkpoint,
 )
 from hierzoo.cycle import play_cycle  # noqa: E402
-from hierzoo.evaluation.episodes import run_episode  # noqa: E402
-from hierzoo.evaluation.outputs import git_version  # noqa: E402
 from hierzoo.evaluation.pool import die_now  # noqa: E402
-from hierzoo.evaluation.scenarios import episode_seed  # noqa: E402
 from hierzoo.evaluation.training_episodes import (  # noqa: E402
     SPLIT,
     EpisodeSampler,
-    field_docs,
     training_pool,
-    validation_scenario,
 )
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
+from hierzoo.training import cli  # noqa: E402
+from hierzoo.training.checkpoints import (  # noqa: E402
+    code_version,
+    load_initial_weights,
+    load_training_checkpoint,
+    rng_states,
+    sampling_generators,
+    set_rng_states,
+)
+from hierzoo.training.logging import Logger  # noqa: E402
+from hierzoo.training.validation import Validator  # noqa: E402
 
 CHECKPOINT = RUN_CHECKPOINT
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
@@ -221,80 +159,25 @@ REWARDS: dict[str, type[BaseReward] | None] = {"margin": MarginReward, "l2rpn": 
                                                "env": None}
 
 
-class RolloutActor:
-    """RowPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
-
-    On a batch of one, torch's per-op dispatch (about 20 small ops) costs more than the
-    arithmetic: this is ~4x cheaper per step, which the two workers sharing the learner's
-    cores get back. The weights are copied from the network after every update; the PPO
-    epochs recompute log-probabilities with torch (equal up to float rounding).
-    """
-
-    def __init__(self, net: RowPolicy):
-        self.hidden = net.hidden
-        self.load(net)
-
-    def load(self, net: RowPolicy) -> None:
-        w = {k: v.detach().numpy().astype(np.float32) for k, v in net.state_dict().items()}
-        first = w["actor.0.weight"]
-        self.enc = [(w["encoder.0.weight"].T.copy(), w["encoder.0.bias"]),
-                    (w["encoder.2.weight"].T.copy(), w["encoder.2.bias"])]
-        self.row_w, self.ctx_w = first[:, :self.hidden].T.copy(), first[:, self.hidden:].T.copy()
-        self.actor_b, self.out_w, self.out_b = w["actor.0.bias"], w["actor.2.weight"][0], \
-            w["actor.2.bias"][0]
-        self.critic = [(w["critic.0.weight"].T.copy(), w["critic.0.bias"]),
-                       (w["critic.2.weight"][0], w["critic.2.bias"][0])]
-
-    def __call__(self, rows: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, float]:
-        """Masked logits [A] and the value of one observation (``rows`` [A, D], ``mask`` [A])."""
-        h = rows
-        for weight, bias in self.enc:
-            h = np.maximum(h @ weight + bias, 0.0)
-        legal = h[mask]
-        context = (np.concatenate([legal.mean(0), legal.max(0)]) if len(legal)
-                   else np.zeros(2 * self.hidden, np.float32))
-        z = np.maximum(h @ self.row_w + (context @ self.ctx_w + self.actor_b), 0.0)
-        logits = np.where(mask, z @ self.out_w + self.out_b, np.float32(-1e9))
-        v = np.maximum(context @ self.critic[0][0] + self.critic[0][1], 0.0)
-        return logits, float(v @ self.critic[1][0] + self.critic[1][1])
-
-
-def sample(logits: np.ndarray, rng: np.random.Generator) -> tuple[int, float]:
-    """An action drawn from softmax(logits) and its log-probability."""
-    z = logits.astype(np.float64) - logits.max()
-    logp = z - np.log(np.exp(z).sum())
-    p = np.exp(logp)
-    action = int(np.searchsorted(np.cumsum(p), rng.random() * p.sum(), side="right"))
-    action = min(action, len(logits) - 1)
-    return action, float(logp[action])
-
-
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
+def problem(args: Args) -> str:
+    """What is wrong with a combination of flags ("" when nothing is)."""
+    if args.mode not in ("flat", "hierarchical"):
+        return f"--mode must be flat or hierarchical, not {args.mode!r}"
+    if args.reward not in REWARDS:
+        return f"--reward must be one of {', '.join(REWARDS)}, not {args.reward!r}"
+    if args.num_envs < 1 or args.num_steps < 1 or args.total_steps < 1:
+        return "--num-envs, --num-steps and --total-steps must be >= 1"
+    if args.planners < 1:
+        return f"--planners must be >= 1, not {args.planners}"
+    if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
+        return "--num-minibatches must divide num_envs * num_steps * planners"
+    return ""
+
+
 def parse_args(argv: list[str] | None = None) -> tuple[Args, set[str]]:
     """Args from the command line, and the names of the flags given explicitly."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    docs, hints = field_docs(Args), typing.get_type_hints(Args)
-    for f in dataclasses.fields(Args):
-        flag, kind = "--" + f.name.replace("_", "-"), hints[f.name]
-        helptext = f"{docs.get(f.name, '')} (default: {f.default})"
-        if kind is bool:
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction,
-                                default=argparse.SUPPRESS, help=helptext)
-        else:
-            parser.add_argument(flag, type=kind, default=argparse.SUPPRESS, help=helptext)
-    given = vars(parser.parse_args(argv))
-    args = Args(**given)
-    if args.mode not in ("flat", "hierarchical"):
-        parser.error(f"--mode must be flat or hierarchical, not {args.mode!r}")
-    if args.reward not in REWARDS:
-        parser.error(f"--reward must be one of {', '.join(REWARDS)}, not {args.reward!r}")
-    if args.num_envs < 1 or args.num_steps < 1 or args.total_steps < 1:
-        parser.error("--num-envs, --num-steps and --total-steps must be >= 1")
-    if args.planners < 1:
-        parser.error(f"--planners must be >= 1, not {args.planners}")
-    if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
-        parser.error("--num-minibatches must divide num_envs * num_steps * planners")
-    return args, set(given)
+    return cli.parse_args(Args, argv, __doc__.splitlines()[0], problem)
 
 
 def shield_of(args: Args) -> str:
@@ -682,52 +565,6 @@ def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, tor
     return rows, masks
 
 
-# ----- checkpoints and logs -----------------------------------------------------------------
-def code_version() -> str:
-    """The git commit of this code (``-dirty`` when tracked files differ from it)."""
-    return git_version(short=False) or "unknown"
-
-
-def load_training_checkpoint(path: Path, args: Args, given: set[str]) -> tuple[dict, Args]:
-    """The checkpoint to resume and the run's arguments; any mismatch is a CheckpointError."""
-    path = checkpoint_file(path)
-    data = load_checkpoint(path)
-    missing = [k for k in ("args", "optimizer", "rng", "update", "global_step") if k not in data]
-    if missing:
-        raise CheckpointError(f"checkpoint {path} is a policy, not a training checkpoint "
-                              f"(no {', '.join(missing)}): it cannot be resumed")
-    saved = data["args"]
-    known = {f.name for f in dataclasses.fields(Args)}
-    if set(saved) - known:
-        raise CheckpointError(f"checkpoint {path} has unknown arguments "
-                              f"{sorted(set(saved) - known)}: made by another train/ppo.py")
-    for name in sorted(given - RESUMABLE):
-        if getattr(args, name) != saved.get(name):
-            flag = "--" + name.replace("_", "-")
-            raise CheckpointError(f"checkpoint {path} was made with {flag} {saved.get(name)}, "
-                                  f"this run asks {getattr(args, name)}: drop the flag or "
-                                  "start a new run")
-    merged = Args(**{**asdict(Args()), **saved, **{k: getattr(args, k) for k in given & RESUMABLE}})
-    if "out" not in given:
-        merged.out = str(path.parent)
-    return data, merged
-
-
-def load_initial_weights(net: nn.Module, path: Path, args: Args) -> None:
-    """``--init-from``: the weights of a policy checkpoint (e.g. ``train/imitate.py``'s), whose
-    mode and width must be this run's; the optimiser and everything else start fresh."""
-    path = checkpoint_file(path)
-    data = load_checkpoint(path)
-    if data.get("mode", "hierarchical") != args.mode:
-        raise CheckpointError(f"--init-from {path} holds a {data.get('mode')} policy, this run "
-                              f"trains a {args.mode} one")
-    if data["config"].get("hidden") != args.hidden:
-        raise CheckpointError(f"--init-from {path} has hidden {data['config'].get('hidden')}, "
-                              f"this run --hidden {args.hidden}")
-    check_planners(data, args.planners, path)
-    net.load_state_dict(data["model"])
-
-
 SCALARS = (
     "charts/episodic_return", "charts/episodic_length", "charts/survival", "charts/max_rho",
     "charts/vetoes", "charts/simulations_per_step", "charts/lines_out", "charts/do_nothing_frac",
@@ -738,95 +575,14 @@ SCALARS = (
 )
 
 
-class Validator:
-    """Learning curves on a fixed validation set (:func:`validation_scenario`): the current
-    policy, greedy, plays it behind the rollout shield in the learner's process. It touches
-    no generator of the training, so a run with validation has the weights of one without."""
-
-    def __init__(self, args: Args, shield: str):
-        self.scenario = validation_scenario(args.grid, args.eval_episodes)
-        self.env_kwargs = {"mode": args.mode, "shield": shield, "budget": args.budget}
-        self.env: Any = None
-
-    def __call__(self, net: RowPolicy, mode: str) -> dict[str, float]:
-        if self.scenario is None:  # no training pool on this grid
-            return {}
-        if self.env is None:
-            import hierzoo
-
-            self.env = hierzoo.raw_env(**self.scenario.env_kwargs(), **self.env_kwargs)
-        planner = PolicyPlanner(net, mode)
-        records = [run_episode(self.env, planner, self.scenario, ep, episode_seed(0, ep.index),
-                               "validation", self.scenario.max_steps)
-                   for ep in self.scenario.episodes]
-        return {f"charts/val_{name}": float(np.mean([r[key] for r in records]))
-                for name, key in (("survival", "survived"), ("length", "steps"),
-                                  ("return", "reward"), ("vetoes", "vetoes"))}
-
-
-class Logger:
-    """The same scalars to TensorBoard and to ``progress.csv`` (one row per update)."""
-
-    def __init__(self, out: Path, resume_step: int | None):
-        from torch.utils.tensorboard import SummaryWriter
-
-        self.csv_path = out / "progress.csv"
-        rows = []
-        if resume_step is not None and self.csv_path.is_file():  # drop rows after the checkpoint
-            with self.csv_path.open() as f:
-                rows = [r for r in csv.DictReader(f) if int(r["global_step"]) <= resume_step]
-        self.file = self.csv_path.open("w", newline="")
-        self.csv = csv.DictWriter(self.file, fieldnames=["global_step", "update", *SCALARS])
-        self.csv.writeheader()
-        self.csv.writerows(rows)
-        self.tb = SummaryWriter(str(out), purge_step=resume_step)
-
-    def log(self, global_step: int, update: int, scalars: dict[str, float]) -> None:
-        for k, v in scalars.items():
-            if v is not None and math.isfinite(v):
-                self.tb.add_scalar(k, v, global_step)
-        self.csv.writerow({"global_step": global_step, "update": update,
-                           **{k: ("" if scalars.get(k) is None else f"{scalars[k]:.6g}")
-                              for k in SCALARS}})
-        self.file.flush()
-
-    def close(self) -> None:
-        self.tb.close()
-        self.file.close()
-
-
-def sampling_generators(seed: int, n: int) -> list[np.random.Generator]:
-    """One action-sampling generator per env, seeded by (seed, index) like its episodes."""
-    return [np.random.default_rng(np.random.SeedSequence([seed, i, 1])) for i in range(n)]
-
-
-def rng_states(gen: torch.Generator, env_gens: list[np.random.Generator]) -> dict[str, Any]:
-    """Every RNG state as tensors and plain types (checkpoints are loaded weights-only)."""
-    name, key, pos, has_gauss, gauss = np.random.get_state()
-    return {"python": random.getstate(),
-            "numpy": (name, torch.from_numpy(key.astype(np.int64)), pos, has_gauss, gauss),
-            "torch": torch.get_rng_state(), "sampling": gen.get_state(),
-            "env_sampling": [g.bit_generator.state for g in env_gens]}
-
-
-def set_rng_states(states: dict[str, Any], gen: torch.Generator,
-                   env_gens: list[np.random.Generator]) -> None:
-    random.setstate(states["python"])
-    name, key, *rest = states["numpy"]
-    np.random.set_state((name, np.asarray(key).astype(np.uint32), *rest))
-    torch.set_rng_state(states["torch"])
-    gen.set_state(states["sampling"])
-    for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
-        g.bit_generator.state = state  # absent in checkpoints of the older synchronised learner: fresh seeds
-
-
 # ----- training -------------------------------------------------------------------------------
 def train(args: Args, given: set[str] | None = None) -> Path:
     """Run (or resume) PPO; returns the path of the final checkpoint."""
     given = set(given or ())
     resumed = None
     if args.resume:
-        resumed, args = load_training_checkpoint(Path(args.resume), args, given)
+        resumed, args = load_training_checkpoint(Path(args.resume), args, given, RESUMABLE,
+                                                  "train/ppo.py")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     shield = shield_of(args)
@@ -878,7 +634,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
 
     # Start: fresh episodes, or the killed run's state (workers replay their episodes).
     if resumed is None and args.init_from:
-        load_initial_weights(net, Path(args.init_from), args)
+        load_initial_weights(net, Path(args.init_from), args.mode, args.hidden, args.planners)
     if resumed is None:
         start_update, global_step, episodes, elapsed = 0, 0, 0, 0.0
         next_obs, next_mask = stack(envs.call("reset"))
@@ -909,7 +665,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
     dones = torch.zeros((args.num_steps, streams))
     values = torch.zeros((args.num_steps, streams))
 
-    logger = Logger(out, global_step if resumed is not None else None)
+    logger = Logger(out, ["global_step", "update", *SCALARS],
+                    global_step if resumed is not None else None)
     bar = tqdm(total=num_updates * args.num_envs * args.num_steps, initial=global_step, unit="step",
                disable=not args.progress, dynamic_ncols=True, desc=f"ppo {args.mode}")
     t0, step0 = time.time(), global_step
@@ -927,7 +684,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
         })
 
     actor = RolloutActor(net)  # reloaded after every update
-    validate = Validator(args, shield)
+    validate = Validator(args.grid, args.eval_episodes, args.mode, shield, args.budget)
 
     def act(i: int, t: int) -> None:
         """Store env i's planners' observations as their rollout step t and send the env
@@ -936,7 +693,7 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
         for c in range(i * n_pl, (i + 1) * n_pl):
             obs[t, c], masks[t, c], dones[t, c] = next_obs[c], next_mask[c], next_done[c]
             logits, values[t, c] = actor(next_obs[c].numpy(), next_mask[c].numpy())
-            action, logprobs[t, c] = sample(logits, env_gens[i])
+            action, logprobs[t, c] = sample_action(logits, env_gens[i])
             actions[t, c] = action
             acts.append(action)
         envs.send(i, "step", acts[0] if n_pl == 1 else acts)
@@ -1055,7 +812,8 @@ def _train(args: Args, resumed: dict | None, out: Path, shield: str, envs: Rollo
         sims = (sum(e["simulations"] for e in finished) / max(sum(e["length"] for e in finished), 1)
                 if finished else None)
         survival = 1.0 - mean("game_over") if finished else None
-        logger.log(global_step, update, {
+        logger.log({
+            "global_step": global_step, "update": update,
             "charts/episodic_return": mean("return"), "charts/episodic_length": mean("length"),
             "charts/survival": survival, "charts/max_rho": mean("max_rho"),
             "charts/vetoes": mean("vetoes"), "charts/simulations_per_step": sims,

@@ -1,0 +1,57 @@
+"""A training run's log: TensorBoard scalars and ``progress.csv``, one row per update."""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+
+def six_digits(value: Any) -> str:
+    """A CSV cell: floats to 6 significant digits, None empty, anything else as it prints."""
+    if value is None:
+        return ""
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+class Logger:
+    """The same scalars to TensorBoard and to ``out/progress.csv``.
+
+    ``columns`` are the CSV's, in order; a column is a TensorBoard tag when it holds a "/"
+    (``charts/*``, ``losses/*``, as CleanRL logs) or when ``tags`` maps it to one, and each
+    row's ``step`` column is its TensorBoard step. Resuming (``resume_step``) keeps the rows
+    up to the checkpoint's step and drops the killed run's later ones, in both files.
+    """
+
+    def __init__(self, out: Path, columns: Sequence[str], resume_step: int | None = None,
+                 step: str = "global_step", tags: Mapping[str, str] | None = None,
+                 cell: Callable[[Any], str] = six_digits):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.columns, self.step, self.cell = list(columns), step, cell
+        self.tags = {c: c for c in columns if "/" in c} | dict(tags or {})
+        self.csv_path = Path(out) / "progress.csv"
+        rows = []
+        if resume_step is not None and self.csv_path.is_file():  # drop rows after the checkpoint
+            with self.csv_path.open() as f:
+                rows = [r for r in csv.DictReader(f) if int(r[step]) <= resume_step]
+        self.file = self.csv_path.open("w", newline="")
+        self.csv = csv.DictWriter(self.file, fieldnames=self.columns)
+        self.csv.writeheader()
+        self.csv.writerows(rows)
+        self.tb = SummaryWriter(str(out), purge_step=resume_step)
+
+    def log(self, row: Mapping[str, Any]) -> None:
+        """One row: every column's value (None or absent: an empty cell, no scalar)."""
+        for column, tag in self.tags.items():
+            value = row.get(column)
+            if value is not None and math.isfinite(value):
+                self.tb.add_scalar(tag, value, row[self.step])
+        self.csv.writerow({c: self.cell(row.get(c)) for c in self.columns})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.tb.close()
+        self.file.close()
