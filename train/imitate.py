@@ -62,9 +62,9 @@ from hierzoo.evaluation.training_episodes import (  # noqa: E402
     CASE14,
     SPLIT,
     EpisodeSampler,
-    field_docs,
     training_pool,
 )
+from hierzoo.training.cli import field_docs  # noqa: E402
 
 CHECKPOINT = RUN_CHECKPOINT
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
