@@ -188,12 +188,38 @@ def test_cautious_teacher_adds_its_penalty_to_disconnections_only():
 
 
 def test_imitation_curriculum_keeps_only_the_hard_cases():
-    imitate = _load("imitate")
     from hierzoo.evaluation.training_episodes import CASE14, training_pool
+    from hierzoo.training.imitation import hard_cases
 
     pool, _ = training_pool(CASE14)
-    hard = imitate.hard_cases(pool, 1.0)
+    hard = hard_cases(pool, 1.0)
     assert 0 < len(hard) < len(pool) and all(c["initial_max_rho"] >= 1.0 for c in hard)
-    assert imitate.hard_cases(pool, 0.0) is pool
+    assert hard_cases(pool, 0.0) is pool
     with pytest.raises(ValueError, match="no training case"):
-        imitate.hard_cases(pool, 99.0)
+        hard_cases(pool, 99.0)
+
+
+@pytest.mark.slow
+def test_imitation_replays_a_hung_episode_to_the_same_weights(tmp_path, monkeypatch, capsys):
+    """Episode 1's worker hangs on its first attempt: the pool kills it at the deadline, plays
+    the episode again, and the run ends on the weights of one played in this process."""
+    from hierzoo.workers import HANG_ENV
+
+    imitate = _load("imitate")
+    tiny = ["--teacher-episodes", "2", "--dagger-rounds", "0", "--epochs", "1",
+            "--max-steps", "8"]
+    assert imitate.main([*tiny, "--workers", "1", "--out", str(tmp_path / "plain")]) == 0
+    monkeypatch.setenv(HANG_ENV, "1")
+    assert imitate.main([*tiny, "--workers", "2", "--task-timeout", "60",
+                         "--out", str(tmp_path / "hung")]) == 0
+    assert "missed its deadline" in capsys.readouterr().err
+    a = load_checkpoint(tmp_path / "plain" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "hung" / "checkpoint.pt")
+    assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
+
+
+def test_imitation_refuses_a_negative_task_timeout(capsys):
+    with pytest.raises(SystemExit) as exc:
+        _load("imitate").parse_args(["--task-timeout", "-1"])
+    assert exc.value.code == 2
+    assert "--task-timeout must be >= 0 seconds" in capsys.readouterr().err

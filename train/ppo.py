@@ -59,8 +59,7 @@ from hierzoo.training.validation import Validator  # noqa: E402
 CHECKPOINT = RUN_CHECKPOINT
 #: Flags that may differ between a run and its resumption; every other one must match.
 RESUMABLE = frozenset({"total_steps", "save_every", "out", "resume", "progress", "stop_after",
-                       "ray", "eval_every", "eval_episodes",
-                       "task_timeout"})
+                       "ray", "eval_every", "eval_episodes", "task_timeout"})
 
 
 @dataclass
@@ -132,9 +131,7 @@ class Args:
     budget: int = 16
     """simulations the hierarchical grounding may spend per intent"""
     torch_threads: int = 1
-    """torch CPU threads of the PPO epochs (rollout inference uses 1: the workers need the
-    cores then); a run is reproducible for a fixed value. 1: with 2 on 2 busy shared cores
-    the epochs ran ~10x slower (OpenMP threads waiting for each other)"""
+    """torch CPU threads of the PPO epochs (rollouts use 1); reproducible for a fixed value"""
     planners: int = 1
     """zonal planners trained together (zones="auto"): one shared policy and critic"""
     progress: bool = True

@@ -15,7 +15,6 @@ from hierzoo.evaluation.scenarios import (
     EpisodeSpec,
     Scenario,
 )
-from hierzoo.training.collector import EpisodeSampler  # noqa: F401 - train/imitate.py's import
 
 CASE14 = "l2rpn_case14_sandbox"
 #: Where the split comes from (recorded in every checkpoint).

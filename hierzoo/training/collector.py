@@ -98,16 +98,20 @@ class EpisodeRunner:
 
         self.env = hierzoo.env(**env_kwargs)
         grid_env = self.env.unwrapped.grid_env  # chronics in memory (hierzoo.grid.chronics)
-        self.sampler = EpisodeSampler(
-            n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
-            chronic_len=int(grid_env.chronics_handler.max_timestep()),
-            n_line=int(grid_env.n_line), **sampler_kwargs,
-        )
+        self.sampler = self.new_sampler(sampler_kwargs)
         self.reward_max = float(grid_env.reward_range[1]) or 1.0
         self.action_cost = action_cost
         self.spec: dict[str, Any] = {}
         self.actions: list[int | list[int]] = []
         self.agents = list(self.env.unwrapped.planners)
+
+    def new_sampler(self, sampler_kwargs: dict[str, Any]) -> EpisodeSampler:
+        """A sampler of this env's episodes (PPO keeps one per worker, imitation draws a new
+        one per episode)."""
+        grid_env = self.env.unwrapped.grid_env
+        return EpisodeSampler(n_chronics=len(grid_env.chronics_handler.real_data.subpaths),
+                              chronic_len=int(grid_env.chronics_handler.max_timestep()),
+                              n_line=int(grid_env.n_line), **sampler_kwargs)
 
     def describe(self) -> dict[str, Any]:
         space = self.env.observation_space("planner_0")["observation"]
