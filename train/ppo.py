@@ -161,6 +161,8 @@ def problem(args: Args) -> str:
         return "--num-envs, --num-steps and --total-steps must be >= 1"
     if args.planners < 1:
         return f"--planners must be >= 1, not {args.planners}"
+    if args.task_timeout < 0:
+        return f"--task-timeout must be >= 0 seconds (0: no limit), not {args.task_timeout}"
     if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
         return "--num-minibatches must divide num_envs * num_steps * planners"
     return ""
