@@ -140,4 +140,10 @@ def test_logger_keeps_the_rows_up_to_a_resumed_step(tmp_path):
         rows = list(csv.DictReader(f))
     assert [(r["global_step"], r["charts/x"], r["losses/y"]) for r in rows] == \
         [("1000", "0.333333", ""), ("2000", "0.666667", ""), ("3000", "7", "")]
-    assert list(tmp_path.glob("events.out.tfevents.*"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path))
+    events.Reload()  # the killed run's update 3 is purged, the checkpoint's update 2 kept
+    assert [(e.step, e.value) for e in events.Scalars("charts/x")] == \
+        [(1000, pytest.approx(1 / 3)), (2000, pytest.approx(2 / 3)), (3000, 7.0)]
+    assert "losses/y" not in events.Tags()["scalars"]  # None: no scalar

@@ -41,7 +41,10 @@ class Logger:
         self.csv = csv.DictWriter(self.file, fieldnames=self.columns)
         self.csv.writeheader()
         self.csv.writerows(rows)
-        self.tb = SummaryWriter(str(out), purge_step=resume_step)
+        # TensorBoard drops the events at and after purge_step: those of the killed run's
+        # later updates, not the checkpoint's own.
+        self.tb = SummaryWriter(str(out), purge_step=None if resume_step is None
+                                else resume_step + 1)
 
     def log(self, row: Mapping[str, Any]) -> None:
         """One row: every column's value (None or absent: an empty cell, no scalar)."""
