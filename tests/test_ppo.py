@@ -57,7 +57,8 @@ def assert_same_run(a: Path, b: Path) -> None:
 @pytest.mark.slow
 def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
     out = tmp_path / "run"
-    res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out))
+    # 600 s: at a load of 15 on 2 cores, the run (spawned workers import hierzoo) took > 120 s
+    res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out), timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     data = load_checkpoint(out / "checkpoint.pt")
     assert all(k in data for k in PAYLOAD)
