@@ -108,6 +108,6 @@ def test_the_optimised_candidate_is_a_dispatch_sized_at_the_state_it_meets():
         env.grid_env.step(noop)
     obs = env.grid_env.current_obs
     assert obs.rho.max() > 0.95
-    move, noop_rho = teacher._optimised(obs, noop)
+    move, noop_rho = teacher.optimised_move(obs, noop)
     assert move is not None and noop_rho > 0.95 and np.abs(move.redispatch).sum() > 0
     assert teacher.simulations == 1  # the base it is sized at: one simulate

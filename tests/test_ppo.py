@@ -57,7 +57,8 @@ def assert_same_run(a: Path, b: Path) -> None:
 @pytest.mark.slow
 def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
     out = tmp_path / "run"
-    res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out))
+    # 600 s: at a load of 15 on 2 cores, the run (spawned workers import hierzoo) took > 120 s
+    res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out), timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     data = load_checkpoint(out / "checkpoint.pt")
     assert all(k in data for k in PAYLOAD)
@@ -174,7 +175,7 @@ def test_episodes_avoid_the_evaluation():
 def test_row_policy_and_rollout_actor_compute_the_definition():
     """RowPolicy's forward (the context's share computed once) and the rollout's numpy copy
     both compute the definition: logit = actor([h_row, mean(h_legal), max(h_legal)])."""
-    from hierzoo.agents.policy import RowPolicy
+    from hierzoo.agents.policy import RolloutActor, RowPolicy
 
     torch.manual_seed(0)
     net = RowPolicy(hidden=16)
@@ -192,7 +193,7 @@ def test_row_policy_and_rollout_actor_compute_the_definition():
             want = want.masked_fill(~mask[k], -1e9)
             assert torch.allclose(logits[k], want, atol=1e-5)
             assert abs(float(values[k]) - float(net.critic(context))) < 1e-5
-    actor = ppo.RolloutActor(net)  # the rollout's numpy copy, one sample at a time
+    actor = RolloutActor(net)  # the rollout's numpy copy, one sample at a time
     for k in range(len(rows)):
         got, value = actor(rows[k].numpy(), mask[k].numpy())
         assert np.allclose(got, logits[k].detach().numpy(), atol=1e-5)

@@ -115,6 +115,8 @@ def test_imitation_resumes_to_the_same_weights(tmp_path):
 
 
 def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
+    from hierzoo.agents.teacher import teacher_target
+
     imitate = _load("imitate")
 
     class Scored:  # a teacher whose best choice in danger is do nothing, then topology
@@ -130,12 +132,12 @@ def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
     mask = np.array([1, 1, 0, 1, 0, 0], bool)
     acting = mask.copy()
     acting[0] = False
-    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, acting)
+    label, target, own = teacher_target(Scored(), Env(), mask, 0.0, acting)
     assert (label, own) == (3, 0) and target.tolist() == [0, 0, 0, 1, 0, 0]
-    assert imitate.teacher_target(Scored(), Env(), mask, 0.0)[:1] == (0,)  # rule off
+    assert teacher_target(Scored(), Env(), mask, 0.0)[:1] == (0,)  # rule off
     only = np.zeros(6, bool)
     only[5] = True  # nothing the teacher scored is allowed: no loss on this state
-    label, target, own = imitate.teacher_target(Scored(), Env(), mask, 0.0, only)
+    label, target, own = teacher_target(Scored(), Env(), mask, 0.0, only)
     assert (label, own) == (0, 0) and not target.any()
 
     out = tmp_path / "act"
@@ -186,12 +188,38 @@ def test_cautious_teacher_adds_its_penalty_to_disconnections_only():
 
 
 def test_imitation_curriculum_keeps_only_the_hard_cases():
-    imitate = _load("imitate")
     from hierzoo.evaluation.training_episodes import CASE14, training_pool
+    from hierzoo.training.imitation import hard_cases
 
     pool, _ = training_pool(CASE14)
-    hard = imitate.hard_cases(pool, 1.0)
+    hard = hard_cases(pool, 1.0)
     assert 0 < len(hard) < len(pool) and all(c["initial_max_rho"] >= 1.0 for c in hard)
-    assert imitate.hard_cases(pool, 0.0) is pool
+    assert hard_cases(pool, 0.0) is pool
     with pytest.raises(ValueError, match="no training case"):
-        imitate.hard_cases(pool, 99.0)
+        hard_cases(pool, 99.0)
+
+
+@pytest.mark.slow
+def test_imitation_replays_a_hung_episode_to_the_same_weights(tmp_path, monkeypatch, capsys):
+    """Episode 1's worker hangs on its first attempt: the pool kills it at the deadline, plays
+    the episode again, and the run ends on the weights of one played in this process."""
+    from hierzoo.workers import HANG_ENV
+
+    imitate = _load("imitate")
+    tiny = ["--teacher-episodes", "2", "--dagger-rounds", "0", "--epochs", "1",
+            "--max-steps", "8"]
+    assert imitate.main([*tiny, "--workers", "1", "--out", str(tmp_path / "plain")]) == 0
+    monkeypatch.setenv(HANG_ENV, "1")
+    assert imitate.main([*tiny, "--workers", "2", "--task-timeout", "60",
+                         "--out", str(tmp_path / "hung")]) == 0
+    assert "missed its deadline" in capsys.readouterr().err
+    a = load_checkpoint(tmp_path / "plain" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "hung" / "checkpoint.pt")
+    assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
+
+
+def test_imitation_refuses_a_negative_task_timeout(capsys):
+    with pytest.raises(SystemExit) as exc:
+        _load("imitate").parse_args(["--task-timeout", "-1"])
+    assert exc.value.code == 2
+    assert "--task-timeout must be >= 0 seconds" in capsys.readouterr().err

@@ -281,14 +281,14 @@ class ForesightPlanner(Planner):
         self.simulations += self._expert.simulations - before
         if index or not self.optimised or float(obs.rho.max()) <= self._expert.rho_danger:
             return g.flat_proposal(obs, index).action
-        move, noop = self._optimised(obs, g.do_nothing())
+        move, noop = self.optimised_move(obs, g.do_nothing())
         if move is None or noop is None:
             return g.do_nothing()
         self.simulations += 1
         check = predict(obs, move)
         return move if check.ok and check.max_rho < noop - self._expert.min_gain else g.do_nothing()
 
-    def _optimised(self, obs: BaseObservation, action: BaseAction
+    def optimised_move(self, obs: BaseObservation, action: BaseAction
                    ) -> tuple[BaseAction | None, float | None]:
         """``action`` joined by optim's relieving move sized at the state ``action`` leads to
         (one simulate), and that state's predicted max ρ; (None, None) when it fails."""
@@ -315,7 +315,7 @@ class ForesightPlanner(Planner):
         moves = [c for _, c in scored if c.kind == "redispatch"][: max(self.combined - 1, 0)]
         mixed = [Candidate("combined", -1, s.action + m.action) for s in splits for m in moves]
         if self.optimised:
-            joined = (self._optimised(obs, a)[0] for a in [g.do_nothing(), *(s.action for s in splits)])
+            joined = (self.optimised_move(obs, a)[0] for a in [g.do_nothing(), *(s.action for s in splits)])
             mixed += [Candidate("optimised", -1, a) for a in joined if a is not None]
         scored += self._predicted(g, obs, mixed)
         scored.sort(key=lambda s: s[0])

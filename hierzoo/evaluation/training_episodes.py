@@ -7,16 +7,12 @@ episode is :class:`hierzoo.training.collector.EpisodeSampler`.
 
 from __future__ import annotations
 
-import ast
-import inspect
-
 from hierzoo.evaluation.scenarios import (
     EPISODE_STEPS,
     EpisodeSpec,
     Scenario,
     stress_data,
 )
-from hierzoo.training.collector import EpisodeSampler  # noqa: F401 - train/imitate.py's import
 
 CASE14 = "l2rpn_case14_sandbox"
 #: Where the split comes from (recorded in every checkpoint).
@@ -47,14 +43,3 @@ def validation_scenario(grid: str, n: int) -> Scenario | None:
                                  c["id"]) for i, c in enumerate(picks))
     return Scenario("validation", grid, f"{len(episodes)} training-pool outages at their "
                     "own starts", episodes, EPISODE_STEPS, locked_outages=True)
-
-
-def field_docs(cls: type) -> dict[str, str]:
-    """The string literal under each field of a dataclass (what tyro shows CleanRL users)."""
-    body = ast.parse(inspect.getsource(cls)).body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
-            if isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-                docs[node.target.id] = nxt.value.value
-    return docs
