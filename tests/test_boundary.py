@@ -76,11 +76,6 @@ def test_the_package_and_the_scripts_never_import_a_script():
     assert not offenders
 
 
-#: Scripts still on a pool of their own: train/imitate.py's mp.Pool moves to hierzoo.workers
-#: on the training branch (issue 22); drop it from here then.
-OWN_POOL_PENDING = {"train/imitate.py"}
-
-
 def test_one_module_starts_worker_processes():
     """hierzoo/workers.py is the one supervised pool: no other module of the package or
     script imports multiprocessing or makes Ray actors (``ray.remote``)."""
@@ -88,7 +83,7 @@ def test_one_module_starts_worker_processes():
     for folder in ("hierzoo", "eval", "train"):
         for path in (ROOT / folder).rglob("*.py"):
             name = str(path.relative_to(ROOT))
-            if name == "hierzoo/workers.py" or name in OWN_POOL_PENDING:
+            if name == "hierzoo/workers.py":
                 continue
             mp = {m for m in imported_modules(path) if m.split(".")[0] == "multiprocessing"}
             if mp or "ray.remote" in path.read_text():
