@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 import warnings
+from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -14,6 +18,20 @@ warnings.filterwarnings("ignore")
 
 CASE14 = "l2rpn_case14_sandbox"
 ICAPS = "l2rpn_icaps_2021"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def load_script(path: str) -> ModuleType:
+    """The script at ``REPO/path`` (``"train/ppo.py"``) as a module, loaded once: the
+    scripts are no package. Registered as ``hierzoo_train_ppo``, so that what it defines
+    pickles by that name."""
+    script = REPO / path
+    name = f"hierzoo_{script.parent.name}_{script.stem}"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, script)
+        module = sys.modules[name] = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    return sys.modules[name]
 
 
 def run_cycles(env, planner: Planner, cycles: int, on_cycle=None) -> int:

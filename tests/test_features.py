@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from conftest import CASE14
 
 from hierzoo.actions import features as F
 from hierzoo.grid.grids import make_grid_env
-from tests.conftest import CASE14
 
 
 def test_line_row_is_the_row_of_line_features_on_every_line():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import os
 import signal
 import subprocess
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import CASE14, ICAPS, run_cycles
+from conftest import CASE14, ICAPS, load_script, run_cycles
 
 import hierzoo
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
@@ -22,9 +21,7 @@ from hierzoo.predict import grid2op_private
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "train" / "ppo.py"
-_spec = importlib.util.spec_from_file_location("hierzoo_train_ppo", SCRIPT)
-ppo = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ppo)
+ppo = load_script("train/ppo.py")
 
 PAYLOAD = ("model", "config", "mode", "grid", "args", "optimizer", "rng", "global_step",
            "update", "code_version")

@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
+from conftest import load_script
 
-SCRIPT = Path(__file__).resolve().parents[1] / "eval" / "soak.py"
-_spec = importlib.util.spec_from_file_location("hierzoo_eval_soak", SCRIPT)
-soak = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(soak)
+soak = load_script("eval/soak.py")
 
 #: Bound of the short form (the full soak allows 50 MB over 20,000 AEC steps).
 MAX_GROWTH_MB = 20.0

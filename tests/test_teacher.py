@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
+from conftest import load_script
 
 import hierzoo
 from hierzoo.actions.intents import INTENTS
@@ -16,15 +13,9 @@ from hierzoo.agents.controllers import resolve_controller
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
 from hierzoo.evaluation.scenarios import get_scenario
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 def _load(name: str) -> object:
-    spec = importlib.util.spec_from_file_location(f"hierzoo_train_{name}",
-                                                  REPO / "train" / f"{name}.py")
-    module = sys.modules[spec.name] = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"train/{name}.py")
 
 
 def test_teacher_plays_intents_quietly_out_of_danger_and_acts_in_danger():
