@@ -18,8 +18,6 @@ from eval import bench, paper
 from hierzoo.agents.policy import RowPolicy, save_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
-#: The paper and bench runs take minutes: the whole suite, not the edit loop.
-pytestmark = pytest.mark.slow
 
 
 def _checkpoints(folder):
@@ -44,6 +42,7 @@ def quick_run(tmp_path_factory):
     return out, md, readme, ckpt
 
 
+@pytest.mark.slow  # the paper and bench runs take minutes: the whole suite, not the edit loop
 def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     out, md, readme, _ = quick_run
     head = readme.read_text()
@@ -68,6 +67,7 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     assert "Table XI (stress_wide), `hier` under each shield, paired with `simulate`" in text
 
 
+@pytest.mark.slow
 def test_rewrite_reads_the_documents_again_from_the_records_playing_nothing(quick_run, tmp_path,
                                                                           capsys):
     import shutil
@@ -93,24 +93,36 @@ def test_rewrite_reads_the_documents_again_from_the_records_playing_nothing(quic
     assert "JSONDecodeError" in capsys.readouterr().err
 
 
+#: Episodes the killed run lacks: every 6th of the whole run's, some of each scenario.
+EVERY = 6
+
+
 @pytest.mark.slow
 def test_a_killed_paper_run_resumes_to_the_uninterrupted_tables(quick_run, tmp_path):
-    """SIGKILL a real ``--quick`` run once 10 episodes are in its journal, ``--resume`` it:
-    the same paper.json (wall times and the command's --out aside) and tables.md."""
+    """SIGKILL a real ``--quick --resume`` run once it has added 3 episodes to its journal,
+    ``--resume`` it again: the uninterrupted run's paper.json (wall times and the command's
+    --out aside) and tables.md. Its journal starts as the whole run's less every 6th
+    episode (a run killed before): it replays a sixth of the run, not the whole run twice."""
     whole, _, _, ckpt = quick_run
-    cut, common = tmp_path / "cut", ["--quick", "--checkpoints", str(ckpt)]
+    cut, common = tmp_path / "cut", ["--quick", "--checkpoints", str(ckpt), "--resume"]
+    head, *records = (whole / "paper.journal.jsonl").read_text().splitlines()
+    kept = [r for i, r in enumerate(records) if i % EVERY]
+    journal = cut / "paper.journal.jsonl"
+    cut.mkdir()
+    journal.write_text("\n".join([head, *kept]) + "\n")
     proc = subprocess.Popen([sys.executable, "eval/paper.py", *common, "--out", str(cut)],
                             cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
                             stderr=subprocess.DEVNULL)
-    journal, deadline = cut / "paper.journal.jsonl", time.monotonic() + 600
+    deadline = time.monotonic() + 600
     while proc.poll() is None and time.monotonic() < deadline and (
-            not journal.exists() or len(journal.read_text().splitlines()) < 11):
+            len(journal.read_text().splitlines()) < 1 + len(kept) + 3):
         time.sleep(0.1)
     proc.send_signal(signal.SIGKILL)  # the driver; its workers see their pipes close and exit
     proc.wait()
-    kept = len(journal.read_text().splitlines()) - 1
-    assert kept >= 10 and not (cut / "paper.json").exists(), kept
-    assert paper.main([*common, "--out", str(cut), "--resume"]) == 0
+    added = len(journal.read_text().splitlines()) - 1 - len(kept)
+    assert 3 <= added < len(records) - len(kept), added
+    assert not (cut / "paper.json").exists()
+    assert paper.main([*common, "--out", str(cut)]) == 0
     a, b = (json.loads((d / "paper.json").read_text()) for d in (whole, cut))
     assert without_wall({**a, "command": None}) == without_wall({**b, "command": None})
     assert (whole / "tables.md").read_text() == (cut / "tables.md").read_text()
@@ -122,21 +134,41 @@ def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_bench_quick_runs_and_writes_ratios(tmp_path):
+@pytest.mark.slow
+def test_bench_quick_measures_every_ratio_as_a_over_b(tmp_path):
+    """The whole quick bench, one alternation per ratio: each ratio is then exactly its
+    A over B (B over A for the throughputs, ``_per_s_``), the table shows what the JSON
+    holds, and what is timed inside a side (grid2op's step, PPO's rollout) is less than
+    that side."""
     out, md = tmp_path / "bench.json", tmp_path / "bench.md"
-    assert bench.main(["--quick", "--out", str(out), "--md", str(md)]) == 0
-    ratios = json.loads(out.read_text())["ratios"]
+    assert bench.main(["--quick", "--repeats", "1", "--out", str(out), "--md", str(md)]) == 0
+    doc = json.loads(out.read_text())
+    ratios, table = doc["ratios"], md.read_text()
+    assert doc["quick"] and doc["only"] is None and doc["cpu_count"] >= 1
     assert {"aec_none_donothing_vs_bare", "screen_simulate_vs_batched_l2rpn_icaps_2021",
-            "evaluation_2_workers_vs_1", "evaluation_2_workers_vs_1_cold"} <= set(ratios)
-    assert all(r["ratio"] > 0 for r in ratios.values())
+            "evaluation_2_workers_vs_1", "evaluation_2_workers_vs_1_cold",
+            "aec_n1_vs_simulate_random_hierarchical_l2rpn_icaps_2021",
+            "aec_4_zonal_planners_vs_1_hier_l2rpn_idf_2023"} <= set(ratios)
+    for name, r in ratios.items():
+        assert r["repeats"] == 1 and r["a_ms"] > 0 and r["b_ms"] > 0, name
+        a_over_b = r["a_ms"] / r["b_ms"]
+        assert r["ratio"] == pytest.approx(1 / a_over_b if "_per_s_" in name else a_over_b,
+                                           rel=1e-9), name
+        row = next(line for line in table.splitlines() if line.startswith(f"| `{name}` |"))
+        assert f"| {r['ratio']:.2f}" in row and f"| {r['goal']} |" in row, row
+        if "grid_step_ms" in r:  # grid2op's step timed inside A
+            assert 0 < r["grid_step_ms"] < r["a_ms"], name
     for mode in ("flat", "hierarchical"):  # rollout alone is the goal's ratio, overall beside
-        assert ratios[f"training_{mode}_rollout_steps_per_s_vs_bare"]["overall_ratio"] > 0
-        inside = ratios[f"aec_simulate_random_{mode}_batched_vs_bare"]
-        assert 0 < inside["grid_step_ms"] < inside["a_ms"]  # grid2op's step timed inside A
-    table = md.read_text()
-    assert all(f"| `{name}` |" in table for name in ratios)
+        train = ratios[f"training_{mode}_rollout_steps_per_s_vs_bare"]
+        assert train["a_ms"] <= train["overall_a_ms"]  # the rollout is part of the whole run
+        assert train["overall_ratio"] == pytest.approx(train["b_ms"] / train["overall_a_ms"],
+                                                       rel=1e-9)
+        assert "grid_step_ms" in ratios[f"aec_simulate_random_{mode}_batched_vs_bare"]
+    for name in (n for n in ratios if n.startswith(("aec_n1_", "aec_lookahead"))):
+        assert ratios[name]["a_shield_ms"] > 0 and ratios[name]["b_shield_ms"] > 0, name
 
 
+@pytest.mark.slow
 def test_bench_only_measures_the_named_ratios(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert bench.main(["--quick", "--only", "screen_simulate_vs_batched_l2rpn_case14",
