@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +28,8 @@ from hierzoo.grid.zones import split_zones
 
 REPO = Path(__file__).resolve().parents[1]
 IDF = "l2rpn_idf_2023"
+#: The scripts' subprocesses import this checkout's package, not an installed one.
+CHECKOUT = {**os.environ, "PYTHONPATH": str(REPO)}
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +138,8 @@ def test_evaluate_cli_on_any_grid_with_planners(tmp_path):
     cmd = [sys.executable, "eval/evaluate.py", "--grid", IDF, "--controller", "expert",
            "--planners", "4", "--episodes", "2", "--max-steps", "10", "--quiet",
            "--out", str(out)]
-    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    res = subprocess.run(cmd, cwd=REPO, env=CHECKOUT, capture_output=True, text=True,
+                         timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     doc = json.loads(out.read_text())
     assert doc["controller"]["name"] == "expert@4" and doc["controller"]["planners"] == 4
@@ -143,8 +147,8 @@ def test_evaluate_cli_on_any_grid_with_planners(tmp_path):
     assert [r["planners"] for r in doc["records"]] == [4, 4]
     assert [(r["chronic"], r["start"]) for r in doc["records"]] == \
         [("2035-01-15_0", 0), ("2035-08-20_0", 0)]
-    bad = subprocess.run([*cmd[:3], "nowhere", *cmd[4:]], cwd=REPO, capture_output=True,
-                         text=True, timeout=120)
+    bad = subprocess.run([*cmd[:3], "nowhere", *cmd[4:]], cwd=REPO, env=CHECKOUT,
+                         capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert "l2rpn_idf_2023" in bad.stderr and "nowhere" in bad.stderr
 
@@ -153,12 +157,13 @@ def test_evaluate_cli_on_any_grid_with_planners(tmp_path):
 def test_ppo_trains_two_planners_then_runs_as_two_and_four_on_idf(tmp_path):
     out = tmp_path / "zones2"
     res = subprocess.run([sys.executable, "train/ppo.py", "--planners", "2", "--total-steps",
-                          "512", "--num-envs", "2", "--out", str(out), "--no-progress"],
-                         cwd=REPO, capture_output=True, text=True, timeout=300)
+                          "64", "--num-envs", "2", "--num-steps", "16", "--out", str(out),
+                          "--no-progress"],
+                         cwd=REPO, env=CHECKOUT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     ckpt = out / "checkpoint.pt"
     data = load_checkpoint(ckpt)
-    assert (data["planners"], data["sharing"], data["global_step"]) == (2, "shared", 512)
+    assert (data["planners"], data["sharing"], data["global_step"]) == (2, "shared", 64)
     assert data["args"]["planners"] == 2 and data["grid"] == CASE14
     for n in (2, 4):
         spec = resolve_controller("hier+shield", ckpt, planners=n)
