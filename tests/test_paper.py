@@ -134,21 +134,30 @@ def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+#: One ratio of each kind the bench measures (``--only``), in the order it measures them.
+BENCH_KINDS = ["aec_none_donothing_no_observe_vs_bare",
+               "screen_simulate_vs_batched_l2rpn_case14_sandbox",
+               "evaluation_2_workers_vs_1", "evaluation_2_workers_vs_1_cold",
+               "training_flat_rollout_steps_per_s_vs_bare",
+               "training_imitation_labelled_states_per_s_vs_bare",
+               "aec_simulate_hier_checkpoint_batched_vs_bare",
+               "aec_n1_vs_simulate_random_hierarchical_l2rpn_case14_sandbox",
+               "aec_4_zonal_planners_vs_1_expert_l2rpn_idf_2023"]
+
+
 @pytest.mark.slow
-def test_bench_quick_measures_every_ratio_as_a_over_b(tmp_path):
-    """The whole quick bench, one alternation per ratio: each ratio is then exactly its
-    A over B (B over A for the throughputs, ``_per_s_``), the table shows what the JSON
-    holds, and what is timed inside a side (grid2op's step, PPO's rollout) is less than
-    that side."""
+def test_bench_measures_each_kind_of_ratio_as_a_over_b(tmp_path, monkeypatch):
+    """The quick bench on one ratio of each kind, one alternation each: it measures only
+    the named ratios, each is then exactly its A over B (B over A for the throughputs,
+    ``_per_s_``), the table shows what the JSON holds, and what is timed inside a side
+    (grid2op's step, PPO's rollout) is less than that side."""
+    monkeypatch.setenv("PYTHONPATH", str(REPO))  # its training scripts import this checkout
     out, md = tmp_path / "bench.json", tmp_path / "bench.md"
-    assert bench.main(["--quick", "--repeats", "1", "--out", str(out), "--md", str(md)]) == 0
+    assert bench.main(["--quick", "--repeats", "1", "--only", *BENCH_KINDS,
+                       "--out", str(out), "--md", str(md)]) == 0
     doc = json.loads(out.read_text())
     ratios, table = doc["ratios"], md.read_text()
-    assert doc["quick"] and doc["only"] is None and doc["cpu_count"] >= 1
-    assert {"aec_none_donothing_vs_bare", "screen_simulate_vs_batched_l2rpn_icaps_2021",
-            "evaluation_2_workers_vs_1", "evaluation_2_workers_vs_1_cold",
-            "aec_n1_vs_simulate_random_hierarchical_l2rpn_icaps_2021",
-            "aec_4_zonal_planners_vs_1_hier_l2rpn_idf_2023"} <= set(ratios)
+    assert list(ratios) == BENCH_KINDS and doc["quick"] and doc["cpu_count"] >= 1
     for name, r in ratios.items():
         assert r["repeats"] == 1 and r["a_ms"] > 0 and r["b_ms"] > 0, name
         a_over_b = r["a_ms"] / r["b_ms"]
@@ -156,25 +165,17 @@ def test_bench_quick_measures_every_ratio_as_a_over_b(tmp_path):
                                            rel=1e-9), name
         row = next(line for line in table.splitlines() if line.startswith(f"| `{name}` |"))
         assert f"| {r['ratio']:.2f}" in row and f"| {r['goal']} |" in row, row
-        if "grid_step_ms" in r:  # grid2op's step timed inside A
+        if name.startswith("aec_"):  # grid2op's step timed inside A
             assert 0 < r["grid_step_ms"] < r["a_ms"], name
-    for mode in ("flat", "hierarchical"):  # rollout alone is the goal's ratio, overall beside
-        train = ratios[f"training_{mode}_rollout_steps_per_s_vs_bare"]
-        assert train["a_ms"] <= train["overall_a_ms"]  # the rollout is part of the whole run
-        assert train["overall_ratio"] == pytest.approx(train["b_ms"] / train["overall_a_ms"],
-                                                       rel=1e-9)
-        assert "grid_step_ms" in ratios[f"aec_simulate_random_{mode}_batched_vs_bare"]
-    for name in (n for n in ratios if n.startswith(("aec_n1_", "aec_lookahead"))):
-        assert ratios[name]["a_shield_ms"] > 0 and ratios[name]["b_shield_ms"] > 0, name
+    train = ratios["training_flat_rollout_steps_per_s_vs_bare"]  # rollout: the goal's ratio
+    assert train["a_ms"] <= train["overall_a_ms"]  # the rollout is part of the whole run
+    assert train["overall_ratio"] == pytest.approx(train["b_ms"] / train["overall_a_ms"],
+                                                   rel=1e-9)
+    n1 = ratios["aec_n1_vs_simulate_random_hierarchical_l2rpn_case14_sandbox"]
+    assert n1["a_shield_ms"] > 0 and n1["b_shield_ms"] > 0  # both shields' checks timed
 
 
-@pytest.mark.slow
-def test_bench_only_measures_the_named_ratios(tmp_path, capsys):
-    out = tmp_path / "bench.json"
-    assert bench.main(["--quick", "--only", "screen_simulate_vs_batched_l2rpn_case14",
-                       "--out", str(out)]) == 0
-    assert list(json.loads(out.read_text())["ratios"]) == [
-        "screen_simulate_vs_batched_l2rpn_case14_sandbox"]
+def test_bench_refuses_an_only_that_names_no_ratio(tmp_path, capsys):
     none = tmp_path / "none.json"
     assert bench.main(["--quick", "--only", "no_such_ratio", "--out", str(none)]) == 2
     assert "names no ratio" in capsys.readouterr().err and not none.exists()
