@@ -286,7 +286,9 @@ class RayEngine:
         ref, w.ref = w.ref, None
         try:
             out = self.ray.get(ref)
-        except self.ray.exceptions.RayActorError as exc:
+        except self.ray.exceptions.RayTaskError:
+            raise  # the task's own error travels as ("error", traceback) instead
+        except self.ray.exceptions.RayError as exc:  # actor, node or object lost
             raise _Lost(type(exc).__name__) from None
         status, payload = out
         return status, _writable(payload)

@@ -3,7 +3,7 @@
 (function () {
   for (const div of document.querySelectorAll("div.fig")) {
     const fig = JSON.parse(div.dataset.figure);
-    Plotly.newPlot(div, fig.data, fig.layout, {responsive: true});
+    Plotly.newPlot(div, fig.data, fig.layout, {responsive: true, displaylogo: false});
   }
   const episodes = JSON.parse(document.getElementById("hz-episodes").textContent);
   const root = document.getElementById("episodes");
@@ -40,7 +40,7 @@
                     height: 320, xaxis: {title: "step"}, yaxis: {title: "max ρ"},
                     shapes: [{type: "line", x0: 0, x1: 0, yref: "paper", y0: 0, y1: 1,
                               line: {color: "#444", dash: "dot"}}]};
-    Plotly.newPlot(div, data, layout, {responsive: true});
+    Plotly.newPlot(div, data, layout, {responsive: true, displaylogo: false});
   }
 
   function gridFigure(ep, run, step) {
@@ -114,7 +114,7 @@
       sec.dataset.step = String(step);
       for (const p of panes) {
         const fig = gridFigure(ep, p.run, step);
-        Plotly.react(p.grid, fig.data, fig.layout);
+        Plotly.react(p.grid, fig.data, fig.layout, {displaylogo: false});
         const t = Math.min(step, p.run.steps);
         p.text.textContent = `${p.run.controller}, step ${t}\n` + p.run.text[t];
       }

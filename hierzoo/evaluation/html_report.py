@@ -16,7 +16,6 @@ from __future__ import annotations
 import html
 import itertools
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from typing import Any
 import plotly.graph_objects as go
 from plotly.offline import get_plotlyjs
 
+from hierzoo.atomic import atomic_write
 from hierzoo.evaluation import report
 from hierzoo.evaluation.trace import load_traces, traces_of
 
@@ -234,8 +234,5 @@ for paired differences. Click a legend entry to hide its curve.</p>
 <script type="application/json" id="hz-episodes">{_script_json(episodes)}</script>
 <script>{ASSETS.read_text(encoding="utf-8")}</script></body></html>"""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, out)
+    atomic_write(out, lambda fh: fh.write(page.encode("utf-8")), binary=True)
     return out

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from hierzoo.actions.intents import INTENTS, kind_of
+from hierzoo.atomic import atomic_write
 from hierzoo.cycle import SHIELD_ACTIONS, Decision
 
 SCHEMA = "hierzoo-trace"
@@ -98,7 +99,7 @@ class EpisodeTracer:
         grid, obs = env.grid_env, env.grid_observation
         cls = type(grid)
         self.env, self.planner = env, planner
-        self._flows = getattr(planner, "simulations", 0)
+        self._flows = planner.simulations
         layout = grid.grid_layout or {}
         header = {
             "schema": SCHEMA, "version": VERSION,
@@ -147,7 +148,7 @@ class EpisodeTracer:
         }
 
     def after_step(self, env: Any, info: dict[str, float]) -> None:
-        flows = getattr(self.planner, "simulations", 0)
+        flows = self.planner.simulations
         game_over = bool(info["game_over"])
         disc = env.last_grid_info.get("disc_lines")
         tripped = [int(i) for i in np.flatnonzero(np.asarray(disc) >= 0)] if disc is not None else []
@@ -184,10 +185,8 @@ class EpisodeTracer:
                "first_trip": self._first_trip, "steps": record["steps"],
                "record": {k: v for k, v in record.items() if k != "wall_s"}}
         self.lines.append(json.dumps(end))
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text("\n".join(self.lines) + "\n")
-        os.replace(tmp, self.path)
+        text = "\n".join(self.lines) + "\n"
+        atomic_write(self.path, lambda fh: fh.write(text))
         if self._episode is not None:
             self._episode.finish(self.env.grid_env, record)
         return self.path

@@ -6,7 +6,9 @@ import csv
 import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
+
+from hierzoo.atomic import atomic_write
 
 
 def six_digits(value: Any) -> str:
@@ -37,10 +39,16 @@ class Logger:
         if resume_step is not None and self.csv_path.is_file():  # drop rows after the checkpoint
             with self.csv_path.open() as f:
                 rows = [r for r in csv.DictReader(f) if int(r[step]) <= resume_step]
-        self.file = self.csv_path.open("w", newline="")
+        # the kept rows replace the file in one rename (a kill here loses no curve), then
+        # this run appends to it
+        def header_and_rows(fh: IO[str]) -> None:
+            writer = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)
+
+        atomic_write(self.csv_path, header_and_rows)
+        self.file = self.csv_path.open("a", newline="")
         self.csv = csv.DictWriter(self.file, fieldnames=self.columns)
-        self.csv.writeheader()
-        self.csv.writerows(rows)
         # TensorBoard drops the events at and after purge_step: those of the killed run's
         # later updates, not the checkpoint's own.
         self.tb = SummaryWriter(str(out), purge_step=None if resume_step is None
