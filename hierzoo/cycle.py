@@ -24,7 +24,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -180,15 +180,19 @@ class DecisionCycle:
                              else g.flat_proposal(obs, choice))
         return combine(proposals, self.limits)
 
-    def check(self, obs: BaseObservation, proposal: Proposal) -> Decision:
-        """The shield's verdict on ``proposal``, or do nothing if the shield fails."""
+    def check(self, obs: BaseObservation, proposal: Proposal,
+              choices: Mapping[str, int] | None = None) -> Decision:
+        """The shield's verdict on ``proposal``, or do nothing if the shield fails
+        (``choices``, the planners' actions behind it, are kept on the decision)."""
+        choices = {} if choices is None else choices
         t0 = time.perf_counter()
         try:
             verdict = self.shield.check(obs, proposal)
         except Exception as exc:  # noqa: BLE001 - any error of a plug-in fails safe
             if self.strict:
                 raise
-            return self._failed(proposal, f"raised {type(exc).__name__}: {exc}".splitlines()[0])
+            return self._failed(proposal, f"raised {type(exc).__name__}: {exc}".splitlines()[0],
+                                choices)
         problem = self._broken(obs, proposal, verdict)
         elapsed = time.perf_counter() - t0
         if not problem and self.deadline is not None and elapsed > self.deadline:
@@ -196,11 +200,11 @@ class DecisionCycle:
         if problem:
             if self.strict:
                 raise ShieldFailure(f"shield {self.shield.name!r} ({self.shield!r}) {problem}")
-            return self._failed(proposal, problem)
-        return Decision(proposal, verdict)
+            return self._failed(proposal, problem, choices)
+        return Decision(proposal, verdict, choices=choices)
 
     def decide(self, obs: BaseObservation, choices: Mapping[str, int]) -> Decision:
-        return replace(self.check(obs, self.propose(obs, choices)), choices=dict(choices))
+        return self.check(obs, self.propose(obs, choices), dict(choices))
 
     @staticmethod
     def executable(decision: Decision) -> BaseAction:
@@ -231,7 +235,8 @@ class DecisionCycle:
             return "returned an illegal action (a line or substation in cooldown)"
         return ""
 
-    def _failed(self, proposal: Proposal, problem: str) -> Decision:
+    def _failed(self, proposal: Proposal, problem: str,
+                choices: Mapping[str, int]) -> Decision:
         if not self._warned:  # once per cycle: the infos count every failure
             self._warned = True
             warnings.warn(f"shield {self.shield.name!r} ({self.shield!r}) {problem}: executing "
@@ -240,7 +245,7 @@ class DecisionCycle:
         noop = self.grounder.do_nothing()
         verdict = Verdict(noop, True, False, NOT_PREDICTED, NOT_PREDICTED, 0,
                           f"shield failed: {problem}")
-        return Decision(proposal, verdict, problem)
+        return Decision(proposal, verdict, problem, choices)
 
 
 Choose = Callable[[str, dict[str, np.ndarray], PlannerContext], int]
