@@ -12,7 +12,7 @@ import torch
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
 from hierzoo.evaluation.scenarios import episode_seed
-from hierzoo.workers import WorkerPool, connect, shutdown_ray
+from hierzoo.workers import HANG_ENV, WorkerPool, connect, shutdown_ray
 
 ray = pytest.importorskip("ray")
 from ray.cluster_utils import Cluster  # noqa: E402 - only with Ray installed
@@ -59,13 +59,18 @@ def test_a_lost_node_changes_no_record_and_no_weight(cluster, tmp_path, monkeypa
     tasks = [ev.Task(spec, "stress", i, episode_seed(0, i), 5) for i in range(4)]
     alone = ev.run_tasks(tasks, 1)
 
+    # Task 1 hangs on its first attempt, so when task 0's record arrives, worker 1 is sure to
+    # be mid-task: losing its node must be a replay (no deadline would ever end the hang).
+    monkeypatch.setenv(HANG_ENV, "1")
     records = [None] * len(tasks)
-    with WorkerPool(ev.run_task, 2, initializer=ev.init_worker, ray=cluster.address) as pool:
+    with WorkerPool(ev.run_task, 2, initializer=ev.init_worker, ray=cluster.address,
+                    task_timeout=600) as pool:
         for i, rec in pool.imap(tasks, label=ev.Task.describe):
             if all(r is None for r in records):  # after the first record: mid-run
-                kill_node_of(cluster, pool.pids()[0])
+                kill_node_of(cluster, pool.pids()[1])
             records[i] = rec
-        assert pool.retries >= 1
+        assert pool.replays[1] == {"retries": 1, "timeouts": 0}  # (worker 0 may share the node)
+    monkeypatch.delenv(HANG_ENV)
     assert _strip(records) == _strip(alone)
 
     from hierzoo.agents.policy import load_checkpoint
