@@ -2,6 +2,7 @@
 
     python eval/foresight_probe.py --scenario stress_wide --episodes 18,20 --max-steps 40
     python eval/foresight_probe.py --scenario stress_wide --episodes 14 --option optimised=True
+    python eval/foresight_probe.py --teacher foresight_intents --episodes 22,25 --max-steps 40
 
 One line per episode: steps, failure mode, power flows, wall time, and the teacher's own
 counters (searches, rollouts, env copies, divergences between plan and real state), which
@@ -17,10 +18,13 @@ import warnings
 
 import hierzoo
 from hierzoo.agents.foresight import ForesightPlanner
+from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 
-OPTIONS = inspect.signature(ForesightPlanner.__init__).parameters.keys() - {"self"}
+TEACHERS = {"foresight": ForesightPlanner, "foresight_intents": IntentForesight}
+OPTIONS = {name for cls in TEACHERS.values()
+           for name in inspect.signature(cls.__init__).parameters} - {"self"}
 
 
 def option(text: str) -> tuple[str, int | bool]:
@@ -38,6 +42,7 @@ def option(text: str) -> tuple[str, int | bool]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--teacher", choices=sorted(TEACHERS), default="foresight")
     p.add_argument("--scenario", default="stress_wide")
     p.add_argument("--episodes", required=True, help="comma-separated episode indices")
     p.add_argument("--max-steps", type=int, default=200)
@@ -52,16 +57,23 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes {args.episodes!r}: give indices like 3,18")
     if any(not 0 <= i < len(scenario.episodes) for i in episodes):
         p.error(f"--episodes must lie in [0, {len(scenario.episodes)})")
+    cls = TEACHERS[args.teacher]
+    try:
+        cls(**dict(args.option))
+    except TypeError as exc:
+        p.error(f"--option: {exc}")
     env = hierzoo.raw_env(**scenario.env_kwargs() | {"max_steps": args.max_steps},
-                          mode="flat", shield="none")
+                          mode=cls.mode, shield="none")
     for i in episodes:
-        teacher = ForesightPlanner(**dict(args.option))
+        teacher = cls(**dict(args.option))
         r = run_episode(env, teacher, scenario, scenario.episodes[i],
-                        episode_seed(args.seed, i), "foresight", args.max_steps)
+                        episode_seed(args.seed, i), args.teacher, args.max_steps)
         print(f"{i} {r['case_id']}: {r['steps']} steps, {r['failure_mode']}, "
               f"{r['simulations']} flows, {r['wall_s']:.1f} s; searches {teacher.searches}, "
               f"rollouts {teacher.rollouts}, copies {teacher.copies}, "
-              f"divergences {teacher.divergences}", flush=True)
+              f"divergences {teacher.divergences}"
+              + (f", labelled {teacher.labelled}" if hasattr(teacher, "labelled") else ""),
+              flush=True)
     env.close()
     return 0
 

@@ -8,10 +8,13 @@ import pytest
 import hierzoo
 from hierzoo.agents.controllers import LEARNED, SCRIPTED, resolve_controller
 from hierzoo.agents.foresight import ForesightPlanner
+from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.agents.guided import GuidedPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, PlannerContext
 from hierzoo.agents.policy import PolicyPlanner
 from hierzoo.agents.privileged import bind_privileged, is_privileged
+from hierzoo.agents.teacher import teacher_target
+from hierzoo.cycle import play_cycle
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import get_scenario
 from hierzoo.predict import grid2op_private
@@ -23,8 +26,8 @@ WIDE = get_scenario("stress_wide")
 SAVED = 18
 
 
-def _env(steps: int, index: int, seed: int = 0) -> hierzoo.raw_env:
-    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
+def _env(steps: int, index: int, seed: int = 0, mode: str = "flat") -> hierzoo.raw_env:
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode=mode, shield="none")
     grid2op_private.canonical_opponent(env.grid_env, seed, steps)
     env.reset(seed=seed, options=WIDE.reset_options(WIDE.episodes[index], steps))
     return env
@@ -71,7 +74,7 @@ def test_only_a_planner_that_declares_itself_privileged_gets_the_future():
     # nothing a planner is given otherwise holds the env
     assert "env" not in " ".join(PlannerContext.__slots__)
     privileged = [n for n, make in SCRIPTED.items() if is_privileged(make)]
-    assert privileged == ["foresight"]
+    assert privileged == ["foresight", "foresight_intents"]
     for cls in (DoNothingPlanner, PolicyPlanner, GuidedPlanner):
         assert not is_privileged(cls)
     assert set(LEARNED) == {"flat", "hier", "guided"}  # learned ones load PolicyPlanner/Guided
@@ -111,3 +114,32 @@ def test_the_optimised_candidate_is_a_dispatch_sized_at_the_state_it_meets():
     move, noop_rho = teacher.optimised_move(obs, noop)
     assert move is not None and noop_rho > 0.95 and np.abs(move.redispatch).sum() > 0
     assert teacher.simulations == 1  # the base it is sized at: one simulate
+
+
+def test_intent_labels_put_their_mass_on_the_intents_whose_futures_survive():
+    """The labeller of a student of intents: on episode 18 the expert's own continuation dies
+    within the horizon, so intents are scored by rollouts before the game over; a soft target
+    weighs only the intents that survive, and the real grid is never touched by the search."""
+    env = _env(20, SAVED, mode="hierarchical")
+    teacher = IntentForesight(horizon=6)
+    teacher.reset()
+    bind_privileged(teacher, env)
+    scored = 0
+    for _ in range(20):
+        mask = env.observe("planner_0")["action_mask"].astype(bool)
+        before = env.grid_observation.rho.copy()
+        label, target, own = teacher_target(teacher, env, mask, 0.05)
+        assert np.array_equal(before, env.grid_observation.rho)  # copies only
+        assert mask[own] and target.sum() == pytest.approx(1.0) and not target[~mask].any()
+        scores = teacher.last_scores
+        if len(scores) > 1:
+            scored += 1
+            survivors = teacher.last_survivors
+            if survivors:
+                assert target[survivors].sum() > 1 - 1e-6
+        play_cycle(env, {"planner_0": own})
+        if env.terminations["planner_0"] or env.truncations["planner_0"]:
+            break
+    assert scored >= 1 and teacher.labelled == scored
+    assert env.grid_env.current_obs.current_step == 20  # it plays its labels and survives
+    assert teacher.divergences == 0  # following its own labels, the plan is never rebuilt

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from hierzoo.agents.policy import RowPolicy, act_mask
+from hierzoo.agents.privileged import bind_privileged
 from hierzoo.agents.teacher import teacher_target
 from hierzoo.evaluation.training_episodes import CASE14, training_pool
 from hierzoo.training.collector import EpisodeRunner
@@ -81,6 +82,8 @@ def play_episode(task: Task) -> dict[str, Any]:
         student.load_state_dict(weights)
         student.eval()
     runner.new_episode()
+    teacher.reset()
+    bind_privileged(teacher, env)  # the real future, for a teacher that declares it only
     rows, masks, labels, targets, acted, rewards, danger = [], [], [], [], [], [], []
     sims0 = teacher.simulations
     while True:
