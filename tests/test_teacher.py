@@ -90,7 +90,7 @@ def test_a_second_grounding_of_the_same_step_is_free_and_the_same():
     env.close()
 
 
-def test_imitation_resumes_to_the_same_weights(tmp_path):
+def test_imitation_resumes_to_the_same_weights(tmp_path, capsys):
     imitate = _load("imitate")
     tiny = ["--workers", "1", "--teacher-episodes", "1", "--dagger-rounds", "1",
             "--dagger-episodes", "1", "--epochs", "2", "--max-steps", "10"]
@@ -103,6 +103,22 @@ def test_imitation_resumes_to_the_same_weights(tmp_path):
     assert b["round"] == 1
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
+
+    # killed inside round 0, after its first episode was saved: no checkpoint yet, the
+    # round's saved episode is read back, the other played, and the weights are the same
+    early = tmp_path / "early"
+    two = [*tiny[:2], "--teacher-episodes", "2", *tiny[4:]]
+    assert imitate.main([*two, "--out", str(full), "--stop-after", "0"]) == 0
+    assert imitate.main([*two, "--out", str(early), "--stop-after", "0"]) == 0
+    for name in ("checkpoint.pt", "data_r0.npz", "round0/episode1.npz"):
+        (early / name).unlink()
+    assert imitate.main(["--resume", str(early), "--stop-after", "0"]) == 0
+    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(early / "checkpoint.pt")
+    assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
+    (early / "checkpoint.pt").unlink()
+    (early / "round0" / "episode0.npz").write_bytes(b"not an archive")  # a torn disk
+    assert imitate.main(["--resume", str(early)]) == 2
+    assert "episode0.npz is no saved imitation episode" in capsys.readouterr().err
 
 
 def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):

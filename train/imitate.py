@@ -38,7 +38,13 @@ from hierzoo.agents.policy import (  # noqa: E402
 )
 from hierzoo.evaluation.training_episodes import CASE14, SPLIT  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
-from hierzoo.training.imitation import play_episode, quiet_worker  # noqa: E402
+from hierzoo.training.imitation import (  # noqa: E402
+    EpisodeFileError,
+    play_episode,
+    play_round,
+    quiet_worker,
+    to_arrays,
+)
 from hierzoo.training.logging import Logger  # noqa: E402
 from hierzoo.workers import WorkerPool  # noqa: E402
 
@@ -111,40 +117,7 @@ class Args:
     """stop after this round as if killed (-1: run to the end; for tests)"""
 
 
-def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:
-    """Monte-Carlo returns to the episode's end (a truncation is treated as an end)."""
-    out, acc = np.zeros_like(rewards), 0.0
-    for t in range(len(rewards) - 1, -1, -1):
-        acc = rewards[t] + gamma * acc
-        out[t] = acc
-    return out
-
-
-def play_round(args: Args, rnd: int, net: RowPolicy | None,
-               pool: WorkerPool | None) -> list[dict[str, Any]]:
-    """Round ``rnd``'s episodes, in episode order (played in this process without a pool)."""
-    n = args.teacher_episodes if rnd == 0 else args.dagger_episodes
-    weights = None if net is None else {k: v.detach().clone() for k, v in net.state_dict().items()}
-    beta = 1.0 if rnd == 0 else args.beta ** rnd
-    tasks = [(asdict(args), rnd, i, weights, beta) for i in range(n)]
-    if pool is None:
-        return [play_episode(task) for task in tasks]
-    done = dict(pool.imap(tasks, label=lambda t: f"round {t[1]} episode {t[2]}"))  # by index
-    return [done[i] for i in range(n)]
-
-
 # ----- learning ---------------------------------------------------------------------------------
-def to_arrays(episodes: list[dict[str, Any]], gamma: float) -> dict[str, np.ndarray]:
-    return {
-        "rows": np.concatenate([e["rows"] for e in episodes]),
-        "masks": np.concatenate([e["masks"] for e in episodes]),
-        "labels": np.concatenate([e["labels"] for e in episodes]),
-        "targets": np.concatenate([e["targets"] for e in episodes]),
-        "danger": np.concatenate([e["danger"] for e in episodes]),
-        "returns": np.concatenate([discounted(e["rewards"], gamma) for e in episodes]),
-    }
-
-
 def fit(net: RowPolicy, data: dict[str, np.ndarray], args: Args, gen: torch.Generator,
         optimizer: torch.optim.Optimizer) -> dict[str, float]:
     """``epochs`` passes of weighted cross-entropy on the labels plus the critic's regression."""
@@ -201,6 +174,15 @@ def problem(args: Args) -> str:
     return ""
 
 
+def saved_args(out: Path) -> dict[str, Any]:
+    """The arguments of the run in ``out`` that saved no round yet (its args.json)."""
+    try:
+        return json.loads((out / "args.json").read_text())
+    except (OSError, ValueError):
+        raise SystemExit(f"imitate.py: {out} holds neither {CHECKPOINT} nor a readable "
+                         "args.json: nothing to resume; start it with --out") from None
+
+
 def parse_args(argv: list[str] | None = None) -> Args:
     return cli.parse_args(Args, argv, __doc__.splitlines()[0], problem)[0]
 
@@ -234,17 +216,18 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     # Seeding, the student and its optimiser (a resumed run: the killed one's, after its
-    # last saved round, with its data).
+    # last saved round, with its data; killed in round 0, its arguments and episodes).
+    saved = load_checkpoint(out / CHECKPOINT) if args.resume and (out / CHECKPOINT).is_file() else None
+    if args.resume:
+        args = Args(**{**(saved["args"] if saved else saved_args(out)), "resume": args.resume,
+                       "stop_after": args.stop_after, "task_timeout": args.task_timeout})
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)
     gen = torch.Generator().manual_seed(args.seed)
     net = RowPolicy(hidden=args.hidden)
     optimizer = torch.optim.Adam(net.parameters(), lr=args.learning_rate)
     data: list[dict[str, np.ndarray]] = []
-    if args.resume:
-        saved = load_checkpoint(out / CHECKPOINT)
-        args = Args(**{**saved["args"], "resume": args.resume, "stop_after": args.stop_after,
-                       "task_timeout": args.task_timeout})
+    if saved:
         net.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
         start = saved["round"] + 1
@@ -265,7 +248,11 @@ def main(argv: list[str] | None = None) -> int:
             # 1. Play the round's episodes: the teacher (round 0) or the student with the
             # teacher's intent executed with probability beta ** rnd; every state labelled.
             t0 = time.time()
-            episodes = play_round(args, rnd, None if rnd == 0 else net, pool)
+            try:
+                episodes = play_round(args, rnd, None if rnd == 0 else net, pool, out)
+            except EpisodeFileError as exc:
+                print(f"imitate.py: {exc}", file=sys.stderr)
+                return 2
             arrays = to_arrays(episodes, args.gamma)
             np.savez_compressed(out / f"data_r{rnd}.npz", **arrays)
             data.append(arrays)

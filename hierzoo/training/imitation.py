@@ -10,8 +10,11 @@ its initializer live here, not in the script, so that a spawned
 
 from __future__ import annotations
 
+import json
 import warnings
-from typing import Any
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -19,11 +22,27 @@ import torch
 from hierzoo.agents.policy import RowPolicy, act_mask
 from hierzoo.agents.privileged import bind_privileged
 from hierzoo.agents.teacher import teacher_target
+from hierzoo.atomic import atomic_write
 from hierzoo.evaluation.training_episodes import CASE14, training_pool
 from hierzoo.training.collector import EpisodeRunner
+from hierzoo.workers import WorkerPool
 
-#: A task: (the script's Args as a dict, round, episode index, student weights or None, beta).
-Task = tuple[dict[str, Any], int, int, dict | None, float]
+
+class Task(NamedTuple):
+    """One imitation episode to play in a worker."""
+
+    args: dict[str, Any]
+    """the script's Args as a dict"""
+    round: int
+    index: int
+    weights: dict | None
+    """the student's weights (None: the teacher plays, round 0)"""
+    beta: float
+    """probability that the teacher's intent is executed"""
+
+    def describe(self) -> str:
+        return f"round {self.round} episode {self.index}"
+
 _WORKER: dict[Any, Any] = {}
 
 
@@ -112,3 +131,75 @@ def play_episode(task: Task) -> dict[str, Any]:
             "rewards": np.array(rewards, np.float32), "danger": np.array(danger),
             "game_over": terminated, "length": len(rows),
             "options": runner.spec["options"], "teacher_simulations": teacher.simulations - sims0}
+
+
+# ----- episodes kept as they finish (a killed round resumes after its last finished episode) ----
+def episode_file(out: Path, rnd: int, index: int) -> Path:
+    return out / f"round{rnd}" / f"episode{index}.npz"
+
+
+def save_episode(path: Path, episode: dict[str, Any]) -> None:
+    """One played episode as plain arrays (its options as JSON text), written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {k: np.asarray(v) for k, v in episode.items() if k != "options"}
+    arrays["options"] = np.asarray(json.dumps(episode["options"], sort_keys=True))
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), binary=True)
+
+
+class EpisodeFileError(ValueError):
+    """A saved episode that cannot be read back (the message says which and what to do)."""
+
+
+def load_episode(path: Path) -> dict[str, Any]:
+    """An episode written by :func:`save_episode` (data only: no pickled object is read)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            episode: dict[str, Any] = {k: data[k] for k in data.files}
+    except (OSError, ValueError, KeyError) as exc:
+        raise EpisodeFileError(f"{path} is no saved imitation episode ({exc}); delete it to play the "
+                         "episode again") from None
+    for k in ("game_over", "length", "teacher_simulations"):
+        episode[k] = episode[k].item()
+    episode["options"] = json.loads(str(episode["options"]))
+    return episode
+
+
+# ----- a round's episodes and their arrays ------------------------------------------------------
+def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """Monte-Carlo returns to the episode's end (a truncation is treated as an end)."""
+    out, acc = np.zeros_like(rewards), 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = rewards[t] + gamma * acc
+        out[t] = acc
+    return out
+
+
+def play_round(args: Any, rnd: int, net: RowPolicy | None, pool: WorkerPool | None,
+               out: Path) -> list[dict[str, Any]]:
+    """Round ``rnd``'s episodes, in episode order (played in this process without a pool).
+    Each is saved as it finishes; those a killed run saved are read back, not played."""
+    n = args.teacher_episodes if rnd == 0 else args.dagger_episodes
+    weights = None if net is None else {k: v.detach().clone() for k, v in net.state_dict().items()}
+    beta = 1.0 if rnd == 0 else args.beta ** rnd
+    done = {i: load_episode(episode_file(out, rnd, i)) for i in range(n)
+            if episode_file(out, rnd, i).is_file()}
+    tasks = [Task(asdict(args), rnd, i, weights, beta) for i in range(n) if i not in done]
+    if pool is None:
+        finished = ((t, play_episode(t)) for t in tasks)
+    else:
+        finished = ((tasks[j], e) for j, e in pool.imap(tasks, label=Task.describe))
+    for task, episode in finished:
+        save_episode(episode_file(out, rnd, task.index), episode)
+        done[task.index] = episode
+    return [done[i] for i in range(n)]
+
+
+def to_arrays(episodes: list[dict[str, Any]], gamma: float) -> dict[str, np.ndarray]:
+    return {
+        "rows": np.concatenate([e["rows"] for e in episodes]),
+        "masks": np.concatenate([e["masks"] for e in episodes]),
+        "labels": np.concatenate([e["labels"] for e in episodes]),
+        "targets": np.concatenate([e["targets"] for e in episodes]),
+        "danger": np.concatenate([e["danger"] for e in episodes]),
+        "returns": np.concatenate([discounted(e["rewards"], gamma) for e in episodes]),
+    }
