@@ -84,7 +84,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     p.add_argument("--task-timeout", type=float, metavar="SECONDS",
                    help="kill and replace a worker silent this long on one episode, and "
-                        "play the episode again (default: wait forever)")
+                        "play the episode again (default or 0: wait forever)")
     p.add_argument("--trace", type=Path, metavar="DIR",
                    help="write every episode's trace (and grid2op EpisodeData) into DIR")
     return p
@@ -108,8 +108,8 @@ def _checked_inputs(args: argparse.Namespace) -> tuple[ControllerSpec, Scenario,
                               f"(scenario {scenario.name}), got {n}")
     if args.workers < 1:
         raise EvaluationError(f"--workers must be >= 1, got {args.workers}")
-    if args.task_timeout is not None and not args.task_timeout > 0:
-        raise EvaluationError(f"--task-timeout must be > 0 seconds, got {args.task_timeout}")
+    if args.task_timeout is not None and not args.task_timeout >= 0:
+        raise EvaluationError(f"--task-timeout must be >= 0 seconds (0: no limit), got {args.task_timeout}")
     if args.max_steps is not None and not 1 <= args.max_steps <= scenario.max_steps:
         raise EvaluationError(f"--max-steps must be between 1 and {scenario.max_steps}")
     check_writable(args.out)
@@ -135,7 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with tqdm(total=n, desc=f"{spec.name} on {scenario.name}", unit="ep",
                   disable=args.quiet, file=sys.stderr) as bar:
             played = play(tasks, args.workers, journal_path(args.out), run, args.resume,
-                          args.ray, bar, args.task_timeout)
+                          args.ray, bar, args.task_timeout or None)
     except JournalError as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2

@@ -470,7 +470,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="play on Ray: 'local' (a cluster here) or 'auto' (a running one)")
     p.add_argument("--task-timeout", type=float, metavar="SECONDS",
                    help="kill and replace a worker silent this long on one episode, and "
-                        "play the episode again (default: wait forever)")
+                        "play the episode again (default or 0: wait forever)")
     p.add_argument("--trace", type=Path, metavar="DIR",
                    help="trace the episodes of the --trace-rows rows into DIR (see evaluate.py)")
     p.add_argument("--trace-rows", default="", metavar="CTRL@SCEN,...",
@@ -498,8 +498,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
-        if args.task_timeout is not None and not args.task_timeout > 0:
-            raise ValueError(f"--task-timeout must be > 0 seconds, got {args.task_timeout}")
+        if args.task_timeout is not None and not args.task_timeout >= 0:
+            raise ValueError(f"--task-timeout must be >= 0 seconds (0: no limit), got {args.task_timeout}")
         specs = {c: resolve_controller(c, _checkpoint(c, args.checkpoints))
                  for ctrls in plan.values() for c in ctrls}
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
@@ -512,7 +512,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         traced = traced_tasks(tasks, args.trace, args.trace_rows)
         t0 = time.perf_counter()
         played = run_all(tasks, args.workers, args.out / "paper.journal.jsonl", run,
-                         args.resume, args.ray, args.task_timeout)
+                         args.resume, args.ray, args.task_timeout or None)
     except (ValueError, CheckpointError, OSError) as exc:  # JournalError is a ValueError
         print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2

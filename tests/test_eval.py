@@ -215,7 +215,7 @@ def test_learned_controllers_run_from_a_checkpoint(tmp_path):
     (["--episodes", "0"], "--episodes must be between 1 and 20"),
     (["--episodes", "21"], "--episodes must be between 1 and 20"),
     (["--workers", "0"], "--workers must be >= 1"),
-    (["--task-timeout", "0"], "--task-timeout must be > 0 seconds"),
+    (["--task-timeout", "-1"], "--task-timeout must be >= 0 seconds (0: no limit)"),
     (["--out", "FILE/res.json"], "cannot write --out"),
     (["--out", "DIR"], "is a directory"),
     (["--episodes", "two"], "invalid int value"),
