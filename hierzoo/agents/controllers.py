@@ -49,6 +49,7 @@ from hierzoo.agents.policy import (
     check_planners,
     checkpoint_file,
     load_checkpoint,
+    load_policy,
 )
 from hierzoo.agents.teacher import ActingTeacher, CautiousTeacher, SearchTeacher
 from hierzoo.data import CHECKPOINTS, data_dir
@@ -79,8 +80,9 @@ def load_planner(checkpoint: str | Path, search: bool = False) -> PolicyPlanner:
     (:class:`~hierzoo.agents.guided.GuidedPlanner`) when the checkpoint holds a ``search``
     key (the shipped ``hier.pt``, with those options) or ``search`` asks for it (the
     ``guided`` controller), else the network alone."""
-    planner = GuidedPlanner if search or "search" in load_checkpoint(checkpoint) else PolicyPlanner
-    return planner.from_checkpoint(checkpoint)
+    net, data = load_policy(checkpoint)  # read once
+    planner = GuidedPlanner if search or "search" in data else PolicyPlanner
+    return planner.from_policy(net, data, checkpoint)
 
 
 class UnknownControllerError(ValueError):

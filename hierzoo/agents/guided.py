@@ -90,7 +90,11 @@ class GuidedPlanner(PolicyPlanner):
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> GuidedPlanner:
         """The checkpoint's ``search`` key (a dict of this class's options) sets the search."""
-        net, data = load_policy(path)
+        return cls.from_policy(*load_policy(path), path, greedy)
+
+    @classmethod
+    def from_policy(cls, net: RowPolicy, data: dict[str, Any], path: str | os.PathLike,
+                    greedy: bool = True) -> GuidedPlanner:
         try:
             return cls(net, data.get("mode", "hierarchical"), **search_options(data.get("search", {})))
         except ValueError as exc:

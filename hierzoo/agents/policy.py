@@ -227,7 +227,12 @@ class PolicyPlanner(Planner):
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> PolicyPlanner:
         """The network alone, with the checkpoint's options (which planner a checkpoint
         deploys is :func:`hierzoo.agents.controllers.load_planner`'s choice)."""
-        net, data = load_policy(path)
+        return cls.from_policy(*load_policy(path), path, greedy)
+
+    @classmethod
+    def from_policy(cls, net: RowPolicy, data: dict[str, Any], path: str | os.PathLike,
+                    greedy: bool = True) -> PolicyPlanner:
+        """The planner of a loaded checkpoint (``data``; ``path`` names it in errors)."""
         return cls(net, data.get("mode", "hierarchical"), greedy, act_above=data.get("act_above"),
                    second_choice=bool(data.get("second_choice", False)))
 
