@@ -119,7 +119,7 @@ def soak_section(soak: dict[str, Any], longer: dict[str, Any] | None = None) -> 
                      ["", "resident memory, descriptors, threads"]), ""]
     if "pool" in soak:
         pool = soak["pool"]
-        lines += [f"**evaluation pool** — `eval.evaluate.run_tasks` on {pool['workers']} worker "
+        lines += [f"**evaluation pool** — `hierzoo.evaluation.episodes.run_tasks` on {pool['workers']} worker "
                   f"processes: {pool['episodes']} episodes of `{pool['controller']}` on "
                   f"`{pool['scenario']}`, each capped at {pool['max_steps']} steps (short "
                   f"episodes, so that 500 of them exercise resets and the pool's task "
