@@ -104,3 +104,15 @@ def test_chromium_draws_the_page_and_the_slider_moves_the_grid(page, tmp_path):
     image = Image.open(shot).convert("RGB")
     colours = image.getcolors(maxcolors=1 << 20)
     assert image.size == (1280, 900) and len(colours) > 50  # drawn, not blank
+
+
+def test_a_grid_without_a_layout_is_drawn_by_a_seeded_spring_layout():
+    from hierzoo.evaluation.html_report import substation_positions
+
+    header = {"sub_names": ["a", "b", "c"], "line_or_sub": [0, 1], "line_ex_sub": [1, 2],
+              "grid_layout": {"a": [0.0, 1.0], "b": [2.0, 3.0], "c": [4.0, 5.0]}}
+    assert substation_positions(header) == [[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]]
+    for layout in ({}, None, {"a": [0.0, 1.0]}):  # none shipped, or a substation missing
+        pos = substation_positions({**header, "grid_layout": layout})
+        assert len(pos) == 3 and len({tuple(p) for p in pos}) == 3
+        assert pos == substation_positions({**header, "grid_layout": layout})

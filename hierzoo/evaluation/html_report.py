@@ -178,10 +178,27 @@ def _episode_data(traces: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "id": f"ep-{scen}-{ep}", "scenario": scen, "episode": ep, "grid": h["grid"],
             "outage_line": h["outage_line"], "line_names": h["line_names"],
             "sub_names": h["sub_names"], "line_or": h["line_or_sub"], "line_ex": h["line_ex_sub"],
-            "layout": [h["grid_layout"].get(n) for n in h["sub_names"]],
+            "layout": substation_positions(h),
             "runs": [_run_data(t) for t in sorted(ts, key=lambda t: t["header"]["controller"])],
         })
     return out
+
+
+def substation_positions(header: dict[str, Any]) -> list[list[float]]:
+    """grid2op's ``grid_layout`` of each substation; for a grid that ships none (or misses a
+    substation), a spring layout of its lines, seeded (the same drawing every time)."""
+    layout = header.get("grid_layout") or {}
+    names = header["sub_names"]
+    if all(n in layout for n in names):
+        return [list(layout[n]) for n in names]
+    import networkx as nx
+
+    graph = nx.Graph()
+    graph.add_nodes_from(range(len(names)))
+    graph.add_edges_from(zip(header["line_or_sub"], header["line_ex_sub"], strict=True))
+    pos = nx.spring_layout(graph, seed=0)
+    return [[round(float(pos[s][0]) * 500, 1), round(float(pos[s][1]) * 500, 1)]
+            for s in range(len(names))]
 
 
 def _script_json(data: Any) -> str:
