@@ -9,7 +9,7 @@ Two parts, each measured after a warm-up and at the end (resident memory from
 - **env**: one ``hierzoo.env`` (case14, hierarchical, simulate shield, batched) played by a
   seeded random planner over the mask, reset at varied chronics and starts, one reset in
   five with a locked line outage, until the AEC step and reset counts are reached;
-- **pool**: ``eval.evaluate.run_tasks`` on 2 worker processes (``hier+shield`` on the
+- **pool**: ``hierzoo.evaluation.episodes.run_tasks`` on 2 worker processes (``hier+shield`` on the
   stress scenario, short episodes), the parent and both workers measured.
 
 Growth is end minus warm-up; the run fails (exit 1) if memory grows by more than
@@ -106,7 +106,8 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
 
     spec, scen = resolve_controller(controller), get_scenario(scenario)
     n = len(scen.episodes)
-    tasks = [(spec, scen.name, i % n, episode_seed(0, i), max_steps) for i in range(episodes)]
+    tasks = [ev.Task(spec, scen.name, i % n, episode_seed(0, i), max_steps)
+             for i in range(episodes)]
     t0 = time.perf_counter()
     warm, series, records = None, [], 0
     pool = ev.worker_pool(workers)
@@ -120,7 +121,7 @@ def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
             warm = figures
         series.append({"episodes": records, **{k: v["rss_mb"] for k, v in figures.items()}})
     end = _measure(pids)
-    respawned = pool.pids() != workers_now or pool.retries > 0
+    respawned = pool.pids() != workers_now or pool.retries > 0 or pool.timeouts > 0
     ev.close_workers()
     return {"episodes": records, "max_steps": max_steps, "workers": workers,
             "controller": controller, "scenario": scenario, "warmup_episodes": chunk,
