@@ -309,15 +309,28 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
             "overall_a_ms": 1e3 * statistics.median(to), "repeats": repeats}
 
 
-def imitation_seconds_per_state(quick: bool) -> float:
-    """One small ``train/imitate.py`` run of the shipped recipe (teacher_dp, act_above 0.95,
-    2 workers): wall seconds per labelled state, teacher episodes, DAgger and fitting included."""
+def imitation_seconds_per_state(quick: bool, teacher: str = "teacher_dp",
+                                workers: int = 2) -> float:
+    """One small ``train/imitate.py`` run of the shipped recipe (``teacher``, act_above 0.95):
+    wall seconds per labelled state, teacher episodes, DAgger and fitting included."""
     episodes = ["--teacher-episodes", "2", "--dagger-episodes", "2", "--dagger-rounds", "1",
                 "--max-steps", "50", "--epochs", "3"] if quick else \
                ["--teacher-episodes", "8", "--dagger-episodes", "4", "--dagger-rounds", "1"]
-    rows = training_progress("imitate", "--teacher", "teacher_dp", "--act-above", "0.95",
-                             "--workers", "2", *episodes)
+    rows = training_progress("imitate", "--teacher", teacher, "--act-above", "0.95",
+                             "--workers", str(workers), *episodes)
     return sum(float(r["wall_s"]) for r in rows) / int(rows[-1]["states"])
+
+
+def labelling_cost(quick: bool, repeats: int) -> dict[str, float]:
+    """Seconds per labelled state of imitation with the foresight labeller (A:
+    ``foresight_intents``, rollouts on copies of the real future) and with the shipped
+    recipe's one-step teacher (B: ``teacher_dp``), alternately, one worker each."""
+    ta, tb = [], []
+    for _ in range(repeats):
+        ta.append(imitation_seconds_per_state(quick, "foresight_intents", workers=1))
+        tb.append(imitation_seconds_per_state(quick, "teacher_dp", workers=1))
+    a, b = statistics.median(ta), statistics.median(tb)
+    return {"ratio": a / b, "a_ms": 1e3 * a, "b_ms": 1e3 * b, "repeats": repeats}
 
 
 def imitation_throughput(quick: bool, repeats: int) -> dict[str, float]:
@@ -483,6 +496,13 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
                lambda mode=mode: training_throughput(mode, quick, 1 if quick else 2))
     record("training_imitation_labelled_states_per_s_vs_bare", "(the teacher's search)",
            lambda: imitation_throughput(quick, 1 if quick else 2))
+    if not quick:  # process starts would be all a quick run measures (tests/test_teacher.py
+        # plays the labeller through imitate.py)
+        record("training_labelling_foresight_vs_teacher_dp_per_state", "(the student's teacher)",
+               lambda: labelling_cost(quick, 1))
+    record("aec_hier_safer_vs_expert_per_step", "(the shipped planner beside the expert)",
+           lambda: alternate(aec_steps(CASE14, n, "safer", "hierarchical", "hier"),
+                             aec_steps(CASE14, n, "none", "flat", "expert"), repeats))
     record("trace_hier_safer_traced_vs_untraced_per_step", "(what --trace adds to a step)",
            lambda: traced_vs_untraced(quick, repeats))
     for batched in (True, False):

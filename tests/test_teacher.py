@@ -230,3 +230,17 @@ def test_imitation_refuses_a_negative_task_timeout(capsys):
         _load("imitate").parse_args(["--task-timeout", "-1"])
     assert exc.value.code == 2
     assert "--task-timeout must be >= 0 seconds" in capsys.readouterr().err
+
+
+def test_imitation_binds_the_foresight_labeller_to_the_real_future(tmp_path):
+    """``--teacher foresight_intents`` (privileged) gets its copies of the env from the
+    imitation loop, as evaluation's episode loop gives them: without them it refuses to act."""
+    imitate = _load("imitate")
+    out = tmp_path / "fi"
+    assert imitate.main(["--teacher", "foresight_intents", "--workers", "1", "--teacher-episodes",
+                         "1", "--dagger-rounds", "0", "--max-steps", "6", "--epochs", "1",
+                         "--label-temperature", "0.05", "--out", str(out)]) == 0
+    episode = np.load(out / "round0" / "episode0.npz")
+    assert int(episode["teacher_simulations"]) >= int(episode["length"]) >= 1  # a copy step each
+    assert np.allclose(episode["targets"].sum(1)[episode["targets"].sum(1) > 0], 1.0)
+    assert load_checkpoint(out / "checkpoint.pt")["args"]["teacher"] == "foresight_intents"
