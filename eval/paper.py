@@ -1,6 +1,7 @@
 """Reproduce the paper's section VI: all six tables and its missing figures, in one command.
 
     python eval/paper.py [--quick] [--workers 2] --out DIR [--results-md docs/RESULTS.md]
+        [--teacher docs/foresight/stress_wide.json]
 
 Table VII goes beyond the paper: the stronger shields (``safer``, ``projection``) under the
 same locked outages; Tables VIII and IX the shields beyond one step (``lookahead``, ``n1``)
@@ -19,7 +20,9 @@ the paper left out
 processes, one episode per task (longest first, so two cores stay busy). Writes
 ``DIR/paper.json`` (every record and summary, seeds, versions, wall time),
 ``DIR/tables.md`` and ``DIR/*.png`` (survival curves and max ρ per scenario); with
-``--results-md`` also the generated ``docs/RESULTS.md``. ``--quick`` plays one short
+``--results-md`` also the generated ``docs/RESULTS.md``, whose account of the lost
+``stress_wide`` episodes reads ``--teacher``'s committed results beside the run's (the
+``foresight`` teacher: too costly to play here). ``--quick`` plays one short
 episode per run, for the test suite: its numbers mean nothing.
 
 Every finished episode is appended to ``DIR/paper.journal.jsonl``; after a kill the same
@@ -48,6 +51,14 @@ from hierzoo.agents.policy import CheckpointError
 from hierzoo.atomic import atomic_write
 from hierzoo.evaluation import report
 from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
+from hierzoo.evaluation.losses import SCENARIO as LOSSES_SCENARIO
+from hierzoo.evaluation.losses import (
+    Teacher,
+    TeacherError,
+    check_same_episodes,
+    load_teacher,
+    planned_episodes,
+)
 from hierzoo.evaluation.outputs import check_writable, git_version, versions
 from hierzoo.evaluation.runner import Played, play, run_identity
 from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
@@ -406,8 +417,25 @@ def draw_figures(results: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
     return figures
 
 
-def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Sequence[Table]) -> None:
-    """tables.md, paper.json and, when asked, RESULTS.md and the README headline."""
+def teacher_option(args: argparse.Namespace, episodes: list[dict[str, Any]]) -> Teacher | None:
+    """``--teacher``'s results, refused unless they are of the run's own stress_wide
+    ``episodes`` (their identity: case, seed, length), before anything is played or written."""
+    if args.teacher is None:
+        return None
+    if not args.results_md:
+        raise TeacherError("--teacher is read into RESULTS.md: give --results-md too")
+    if not episodes:
+        raise TeacherError(f"--teacher: this run plays no {LOSSES_SCENARIO} (Tables XI, XIII): "
+                           "choose those tables or drop --teacher")
+    teacher = load_teacher(args.teacher)
+    check_same_episodes(teacher, episodes)
+    return teacher
+
+
+def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Sequence[Table],
+                    teacher: Teacher | None = None) -> None:
+    """tables.md, paper.json and, when asked, RESULTS.md (with ``teacher``'s committed
+    stress_wide results beside the run's) and the README headline."""
     tables = tables_markdown(doc["summaries"], chosen)
     atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
     atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
@@ -416,7 +444,8 @@ def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Seque
         from hierzoo.evaluation.results_doc import results_markdown
 
         text = results_markdown(doc, tables_markdown(doc["summaries"], chosen, wall=True),
-                                figure_dir=args.out, doc_path=args.results_md)
+                                figure_dir=args.out, doc_path=args.results_md,
+                                teacher=teacher)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.results_md, lambda fh: fh.write(text))
     if args.readme:
@@ -437,10 +466,15 @@ def rewrite(args: argparse.Namespace) -> int:
                 for t in doc["tables"]):
             raise ValueError(f"{path} holds other tables than this code's: play them again "
                              "(without --rewrite)")
+        played = doc["records"].get(LOSSES_SCENARIO, {})
+        teacher = teacher_option(args, next(iter(played.values()), []))
         doc["summaries"] = summarize_all(doc["records"])
         doc["rewritten_at"] = git_version()
         doc["figures"] = draw_figures(doc["records"], args.out, chosen)
-        write_documents(args, doc, chosen)
+        write_documents(args, doc, chosen, teacher)
+    except TeacherError as exc:
+        print(f"paper.py: error: {exc}", file=sys.stderr)
+        return 2
     except (OSError, ValueError, KeyError, TypeError) as exc:  # JSONDecodeError is a ValueError
         print(f"paper.py: error: --rewrite: {path}: {type(exc).__name__}: {exc}"
               .splitlines()[0], file=sys.stderr)
@@ -458,6 +492,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--results-md", type=Path, help="also write the generated RESULTS.md here")
     p.add_argument("--readme", type=Path, help="also refresh this README's headline block")
+    p.add_argument("--teacher", type=Path, metavar="JSON",
+                   help="a controller's committed eval/evaluate.py results on stress_wide "
+                        "(docs/foresight/stress_wide.json), read into --results-md's account "
+                        "of the lost stress_wide episodes: what it saves beyond the union")
     p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
                    "(default: the shipped checkpoints/)")
     p.add_argument("--grid", help="play Table X (zonal planners) on this bundled grid "
@@ -503,6 +541,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         specs = {c: resolve_controller(c, _checkpoint(c, args.checkpoints))
                  for ctrls in plan.values() for c in ctrls}
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
+        teacher = teacher_option(args, planned_episodes(LOSSES_SCENARIO, sorted(
+            {(i, seed, steps) for _spec, scen, i, seed, steps in tasks
+             if scen == LOSSES_SCENARIO})))
         args.out.mkdir(parents=True, exist_ok=True)
         check_writable(args.out / "paper.json")
         if args.readme and "<!-- headline:start -->" not in args.readme.read_text():
@@ -541,7 +582,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }
-    write_documents(args, doc, chosen)
+    write_documents(args, doc, chosen, teacher)
     print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "
           f"{wall:.0f} s; wrote {args.out}/tables.md, paper.json, {len(figures)} figures",
           file=sys.stderr)
