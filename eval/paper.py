@@ -264,7 +264,8 @@ def plan_tasks(specs: dict[str, ControllerSpec], plan: dict[str, list[str]], qui
         n = 1 if quick else len(scenario.episodes)
         steps = 10 if quick else scenario.max_steps
         for ctrl in ctrls:
-            tasks += [(specs[ctrl], scen_name, i, episode_seed(seed, i), steps) for i in range(n)]
+            tasks += [Task(specs[ctrl], scen_name, i, episode_seed(seed, i), steps)
+                      for i in range(n)]
     return tasks
 
 
@@ -542,8 +543,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                  for ctrls in plan.values() for c in ctrls}
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
         teacher = teacher_option(args, planned_episodes(LOSSES_SCENARIO, sorted(
-            {(i, seed, steps) for _spec, scen, i, seed, steps in tasks
-             if scen == LOSSES_SCENARIO})))
+            {(t.episode, t.seed, t.max_steps) for t in tasks if t.scenario == LOSSES_SCENARIO})))
         args.out.mkdir(parents=True, exist_ok=True)
         check_writable(args.out / "paper.json")
         if args.readme and "<!-- headline:start -->" not in args.readme.read_text():

@@ -108,7 +108,7 @@ def test_loading_a_trace_runs_no_code(tmp_path):
 def test_paper_traces_only_the_chosen_rows(tmp_path):
     from types import SimpleNamespace
 
-    from eval.paper import traced_tasks
+    from eval.paper import plan_tasks, traced_tasks
     from hierzoo.evaluation.episodes import Task
 
     a, b = SimpleNamespace(name="hier+safer"), SimpleNamespace(name="expert")
@@ -116,6 +116,9 @@ def test_paper_traces_only_the_chosen_rows(tmp_path):
              Task(a, "icaps", 0, 0, 10)]
     assert traced_tasks(tasks, tmp_path, "hier+safer@stress") == [tasks[0]]
     assert traced_tasks(tasks, None, "") == []
+    planned = plan_tasks({"hier+safer": a, "expert": b}, {"stress": ["hier+safer", "expert"]},
+                         quick=True, seed=0)  # the tasks paper.py traces: Tasks, not tuples
+    assert traced_tasks(planned, tmp_path, "expert@stress") == [Task(b, "stress", 0, 0, 10)]
     for directory, rows, message in ((None, "expert@stress", "needs --trace DIR"),
                                      (tmp_path, "", "needs --trace-rows"),
                                      (tmp_path, "expert@icaps", "not a row")):
