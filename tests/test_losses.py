@@ -48,17 +48,20 @@ def teacher_file(tmp_path):
     return path
 
 
-def test_the_table_has_a_row_per_episode_somebody_loses_and_the_failure_step_in_each_cell():
+def test_the_tables_have_a_row_per_episode_somebody_loses_and_the_failure_step_in_each_cell():
     text = losses_markdown(PLAYED)
-    rows = [line for line in text.splitlines() if line.startswith("| ") and "`0000@" in line]
-    assert rows == [  # hier+safer and expert are shown; donothing+simulate counts in the rest
-        "| 1 | `0000@9/L1` | ✓ | ✓ | ✓ | 1/3 |",
-        "| 2 | `0000@9/L2` | ✓ | 120 | ✓ | 2/3 |",
-        "| 3 | `0000@9/L3` | 3 | 3 | 3 | 3/3 |",
-        "| 4 | `0000@9/L4` | 40 | 30 | 40 | 3/3 |",
-        "| 5 | `0000@9/L5` | 2 inf | ✓ | ✓ | 2/3 |",
+    every, some = text.split("**Lost by every controller** (2)")[1].split("**Saved by some")
+    assert [line for line in every.splitlines() if line.startswith("| ")] == [
+        "| ep | case | `hier+safer` | `expert` | best of 3 |",
+        "| 3 | `0000@9/L3` | 3 | 3 | 3 |",  # by when the best of the run dies
+        "| 4 | `0000@9/L4` | 40 | 30 | 40 |",
+    ]  # hier+safer and expert are shown; donothing+simulate counts in "lost by" and below
+    assert [line for line in some.split("Losses per controller")[0].splitlines()
+            if line.startswith("| ")][1:] == [
+        "| 1 | `0000@9/L1` | ✓ | ✓ | 1/3 |",
+        "| 2 | `0000@9/L2` | ✓ | 120 | 2/3 |",
+        "| 5 | `0000@9/L5` | 2 inf | ✓ | 2/3 |",
     ]
-    assert "| ep | case | `hier+safer` | `expert` | best of 3 | lost by |" in text
 
 
 def test_losses_are_counted_by_step_3_and_later_and_the_union_is_stated():
@@ -84,7 +87,8 @@ def test_the_teacher_is_read_beside_the_union(teacher_file):
             "4/6. Of the 2 episodes the union loses, it saves 1; the union dies in 1 by step 3 "
             "(`0000@9/L3`), in 0 later. It loses 1 of them too, 0 by step 3, 1 later "
             "(`0000@9/L4`). It loses 1 that the union saves: `0000@9/L5`.") in text
-    assert "| 4 | `0000@9/L4` | 40 | 30 | 40 | 3/3 | 60 |" in text
+    assert "| 4 | `0000@9/L4` | 40 | 30 | 40 | 60 |" in text
+    assert "| 5 | `0000@9/L5` | 2 inf | ✓ | 2/3 | 3 |" in text
     assert "| `foresight` (teacher, committed) | 4/6 | 2 | 1 | 1 | 60 |" in text
 
 

@@ -106,6 +106,10 @@ def _cell(r: dict[str, Any]) -> str:
     return f"{r['steps']}{MODE_MARKS.get(r['failure_mode'], ' ' + r['failure_mode'])}"
 
 
+def _and(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
 def _ids(episodes: list[int], case: dict[int, str]) -> str:
     return ", ".join(f"`{case[e]}`" for e in episodes)
 
@@ -154,61 +158,86 @@ def _teacher_text(teacher: Teacher, by_ep: dict[int, dict[str, Any]], union: set
     return text + "\n"
 
 
-def losses_markdown(played: dict[str, Records], teacher: Teacher | None = None) -> str:
-    """The section: who loses what and when, one row per episode somebody loses, the
-    losses by step 3 and later per controller, the union, and the teacher beyond it."""
-    controllers = sorted(played)
-    by = {c: {r["episode"]: r for r in played[c]} for c in controllers}
-    episodes = sorted(by[controllers[0]])
-    case = {e: by[controllers[0]][e]["case_id"] or str(e) for e in episodes}
-    union = {e for e in episodes if any(by[c][e]["survived"] for c in controllers)}
-    survived = {c: sum(r["survived"] for r in played[c]) for c in controllers}
+def _loss_table(rows: list[int], shown: list[str], by: dict[str, dict[int, dict[str, Any]]],
+                teacher: tuple[str, dict[int, dict[str, Any]]] | None,
+                longest: dict[int, int] | None, case: dict[int, str]) -> str:
+    """One row per episode of ``rows``: its cells under ``shown``, then the longest any of
+    the run's controllers lasts (``longest``: episodes all of them lose) or how many of them
+    lose it, then the teacher's cell."""
+    k = len(by)
+    head = ["ep", "case", *(f"`{c}`" for c in shown), f"best of {k}" if longest else "lost by",
+            *([f"`{teacher[0]}` (teacher)"] if teacher else [])]
+    text = "| " + " | ".join(head) + " |\n" + "|---" * len(head) + "|\n"
+    for e in rows:
+        cells = [str(e), f"`{case[e]}`", *(_cell(by[c][e]) for c in shown),
+                 str(longest[e]) if longest else
+                 f"{sum(not recs[e]['survived'] for recs in by.values())}/{k}",
+                 *([_cell(teacher[1][e])] if teacher else [])]
+        text += "| " + " | ".join(cells) + " |\n"
+    return text
+
+
+def _union_text(played: dict[str, Records], union: set[int], lost: list[int],
+                longest: dict[int, int]) -> str:
+    """How many controllers, how many episodes someone loses, the union and its losses."""
+    survived = {c: sum(r["survived"] for r in recs) for c, recs in played.items()}
     best = max(survived.values())
-    best_names = [f"`{c}`" for c in controllers if survived[c] == best]
-    if len(best_names) > 3:  # a tie of many: name a few
-        best_names = [*best_names[:3], f"{len(best_names) - 3} more"]
-    teacher_by = {r["episode"]: r for r in teacher.records} if teacher else {}
-    lost = [e for e in episodes if not all(by[c][e]["survived"] for c in controllers)]
-    rows = [e for e in episodes if e in lost or (teacher_by and not teacher_by[e]["survived"])]
-    hopeless = [e for e in episodes if e not in union]
-    longest = {e: max(by[c][e]["steps"] for c in controllers) for e in episodes}
+    names = [f"`{c}`" for c in sorted(played) if survived[c] == best]
+    if len(names) > 3:  # a tie of many: name a few
+        names = [*names[:3], f"{len(names) - 3} more"]
+    n = len(longest)
+    hopeless = [e for e in longest if e not in union]
     early = [e for e in hopeless if longest[e] <= EARLY_STEP]
-    n, k = len(episodes), len(controllers)
-    text = (f"{k} controllers play the {n} `{SCENARIO}` episodes. {len(lost)} are lost by at "
-            f"least one. The union of their survivals is {len(union)}/{n}; the best alone "
-            f"survives {best} ({', '.join(best_names[:-1]) + ' and ' if len(best_names) > 1 else ''}"
-            f"{best_names[-1]}). ")
-    if hopeless:
-        text += (f"The union loses {len(hopeless)}: {len(early)} die by step {EARLY_STEP} "
-                 f"under every controller, {len(hopeless) - len(early)} outlast step "
-                 f"{EARLY_STEP} under at least one (the longest to step "
-                 f"{max(longest[e] for e in hopeless)}).\n\n")
-    else:
-        text += "The union loses none.\n\n"
+    text = (f"{len(played)} controllers play the {n} `{SCENARIO}` episodes. {len(lost)} are "
+            f"lost by at least one. The union of their survivals is {len(union)}/{n}; the best "
+            f"alone survives {best} ({_and(names)}). ")
+    if not hopeless:
+        return text + "The union loses none.\n\n"
+    return text + (f"The union loses {len(hopeless)}: {len(early)} die by step {EARLY_STEP} "
+                   f"under every controller, {len(hopeless) - len(early)} outlast step "
+                   f"{EARLY_STEP} under at least one (the longest to step "
+                   f"{max(longest[e] for e in hopeless)}).\n\n")
+
+
+def losses_markdown(played: dict[str, Records], teacher: Teacher | None = None) -> str:
+    """The section: the union and its losses, the teacher beyond it, a table of the episodes
+    every controller loses (by when the best of them dies) and one of those some save, then
+    the losses by step 3 and later per controller."""
+    by = {c: {r["episode"]: r for r in played[c]} for c in sorted(played)}
+    episodes = sorted(next(iter(by.values())))
+    first = next(iter(by.values()))
+    case = {e: first[e]["case_id"] or str(e) for e in episodes}
+    union = {e for e in episodes if any(recs[e]["survived"] for recs in by.values())}
+    lost = [e for e in episodes if not all(recs[e]["survived"] for recs in by.values())]
+    longest = {e: max(recs[e]["steps"] for recs in by.values()) for e in episodes}
+    teacher_by = {r["episode"]: r for r in teacher.records} if teacher else {}
+    text = _union_text(played, union, lost, longest)
     if teacher:
         text += _teacher_text(teacher, teacher_by, union, longest, case) + "\n"
-    if not rows:
+    saved_by_some = [e for e in episodes if e in union and (
+        e in lost or (teacher_by and not teacher_by[e]["survived"]))]
+    hopeless = sorted((e for e in episodes if e not in union), key=lambda e: (longest[e], e))
+    if not hopeless and not saved_by_some:
         return text + "No controller loses an episode: there is no table of losses.\n"
-    shown = [c for c in TABLE_CONTROLLERS if c in by] or controllers[:len(TABLE_CONTROLLERS)]
-    head = ["ep", "case", *(f"`{c}`" for c in shown), f"best of {k}", "lost by",
-            *([f"`{teacher.name}` (teacher)"] if teacher else [])]
+    shown = [c for c in TABLE_CONTROLLERS if c in by] or list(by)[:len(TABLE_CONTROLLERS)]
+    k, column = len(by), (teacher.name, teacher_by) if teacher else None
     text += (f"Each cell is the step the episode ended at (✓: it lasts its "
-             f"{by[controllers[0]][episodes[0]]['max_steps']} steps), by a thermal cascade "
-             "unless marked (`inf`: the power flow or dispatch failed; `other`; `error`: the "
-             f"planner raised). *best of {k}*: the longest any of the run's {k} controllers "
-             "lasts; *lost by*: how many of them lose it. A case reads chronic@start/locked "
-             "lines." + (" The teacher's losses have rows too." if teacher else "")
-             + "\n\n| " + " | ".join(head) + " |\n" + "|---" * len(head) + "|\n")
-    for e in rows:
-        lost_by = sum(not by[c][e]["survived"] for c in controllers)
-        cells = [str(e), f"`{case[e]}`", *(_cell(by[c][e]) for c in shown),
-                 "✓" if e in union else str(longest[e]), f"{lost_by}/{k}",
-                 *([_cell(teacher_by[e])] if teacher else [])]
-        text += "| " + " | ".join(cells) + " |\n"
-    text += (f"\nLosses per controller, by step {EARLY_STEP} and later:\n\n"
+             f"{first[episodes[0]]['max_steps']} steps), by a thermal cascade unless marked "
+             "(`inf`: the power flow or dispatch failed; `other`; `error`: the planner "
+             "raised). A case reads chronic@start/locked lines.\n\n")
+    if hopeless:
+        text += (f"**Lost by every controller** ({len(hopeless)}), by *best of {k}*, the "
+                 "longest any of them lasts:\n\n"
+                 + _loss_table(hopeless, shown, by, column, longest, case) + "\n")
+    if saved_by_some:
+        text += (f"**Saved by some, lost by others** ({len(saved_by_some)}), with *lost by*, how "
+                 f"many of the run's {k} controllers lose it"
+                 + (" (the teacher's losses have rows too)" if teacher else "") + ":\n\n"
+                 + _loss_table(saved_by_some, shown, by, column, None, case) + "\n")
+    text += (f"Losses per controller, by step {EARLY_STEP} and later:\n\n"
              f"| controller | survives | lost | by step {EARLY_STEP} | later | later: steps |\n"
              "|---|---|---|---|---|---|\n")
-    order = sorted(controllers, key=lambda c: (-survived[c], c))
+    order = sorted(by, key=lambda c: (-sum(r["survived"] for r in played[c]), c))
     text += "".join(_count_row(f"`{c}`", played[c]) for c in order)
     if teacher:
         text += _count_row(f"`{teacher.name}` (teacher, committed)", teacher.records)
