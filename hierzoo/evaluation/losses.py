@@ -210,6 +210,8 @@ def losses_markdown(played: dict[str, Records], teacher: Teacher | None = None) 
     union = {e for e in episodes if any(recs[e]["survived"] for recs in by.values())}
     lost = [e for e in episodes if not all(recs[e]["survived"] for recs in by.values())]
     longest = {e: max(recs[e]["steps"] for recs in by.values()) for e in episodes}
+    if teacher:  # the sentence says "the same episodes and seeds": make sure
+        check_same_episodes(teacher, list(first.values()))
     teacher_by = {r["episode"]: r for r in teacher.records} if teacher else {}
     text = _union_text(played, union, lost, longest)
     if teacher:
