@@ -49,6 +49,7 @@ Shields that simulate need the live Grid2Op observation: :attr:`raw_env.grid_obs
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -106,8 +107,14 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         strict: bool = False,
         shield_deadline: float | None = None,
         render_mode: str | None = None,
+        grid_env: Environment | None = None,
         **grid_options: Any,
     ):
+        """``grid_env``: a Grid2Op env of ``grid`` (from :func:`hierzoo.make_grid_env`) to
+        drive instead of building one, for callers that play many controllers on one grid
+        (evaluation workers: a build costs a second, a reset fixes every episode); it stays
+        the caller's to close, and ``seed``, ``locked_outages`` and ``grid_options`` are
+        then its builder's."""
         check_env_options(locals())  # EnvOptionError before any grid is built
         super().__init__()
         if max_steps is not None and max_steps < 1:
@@ -121,7 +128,14 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self.max_steps = max_steps
         self.on_masked = on_masked
         self.render_mode = render_mode
-        self._grid_env: Environment = make_grid_env(
+        if grid_env is not None:  # its dataset's folder is named after the grid
+            name = Path(grid_env.get_path_env()).name
+            if name != grid or seed is not None or locked_outages or grid_options:
+                raise ValueError(f"grid_env is an env of {name!r}, built with its own options: "
+                                 f"give grid={name!r} and no seed, locked_outages or grid "
+                                 "options beside it")
+        self._owns_grid_env = grid_env is None
+        self._grid_env: Environment = grid_env or make_grid_env(
             grid, seed=seed, locked_outages=locked_outages, **grid_options
         )
         self.cycle = DecisionCycle(
@@ -234,7 +248,8 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         return text
 
     def close(self) -> None:
-        self._grid_env.close()
+        if self._owns_grid_env:
+            self._grid_env.close()
 
     # ----- accessors for shields, evaluation and tools --------------------------------------
     @property

@@ -131,6 +131,38 @@ def test_icaps_episode_does_not_depend_on_the_previous_one():
     env.close()
 
 
+def test_controllers_sharing_a_workers_grid_env_play_the_records_of_fresh_envs():
+    """A worker keeps one Grid2Op env per grid for every controller (run_task): an episode
+    played after other controllers' episodes on it is the one a fresh env plays."""
+    from hierzoo.evaluation import episodes as ev
+
+    def task(name, index):
+        return ev.Task(resolve_controller(name), "stress", index, 7000 + index, 8)
+
+    ev.close_workers()
+    fresh = ev.run_task(task("expert", 1))
+    ev.close_workers()
+    ev.run_task(task("random+shield", 0))
+    ev.run_task(task("donothing", 3))
+    shared = ev.run_task(task("expert", 1))
+    assert len(ev._GRIDS) == 1 and len(ev._CACHE) == 3  # three controllers, one grid env
+    ev.close_workers()
+    assert _no_wall([shared]) == _no_wall([fresh]) and fresh["steps"] > 0
+
+
+def test_an_env_on_a_given_grid_env_leaves_it_open_and_refuses_other_options():
+    grid_env = hierzoo.make_grid_env("l2rpn_case14_sandbox")
+    env = hierzoo.raw_env(grid="l2rpn_case14_sandbox", grid_env=grid_env, max_steps=3)
+    env.reset(seed=1)
+    assert env.grid_env is grid_env
+    env.close()
+    assert grid_env.reset() is not None  # still open: its builder closes it
+    for bad in ({"grid": "l2rpn_icaps_2021"}, {"seed": 1}, {"locked_outages": True}):
+        with pytest.raises(ValueError, match="grid_env is an env of 'l2rpn_case14_sandbox'"):
+            hierzoo.raw_env(**{"grid": "l2rpn_case14_sandbox", "grid_env": grid_env, **bad})
+    grid_env.close()
+
+
 # ----- failure modes, decided from grid2op's info ------------------------------------------------
 class _Disconnect(Planner):
     """Switches off one line at the first step (flat layout)."""

@@ -32,6 +32,7 @@ from typing import Any, NamedTuple
 
 from tqdm import tqdm
 
+import hierzoo
 from hierzoo.agents.controllers import ControllerSpec
 from hierzoo.agents.planners import Planner
 from hierzoo.agents.privileged import bind_privileged
@@ -135,6 +136,12 @@ class Task(NamedTuple):
 #: Envs kept per process (one per controller, scenario and cap), least recently used dropped.
 CACHE_SIZE = 4
 _CACHE: dict[tuple[ControllerSpec, str, int], tuple[Any, Planner, Scenario]] = {}
+#: Grid2Op envs kept per process, one per grid and outage setting, shared by every
+#: controller's env on them: a build costs a second, a controller's env on a built one a
+#: tenth, and each episode's seeded reset fixes its state (the paper's quick run built ~100
+#: envs for ~100 one-episode runs; now a few).
+GRID_CACHE_SIZE = 3
+_GRIDS: dict[tuple[str, bool], Any] = {}
 _POOLS: dict[tuple[str | None, int, float | None], WorkerPool] = {}
 
 
@@ -148,24 +155,38 @@ def init_worker() -> None:
 
 def run_task(task: Task) -> dict[str, Any]:
     """Play one episode in this process, on the env and planner of its controller, scenario
-    and cap, built on first use and kept (envs and catalogues cost about a second)."""
-    import hierzoo
-
+    and cap, built on first use (on this process's Grid2Op env of the scenario's grid) and
+    kept."""
     spec, scen_name, index, seed, max_steps = task
     key = (spec, scen_name, max_steps)
     if key in _CACHE:
         _CACHE[key] = _CACHE.pop(key)  # most recently used last
     else:
         while len(_CACHE) >= CACHE_SIZE:
-            old_env, _, _ = _CACHE.pop(next(iter(_CACHE)))
-            old_env.close()
+            _CACHE.pop(next(iter(_CACHE)))  # its grid env stays in _GRIDS
         scenario = get_scenario(scen_name)
         env = hierzoo.raw_env(**{**scenario.env_kwargs(), **spec.env_kwargs(),
-                                 "max_steps": max_steps})
+                                 "max_steps": max_steps, "locked_outages": False,
+                                 "grid_env": _grid_env(scenario)})
         _CACHE[key] = (env, spec.make_planner(), scenario)
     env, planner, scenario = _CACHE[key]
     return run_episode(env, planner, scenario, scenario.episodes[index], seed, spec.name,
                        max_steps)
+
+
+def _grid_env(scenario: Scenario) -> Any:
+    """This process's Grid2Op env of ``scenario``'s grid and outage setting."""
+    key = (scenario.grid, scenario.locked_outages)
+    if key in _GRIDS:
+        _GRIDS[key] = _GRIDS.pop(key)
+    else:
+        while len(_GRIDS) >= GRID_CACHE_SIZE:
+            old_key = next(iter(_GRIDS))
+            for k in [k for k, (env, _, _) in _CACHE.items() if env.grid_env is _GRIDS[old_key]]:
+                del _CACHE[k]
+            _GRIDS.pop(old_key).close()
+        _GRIDS[key] = hierzoo.make_grid_env(scenario.grid, locked_outages=scenario.locked_outages)
+    return _GRIDS[key]
 
 
 def worker_pool(workers: int, ray: str | None = None,
@@ -197,9 +218,10 @@ def close_workers() -> None:
     for pool in _POOLS.values():
         pool.close()
     _POOLS.clear()
-    for env, _, _ in _CACHE.values():
-        env.close()
     _CACHE.clear()
+    for grid_env in _GRIDS.values():
+        grid_env.close()
+    _GRIDS.clear()
 
 
 def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None,

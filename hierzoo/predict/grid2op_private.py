@@ -10,9 +10,12 @@ one-line error, unless ``HIERZOO_IGNORE_VERSIONS=1`` is set (at your own risk).
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import datetime
 import os
 import types
+from collections.abc import Iterator
 from typing import Any
 
 import grid2op
@@ -41,6 +44,37 @@ def check_versions() -> None:
             raise UnsupportedVersionError(
                 f"hierzoo was checked against {name} {want}, found {name} {found[name]}: "
                 f"pip install {name}=={want}, or set {OPT_OUT}=1 to try anyway")
+
+
+#: Grid files parsed by :func:`grid_files_parsed_once`, by (path, mtime, size).
+_PARSED_GRIDS: dict[tuple[str, int, int], Any] = {}
+
+
+@contextlib.contextmanager
+def grid_files_parsed_once() -> Iterator[None]:
+    """Within it, pandapower's ``from_json`` (the backend's read of a grid's ``grid.json``)
+    parses each file once per process and then hands out deep copies: the parse and its
+    format conversion are ~80% of building an env (measured 0.8 s of 1.1 s on case14,
+    quiet), a copy 0.02-0.06 s; every backend still gets a net of its own to change."""
+    import pandapower
+
+    parse = pandapower.from_json
+
+    def parsed_once(filename: Any, *args: Any, **kwargs: Any) -> Any:
+        if args or kwargs or not isinstance(filename, (str, os.PathLike)) \
+                or not os.path.isfile(filename):
+            return parse(filename, *args, **kwargs)
+        stat = os.stat(filename)
+        key = (os.path.realpath(filename), stat.st_mtime_ns, stat.st_size)
+        if key not in _PARSED_GRIDS:
+            _PARSED_GRIDS[key] = parse(filename)
+        return copy.deepcopy(_PARSED_GRIDS[key])
+
+    pandapower.from_json = parsed_once
+    try:
+        yield
+    finally:
+        pandapower.from_json = parse
 
 
 def close_simulation_env_once() -> None:
