@@ -19,6 +19,26 @@ warnings.filterwarnings("ignore")
 CASE14 = "l2rpn_case14_sandbox"
 ICAPS = "l2rpn_icaps_2021"
 REPO = Path(__file__).resolve().parents[1]
+#: Test files whose tests stay on one test worker under ``pytest -n 2``: one Ray cluster at a
+#: time, and files whose tests share one expensive module fixture (built once, not per worker).
+WORKER_GROUPS = {"test_ray.py": "ray", "test_ray_cluster.py": "ray", "test_paper.py": "paper",
+                 "test_trace.py": "trace", "test_html_report.py": "html_report"}
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``-n``'s default (``--dist load``) with :data:`WORKER_GROUPS`: a unit of work per test,
+    a group's tests one unit, largest units first. (xdist 3.8's own ``--dist loadgroup`` marks
+    change ``item._nodeid``, which pytest 9 no longer reads: its groups do not form.)"""
+    if config.getvalue("dist") != "load":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class GroupedScheduling(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            return WORKER_GROUPS.get(Path(nodeid.split("::")[0]).name, nodeid)
+
+    return GroupedScheduling(config, log)
 
 
 def load_script(path: str) -> ModuleType:

@@ -4,6 +4,7 @@ an unbroken run (the pool replaces the lost actors and replays their work)."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -40,11 +41,23 @@ def _parent(pid: int) -> int:
     return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
 
 
+def _alive(pid: int) -> bool:
+    try:  # a zombie (state Z) is dead, only not yet reaped
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
 def kill_node_of(c: Cluster, pid: int) -> None:
-    """Remove the cluster node whose raylet started the worker process ``pid``."""
+    """Remove the cluster node whose raylet started the worker process ``pid``, and wait
+    until that worker is gone: its raylet's death reaches it late on a busy machine, and a
+    worker that still answers the run's next, last rollout makes the loss unseen."""
     for node in c.worker_nodes:
         if node.all_processes["raylet"][0].process.pid == _parent(pid):
             c.remove_node(node, allow_graceful=False)
+            deadline = time.monotonic() + 60
+            while _alive(pid) and time.monotonic() < deadline:
+                time.sleep(0.05)
             return
     raise AssertionError(f"no worker node runs process {pid}")
 
