@@ -19,10 +19,17 @@ warnings.filterwarnings("ignore")
 CASE14 = "l2rpn_case14_sandbox"
 ICAPS = "l2rpn_icaps_2021"
 REPO = Path(__file__).resolve().parents[1]
-#: Test files whose tests stay on one test worker under ``pytest -n 2``: one Ray cluster at a
-#: time, and files whose tests share one expensive module fixture (built once, not per worker).
-WORKER_GROUPS = {"test_ray.py": "ray", "test_ray_cluster.py": "ray", "test_paper.py": "paper",
-                 "test_trace.py": "trace", "test_html_report.py": "html_report"}
+#: Tests kept on one test worker under ``pytest -n 2``, by file or ``file::test``: one Ray
+#: cluster at a time, and tests that share one expensive module fixture (built once, not per
+#: worker; test_paper's bench and small tests go anywhere).
+WORKER_GROUPS = {
+    "test_ray.py": "ray", "test_ray_cluster.py": "ray", "test_trace.py": "trace",
+    "test_html_report.py": "html_report",
+    **{f"test_paper.py::{name}": "paper_quick_run" for name in (
+        "test_paper_quick_writes_six_tables_figures_and_json",
+        "test_rewrite_reads_the_documents_again_from_the_records_playing_nothing",
+        "test_a_killed_paper_run_resumes_to_the_uninterrupted_tables")},
+}
 
 
 @pytest.hookimpl(optionalhook=True)
@@ -36,7 +43,10 @@ def pytest_xdist_make_scheduler(config, log):
 
     class GroupedScheduling(LoadScopeScheduling):
         def _split_scope(self, nodeid: str) -> str:
-            return WORKER_GROUPS.get(Path(nodeid.split("::")[0]).name, nodeid)
+            path, _, test = nodeid.partition("::")
+            name = Path(path).name
+            return WORKER_GROUPS.get(f"{name}::{test.split('[')[0]}",
+                                     WORKER_GROUPS.get(name, nodeid))
 
     return GroupedScheduling(config, log)
 
