@@ -145,7 +145,7 @@ def test_controllers_sharing_a_workers_grid_env_play_the_records_of_fresh_envs()
     ev.run_task(task("random+shield", 0))
     ev.run_task(task("donothing", 3))
     shared = ev.run_task(task("expert", 1))
-    assert len(ev._GRIDS) == 1 and len(ev._CACHE) == 3  # three controllers, one grid env
+    assert ev.cached_envs() == (1, 3)  # three controllers, one grid env
     ev.close_workers()
     assert _no_wall([shared]) == _no_wall([fresh]) and fresh["steps"] > 0
 

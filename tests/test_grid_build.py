@@ -27,7 +27,7 @@ def test_a_grid_file_parsed_once_hands_out_copies_of_one_parse():
 
 
 def test_an_env_built_from_the_parsed_grid_plays_as_one_built_from_the_file():
-    grid2op_private._PARSED_GRIDS.clear()
+    grid2op_private.forget_parsed_grids()
     fresh = make_grid_env(ICAPS, seed=3)  # parses the file
     copied = make_grid_env(ICAPS, seed=3)  # a copy of that parse
     a, b = fresh.reset(seed=3), copied.reset(seed=3)

@@ -213,6 +213,11 @@ def release_actors() -> None:
 
 
 @atexit.register
+def cached_envs() -> tuple[int, int]:
+    """This process's kept envs: (Grid2Op envs, controllers' envs built on them)."""
+    return len(_GRIDS), len(_CACHE)
+
+
 def close_workers() -> None:
     """Stop the worker pools and drop this process's cached envs (the next run starts cold)."""
     for pool in _POOLS.values():

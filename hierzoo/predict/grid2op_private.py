@@ -50,6 +50,11 @@ def check_versions() -> None:
 _PARSED_GRIDS: dict[tuple[str, int, int], Any] = {}
 
 
+def forget_parsed_grids() -> None:
+    """Drop the parses kept by :func:`grid_files_parsed_once` (the next build reads the file)."""
+    _PARSED_GRIDS.clear()
+
+
 @contextlib.contextmanager
 def grid_files_parsed_once() -> Iterator[None]:
     """Within it, pandapower's ``from_json`` (the backend's read of a grid's ``grid.json``)
