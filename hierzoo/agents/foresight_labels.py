@@ -9,7 +9,8 @@ copies of the real future, survive**. It keeps the foresight teacher's plan (one
 ``horizon`` steps ahead, one power flow a step while the student follows it):
 
 - the plan survives the horizon and the grid is out of danger: the plan's first action is
-  the label (its intent, :func:`hierzoo.actions.intents.kind_of`), at no search;
+  the label (its intent, :func:`hierzoo.actions.intents.kind_of`, when the mask allows it),
+  at no search;
 - the plan dies within the horizon (**before danger too**: that is what teaches acting
   early), or max ρ is above ``rho_danger``: every legal intent is grounded and rolled out,
   and each is scored ``LIFE_STEP × (horizon - steps survived) + worst max ρ`` (+ ``min_gain``
@@ -69,8 +70,9 @@ class IntentForesight(ForesightPlanner):
         obs = context.observation
         plan = self._current_plan(obs.rho)
         danger = float(obs.rho.max()) > self.rho_danger
-        if self._survives(plan) and not danger:
-            return self._follow(plan, {INTENTS.index(kind_of(plan.actions[0])): 0.0})
+        planned = INTENTS.index(kind_of(plan.actions[0]))
+        if self._survives(plan) and not danger and mask[planned]:
+            return self._follow(plan, {planned: 0.0})
         self.labelled += 1
         rollouts = {k: self._rollout(context, k) for k in np.flatnonzero(mask)}
         rollouts = {int(k): r for k, r in rollouts.items() if r is not None}
