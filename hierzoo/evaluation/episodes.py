@@ -212,12 +212,12 @@ def release_actors() -> None:
         _POOLS.pop(key).close()
 
 
-@atexit.register
 def cached_envs() -> tuple[int, int]:
     """This process's kept envs: (Grid2Op envs, controllers' envs built on them)."""
     return len(_GRIDS), len(_CACHE)
 
 
+@atexit.register
 def close_workers() -> None:
     """Stop the worker pools and drop this process's cached envs (the next run starts cold)."""
     for pool in _POOLS.values():
