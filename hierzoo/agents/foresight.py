@@ -145,15 +145,7 @@ class ForesightPlanner(Planner):
                                "hierzoo.evaluation's episode loop, which binds it")
         assert context is not None, "the foresight teacher reads the live observation"
         obs = context.observation
-        if self._expected is not None and not np.allclose(self._expected, obs.rho, atol=1e-6):
-            self.divergences += 1
-            self._drop()
-        if self._plan is None or not self._plan.actions:
-            self._drop()
-            self._plan = Rollout(env=self._copy(None))
-        plan = self._plan
-        while plan.env is not None and not (plan.over or plan.ended) and len(plan.actions) < self.horizon:
-            self._step(plan, self._continuation(plan.env.current_obs))
+        plan = self._current_plan(obs.rho)
         if plan.over and self._step_index >= self._retry_at:
             plan = self._plan = self._search(obs, plan)
             # a search that finds no surviving sequence is retried later, ever less often
@@ -161,11 +153,33 @@ class ForesightPlanner(Planner):
             self._failures = 0 if self._survives(plan) else self._failures + 1
             self._retry_at = self._step_index + 2 ** self._failures
         self._step_index += 1
+        self._port.execute(self._advance(plan))
+        return 0
+
+    # ----- the plan, kept across steps while the real state is the predicted one ---------------
+    def _current_plan(self, rho: np.ndarray) -> Rollout:
+        """The plan from the real state (loadings ``rho``), extended to the horizon: the one
+        kept, or a new one when the real state is not the one it predicted."""
+        if self._expected is not None and not np.allclose(self._expected, rho, atol=1e-6):
+            self.divergences += 1
+            self._drop()
+        if self._plan is None or not self._plan.actions:
+            self._drop()
+            self._plan = Rollout(env=self._copy(None))
+        self._extend(self._plan)
+        return self._plan
+
+    def _extend(self, r: Rollout) -> None:
+        """Play the continuation policy on ``r``'s copy until the horizon or its end."""
+        while r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon:
+            self._step(r, self._continuation(r.env.current_obs))
+
+    def _advance(self, plan: Rollout) -> BaseAction:
+        """The plan's first action, taken off it; the state it predicts is checked next step."""
         action = plan.actions.pop(0)
         self._expected = plan.rhos.pop(0) if plan.rhos else None
         plan.fixed = max(0, plan.fixed - 1)
-        self._port.execute(action)
-        return 0
+        return action
 
     def _drop(self) -> None:
         if self._plan is not None:
@@ -228,8 +242,7 @@ class ForesightPlanner(Planner):
                         fixed=len(head.actions) + 1)
             self.rollouts += 1
             self._step(r, action)
-            while r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon:
-                self._step(r, self._continuation(r.env.current_obs))
+            self._extend(r)
             out.append(r)
         if node is not None:
             node.close()

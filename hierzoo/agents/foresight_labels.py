@@ -74,48 +74,34 @@ class IntentForesight(ForesightPlanner):
         if self._survives(plan) and not danger and mask[planned]:
             return self._follow(plan, {planned: 0.0})
         self.labelled += 1
-        rollouts = {k: self._rollout(context, k) for k in np.flatnonzero(mask)}
-        rollouts = {int(k): r for k, r in rollouts.items() if r is not None}
+        rollouts = {int(k): self._rollout(context, int(k), plan) for k in np.flatnonzero(mask)}
+        rollouts = {k: r for k, r in rollouts.items() if r is not None}
         scores = {k: self._score(r) + (self.min_gain if k else 0.0) for k, r in rollouts.items()}
         best = min(scores, key=lambda k: (scores[k], k))
         self.last_survivors = sorted(k for k, r in rollouts.items() if self._survives(r))
-        for k, r in rollouts.items():
-            if k != best:
-                r.close()
-        self._drop()
         self._plan = rollouts[best]
+        for r in [plan, *rollouts.values()]:
+            if r is not self._plan:
+                r.close()  # closing twice is harmless (the plan may be a rollout too)
         return self._follow(self._plan, scores)
 
-    # ----- the plan, kept across steps while the real state is the predicted one ---------------
-    def _current_plan(self, rho: np.ndarray) -> Rollout:
-        if self._expected is not None and not np.allclose(self._expected, rho, atol=1e-6):
-            self.divergences += 1  # here: the student did not play the plan's first action
-            self._drop()
-        if self._plan is None or not self._plan.actions:
-            self._drop()
-            self._plan = Rollout(env=self._copy(None))
-        self._extend(self._plan)
-        return self._plan
-
-    def _extend(self, r: Rollout) -> None:
-        while r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon:
-            self._step(r, self._continuation(r.env.current_obs))
-
     def _follow(self, plan: Rollout, scores: dict[int, float]) -> dict[int, float]:
-        """Advance the plan past its first action (the real state it predicts is checked at the
-        next step) and return ``scores``."""
-        plan.actions.pop(0)
-        self._expected = plan.rhos.pop(0) if plan.rhos else None
+        """Take the plan's first action off it (the label needs no execution) and return
+        ``scores``."""
+        self._advance(plan)
         self.last_scores = scores
         return scores
 
-    def _rollout(self, context: PlannerContext, intent: int) -> Rollout | None:
+    def _rollout(self, context: PlannerContext, intent: int, plan: Rollout) -> Rollout | None:
         """The intent grounded as the executor grounds it, then the continuation (None: the
-        intent grounds to nothing safe)."""
+        intent grounds to nothing safe). When that is the plan's own first action, the plan is
+        that rollout already (copies are exact): it is not played twice."""
         proposal = context.ground(INTENTS[intent])
         self.simulations += proposal.simulations
         if intent and proposal.kind == "do_nothing":
             return None
+        if plan.actions and proposal.action == plan.actions[0]:
+            return plan
         r = Rollout(env=self._copy(None))
         self.rollouts += 1
         self._step(r, proposal.action)
