@@ -110,7 +110,7 @@ def test_imitation_resumes_to_the_same_weights(tmp_path, capsys):
     two = [*tiny[:2], "--teacher-episodes", "2", *tiny[4:]]
     assert imitate.main([*two, "--out", str(full), "--stop-after", "0"]) == 0
     assert imitate.main([*two, "--out", str(early), "--stop-after", "0"]) == 0
-    for name in ("checkpoint.pt", "data_r0.npz", "round0/episode1.npz"):
+    for name in ("checkpoint.pt", "round0/episode1.npz"):
         (early / name).unlink()
     assert imitate.main(["--resume", str(early), "--stop-after", "0"]) == 0
     a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(early / "checkpoint.pt")

@@ -43,6 +43,7 @@ from hierzoo.training.imitation import (  # noqa: E402
     play_episode,
     play_round,
     quiet_worker,
+    saved_round,
     to_arrays,
 )
 from hierzoo.training.logging import Logger  # noqa: E402
@@ -56,7 +57,7 @@ class Args:
     teacher: str = "teacher"
     """scripted planner that labels the states (a SCRIPTED controller that plays intents)"""
     out: str = "runs/imitate"
-    """run directory: checkpoint.pt, data_r*.npz, progress.csv"""
+    """run directory: checkpoint.pt, roundR/episodeI.npz, progress.csv"""
     resume: str = ""
     """run directory of a killed run to continue after its last saved round"""
     seed: int = 1
@@ -233,7 +234,6 @@ def main(argv: list[str] | None = None) -> int:
         start = saved["round"] + 1
         gen.set_state(saved["gen"])
         torch.set_rng_state(saved["torch_rng"])
-        data = [dict(np.load(out / f"data_r{r}.npz")) for r in range(start)]
     (out / "args.json").write_text(json.dumps(asdict(args), indent=1) + "\n")
 
     # Episode workers: supervised processes (one that dies or hangs is replaced and its
@@ -244,17 +244,14 @@ def main(argv: list[str] | None = None) -> int:
                                               task_timeout=args.task_timeout or None)
     logger = Logger(out, COLUMNS, start - 1 if start else None, step="round", tags=TAGS, cell=str)
     try:
+        data += [to_arrays(saved_round(args, r, out), args.gamma) for r in range(start)]
         for rnd in range(start, args.dagger_rounds + 1):
             # 1. Play the round's episodes: the teacher (round 0) or the student with the
-            # teacher's intent executed with probability beta ** rnd; every state labelled.
+            # teacher's intent executed with probability beta ** rnd; every state labelled
+            # (each episode saved as it ends: a resumed run reads them back).
             t0 = time.time()
-            try:
-                episodes = play_round(args, rnd, None if rnd == 0 else net, pool, out)
-            except EpisodeFileError as exc:
-                print(f"imitate.py: {exc}", file=sys.stderr)
-                return 2
+            episodes = play_round(args, rnd, None if rnd == 0 else net, pool, out)
             arrays = to_arrays(episodes, args.gamma)
-            np.savez_compressed(out / f"data_r{rnd}.npz", **arrays)
             data.append(arrays)
 
             # 2. Fit the student on all the data so far: weighted cross-entropy + critic.
@@ -275,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
             print("round", dict(zip(COLUMNS, row, strict=True)), flush=True)
             if rnd == args.stop_after:
                 break
+    except EpisodeFileError as exc:
+        print(f"imitate.py: {exc}", file=sys.stderr)
+        return 2
     finally:
         logger.close()
         if pool is not None:

@@ -194,6 +194,16 @@ def play_round(args: Any, rnd: int, net: RowPolicy | None, pool: WorkerPool | No
     return [done[i] for i in range(n)]
 
 
+def saved_round(args: Any, rnd: int, out: Path) -> list[dict[str, Any]]:
+    """Every episode of a finished round ``rnd``, read back (a resumed run's data)."""
+    n = args.teacher_episodes if rnd == 0 else args.dagger_episodes
+    missing = [i for i in range(n) if not episode_file(out, rnd, i).is_file()]
+    if missing:
+        raise EpisodeFileError(f"{episode_file(out, rnd, missing[0])} is missing: this run's "
+                               "finished rounds cannot be read back; start it again with --out")
+    return [load_episode(episode_file(out, rnd, i)) for i in range(n)]
+
+
 def to_arrays(episodes: list[dict[str, Any]], gamma: float) -> dict[str, np.ndarray]:
     return {
         "rows": np.concatenate([e["rows"] for e in episodes]),
