@@ -51,6 +51,7 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
+from multiprocessing import forkserver
 from multiprocessing.connection import wait as wait_connections
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,15 @@ START_TIMEOUT = 600.0
 #: your own, ``RAY_worker_niceness=0 ray start ...`` does the same.
 WORKER_NICENESS = 0
 _PING = "ping"
+#: What the local engine's forkserver imports once, so that a new worker is a fork of a
+#: process that has them (~0.05 s) instead of a fresh interpreter importing grid2op and torch
+#: (~3 s of CPU per worker).
+PRELOAD = ("hierzoo.evaluation.episodes", "hierzoo.training.collector",
+           "hierzoo.training.imitation")
+#: The forkserver's threading environment unless the user set it: one worker per core, so
+#: numpy's OpenBLAS and OpenMP stay single-threaded in each (forked workers would otherwise
+#: start their own BLAS threads on first use, which the soak counts as growth).
+SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 class WorkerFailedError(RuntimeError):
@@ -113,8 +123,12 @@ def _init(initializer: Callable[..., Any] | None, initargs: tuple) -> str | None
 
 
 # ----- engine 1: local processes --------------------------------------------------------------
-def _serve(conn: Any, task: Callable, initializer: Callable | None, initargs: tuple) -> None:
-    """A worker process: initialise, then answer each message until told to stop."""
+def _serve(conn: Any, task: Callable, initializer: Callable | None, initargs: tuple,
+           environ: dict[str, str]) -> None:
+    """A worker process: take the parent's environment as it is now (the forkserver holds
+    the one of its own start), initialise, then answer each message until told to stop."""
+    os.environ.clear()
+    os.environ.update(environ)
     init_error = _init(initializer, initargs)
     while True:
         try:
@@ -133,21 +147,31 @@ class _Process:
     def __init__(self, ctx: Any, task: Callable, initializer: Callable | None,
                  initargs: tuple) -> None:
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, task, initializer, initargs),
-                                daemon=True)
+        self.proc = ctx.Process(target=_serve, daemon=True,
+                                args=(child, task, initializer, initargs, dict(os.environ)))
         self.proc.start()
         child.close()
         self.pid = self.proc.pid
 
 
 class ProcessEngine:
-    """Spawned processes, one pipe each (spawn: a fork of a process holding Ray, torch
-    threads or a grid2op env is not safe)."""
+    """Processes forked from a forkserver that has imported :data:`PRELOAD` and nothing
+    else (a fork of this process, which may hold Ray, torch threads or a grid2op env, is
+    not safe), one pipe each. The server's working directory and ``sys.path`` are set from
+    this process's by multiprocessing, its environment by :func:`_serve`."""
 
     name = "local pool"
 
     def __init__(self) -> None:
-        self.ctx = mp.get_context("spawn")
+        self.ctx = mp.get_context("forkserver")
+        self.ctx.set_forkserver_preload(list(PRELOAD))
+        added = {k: v for k, v in SERVER_ENV.items() if k not in os.environ}
+        os.environ.update(added)  # the server inherits the environment it starts in
+        try:
+            forkserver.ensure_running()
+        finally:
+            for k in added:
+                del os.environ[k]
 
     def start(self, task: Callable, initializer: Callable | None, initargs: tuple) -> _Process:
         return _Process(self.ctx, task, initializer, initargs)

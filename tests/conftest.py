@@ -25,6 +25,11 @@ REPO = Path(__file__).resolve().parents[1]
 WORKER_GROUPS = {
     "test_ray.py": "ray", "test_ray_cluster.py": "ray", "test_trace.py": "trace",
     "test_html_report.py": "html_report",
+    **{f"test_ppo.py::{name}": "ppo_reference" for name in (
+        "test_resume_reaches_the_same_weights", "test_resume_after_sigkill",
+        "test_bad_checkpoints_are_one_line_errors",
+        "test_a_dead_rollout_worker_is_replaced_and_the_run_unchanged",
+        "test_validation_logs_learning_curves_and_leaves_the_run_alone")},
     **{f"test_paper.py::{name}": "paper_quick_run" for name in (
         "test_paper_quick_writes_six_tables_figures_and_json",
         "test_rewrite_reads_the_documents_again_from_the_records_playing_nothing",

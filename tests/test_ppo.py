@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -32,6 +33,16 @@ TINY = ["--mode", "flat", "--num-envs", "2", "--num-steps", "16", "--total-steps
         "--save-every", "1", "--no-progress"]
 
 
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """One unbroken TINY run (6 updates), the run that every resumed, killed or validated
+    run of this module must end as: played once, not once per test (conftest.WORKER_GROUPS
+    keeps these tests on one test worker)."""
+    out = tmp_path_factory.mktemp("reference") / "run"
+    assert ppo.main([*TINY, "--out", str(out)]) == 0
+    return out
+
+
 def cli(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(SCRIPT), *argv], capture_output=True, text=True,
                           timeout=timeout, cwd=REPO)
@@ -54,7 +65,7 @@ def assert_same_run(a: Path, b: Path) -> None:
 @pytest.mark.slow
 def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
     out = tmp_path / "run"
-    # 600 s: at a load of 15 on 2 cores, the run (spawned workers import hierzoo) took > 120 s
+    # 600 s: at a load of 15 on 2 cores, the run (its workers start and build envs) took > 120 s
     res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out), timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     data = load_checkpoint(out / "checkpoint.pt")
@@ -78,9 +89,8 @@ def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_reaches_the_same_weights(tmp_path):
-    full, cut = tmp_path / "full", tmp_path / "cut"
-    assert ppo.main([*TINY, "--out", str(full)]) == 0
+def test_resume_reaches_the_same_weights(tmp_path, reference):
+    full, cut = reference, tmp_path / "cut"
     assert ppo.main([*TINY, "--out", str(cut), "--stop-after", "3"]) == 0
     stopped = load_checkpoint(cut / "checkpoint.pt")
     assert stopped["update"] == 3
@@ -100,14 +110,14 @@ def test_resume_reaches_the_same_weights(tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_after_sigkill(tmp_path):
-    full, killed = tmp_path / "full", tmp_path / "killed"
+def test_resume_after_sigkill(tmp_path, reference):
+    full, killed = reference, tmp_path / "killed"
     argv = TINY
     proc = subprocess.Popen([sys.executable, str(SCRIPT), *argv, "--out", str(killed)],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:
-        deadline = time.time() + 240  # spawned workers import hierzoo: slow on a loaded machine
+        deadline = time.time() + 240  # slow on a loaded machine
         while not (killed / "checkpoint.pt").exists() and time.time() < deadline:
             time.sleep(0.02)
     finally:
@@ -116,13 +126,12 @@ def test_resume_after_sigkill(tmp_path):
     at_kill = load_checkpoint(killed / "checkpoint.pt")["update"]
     assert 1 <= at_kill < 6
     assert ppo.main(["--resume", str(killed), "--no-progress"]) == 0
-    assert ppo.main([*argv, "--out", str(full)]) == 0
     assert_same_run(full / "checkpoint.pt", killed / "checkpoint.pt")
 
 
-def test_bad_checkpoints_are_one_line_errors(tmp_path, capsys):
+def test_bad_checkpoints_are_one_line_errors(tmp_path, capsys, reference):
     run = tmp_path / "run"
-    assert ppo.main([*TINY, "--total-steps", "32", "--out", str(run)]) == 0
+    shutil.copytree(reference, run)
     good = (run / "checkpoint.pt").read_bytes()
     capsys.readouterr()
 
@@ -227,32 +236,31 @@ def test_cached_chronics_keep_the_training_episodes():
 
 
 @pytest.mark.slow
-def test_a_dead_rollout_worker_is_replaced_and_the_run_unchanged(tmp_path, monkeypatch, capsys):
+def test_a_dead_rollout_worker_is_replaced_and_the_run_unchanged(tmp_path, monkeypatch, capsys,
+                                                                  reference):
     """Worker 1 dies at its 45th command (the 8th step of the third update, mid-episode):
     its replacement replays from the update's anchor, and the run ends with the weights of
     an unbroken one. (The pool's give-up after too many deaths: tests/test_workers.py.)"""
-    plain, broken = tmp_path / "plain", tmp_path / "broken"
-    short = [*TINY[:-3], "--total-steps", "96", "--no-progress"]
-    assert ppo.main([*short, "--out", str(plain)]) == 0
+    broken = tmp_path / "broken"
     monkeypatch.setenv(KILL_ENV, "1:45")
-    assert ppo.main([*short, "--out", str(broken)]) == 0
+    assert ppo.main([*TINY, "--out", str(broken)]) == 0
     err = capsys.readouterr().err
     assert "a worker died (exit code -9) running worker 1's 'step'; replaced" in err
     assert "1 dead or hung rollout workers replaced" in err
-    assert_same_run(plain / "checkpoint.pt", broken / "checkpoint.pt")
+    assert_same_run(reference / "checkpoint.pt", broken / "checkpoint.pt")
 
 
 @pytest.mark.slow
-def test_validation_logs_learning_curves_and_leaves_the_run_alone(tmp_path):
-    plain, validated = tmp_path / "plain", tmp_path / "validated"
-    short = [*TINY[:-3], "--total-steps", "64", "--no-progress"]
-    assert ppo.main([*short, "--out", str(plain)]) == 0
-    assert ppo.main([*short, "--eval-every", "1", "--eval-episodes", "1",
+def test_validation_logs_learning_curves_and_leaves_the_run_alone(tmp_path, reference):
+    validated = tmp_path / "validated"
+    assert ppo.main([*TINY, "--eval-every", "4", "--eval-episodes", "1",
                      "--out", str(validated)]) == 0
     with (validated / "progress.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    assert len(rows) == 2 and all(r["charts/val_survival"] in ("0", "1") for r in rows)
-    assert all(0 < float(r["charts/val_length"]) <= 200 for r in rows)
-    with (plain / "progress.csv").open() as f:
+        rows = {int(r["update"]): r for r in csv.DictReader(f)}
+    validated_at = [u for u, r in rows.items() if r["charts/val_survival"] != ""]
+    assert validated_at == [4, 6]  # every 4th update and the last one
+    assert all(rows[u]["charts/val_survival"] in ("0", "1") for u in validated_at)
+    assert all(0 < float(rows[u]["charts/val_length"]) <= 200 for u in validated_at)
+    with (reference / "progress.csv").open() as f:
         assert all(r["charts/val_survival"] == "" for r in csv.DictReader(f))
-    assert_same_run(plain / "checkpoint.pt", validated / "checkpoint.pt")
+    assert_same_run(reference / "checkpoint.pt", validated / "checkpoint.pt")

@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 _TOTAL = [0]
 
 
-# The workers' functions: top-level, so that a spawned process imports them by name.
+# The workers' functions: top-level, so that a worker process imports them by name.
 def square(x: int) -> int:
     if x == -1:
         os.kill(os.getpid(), signal.SIGKILL)  # every attempt dies
@@ -39,11 +39,30 @@ def add(x: int) -> int:
     return _TOTAL[0]
 
 
+def environment(name: str) -> tuple[str | None, str, bool]:
+    """What a worker sees: an environment variable, its working directory, whether the
+    forkserver's preloaded modules are already imported."""
+    return os.environ.get(name), os.getcwd(), "hierzoo.evaluation.episodes" in sys.modules
+
+
 def _results(pool: WorkerPool, tasks: list) -> list:
     out = [None] * len(tasks)
     for i, result in pool.imap(tasks):
         out[i] = result
     return out
+
+
+def test_workers_see_the_parent_as_it_is_now(monkeypatch, tmp_path):
+    """Workers are forks of a forkserver started with the first pool: each still gets the
+    environment and working directory of its parent at its own start, not the server's,
+    and finds the preloaded modules imported."""
+    with WorkerPool(environment, 1) as pool:  # the server runs from here on
+        assert _results(pool, ["HIERZOO_PROBE"])[0][0] is None
+    monkeypatch.setenv("HIERZOO_PROBE", "after the server started")
+    monkeypatch.chdir(tmp_path)
+    with WorkerPool(environment, 2) as pool:
+        assert _results(pool, ["HIERZOO_PROBE"] * 2) == [
+            ("after the server started", str(tmp_path), True)] * 2
 
 
 def test_a_dead_and_a_hung_worker_are_replaced_and_their_tasks_replayed(monkeypatch, capsys):

@@ -1,6 +1,6 @@
 """Playing evaluation episodes: one episode's record, and many episodes on worker processes.
 
-Episodes run on the supervised pool (:mod:`hierzoo.workers`: processes spawned once per
+Episodes run on the supervised pool (:mod:`hierzoo.workers`: processes started once per
 process and reused by later runs, each keeping its envs, or Ray actors; :func:`run_tasks`)
 and are merged in task order; each is seeded with
 :func:`hierzoo.evaluation.scenarios.episode_seed` before its reset, so the same seed gives

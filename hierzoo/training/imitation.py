@@ -4,7 +4,7 @@ state labelled by the teacher.
 The episode runs on the shared collector (:class:`hierzoo.training.collector.EpisodeRunner`:
 the same sampler, reset and reward shaping as PPO's rollouts); the student, when there is
 one, plays instead of the teacher except with probability ``beta`` (DAgger). The task and
-its initializer live here, not in the script, so that a spawned
+its initializer live here, not in the script, so that a
 :class:`hierzoo.workers.WorkerPool` worker can import them.
 """
 
