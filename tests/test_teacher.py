@@ -10,7 +10,8 @@ from conftest import load_script
 import hierzoo
 from hierzoo.actions.intents import INTENTS
 from hierzoo.agents.controllers import resolve_controller
-from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
+from hierzoo.agents.guided import GuidedPlanner
+from hierzoo.agents.policy import CheckpointError, load_checkpoint
 from hierzoo.evaluation.scenarios import get_scenario
 
 
@@ -59,12 +60,13 @@ def test_imitation_writes_a_policy_that_evaluates_and_fine_tunes(tmp_path):
     out = tmp_path / "bc"
     assert imitate.main(["--out", str(out), "--workers", "1", "--teacher-episodes", "1",
                          "--dagger-rounds", "1", "--dagger-episodes", "1", "--epochs", "1",
-                         "--max-steps", "12"]) == 0
+                         "--max-steps", "12", "--search", '{"top_k": 2}']) == 0
     data = load_checkpoint(out / "checkpoint.pt")
     assert data["mode"] == "hierarchical" and data["round"] == 1
     assert (out / "progress.csv").read_text().count("\n") == 3  # header and two rounds
-    spec = resolve_controller("hier+shield", out / "checkpoint.pt")
-    assert isinstance(spec.make_planner(), PolicyPlanner)
+    assert data["search"] == {"top_k": 2}  # deployed as a bounded search
+    assert isinstance(resolve_controller("hier+shield", out / "checkpoint.pt").make_planner(),
+                      GuidedPlanner)
 
     ft = tmp_path / "ft"
     assert ppo.main(["--init-from", str(out), "--out", str(ft), "--num-envs", "1",
@@ -72,6 +74,7 @@ def test_imitation_writes_a_policy_that_evaluates_and_fine_tunes(tmp_path):
                      "--update-epochs", "1", "--learning-rate", "0", "--no-progress"]) == 0
     for k, v in load_checkpoint(ft / "checkpoint.pt")["model"].items():
         assert torch.allclose(v, data["model"][k]), k  # lr 0: the imitated weights, unchanged
+    assert load_checkpoint(ft / "checkpoint.pt")["search"] == {"top_k": 2}  # and their search
     with pytest.raises(CheckpointError, match="hidden"):
         ppo.train(ppo.Args(init_from=str(out), hidden=32, out=str(tmp_path / "bad"),
                            num_envs=1, num_steps=8, num_minibatches=1, total_steps=8,

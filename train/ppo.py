@@ -45,6 +45,7 @@ from hierzoo.evaluation.training_episodes import (  # noqa: E402
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.checkpoints import (  # noqa: E402
+    INHERITED,
     code_version,
     load_initial_weights,
     load_training_checkpoint,
@@ -260,8 +261,10 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         env_gens = sampling_generators(args.seed, args.num_envs)
 
         # Start: fresh episodes, or the killed run's state (workers replay their episodes).
+        inherited = {k: resumed[k] for k in INHERITED if k in resumed} if resumed else {}
         if resumed is None and args.init_from:
-            load_initial_weights(net, Path(args.init_from), args.mode, args.hidden, n_pl)
+            inherited = load_initial_weights(net, Path(args.init_from), args.mode, args.hidden,
+                                             n_pl)
         if resumed is None:
             start_update, global_step, episodes, elapsed = 0, 0, 0, 0.0
             next_obs, next_mask = stack(envs.call("reset"))
@@ -301,6 +304,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
                 "global_step": global_step, "update": update, "episodes": episodes,
                 "elapsed": elapsed + time.time() - t0, "code_version": version,
                 "next_obs": next_obs, "next_mask": next_mask, "next_done": next_done,
+                **inherited,
             })
 
         actor = RolloutActor(net)  # reloaded after every update

@@ -61,10 +61,16 @@ def load_training_checkpoint(path: Path, args: A, given: Collection[str],
     return data, merged
 
 
+#: What a run's checkpoints keep of its ``--init-from`` checkpoint: the deployed search, so
+#: that a fine-tuned student plays as ``hier+safer`` the way its imitated weights did.
+INHERITED = ("search",)
+
+
 def load_initial_weights(net: nn.Module, path: Path, mode: str, hidden: int,
-                         planners: int) -> None:
+                         planners: int) -> dict[str, Any]:
     """``--init-from``: the weights of a policy checkpoint (e.g. ``train/imitate.py``'s), whose
-    mode and width must be this run's; the optimiser and everything else start fresh."""
+    mode and width must be this run's; the optimiser and everything else start fresh.
+    Returns the keys of :data:`INHERITED` the checkpoint has."""
     path = checkpoint_file(path)
     data = load_checkpoint(path)
     if data.get("mode", "hierarchical") != mode:
@@ -75,6 +81,7 @@ def load_initial_weights(net: nn.Module, path: Path, mode: str, hidden: int,
                               f"this run --hidden {hidden}")
     check_planners(data, planners, path)
     net.load_state_dict(data["model"])
+    return {k: data[k] for k in INHERITED if k in data}
 
 
 def sampling_generators(seed: int, n: int) -> list[np.random.Generator]:
