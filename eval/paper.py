@@ -573,6 +573,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "versions": versions(),
         "command": ["eval/paper.py", *(a for a in (argv or sys.argv[1:]) if a != "--resume")],
         "engine": played.engine, "retries": played.retries, "timeouts": played.timeouts,
+        "resumed": played.resumed,
         "tables": [{"number": t.number, "scenario": t.scenario, "columns": list(t.columns),
                     "against": t.against, "versus": list(t.versus),
                     "rows": [{"label": lbl, "controller": c, "paper": list(pv)}

@@ -132,7 +132,9 @@ def test_a_killed_paper_run_resumes_to_the_uninterrupted_tables(quick_run, tmp_p
     assert not (cut / "paper.json").exists()
     assert paper.main([*common, "--out", str(cut)]) == 0
     a, b = (json.loads((d / "paper.json").read_text()) for d in (whole, cut))
-    assert without_wall({**a, "command": None}) == without_wall({**b, "command": None})
+    assert (a["resumed"], b["resumed"]) == (0, len(kept) + added)  # said in RESULTS.md's run line
+    assert without_wall({**a, "command": None, "resumed": None}) == without_wall(
+        {**b, "command": None, "resumed": None})
     assert (whole / "tables.md").read_text() == (cut / "tables.md").read_text()
 
 

@@ -51,7 +51,13 @@ def update_readme(readme: Path, doc: dict[str, Any]) -> None:
 
 def _run_text(doc: dict[str, Any]) -> str:
     engine = doc.get("engine", f"local pool of {doc['workers']} workers")
-    return f"{doc['wall_s']:.0f} s wall time on the {engine}, {os.cpu_count()} cores here"
+    n_all = sum(len(recs) for by_ctrl in doc.get("records", {}).values()
+                for recs in by_ctrl.values())
+    played = (f" for the {n_all - doc['resumed']} episodes it played (the other "
+              f"{doc['resumed']} were read from the journal of an interrupted run)"
+              if doc.get("resumed") else "")
+    return (f"{doc['wall_s']:.0f} s wall time{played} on the {engine}, "
+            f"{os.cpu_count()} cores here")
 
 
 def results_markdown(doc: dict[str, Any], tables_md: str, figure_dir: Path,
