@@ -144,10 +144,11 @@ def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-#: One ratio of each kind the bench measures (``--only``), in the order it measures them.
+#: One ratio of each kind the bench measures (``--only``), in the order it measures them (the
+#: evaluation kind cold only: its warm form is the same function after a warm-up).
 BENCH_KINDS = ["aec_none_donothing_no_observe_vs_bare",
                "screen_simulate_vs_batched_l2rpn_case14_sandbox",
-               "evaluation_2_workers_vs_1", "evaluation_2_workers_vs_1_cold",
+               "evaluation_2_workers_vs_1_cold",
                "training_flat_rollout_steps_per_s_vs_bare",
                "training_imitation_labelled_states_per_s_vs_bare",
                "aec_simulate_hier_checkpoint_batched_vs_bare",

@@ -220,7 +220,7 @@ def test_imitation_replays_a_hung_episode_to_the_same_weights(tmp_path, monkeypa
             "--max-steps", "8"]
     assert imitate.main([*tiny, "--workers", "1", "--out", str(tmp_path / "plain")]) == 0
     monkeypatch.setenv(HANG_ENV, "1")
-    assert imitate.main([*tiny, "--workers", "2", "--task-timeout", "30",
+    assert imitate.main([*tiny, "--workers", "2", "--task-timeout", "12",
                          "--out", str(tmp_path / "hung")]) == 0
     assert "missed its deadline" in capsys.readouterr().err
     a = load_checkpoint(tmp_path / "plain" / "checkpoint.pt")

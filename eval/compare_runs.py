@@ -1,0 +1,98 @@
+"""Do two runs agree? Record for record, or table row for table row, wall times aside.
+
+    python eval/compare_runs.py OLD NEW
+
+OLD and NEW are two runs' records: journals (``paper.journal.jsonl``), ``paper.json`` or
+``eval/evaluate.py`` JSON files, in any pairing. The episodes both hold, by (controller,
+scenario, episode), must give the same record in every field but the wall-clock ones
+(``wall_s``, ``retries``, ``timeouts``). Given two Markdown files (``docs/RESULTS.md`` of two
+runs), every table row of OLD must appear in NEW with the same cells, columns of times aside.
+This is how a change that must not change results is checked against a run made before it.
+Exit 0 when they agree on at least one episode or row, 1 when they differ, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+#: Fields two plays of one seeded episode may differ in.
+CLOCK_FIELDS = ("wall_s", "retries", "timeouts")
+#: Table columns that hold times (wall ms a step, seconds), not results.
+TIME_COLUMN = re.compile(r"\bms\b|wall|\bs\b|time", re.IGNORECASE)
+
+
+def records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """The records of a journal, paper.json or evaluate.py JSON, by episode key."""
+    if path.suffix == ".jsonl":
+        rows = [json.loads(line) for line in path.read_text().splitlines()[1:] if line]
+    else:
+        doc = json.loads(path.read_text())
+        found = doc.get("records")
+        if isinstance(found, dict):  # paper.json: scenario -> controller -> records
+            rows = [r for by_ctrl in found.values() for recs in by_ctrl.values() for r in recs]
+        elif isinstance(found, list):
+            rows = found
+        else:
+            raise ValueError(f"{path} holds no records: give a journal, paper.json or an "
+                             "eval/evaluate.py JSON file")
+    return {(r["controller"], r["scenario"], int(r["episode"])):
+            {k: v for k, v in r.items() if k not in CLOCK_FIELDS} for r in rows}
+
+
+def table_rows(path: Path) -> dict[tuple[str, ...], list[tuple[str, ...]]]:
+    """Every Markdown table row, keyed by its header and first two cells, time columns out."""
+    out: dict[tuple[str, ...], list[tuple[str, ...]]] = {}
+    header: list[str] | None = None
+    for line in path.read_text().splitlines():
+        if not line.startswith("|"):
+            header = None
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if header is None:
+            header = cells
+        elif not set("".join(cells)) <= set("-: "):
+            keep = [i for i, h in enumerate(header) if not TIME_COLUMN.search(h)]
+            key = (*header, *cells[:2])
+            out.setdefault(key, []).append(tuple(cells[i] for i in keep if i < len(cells)))
+    return out
+
+
+def compare(old: Path, new: Path) -> tuple[int, list[str]]:
+    """How many episodes (or rows) were compared, and what differs."""
+    if old.suffix == new.suffix == ".md":
+        a, b = table_rows(old), table_rows(new)
+        return (sum(map(len, a.values())),
+                [f"row {k[-2]} | {k[-1]}: {v} in {old}, {b.get(k)} in {new}"
+                 for k, v in a.items() if b.get(k) != v])
+    a, b = records(old), records(new)
+    common = sorted(set(a) & set(b))
+    return len(common), [f"{k}: " + ", ".join(f"{f} {a[k].get(f)!r} -> {b[k].get(f)!r}"
+                                              for f in sorted({*a[k], *b[k]})
+                                              if a[k].get(f) != b[k].get(f))
+                         for k in common if a[k] != b[k]]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("old", type=Path, help="the earlier run's records (or RESULTS.md)")
+    p.add_argument("new", type=Path, help="the later run's records (or RESULTS.md)")
+    args = p.parse_args(argv)
+    try:
+        n, diffs = compare(args.old, args.new)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"compare_runs.py: error: {exc}", file=sys.stderr)
+        return 2
+    what = "table rows" if args.old.suffix == ".md" else "episodes in both runs"
+    print(f"{n} {what}; {len(diffs)} differ")
+    for line in diffs[:20]:
+        print("  " + line)
+    return 0 if n and not diffs else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
