@@ -268,6 +268,23 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
             "b_ms": 1e3 * statistics.median(tb), "repeats": repeats}
 
 
+def pool_start(repeats: int) -> dict[str, float]:
+    """Seconds to start a 2-worker pool and have each worker answer once: fresh interpreters
+    that import hierzoo (A: ``spawn``, hierzoo's pools before) against forks of the warm
+    forkserver (B: the default; its own start, once per process, is in the warm-up)."""
+    from hierzoo.workers import WorkerPool
+
+    def start(method: str) -> Callable[[], float]:
+        def run() -> float:
+            t = time.perf_counter()
+            with WorkerPool(abs, 2, start_method=method) as pool:
+                dict(pool.imap([-1, -2]))
+            return time.perf_counter() - t
+        return run
+
+    return alternate(start("spawn"), start("forkserver"), repeats)
+
+
 def training_progress(script: str, *args: str) -> list[dict[str, str]]:
     """The ``progress.csv`` rows of one ``train/SCRIPT.py`` run in a temporary directory."""
     with tempfile.TemporaryDirectory() as out:
@@ -485,6 +502,8 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
     for cold, name, goal in ((False, "", ">= 1.7"), (True, "_cold", "(process start included)")):
         record(f"evaluation_2_workers_vs_1{name}", goal,
                lambda cold=cold: eval_throughput(quick, max(1, repeats // 3), cold=cold))
+    record("pool_start_spawn_vs_forkserver", ">= 10",
+           lambda: pool_start(max(1, repeats // 3)))
     if not quick:  # a Ray cluster start is 15-40 s: tests/test_ray.py runs the quick form
         record("evaluation_ray_2_cpus_vs_pool_2_workers", ">= 0.9",
                lambda: ray_vs_pool(quick, max(1, repeats // 3)))

@@ -158,12 +158,15 @@ class ProcessEngine:
     """Processes forked from a forkserver that has imported :data:`PRELOAD` and nothing
     else (a fork of this process, which may hold Ray, torch threads or a grid2op env, is
     not safe), one pipe each. The server's working directory and ``sys.path`` are set from
-    this process's by multiprocessing, its environment by :func:`_serve`."""
+    this process's by multiprocessing, its environment by :func:`_serve`. ``spawn``: a
+    fresh interpreter per worker instead (hierzoo's pools before; eval/bench.py compares)."""
 
     name = "local pool"
 
-    def __init__(self) -> None:
-        self.ctx = mp.get_context("forkserver")
+    def __init__(self, start_method: str = "forkserver") -> None:
+        self.ctx = mp.get_context(start_method)
+        if start_method != "forkserver":
+            return
         self.ctx.set_forkserver_preload(list(PRELOAD))
         added = {k: v for k, v in SERVER_ENV.items() if k not in os.environ}
         os.environ.update(added)  # the server inherits the environment it starts in
@@ -335,7 +338,8 @@ class WorkerPool:
     def __init__(self, task: Callable[[Any], Any], workers: int = 1, *,
                  initializer: Callable[..., Any] | None = None, initargs: tuple = (),
                  slot_initargs: Sequence[tuple] | None = None, ray: str | None = None,
-                 task_timeout: float | None = None, max_attempts: int = MAX_ATTEMPTS) -> None:
+                 task_timeout: float | None = None, max_attempts: int = MAX_ATTEMPTS,
+                 start_method: str = "forkserver") -> None:
         if task_timeout is not None and task_timeout <= 0:
             raise ValueError(f"task_timeout must be > 0 seconds, got {task_timeout}")
         self.size = len(slot_initargs) if slot_initargs is not None else workers
@@ -346,7 +350,7 @@ class WorkerPool:
                          for i in range(self.size)]
         self.task_timeout, self.max_attempts = task_timeout, max_attempts
         self.engine: ProcessEngine | RayEngine = (RayEngine(ray, self.size) if ray
-                                                  else ProcessEngine())
+                                                  else ProcessEngine(start_method))
         self.retries = 0
         """Tasks run again because their worker died, over the pool's life."""
         self.timeouts = 0

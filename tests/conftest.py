@@ -113,3 +113,19 @@ def case14_env():
     e.reset(seed=0)
     yield e
     e.close()
+
+
+#: The Ray tests' small flat PPO run (2 workers, 4 updates of 2 x 8 steps).
+TINY_RAY_PPO = ["--mode", "flat", "--num-envs", "2", "--num-steps", "8", "--total-steps", "32",
+                "--no-progress"]
+
+
+@pytest.fixture(scope="session")
+def tiny_local_ppo_run(tmp_path_factory) -> Path:
+    """:data:`TINY_RAY_PPO` on local worker processes, played once for the Ray tests (one
+    test worker runs them all: WORKER_GROUPS' ``ray`` group) that must end on its weights."""
+    from train import ppo  # by name, as the Ray tests import it
+
+    out = tmp_path_factory.mktemp("tiny_local_ppo") / "run"
+    assert ppo.main([*TINY_RAY_PPO, "--out", str(out)]) == 0
+    return out

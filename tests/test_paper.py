@@ -145,12 +145,12 @@ def test_paper_refuses_a_missing_checkpoint(tmp_path, capsys):
 
 
 #: One ratio of each kind the bench measures (``--only``), in the order it measures them (the
-#: evaluation kind cold only: its warm form is the same function after a warm-up).
+#: evaluation kind cold only: its warm form is the same function after a warm-up; training
+#: by PPO's rollout only: imitation's row reads its script's progress.csv the same way).
 BENCH_KINDS = ["aec_none_donothing_no_observe_vs_bare",
                "screen_simulate_vs_batched_l2rpn_case14_sandbox",
                "evaluation_2_workers_vs_1_cold",
                "training_flat_rollout_steps_per_s_vs_bare",
-               "training_imitation_labelled_states_per_s_vs_bare",
                "aec_simulate_hier_checkpoint_batched_vs_bare",
                "aec_n1_vs_simulate_random_hierarchical_l2rpn_case14_sandbox",
                "aec_4_zonal_planners_vs_1_expert_l2rpn_idf_2023"]

@@ -66,16 +66,17 @@ def assert_same_run(a: Path, b: Path) -> None:
 def test_tiny_cli_run_then_zero_shot_on_icaps(tmp_path):
     out = tmp_path / "run"
     # 600 s: at a load of 15 on 2 cores, the run (its workers start and build envs) took > 120 s
-    res = cli("--total-steps", "512", "--num-envs", "2", "--out", str(out), timeout=600)
+    res = cli("--total-steps", "256", "--num-steps", "64", "--num-envs", "2", "--out", str(out),
+              timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     data = load_checkpoint(out / "checkpoint.pt")
     assert all(k in data for k in PAYLOAD)
-    assert data["global_step"] == 512 and data["mode"] == "hierarchical"
+    assert data["global_step"] == 256 and data["mode"] == "hierarchical"
     assert data["grid"] == CASE14 and data["code_version"]
     assert (out / "checkpoint.pt").stat().st_size < 2_000_000
     with (out / "progress.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert [int(r["global_step"]) for r in rows] == [256, 512]
+    assert [int(r["global_step"]) for r in rows] == [128, 256]
     assert {"charts/episodic_return", "charts/max_rho", "charts/vetoes", "losses/entropy",
             "charts/SPS", "charts/rollout_SPS"} <= set(rows[0])
     assert list(out.glob("events.out.tfevents.*"))

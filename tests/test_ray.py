@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import TINY_RAY_PPO
 
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
@@ -77,7 +78,8 @@ def test_the_bench_rows_measure_ray_against_the_pool(cluster):
     ev.close_workers()
 
 
-def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeypatch, capsys):
+def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeypatch, capsys,
+                                                      tiny_local_ppo_run):
     """The same run through local workers, through Ray actors, and through Ray actors one of
     which dies mid-episode (killed at its 16th command, the 4th step of the second update)
     and is replaced."""
@@ -85,11 +87,9 @@ def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeyp
     from train import ppo  # by name: Ray actors import the runner from train.ppo
 
     ev.release_actors()  # their two CPUs are the rollout actors'
-    tiny = ["--mode", "flat", "--num-envs", "2", "--num-steps", "8", "--total-steps", "32",
-            "--no-progress"]
-    assert ppo.main([*tiny, "--out", str(tmp_path / "local")]) == 0
+    tiny = TINY_RAY_PPO
     assert ppo.main([*tiny, "--ray", "local", "--out", str(tmp_path / "ray")]) == 0
-    a = load_checkpoint(tmp_path / "local" / "checkpoint.pt")
+    a = load_checkpoint(tiny_local_ppo_run / "checkpoint.pt")
     b = load_checkpoint(tmp_path / "ray" / "checkpoint.pt")
     assert a["global_step"] == b["global_step"] == 32
     assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())

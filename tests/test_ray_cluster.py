@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conftest import TINY_RAY_PPO
 
 from hierzoo.agents.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
@@ -67,7 +68,8 @@ def _strip(records):
             for r in records]
 
 
-def test_a_lost_node_changes_no_record_and_no_weight(cluster, tmp_path, monkeypatch, capsys):
+def test_a_lost_node_changes_no_record_and_no_weight(cluster, tmp_path, monkeypatch, capsys,
+                                                     tiny_local_ppo_run):
     spec = resolve_controller("expert")
     tasks = [ev.Task(spec, "stress", i, episode_seed(0, i), 5) for i in range(4)]
     alone = ev.run_tasks(tasks, 1)
@@ -92,9 +94,6 @@ def test_a_lost_node_changes_no_record_and_no_weight(cluster, tmp_path, monkeypa
 
     cluster.add_node(num_cpus=2)  # two nodes again
     cluster.wait_for_nodes()
-    tiny = ["--mode", "flat", "--num-envs", "2", "--num-steps", "8", "--total-steps", "32",
-            "--no-progress"]
-    assert ppo.main([*tiny, "--out", str(tmp_path / "local")]) == 0
     anchor, anchors = Rollouts.anchor, []
 
     def anchor_then_lose_a_node(self: Rollouts) -> None:
@@ -104,9 +103,10 @@ def test_a_lost_node_changes_no_record_and_no_weight(cluster, tmp_path, monkeypa
         anchor(self)
 
     monkeypatch.setattr(Rollouts, "anchor", anchor_then_lose_a_node)
-    assert ppo.main([*tiny, "--ray", cluster.address, "--out", str(tmp_path / "ray")]) == 0
+    assert ppo.main([*TINY_RAY_PPO, "--ray", cluster.address, "--out", str(tmp_path / "ray")]
+                    ) == 0
     assert "dead or hung rollout workers replaced" in capsys.readouterr().err
-    a = load_checkpoint(tmp_path / "local" / "checkpoint.pt")
+    a = load_checkpoint(tiny_local_ppo_run / "checkpoint.pt")
     b = load_checkpoint(tmp_path / "ray" / "checkpoint.pt")
     assert a["global_step"] == b["global_step"] == 32
     assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())

@@ -65,6 +65,13 @@ def test_workers_see_the_parent_as_it_is_now(monkeypatch, tmp_path):
             ("after the server started", str(tmp_path), True)] * 2
 
 
+def test_spawned_workers_answer_the_same():
+    """``start_method="spawn"`` (fresh interpreters, what eval/bench.py's pool_start row
+    compares the forkserver with) runs the same tasks."""
+    with WorkerPool(square, 1, start_method="spawn") as pool:
+        assert _results(pool, [2, 3]) == [4, 9]
+
+
 def test_a_dead_and_a_hung_worker_are_replaced_and_their_tasks_replayed(monkeypatch, capsys):
     monkeypatch.setenv(KILL_ENV, "1")
     monkeypatch.setenv(HANG_ENV, "3")
