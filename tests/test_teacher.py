@@ -60,7 +60,8 @@ def test_imitation_writes_a_policy_that_evaluates_and_fine_tunes(tmp_path):
     out = tmp_path / "bc"
     assert imitate.main(["--out", str(out), "--workers", "1", "--teacher-episodes", "1",
                          "--dagger-rounds", "1", "--dagger-episodes", "1", "--epochs", "1",
-                         "--max-steps", "12", "--search", '{"top_k": 2}']) == 0
+                         "--max-steps", "12", "--search", '{"top_k": 2}',
+                         "--act-above", "0.95"]) == 0
     data = load_checkpoint(out / "checkpoint.pt")
     assert data["mode"] == "hierarchical" and data["round"] == 1
     assert (out / "progress.csv").read_text().count("\n") == 3  # header and two rounds
@@ -75,6 +76,7 @@ def test_imitation_writes_a_policy_that_evaluates_and_fine_tunes(tmp_path):
     for k, v in load_checkpoint(ft / "checkpoint.pt")["model"].items():
         assert torch.allclose(v, data["model"][k]), k  # lr 0: the imitated weights, unchanged
     assert load_checkpoint(ft / "checkpoint.pt")["search"] == {"top_k": 2}  # and their search
+    assert load_checkpoint(ft / "checkpoint.pt")["act_above"] == 0.95  # every deployment key
     with pytest.raises(CheckpointError, match="hidden"):
         ppo.train(ppo.Args(init_from=str(out), hidden=32, out=str(tmp_path / "bad"),
                            num_envs=1, num_steps=8, num_minibatches=1, total_steps=8,

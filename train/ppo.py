@@ -31,6 +31,7 @@ from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from hierzoo.agents.policy import (  # noqa: E402
+    DEPLOYMENT_KEYS,
     RUN_CHECKPOINT,
     CheckpointError,
     RolloutActor,
@@ -45,7 +46,6 @@ from hierzoo.evaluation.training_episodes import (  # noqa: E402
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.checkpoints import (  # noqa: E402
-    INHERITED,
     code_version,
     load_initial_weights,
     load_training_checkpoint,
@@ -261,7 +261,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
         env_gens = sampling_generators(args.seed, args.num_envs)
 
         # Start: fresh episodes, or the killed run's state (workers replay their episodes).
-        inherited = {k: resumed[k] for k in INHERITED if k in resumed} if resumed else {}
+        inherited = {k: resumed[k] for k in DEPLOYMENT_KEYS if k in resumed} if resumed else {}
         if resumed is None and args.init_from:
             inherited = load_initial_weights(net, Path(args.init_from), args.mode, args.hidden,
                                              n_pl)

@@ -187,6 +187,13 @@ def act_mask(observation: dict[str, np.ndarray], act_above: float | None) -> tor
     return mask
 
 
+#: The optional top-level keys of a checkpoint that say how its weights are deployed
+#: (``act_above`` and ``second_choice`` for :class:`PolicyPlanner`, ``search`` for
+#: :class:`hierzoo.agents.guided.GuidedPlanner`; the checkpoints README's "Deployment keys"):
+#: a run started from a checkpoint (``train/ppo.py --init-from``) keeps them.
+DEPLOYMENT_KEYS = ("act_above", "second_choice", "search")
+
+
 class PolicyPlanner(Planner):
     """A learned planner: the network's most likely legal action (or a sample).
 

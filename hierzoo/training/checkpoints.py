@@ -18,7 +18,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from hierzoo.agents.policy import CheckpointError, check_planners, checkpoint_file, load_checkpoint
+from hierzoo.agents.policy import (
+    DEPLOYMENT_KEYS,
+    CheckpointError,
+    check_planners,
+    checkpoint_file,
+    load_checkpoint,
+)
 from hierzoo.evaluation.outputs import git_version
 
 A = TypeVar("A")
@@ -61,16 +67,12 @@ def load_training_checkpoint(path: Path, args: A, given: Collection[str],
     return data, merged
 
 
-#: What a run's checkpoints keep of its ``--init-from`` checkpoint: the deployed search, so
-#: that a fine-tuned student plays as ``hier+safer`` the way its imitated weights did.
-INHERITED = ("search",)
-
-
 def load_initial_weights(net: nn.Module, path: Path, mode: str, hidden: int,
                          planners: int) -> dict[str, Any]:
     """``--init-from``: the weights of a policy checkpoint (e.g. ``train/imitate.py``'s), whose
     mode and width must be this run's; the optimiser and everything else start fresh.
-    Returns the keys of :data:`INHERITED` the checkpoint has."""
+    Returns its deployment keys (:data:`hierzoo.agents.policy.DEPLOYMENT_KEYS`), which the
+    run's checkpoints keep, so that a fine-tuned student plays as its imitated weights did."""
     path = checkpoint_file(path)
     data = load_checkpoint(path)
     if data.get("mode", "hierarchical") != mode:
@@ -81,7 +83,7 @@ def load_initial_weights(net: nn.Module, path: Path, mode: str, hidden: int,
                               f"this run --hidden {hidden}")
     check_planners(data, planners, path)
     net.load_state_dict(data["model"])
-    return {k: data[k] for k in INHERITED if k in data}
+    return {k: data[k] for k in DEPLOYMENT_KEYS if k in data}
 
 
 def sampling_generators(seed: int, n: int) -> list[np.random.Generator]:
