@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hierzoo.evaluation import journal as jr
+
 #: Fields two plays of one seeded episode may differ in.
 CLOCK_FIELDS = ("wall_s", "retries", "timeouts")
 #: Table columns that hold times (wall ms a step, seconds), not results.
@@ -28,8 +30,10 @@ TIME_COLUMN = re.compile(r"\bms\b|wall|\bs\b|time", re.IGNORECASE)
 
 def records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
     """The records of a journal, paper.json or evaluate.py JSON, by episode key."""
-    if path.suffix == ".jsonl":
-        rows = [json.loads(line) for line in path.read_text().splitlines()[1:] if line]
+    if path.suffix == ".jsonl":  # a journal, perhaps of a killed run (its cut line dropped)
+        with path.open() as fh:
+            head = json.loads(fh.readline() or "{}")
+        rows = list(jr.read(path, head.get("run")).values())
     else:
         doc = json.loads(path.read_text())
         found = doc.get("records")
@@ -40,8 +44,8 @@ def records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
         else:
             raise ValueError(f"{path} holds no records: give a journal, paper.json or an "
                              "eval/evaluate.py JSON file")
-    return {(r["controller"], r["scenario"], int(r["episode"])):
-            {k: v for k, v in r.items() if k not in CLOCK_FIELDS} for r in rows}
+    return {jr.record_key(r): {k: v for k, v in r.items() if k not in CLOCK_FIELDS}
+            for r in rows}
 
 
 def table_rows(path: Path) -> dict[tuple[str, ...], list[tuple[str, ...]]]:

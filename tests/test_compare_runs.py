@@ -29,6 +29,14 @@ def test_runs_that_differ_only_in_their_clocks_agree(tmp_path, capsys):
     assert "2 episodes in both runs; 0 differ" in capsys.readouterr().out
 
 
+def test_a_killed_runs_journal_is_read_without_its_cut_line(tmp_path, capsys):
+    old = _journal(tmp_path / "old.jsonl", [_record(0, 200, 1.0), _record(1, 50, 2.0)])
+    killed = _journal(tmp_path / "killed.jsonl", [_record(0, 200, 3.0)])
+    killed.write_text(killed.read_text() + '{"controller": "expert", "scen')  # the kill
+    assert compare_runs.main([str(old), str(killed)]) == 0
+    assert "1 episodes in both runs; 0 differ" in capsys.readouterr().out
+
+
 def test_a_changed_field_is_named(tmp_path, capsys):
     old = _journal(tmp_path / "old.jsonl", [_record(0, 200, 1.0)])
     new = _journal(tmp_path / "new.jsonl", [_record(0, 199, 1.0)])

@@ -174,11 +174,16 @@ def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:
     return out
 
 
+def round_size(args: Any, rnd: int) -> int:
+    """Episodes in round ``rnd``: the teacher's (round 0) or a DAgger round's."""
+    return args.teacher_episodes if rnd == 0 else args.dagger_episodes
+
+
 def play_round(args: Any, rnd: int, net: RowPolicy | None, pool: WorkerPool | None,
                out: Path) -> list[dict[str, Any]]:
     """Round ``rnd``'s episodes, in episode order (played in this process without a pool).
     Each is saved as it finishes; those a killed run saved are read back, not played."""
-    n = args.teacher_episodes if rnd == 0 else args.dagger_episodes
+    n = round_size(args, rnd)
     weights = None if net is None else {k: v.detach().clone() for k, v in net.state_dict().items()}
     beta = 1.0 if rnd == 0 else args.beta ** rnd
     done = {i: load_episode(episode_file(out, rnd, i)) for i in range(n)
@@ -196,7 +201,7 @@ def play_round(args: Any, rnd: int, net: RowPolicy | None, pool: WorkerPool | No
 
 def saved_round(args: Any, rnd: int, out: Path) -> list[dict[str, Any]]:
     """Every episode of a finished round ``rnd``, read back (a resumed run's data)."""
-    n = args.teacher_episodes if rnd == 0 else args.dagger_episodes
+    n = round_size(args, rnd)
     missing = [i for i in range(n) if not episode_file(out, rnd, i).is_file()]
     if missing:
         raise EpisodeFileError(f"{episode_file(out, rnd, missing[0])} is missing: this run's "
