@@ -25,6 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 WORKER_GROUPS = {
     "test_ray.py": "ray", "test_ray_cluster.py": "ray", "test_trace.py": "trace",
     "test_html_report.py": "html_report",
+    "test_cycle.py::test_runner_and_aec_execute_the_same_action_at_every_step": "cycle_runner",
     **{f"test_ppo.py::{name}": "ppo_reference" for name in (
         "test_resume_reaches_the_same_weights", "test_resume_after_sigkill",
         "test_bad_checkpoints_are_one_line_errors",

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from grid2op.Agent import BaseAgent
 from grid2op.Parameters import Parameters
 from grid2op.Runner import Runner
 
@@ -51,21 +52,48 @@ def _recording(act, out: list):
     return wrapped
 
 
-def _runner_actions(shield: str) -> list[dict]:
+class ShieldPerEpisode(BaseAgent):
+    """One HierzooAgent per shield, each for ``len(EPISODES)`` consecutive episodes: grid2op's
+    Runner seeds its agent once before each episode (``agent_seeds``), and the env it builds
+    costs more than every shield's episodes together, so one Runner plays them all. (The
+    Runner plays a shallow copy of its agent: the episode count lives in a shared list.)"""
+
+    def __init__(self, env, shields: list[str]):
+        super().__init__(env.action_space)
+        self.agents = [HierzooAgent(env, "random", shield=_shield(s)) for s in shields]
+        self.actions: list[list[dict]] = [[] for _ in shields]
+        self.seeded: list[int] = []
+
+    def seed(self, seed):
+        self.seeded.append(seed)
+        return self.agents[self._shield].seed(seed)
+
+    @property
+    def _shield(self) -> int:
+        return (len(self.seeded) - 1) // len(EPISODES)
+
+    def act(self, observation, reward, done=False):
+        action = self.agents[self._shield].act(observation, reward, done)
+        self.actions[self._shield].append(action.as_serializable_dict())
+        return action
+
+
+@pytest.fixture(scope="module")
+def runner_actions() -> dict[str, list[dict]]:
+    """What grid2op's Runner hands to ``env.step`` for each shield of :data:`CYCLE_SHIELDS`."""
     scen = get_scenario("nominal")
     env = make_grid_env(scen.grid)
-    agent = HierzooAgent(env, "random", shield=_shield(shield))
-    actions: list[dict] = []
-    agent.act = _recording(agent.act, actions)  # what the Runner hands to env.step
-    eps = [scen.episodes[i] for i in EPISODES]
+    agent = ShieldPerEpisode(env, CYCLE_SHIELDS)
+    eps = [scen.episodes[i] for i in EPISODES] * len(CYCLE_SHIELDS)
     opts = [{k: v for k, v in scen.reset_options(ep, STEPS).items()
              if k not in ("time serie id", "max step")} for ep in eps]
-    seeds = [episode_seed(0, i) for i in EPISODES]
+    seeds = [episode_seed(0, i) for i in EPISODES] * len(CYCLE_SHIELDS)
     Runner(**env.get_params_for_runner(), agentClass=None, agentInstance=agent).run(
         len(eps), episode_id=[ep.chronic_index for ep in eps], max_iter=STEPS,
         env_seeds=seeds, agent_seeds=seeds, reset_options=opts)
     env.close()
-    return actions
+    assert agent.seeded == seeds  # one seed per episode: each shield played its own
+    return dict(zip(CYCLE_SHIELDS, agent.actions, strict=True))
 
 
 def _aec_actions(shield: str) -> tuple[list[dict], int]:
@@ -84,10 +112,13 @@ def _aec_actions(shield: str) -> tuple[list[dict], int]:
     return actions, vetoes
 
 
+CYCLE_SHIELDS = [*SHIELDS, RedispatchInstead.name]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("shield", [*SHIELDS, RedispatchInstead.name])
-def test_runner_and_aec_execute_the_same_action_at_every_step(shield):
-    runner = _runner_actions(shield)
+@pytest.mark.parametrize("shield", CYCLE_SHIELDS)
+def test_runner_and_aec_execute_the_same_action_at_every_step(shield, runner_actions):
+    runner = runner_actions[shield]
     aec, vetoes = _aec_actions(shield)
     assert len(runner) == len(aec) >= len(EPISODES)  # both played the same steps...
     for step, (a, b) in enumerate(zip(runner, aec, strict=True)):

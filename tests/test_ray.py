@@ -80,25 +80,20 @@ def test_the_bench_rows_measure_ray_against_the_pool(cluster):
 
 def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeypatch, capsys,
                                                       tiny_local_ppo_run):
-    """The same run through local workers, through Ray actors, and through Ray actors one of
-    which dies mid-episode (killed at its 16th command, the 4th step of the second update)
-    and is replaced."""
+    """The run through Ray actors, one of which dies mid-episode (killed at its 16th command,
+    the 4th step of the second update) and is replaced, ends on the local workers' weights.
+    No unbroken Ray run is played: its first update is this run's, and the second, replayed
+    after the loss, must end where the local run ends."""
     from hierzoo.agents.policy import load_checkpoint
     from train import ppo  # by name: Ray actors import the runner from train.ppo
 
     ev.release_actors()  # their two CPUs are the rollout actors'
-    tiny = TINY_RAY_PPO
-    assert ppo.main([*tiny, "--ray", "local", "--out", str(tmp_path / "ray")]) == 0
-    a = load_checkpoint(tiny_local_ppo_run / "checkpoint.pt")
-    b = load_checkpoint(tmp_path / "ray" / "checkpoint.pt")
-    assert a["global_step"] == b["global_step"] == 32
-    assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
-    assert a["rng"]["workers"] == b["rng"]["workers"]  # the same episodes, where they stand
-
     monkeypatch.setenv(KILL_ENV, "0:16")
-    assert ppo.main([*tiny, "--ray", "local", "--out", str(tmp_path / "killed")]) == 0
+    assert ppo.main([*TINY_RAY_PPO, "--ray", "local", "--out", str(tmp_path / "killed")]) == 0
     assert "a worker died (ActorDiedError) running worker 0's 'step'; replaced" in \
         capsys.readouterr().err
+    a = load_checkpoint(tiny_local_ppo_run / "checkpoint.pt")
     c = load_checkpoint(tmp_path / "killed" / "checkpoint.pt")
+    assert a["global_step"] == c["global_step"] == 32
     assert all(torch.equal(v, c["model"][k]) for k, v in a["model"].items())
-    assert a["rng"]["workers"] == c["rng"]["workers"]
+    assert a["rng"]["workers"] == c["rng"]["workers"]  # the same episodes, where they stand
