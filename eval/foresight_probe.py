@@ -3,11 +3,13 @@
     python eval/foresight_probe.py --scenario stress_wide --episodes 18,20 --max-steps 40
     python eval/foresight_probe.py --scenario stress_wide --episodes 14 --option optimised=True
     python eval/foresight_probe.py --teacher foresight_intents --episodes 22,25 --max-steps 40
+    python eval/foresight_probe.py --teacher foresight_forecast --episodes 22,25 --max-steps 40
 
 One line per episode: steps, failure mode, power flows, wall time, and the teacher's own
 counters (searches, rollouts, env copies, divergences between plan and real state), which
 the evaluation's records do not hold. ``--option NAME=VALUE`` sets a
-:class:`hierzoo.agents.foresight.ForesightPlanner` option (an int, or True/False).
+:class:`hierzoo.agents.foresight.ForesightPlanner` option (a number, or True/False;
+``tolerance=0.05`` for ``foresight_forecast``).
 """
 
 from __future__ import annotations
@@ -17,27 +19,31 @@ import inspect
 import warnings
 
 import hierzoo
+from hierzoo.agents.forecast_foresight import ForecastForesight
 from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 
-TEACHERS = {"foresight": ForesightPlanner, "foresight_intents": IntentForesight}
+TEACHERS = {"foresight": ForesightPlanner, "foresight_intents": IntentForesight,
+            "foresight_forecast": ForecastForesight}
 OPTIONS = {name for cls in TEACHERS.values()
            for name in inspect.signature(cls.__init__).parameters} - {"self"}
 
 
-def option(text: str) -> tuple[str, int | bool]:
+def option(text: str) -> tuple[str, int | float | bool]:
     name, _, value = text.partition("=")
     if name not in OPTIONS or not value:
         raise argparse.ArgumentTypeError(f"{text!r}: use NAME=VALUE with NAME among "
                                          f"{', '.join(sorted(OPTIONS))}")
     if value in ("True", "False"):
         return name, value == "True"
-    try:
-        return name, int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: the value must be an integer, True or False") from None
+    for kind in (int, float):
+        try:
+            return name, kind(value)
+        except ValueError:
+            pass
+    raise argparse.ArgumentTypeError(f"{text!r}: the value must be a number, True or False")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,7 +10,9 @@ storage sized by a convex program, after l2rpn-baselines' OptimCVXPY; it plays i
 too, offering its own action as the ``redispatch`` one), the teacher ``foresight``
 (:mod:`hierzoo.agents.foresight`: plans 12 steps ahead on copies of the real future, a
 privilege no deployed planner has, :mod:`hierzoo.agents.privileged`; ``foresight_intents``
-scores the intents the same way, :mod:`hierzoo.agents.foresight_labels`), and the
+scores the intents the same way, :mod:`hierzoo.agents.foresight_labels`;
+``foresight_forecast`` runs the same search on forecast envs built from the observation, no
+privilege, :mod:`hierzoo.agents.forecast_foresight`), and the
 learned ``flat`` and ``hier``, loaded from the shipped ``checkpoints/flat.pt`` /
 ``checkpoints/hier.pt`` (:mod:`hierzoo.data`; or ``checkpoint=``) by :func:`load_planner`, and
 ``guided`` (:mod:`hierzoo.agents.guided`: a hierarchical policy ranks, a bounded search decides). Shields: any
@@ -38,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.forecast_foresight import ForecastForesight
 from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.agents.guided import GuidedPlanner
@@ -67,6 +70,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "optim": OptimPlanner,
     "foresight": ForesightPlanner,  # teacher only: sees the real future (agents/privileged.py)
     "foresight_intents": IntentForesight,  # the same, scoring the student's intents (labels)
+    "foresight_forecast": ForecastForesight,  # the same search on forecasts: no privilege
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}

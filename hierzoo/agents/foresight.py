@@ -144,7 +144,11 @@ class ForesightPlanner(Planner):
             raise RuntimeError("the foresight teacher needs the real future: play it through "
                                "hierzoo.evaluation's episode loop, which binds it")
         assert context is not None, "the foresight teacher reads the live observation"
-        obs = context.observation
+        self._port.execute(self._next_action(context.observation))
+        return 0
+
+    def _next_action(self, obs: BaseObservation) -> BaseAction:
+        """This step's action: the plan's first, after a search when the plan dies."""
         plan = self._current_plan(obs.rho)
         if plan.over and self._step_index >= self._retry_at:
             plan = self._plan = self._search(obs, plan)
@@ -153,14 +157,17 @@ class ForesightPlanner(Planner):
             self._failures = 0 if self._survives(plan) else self._failures + 1
             self._retry_at = self._step_index + 2 ** self._failures
         self._step_index += 1
-        self._port.execute(self._advance(plan))
-        return 0
+        return self._advance(plan)
 
     # ----- the plan, kept across steps while the real state is the predicted one ---------------
+    def _plan_holds(self, rho: np.ndarray) -> bool:
+        """Is the real state (loadings ``rho``) the one the plan predicted? (Copies are exact.)"""
+        return self._expected is None or np.allclose(self._expected, rho, atol=1e-6)
+
     def _current_plan(self, rho: np.ndarray) -> Rollout:
         """The plan from the real state (loadings ``rho``), extended to the horizon: the one
         kept, or a new one when the real state is not the one it predicted."""
-        if self._expected is not None and not np.allclose(self._expected, rho, atol=1e-6):
+        if not self._plan_holds(rho):
             self.divergences += 1
             self._drop()
         if self._plan is None or not self._plan.actions:

@@ -46,10 +46,15 @@ def simulate_step(obs: BaseObservation, action: BaseAction) -> tuple[Any, float,
     of its cost; shields only read loadings from it, straight away. This runs the same steps
     (forecast injections of t+1 into the observation's own simulation env, then its
     ``simulate``) and returns that env's observation, valid until the next simulation.
-    Observations without a simulation env go through ``obs.simulate`` (and its errors).
+    Observations without a simulation env go through ``obs.simulate`` (and its errors). An
+    observation that forecasts nothing beyond now (a forecast env's, which
+    :mod:`hierzoo.agents.forecast_foresight` searches) is simulated on its own injections
+    (``time_step=0``): the forecast it was built from holds them.
     """
     sim_env = getattr(obs, "_obs_env", None)
     forecasts = getattr(obs, "_forecasted_inj", None)
+    if forecasts is not None and len(forecasts) == 1:
+        return obs.simulate(action, time_step=0)
     if sim_env is None or not forecasts or len(forecasts) < 2 or obs.action_helper is None:
         return obs.simulate(action)
     cache = obs._forecasted_grid_act

@@ -1,0 +1,86 @@
+"""The foresight search on forecasts: what it plays from only the observation and grid2op's
+forecasts, with no privilege."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import hierzoo
+from hierzoo.agents.controllers import SCRIPTED
+from hierzoo.agents.forecast_foresight import ForecastForesight, forecast_env
+from hierzoo.agents.privileged import bind_privileged, is_privileged
+from hierzoo.evaluation.episodes import run_episode
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+from hierzoo.predict import grid2op_private
+from hierzoo.predict.simulation import predict
+from tests.conftest import without_wall
+
+WIDE = get_scenario("stress_wide")
+#: stress_wide episode 22, 0000@276/L15: do nothing loses it at step 3.
+DOOMED = 22
+
+
+def _env(steps: int, index: int, mode: str = "hierarchical") -> hierzoo.raw_env:
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode=mode, shield="none")
+    grid2op_private.canonical_opponent(env.grid_env, 0, steps)
+    env.reset(seed=0, options=WIDE.reset_options(WIDE.episodes[index], steps))
+    return env
+
+
+def test_a_forecast_env_starts_at_the_observation_and_foresees_the_game_over():
+    env = _env(20, DOOMED)
+    obs = env.grid_env.current_obs
+    future = forecast_env(obs, 12)
+    start = future.current_obs
+    assert np.allclose(start.rho, obs.rho) and np.array_equal(start.line_status, obs.line_status)
+    assert np.array_equal(start.topo_vect, obs.topo_vect)
+    real, noop = env.grid_env.copy(), env.grid_env.action_space({})
+    ends: dict[str, int] = {}
+    for step in range(1, 4):  # doing nothing ends the game within 3 steps, in both
+        a, _, done_real, _ = real.step(noop)
+        if "future" not in ends:
+            b, _, done_future, _ = future.step(future.action_space({}))
+            if done_future:
+                ends["future"] = step
+            elif not done_real:
+                assert np.abs(a.rho - b.rho).max() < 0.05  # a forecast: loadings a few % apart
+        if done_real:
+            ends["real"] = step
+            break
+    # the forecast env starts its overflow timers from the observation's (1 here, where the
+    # real env's own count is a step behind): it foresees the trip no later than it comes
+    assert ends["future"] <= ends["real"] <= 3
+    for e in (future, real):
+        e.close()
+    env.close()
+
+
+def test_a_forecast_nodes_prediction_is_its_next_step():
+    """A forecast env's observation forecasts nothing beyond now: ``simulate`` runs on its own
+    injections (``time_step=0``), the forecast's next step's too. (Not to the digit: the step
+    dispatches the slack from the chronic's productions, simulate from the observed ones.)"""
+    env = _env(20, 18)  # 0000@204/L15: do nothing lasts 15 steps
+    node = forecast_env(env.grid_env.current_obs, 12)
+    step_obs = node.step(node.action_space({}))[0]
+    assert len(step_obs._forecasted_inj) == 1  # nothing forecast
+    pred = predict(step_obs, node.action_space({}))
+    after = node.step(node.action_space({}))[0]
+    assert pred.ok and abs(pred.max_rho - float(after.rho.max())) < 0.02
+    node.close()
+    env.close()
+
+
+def test_it_is_no_teacher_and_plays_the_same_record_twice():
+    planner = ForecastForesight()
+    assert SCRIPTED["foresight_forecast"] is ForecastForesight and not is_privileged(planner)
+    env = _env(8, DOOMED)
+    bind_privileged(planner, env)  # the episode loop's call gives it nothing
+    assert planner._port is None
+    records = []
+    for _ in range(2):
+        rec = run_episode(env, ForecastForesight(), WIDE, WIDE.episodes[DOOMED],
+                          episode_seed(0, DOOMED), "foresight_forecast", 8)
+        records.append(without_wall(rec))
+    env.close()
+    assert records[0] == records[1]
+    assert records[0]["steps"] >= 3 and records[0]["simulations"] > 0
