@@ -3,7 +3,9 @@ forecasts, with no privilege."""
 
 from __future__ import annotations
 
+import grid2op
 import numpy as np
+import pytest
 
 import hierzoo
 from hierzoo.agents.controllers import SCRIPTED
@@ -62,7 +64,8 @@ def test_a_forecast_nodes_prediction_is_its_next_step():
     env = _env(20, 18)  # 0000@204/L15: do nothing lasts 15 steps
     node = forecast_env(env.grid_env.current_obs, 12)
     step_obs = node.step(node.action_space({}))[0]
-    assert len(step_obs._forecasted_inj) == 1  # nothing forecast
+    with pytest.raises(grid2op.Exceptions.NoForecastAvailable):  # nothing forecast
+        step_obs.simulate(node.action_space({}))
     pred = predict(step_obs, node.action_space({}))
     after = node.step(node.action_space({}))[0]
     assert pred.ok and abs(pred.max_rho - float(after.rho.max())) < 0.02
@@ -74,8 +77,7 @@ def test_it_is_no_teacher_and_plays_the_same_record_twice():
     planner = ForecastForesight()
     assert SCRIPTED["foresight_forecast"] is ForecastForesight and not is_privileged(planner)
     env = _env(8, DOOMED)
-    bind_privileged(planner, env)  # the episode loop's call gives it nothing
-    assert planner._port is None
+    bind_privileged(planner, env)  # the episode loop's call: it would raise if given the env
     records = []
     for _ in range(2):
         rec = run_episode(env, ForecastForesight(), WIDE, WIDE.episodes[DOOMED],

@@ -126,7 +126,13 @@ def test_initial_weights_must_match_the_run(tmp_path):
         load_initial_weights(RowPolicy(hidden=16), tmp_path / "p.pt", "hierarchical", 16, 1)
 
 
-def test_logger_keeps_the_rows_up_to_a_resumed_step(tmp_path):
+def test_logger_keeps_the_rows_up_to_a_resumed_step(tmp_path, monkeypatch):
+    from tensorboard.summary.writer import event_file_writer
+
+    # the killed run's event file gets TensorBoard's counter 9, the resumed one's 10: in the
+    # same second, "...10" would sort (and be read) first, and the purge would drop the wrong
+    # events (this failed once in a suite run)
+    monkeypatch.setattr(event_file_writer, "_global_uid", event_file_writer.AtomicCounter(9))
     columns = ["global_step", "update", "charts/x", "losses/y"]
     log = Logger(tmp_path, columns)
     for update in (1, 2, 3):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -50,7 +51,9 @@ class Logger:
         self.file = self.csv_path.open("a", newline="")
         self.csv = csv.DictWriter(self.file, fieldnames=self.columns)
         # TensorBoard drops the events at and after purge_step: those of the killed run's
-        # later updates, not the checkpoint's own.
+        # later updates, not the checkpoint's own; it reads event files in name order.
+        if resume_step is not None:
+            _after_the_newest_event_file(Path(out))
         self.tb = SummaryWriter(str(out), purge_step=None if resume_step is None
                                 else resume_step + 1)
 
@@ -66,3 +69,14 @@ class Logger:
     def close(self) -> None:
         self.tb.close()
         self.file.close()
+
+
+def _after_the_newest_event_file(out: Path) -> None:
+    """Wait until the clock has left the second of ``out``'s newest event file. TensorBoard
+    names a file by its second, then host, pid and a counter, and reads the files in name
+    order: a file started in the same second can sort before the killed run's ("10" < "9"),
+    and the purge would then drop the resumed run's events instead of the killed run's."""
+    seconds = [int(p.name.split(".")[3]) for p in out.glob("events.out.tfevents.*")
+               if p.name.split(".")[3].isdigit()]
+    while seconds and int(time.time()) <= max(seconds):
+        time.sleep(0.05)
