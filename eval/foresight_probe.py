@@ -19,14 +19,15 @@ import inspect
 import warnings
 
 import hierzoo
-from hierzoo.agents.forecast_foresight import ForecastForesight
+from hierzoo.agents.forecast_foresight import ExactForecastForesight, ForecastForesight
 from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 
 TEACHERS = {"foresight": ForesightPlanner, "foresight_intents": IntentForesight,
-            "foresight_forecast": ForecastForesight}
+            "foresight_forecast": ForecastForesight,
+            "foresight_exact_forecast": ExactForecastForesight}
 OPTIONS = {name for cls in TEACHERS.values()
            for name in inspect.signature(cls.__init__).parameters} - {"self"}
 

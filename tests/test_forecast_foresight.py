@@ -9,8 +9,12 @@ import pytest
 
 import hierzoo
 from hierzoo.agents.controllers import SCRIPTED
-from hierzoo.agents.forecast_foresight import ForecastForesight, forecast_env
-from hierzoo.agents.privileged import bind_privileged, is_privileged
+from hierzoo.agents.forecast_foresight import (
+    ExactForecastForesight,
+    ForecastForesight,
+    forecast_env,
+)
+from hierzoo.agents.privileged import FuturePort, bind_privileged, is_privileged
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 from hierzoo.predict import grid2op_private
@@ -86,3 +90,43 @@ def test_it_is_no_teacher_and_plays_the_same_record_twice():
     env.close()
     assert records[0] == records[1]
     assert records[0]["steps"] >= 3 and records[0]["simulations"] > 0
+
+
+def test_an_exact_forecast_replays_the_real_future_and_only_a_teacher_gets_it():
+    env = _env(30, 18)
+    real = env.grid_env
+    for _ in range(3):
+        real.step(real.action_space({}))
+    future = forecast_env(real.current_obs, 12, FuturePort(env).injections(12))
+    copy = real.copy()
+    for _ in range(6):  # the chronic's own rows: the loadings the real env reaches
+        a = copy.step(copy.action_space({}))[0]
+        b = future.step(future.action_space({}))[0]
+        assert np.allclose(a.rho, b.rho, atol=1e-6)  # to float32 rounding
+    assert is_privileged(ExactForecastForesight) and not is_privileged(ForecastForesight)
+    for e in (future, copy):
+        e.close()
+    env.close()
+
+
+def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
+    """stress_wide 3 (0000@9/L1+L12), 40 steps: the expert acts once and no plan dies; the
+    planner executes the expert's very actions."""
+    from hierzoo.agents.expert import ExpertPlanner
+
+    played = []
+    for planner, mode in ((ForecastForesight(horizon=4), "hierarchical"), (ExpertPlanner(), "flat")):
+        env = _env(40, 3, mode)
+        executable, actions = env.cycle.executable, []
+
+        def recording(*args, executable=executable, actions=actions, **kwargs):
+            action = executable(*args, **kwargs)
+            actions.append(action.as_serializable_dict())
+            return action
+
+        env.cycle.executable = recording
+        run_episode(env, planner, WIDE, WIDE.episodes[3], episode_seed(0, 3), "x", 40)
+        env.close()
+        played.append(actions)
+        assert getattr(planner, "searches", 0) == 0
+    assert played[0] == played[1] and len(played[0]) == 40 and any(played[0])

@@ -11,14 +11,24 @@ survives without the real future, and it is the search a student may learn to pr
 
 What changes against the teacher:
 
-- the plan is a prediction, not the real future: it is kept while the real loadings stay
-  within ``tolerance`` of what it predicted (a larger gap drops it and counts a
-  divergence), and re-planned from the observation otherwise;
+- **the expert plays unless a searched sequence is followed.** Every step the plan (the
+  expert's continuation on a forecast env from the real state) looks ``horizon`` steps
+  ahead; while it survives, the planner plays the expert's own move, decided on the real
+  observation. When it dies, the search runs, and a sequence it finds that survives the
+  horizon is followed while its loadings stay within ``tolerance`` of the real ones (a
+  larger gap drops it: a divergence). A forecast held flat is often pessimistic (loads
+  fall as often as they rise), so a warning alone never replaces the expert's move: only
+  a searched way out does. Playing the plan's own moves instead (decided at predicted
+  states) lost episodes the expert survives (docs/FORESIGHT.md);
 - predictions at a forecast node go through ``simulate`` at ``time_step=0`` (the node's
   own injections; :func:`hierzoo.predict.simulation.simulate_step`);
 - the chosen action is offered as the grounding of its kind of intent
   (:meth:`~hierzoo.agents.planners.PlannerContext.offer`), so it plays in the hierarchical
   layout and any shield judges it; an intent the mask forbids is not played.
+
+:class:`ExactForecastForesight` feeds the same search the chronic's real coming injections
+(a teacher: :mod:`hierzoo.agents.privileged`). It measures what the search would buy with a
+perfect forecast, and so how much of the gap to the teacher is the forecast's.
 
 Every power flow is counted in :attr:`simulations`, as the teacher counts them; building a
 forecast env or copying one is counted in :attr:`copies`.
@@ -27,28 +37,34 @@ forecast env or copying one is counted in :attr:`copies`.
 from __future__ import annotations
 
 import numpy as np
+from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import INTENTS, Proposal, kind_of
-from hierzoo.agents.foresight import ForesightPlanner
+from hierzoo.agents.foresight import ForesightPlanner, Rollout
 from hierzoo.agents.planners import PlannerContext
+from hierzoo.agents.privileged import FuturePort
 
 #: A forecast env holds this many horizons of rows: a plan kept for several real steps is
 #: extended a step per step on the env it was built on.
 PLAN_ROWS = 4
 
 
-def forecast_env(obs: BaseObservation, steps: int) -> BaseEnv:
-    """A grid2op env at ``obs``'s state that plays ``steps`` steps of its forecast: the
-    observation's forecast rows, the last one held to ``steps`` (the caller closes it)."""
-    load_p, load_q, gen_p, gen_v, _ = obs.get_forecast_arrays()
+def forecast_env(obs: BaseObservation, steps: int,
+                 injections: tuple[np.ndarray, ...] | None = None) -> BaseEnv:
+    """A grid2op env at ``obs``'s state that plays ``steps`` steps of a forecast (the caller
+    closes it): ``injections`` (load p, load q, production p, voltage rows), else the
+    observation's own forecast rows, the last one held to ``steps``."""
+    if injections is None:
+        load_p, load_q, gen_p, gen_v, _ = obs.get_forecast_arrays()
+        injections = (load_p, load_q, gen_p, gen_v)
 
     def rows(a: np.ndarray) -> np.ndarray:
         a = np.asarray(a)[:steps]
         return np.concatenate([a, np.repeat(a[-1:], steps - len(a), axis=0)])
 
-    env = obs.get_env_from_external_forecasts(rows(load_p), rows(load_q), rows(gen_p), rows(gen_v))
+    env = obs.get_env_from_external_forecasts(*(rows(a) for a in injections))
     env.reset()
     return env
 
@@ -60,16 +76,19 @@ class ForecastForesight(ForesightPlanner):
     mode = "hierarchical"
     privileged = False
 
-    def __init__(self, tolerance: float = 0.03, **options):
-        """``tolerance``: the largest gap between a line's real and planned loading at which
-        the plan is kept. ``options``: those of
-        :class:`~hierzoo.agents.foresight.ForesightPlanner` (horizon, width, ...)."""
-        super().__init__(**options)
+    def __init__(self, tolerance: float = 0.03, horizon: int = 4, **options):
+        """``tolerance``: the largest gap between a line's real and followed loading at which
+        a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
+        of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``options``: those of
+        :class:`~hierzoo.agents.foresight.ForesightPlanner` (width, beam, ...)."""
+        super().__init__(horizon=horizon, **options)
         if not tolerance >= 0:
             raise ValueError("tolerance must be >= 0")
         self.tolerance = tolerance
         self._obs: BaseObservation | None = None
         self._root: BaseEnv | None = None
+        self._following = False
+        """Is this step's action a searched sequence's (else the expert's)?"""
 
     def bind_future(self, port) -> None:  # pragma: no cover - never privileged
         raise RuntimeError("foresight_forecast plays on forecasts, never the real future")
@@ -77,17 +96,28 @@ class ForecastForesight(ForesightPlanner):
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self._close_root()
+        self._following = False
 
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "foresight_forecast reads the live observation"
-        self._obs = context.observation
+        self._obs = obs = context.observation
         self._close_root()
-        action = self._next_action(self._obs)
+        if self._plan is not None and not self._following:
+            self._drop()  # no searched sequence to follow: look ahead afresh from the real state
+        action = self._next_action(obs)
+        if not self._following:  # the expert's own move, decided on the real observation
+            action = self._continuation(obs)
         kind = kind_of(action)
         if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
             return 0
         context.offer(kind, Proposal(action, kind))
         return INTENTS.index(kind)
+
+    def _advance(self, plan: Rollout) -> BaseAction:
+        # a searched sequence is followed while it is predicted to survive; otherwise the
+        # plan only warns (the expert plays), as a forecast held flat is often pessimistic
+        self._following = plan.fixed > 0 and self._survives(plan)
+        return super()._advance(plan)
 
     def _plan_holds(self, rho: np.ndarray) -> bool:
         """A forecast plan holds while every line's real loading is within ``tolerance`` of it."""
@@ -102,10 +132,30 @@ class ForecastForesight(ForesightPlanner):
         if self._root is None:
             assert self._obs is not None, "act() sets the observation before any copy"
             # rows for a kept plan to extend into, a step per real step
-            self._root = forecast_env(self._obs, PLAN_ROWS * self.horizon)
+            steps = PLAN_ROWS * self.horizon
+            self._root = forecast_env(self._obs, steps, self._injections(steps))
         return self._root.copy()
+
+    def _injections(self, steps: int) -> tuple[np.ndarray, ...] | None:
+        """The forecast the copies play (None: the observation's own, held)."""
+        return None
 
     def _close_root(self) -> None:
         if self._root is not None:
             self._root.close()
             self._root = None
+
+
+class ExactForecastForesight(ForecastForesight):
+    """The same search fed the chronic's real coming injections: a teacher (privileged), the
+    bound of what a better forecast could buy the search above (docs/FORESIGHT.md)."""
+
+    name = "foresight_exact_forecast"
+    privileged = True
+
+    def bind_future(self, port: FuturePort) -> None:
+        self._port = port
+
+    def _injections(self, steps: int) -> tuple[np.ndarray, ...]:
+        assert self._port is not None, "play it through the episode loop, which binds it"
+        return self._port.injections(steps)

@@ -19,12 +19,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
 
 
 class FuturePort:
-    """What a privileged planner may do beyond its context: copy the env, execute an action."""
+    """What a privileged planner may do beyond its context: copy the env, read the chronic's
+    coming injections, execute an action."""
 
     __slots__ = ("_raw",)
 
@@ -34,6 +36,14 @@ class FuturePort:
     def copy(self) -> BaseEnv:
         """A copy of the grid2op env in its current state (the caller closes it)."""
         return self._raw.grid_env.copy()
+
+    def injections(self, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The chronic's next ``steps`` rows (fewer at its end): load p and q, production p
+        and voltage, as the real env will play them (an exact forecast; the caller reads)."""
+        data = self._raw.grid_env.chronics_handler.real_data.data
+        rows = slice(data.current_index + 1, data.current_index + 1 + steps)
+        return tuple(np.asarray(a[rows], dtype=np.float32)
+                     for a in (data.load_p, data.load_q, data.prod_p, data.prod_v))
 
     def execute(self, action: BaseAction) -> None:
         """Execute ``action`` at this step in place of the planners' grounded proposals
