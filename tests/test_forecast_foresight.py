@@ -12,6 +12,7 @@ from hierzoo.agents.controllers import SCRIPTED
 from hierzoo.agents.forecast_foresight import (
     ExactForecastForesight,
     ForecastForesight,
+    WatchfulForecastForesight,
     forecast_env,
 )
 from hierzoo.agents.privileged import FuturePort, bind_privileged, is_privileged
@@ -114,8 +115,9 @@ def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
     planner executes the expert's very actions."""
     from hierzoo.agents.expert import ExpertPlanner
 
-    played = []
-    for planner, mode in ((ForecastForesight(horizon=4), "hierarchical"), (ExpertPlanner(), "flat")):
+    played, flows = [], []
+    for planner, mode in ((ForecastForesight(), "hierarchical"),
+                          (WatchfulForecastForesight(), "hierarchical"), (ExpertPlanner(), "flat")):
         env = _env(40, 3, mode)
         executable, actions = env.cycle.executable, []
 
@@ -125,8 +127,10 @@ def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
             return action
 
         env.cycle.executable = recording
-        run_episode(env, planner, WIDE, WIDE.episodes[3], episode_seed(0, 3), "x", 40)
+        rec = run_episode(env, planner, WIDE, WIDE.episodes[3], episode_seed(0, 3), "x", 40)
         env.close()
         played.append(actions)
+        flows.append(rec["simulations"])
         assert getattr(planner, "searches", 0) == 0
-    assert played[0] == played[1] and len(played[0]) == 40 and any(played[0])
+    assert played[0] == played[1] == played[2] and len(played[0]) == 40 and any(played[0])
+    assert flows[2] <= flows[1] < flows[0]  # the watchful one looks ahead only near danger

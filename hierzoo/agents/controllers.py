@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from hierzoo.agents.expert import ExpertPlanner
-from hierzoo.agents.forecast_foresight import ForecastForesight
+from hierzoo.agents.forecast_foresight import ForecastForesight, WatchfulForecastForesight
 from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.agents.guided import GuidedPlanner
@@ -71,6 +71,7 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "foresight": ForesightPlanner,  # teacher only: sees the real future (agents/privileged.py)
     "foresight_intents": IntentForesight,  # the same, scoring the student's intents (labels)
     "foresight_forecast": ForecastForesight,  # the same search on forecasts: no privilege
+    "foresight_forecast_watch": WatchfulForecastForesight,  # the same, only at max rho >= 0.9
 }
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}

@@ -76,15 +76,18 @@ class ForecastForesight(ForesightPlanner):
     mode = "hierarchical"
     privileged = False
 
-    def __init__(self, tolerance: float = 0.03, horizon: int = 4, **options):
+    def __init__(self, tolerance: float = 0.03, horizon: int = 4,
+                 look_above: float | None = None, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
-        of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``options``: those of
-        :class:`~hierzoo.agents.foresight.ForesightPlanner` (width, beam, ...)."""
+        of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
+        this max ρ the expert plays with no look-ahead (None: look ahead every step).
+        ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
+        beam, ...)."""
         super().__init__(horizon=horizon, **options)
         if not tolerance >= 0:
             raise ValueError("tolerance must be >= 0")
-        self.tolerance = tolerance
+        self.tolerance, self.look_above = tolerance, look_above
         self._obs: BaseObservation | None = None
         self._root: BaseEnv | None = None
         self._following = False
@@ -104,9 +107,14 @@ class ForecastForesight(ForesightPlanner):
         self._close_root()
         if self._plan is not None and not self._following:
             self._drop()  # no searched sequence to follow: look ahead afresh from the real state
-        action = self._next_action(obs)
-        if not self._following:  # the expert's own move, decided on the real observation
-            action = self._continuation(obs)
+        if (not self._following and self.look_above is not None
+                and float(obs.rho.max(initial=0.0)) < self.look_above):
+            self._step_index += 1
+            action = self._continuation(obs)  # calm: the expert, no look-ahead
+        else:
+            action = self._next_action(obs)
+            if not self._following:  # the expert's own move, decided on the real observation
+                action = self._continuation(obs)
         kind = kind_of(action)
         if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
             return 0
@@ -159,3 +167,13 @@ class ExactForecastForesight(ForecastForesight):
     def _injections(self, steps: int) -> tuple[np.ndarray, ...]:
         assert self._port is not None, "play it through the episode loop, which binds it"
         return self._port.injections(steps)
+
+
+class WatchfulForecastForesight(ForecastForesight):
+    """``foresight_forecast`` that looks ahead only at max ρ 0.9 and above: the expert alone
+    on a calm grid, where the look-ahead's 4 flows a step found nothing to do."""
+
+    name = "foresight_forecast_watch"
+
+    def __init__(self, look_above: float = 0.9, **options):
+        super().__init__(look_above=look_above, **options)
