@@ -37,7 +37,6 @@ forecast env or copying one is counted in :attr:`copies`.
 from __future__ import annotations
 
 import numpy as np
-from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
 
@@ -121,11 +120,10 @@ class ForecastForesight(ForesightPlanner):
         context.offer(kind, Proposal(action, kind))
         return INTENTS.index(kind)
 
-    def _advance(self, plan: Rollout) -> BaseAction:
+    def _about_to_play(self, plan: Rollout) -> None:
         # a searched sequence is followed while it is predicted to survive; otherwise the
         # plan only warns (the expert plays), as a forecast held flat is often pessimistic
         self._following = plan.fixed > 0 and self._survives(plan)
-        return super()._advance(plan)
 
     def _plan_holds(self, rho: np.ndarray) -> bool:
         """A forecast plan holds while every line's real loading is within ``tolerance`` of it."""

@@ -157,7 +157,11 @@ class ForesightPlanner(Planner):
             self._failures = 0 if self._survives(plan) else self._failures + 1
             self._retry_at = self._step_index + 2 ** self._failures
         self._step_index += 1
+        self._about_to_play(plan)
         return self._advance(plan)
+
+    def _about_to_play(self, plan: Rollout) -> None:
+        """Called with the plan whose first action this step plays (a hook; nothing here)."""
 
     # ----- the plan, kept across steps while the real state is the predicted one ---------------
     def _plan_holds(self, rho: np.ndarray) -> bool:
