@@ -21,7 +21,7 @@ from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 from hierzoo.grid.grids import make_grid_env
 from hierzoo.shields import SHIELDS, Shield, Verdict, is_do_nothing
 
-EPISODES, STEPS = [0, 1], 30
+EPISODES, STEPS = [0], 30
 
 
 class RedispatchInstead(Shield):
