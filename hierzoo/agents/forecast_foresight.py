@@ -11,15 +11,18 @@ survives without the real future, and it is the search a student may learn to pr
 
 What changes against the teacher:
 
-- **the expert plays unless a searched sequence is followed.** Every step the plan (the
-  expert's continuation on a forecast env from the real state) looks ``horizon`` steps
-  ahead; while it survives, the planner plays the expert's own move, decided on the real
-  observation. When it dies, the search runs, and a sequence it finds that survives the
-  horizon is followed while its loadings stay within ``tolerance`` of the real ones (a
-  larger gap drops it: a divergence). A forecast held flat is often pessimistic (loads
-  fall as often as they rise), so a warning alone never replaces the expert's move: only
-  a searched way out does. Playing the plan's own moves instead (decided at predicted
-  states) lost episodes the expert survives (docs/FORESIGHT.md);
+- **the default move plays unless a searched sequence is followed.** The default move is
+  the expert's, decided once on the real observation (:meth:`ForecastForesight.consult`
+  takes any other: the shipped guided planner's, :mod:`hierzoo.agents.guided`). Every step
+  the plan, that move then the expert's continuation on a forecast env from the real state,
+  looks ``horizon`` steps ahead; while it survives, the default move is played. When it
+  dies, the search runs, and a sequence it finds that survives the horizon is followed
+  while its loadings stay within ``tolerance`` of the real ones (a larger gap drops it: a
+  divergence). A forecast held flat is often pessimistic (loads fall as often as they
+  rise), so a warning alone never replaces the default move: only a searched way out does.
+  Playing the plan's own moves instead (decided at predicted states) lost episodes the
+  expert survives (docs/FORESIGHT.md). With ``screen``, the plan first plays do nothing
+  after the default move, and the continuation expert runs only when that plan dies;
 - predictions at a forecast node go through ``simulate`` at ``time_step=0`` (the node's
   own injections; :func:`hierzoo.predict.simulation.simulate_step`);
 - the chosen action is offered as the grounding of its kind of intent
@@ -36,7 +39,10 @@ forecast env or copying one is counted in :attr:`copies`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
 
@@ -76,21 +82,25 @@ class ForecastForesight(ForesightPlanner):
     privileged = False
 
     def __init__(self, tolerance: float = 0.03, horizon: int = 4,
-                 look_above: float | None = None, **options):
+                 look_above: float | None = None, screen: bool = False, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
-        this max ρ the expert plays with no look-ahead (None: look ahead every step).
+        this max ρ the default move is played with no look-ahead (None: look ahead every
+        step). ``screen``: look ahead first with do nothing after the default move (one
+        power flow a step), and with the continuation expert only when that dies.
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
         if not tolerance >= 0:
             raise ValueError("tolerance must be >= 0")
-        self.tolerance, self.look_above = tolerance, look_above
+        self.tolerance, self.look_above, self.screen = tolerance, look_above, screen
         self._obs: BaseObservation | None = None
         self._root: BaseEnv | None = None
         self._following = False
-        """Is this step's action a searched sequence's (else the expert's)?"""
+        """Is this step's action a searched sequence's (else the default move)?"""
+        self._decide: Callable[[BaseObservation], BaseAction] = self._continuation
+        self._decided: BaseAction | None = None
 
     def bind_future(self, port) -> None:  # pragma: no cover - never privileged
         raise RuntimeError("foresight_forecast plays on forecasts, never the real future")
@@ -102,23 +112,58 @@ class ForecastForesight(ForesightPlanner):
 
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "foresight_forecast reads the live observation"
-        self._obs = obs = context.observation
+        action = self.consult(context.observation, self._continuation)
+        kind = kind_of(action)
+        if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
+            return 0
+        context.offer(kind, Proposal(action, kind))
+        return INTENTS.index(kind)
+
+    def consult(self, obs: BaseObservation,
+                decide: Callable[[BaseObservation], BaseAction]) -> BaseAction:
+        """This step's action: the next one of a searched sequence being followed, else the
+        default move ``decide(obs)`` (decided on the real observation, once). The look-ahead
+        starts its plan with that move; when the plan dies within the horizon, the search
+        runs, and a sequence it finds that survives is followed from this step on.
+        :attr:`following` says which of the two this step plays."""
+        self._obs, self._decide, self._decided = obs, decide, None
         self._close_root()
         if self._plan is not None and not self._following:
             self._drop()  # no searched sequence to follow: look ahead afresh from the real state
         if (not self._following and self.look_above is not None
                 and float(obs.rho.max(initial=0.0)) < self.look_above):
             self._step_index += 1
-            action = self._continuation(obs)  # calm: the expert, no look-ahead
-        else:
-            action = self._next_action(obs)
-            if not self._following:  # the expert's own move, decided on the real observation
-                action = self._continuation(obs)
-        kind = kind_of(action)
-        if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
-            return 0
-        context.offer(kind, Proposal(action, kind))
-        return INTENTS.index(kind)
+            return self._decision()  # calm: the default move, no look-ahead
+        action = self._next_action(obs)
+        return action if self._following else self._decision()
+
+    @property
+    def following(self) -> bool:
+        """Does this step play a searched sequence (else the default move)?"""
+        return self._following
+
+    def _decision(self) -> BaseAction:
+        """The default move at the real observation, decided once a step."""
+        if self._decided is None:
+            assert self._obs is not None
+            self._decided = self._decide(self._obs)
+        return self._decided
+
+    def _fresh_plan(self) -> Rollout:
+        """A plan that starts with the default move; with ``screen``, do nothing after it
+        when that survives the horizon (the continuation expert then never runs)."""
+        plan = Rollout(env=self._copy(None))
+        self._step(plan, self._decision())
+        if self.screen and not (plan.over or plan.ended):
+            assert plan.env is not None
+            cheap = Rollout(list(plan.actions), list(plan.rhos), self._copy(plan.env))
+            noop = self._grounder_for().do_nothing()
+            self._extend(cheap, lambda _obs: noop)
+            if self._survives(cheap):
+                plan.close()
+                return cheap
+            cheap.close()
+        return plan
 
     def _about_to_play(self, plan: Rollout) -> None:
         # a searched sequence is followed while it is predicted to survive; otherwise the

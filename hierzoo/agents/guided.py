@@ -24,12 +24,16 @@ from __future__ import annotations
 import inspect
 import math
 import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
+from grid2op.Action import BaseAction
+from grid2op.Observation import BaseObservation
 
-from hierzoo.actions.intents import INTENTS
+from hierzoo.actions.intents import INTENTS, Proposal, kind_of
+from hierzoo.agents.forecast_foresight import ForecastForesight
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
 from hierzoo.agents.teacher import DISCONNECT_PENALTY
@@ -46,7 +50,7 @@ class GuidedPlanner(PolicyPlanner):
                  rho_danger: float = 0.95, penalties: dict[str, float] | None = None,
                  min_gain: float = 0.01, stop_below: float | None = None,
                  reconnect_below: float | None = None, watch_above: float | None = None,
-                 watch_reset: float = 0.05):
+                 watch_reset: float = 0.05, lookahead: dict[str, Any] | None = None):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
         weakens the grid for the steps after, a redispatch is a setpoint that stays; an
@@ -62,7 +66,12 @@ class GuidedPlanner(PolicyPlanner):
         before a jump in load, not restored after it (``None``: no preventive action). It
         tries once per visit of the band, a visit ending when max ρ falls to
         ``watch_above - watch_reset``: a grid that lingers in the band pays for one try,
-        not one a step."""
+        not one a step.
+        ``lookahead``: options of :class:`~hierzoo.agents.forecast_foresight.ForecastForesight`
+        (``look_above``, ``horizon``, ``width``, ``max_rollouts``, ...). Its look-ahead on
+        forecast envs checks this planner's move, and a searched sequence predicted to
+        survive replaces it (``None``: no look-ahead). It plans for the whole grid: one
+        planner only."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -79,6 +88,10 @@ class GuidedPlanner(PolicyPlanner):
         self.reconnect_below = reconnect_below
         self.watch_above, self.watch_reset = watch_above, watch_reset
         self._search_flows = 0
+        try:
+            self._lookahead = None if lookahead is None else ForecastForesight(**lookahead)
+        except TypeError as exc:
+            raise ValueError(f"lookahead options: {exc}; see ForecastForesight") from None
         # the zones (by their lines) that made their preventive try in this visit of the band:
         # one planner object plays every zonal planner agent
         self._watched: set[bytes] = set()
@@ -86,6 +99,8 @@ class GuidedPlanner(PolicyPlanner):
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self._watched.clear()
+        if self._lookahead is not None:
+            self._lookahead.reset(seed)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> GuidedPlanner:
@@ -112,6 +127,39 @@ class GuidedPlanner(PolicyPlanner):
         logits = self.net(rows, mask)[0][0].numpy()
         if context is None:
             raise ValueError("the guided planner searches: call act(observation, context)")
+        if self._lookahead is None:
+            return self._choose(logits, mask, context)
+        return self._looked_ahead(observation, context, lambda: self._choose(logits, mask, context))
+
+    def _looked_ahead(self, observation: dict[str, np.ndarray], context: PlannerContext,
+                      choose: Callable[[], int]) -> int:
+        """``choose()``'s intent, unless the look-ahead follows a searched sequence."""
+        assert self._lookahead is not None
+        if len(context.zone_lines) != context.observation.n_line:
+            raise ValueError("the guided look-ahead plans for the whole grid: run it with one planner")
+        chosen: list[int] = []
+
+        def decide(obs: BaseObservation) -> BaseAction:
+            chosen.append(choose())
+            if not chosen[0]:
+                return context.do_nothing()
+            proposal = context.ground(INTENTS[chosen[0]])
+            self._search_flows += proposal.simulations
+            return proposal.action
+
+        before = self._lookahead.simulations
+        action = self._lookahead.consult(context.observation, decide)
+        self._search_flows += self._lookahead.simulations - before
+        if not self._lookahead.following:
+            return chosen[0]
+        kind = kind_of(action)
+        if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
+            return 0
+        context.offer(kind, Proposal(action, kind))
+        return INTENTS.index(kind)
+
+    def _choose(self, logits: np.ndarray, mask: torch.Tensor, context: PlannerContext) -> int:
+        """The policy's intent, searched in danger and in the watch band."""
         rho = float(context.observation.rho.max())
         if rho > self.rho_danger:
             return self._best_of(logits, mask, context, self.top_k)
