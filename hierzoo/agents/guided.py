@@ -34,11 +34,13 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.forecast_foresight import ForecastForesight
+from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
 from hierzoo.agents.teacher import DISCONNECT_PENALTY
 
 RECONNECT = INTENTS.index("reconnect_line")
+REDISPATCH = INTENTS.index("redispatch")
 
 
 class GuidedPlanner(PolicyPlanner):
@@ -50,7 +52,8 @@ class GuidedPlanner(PolicyPlanner):
                  rho_danger: float = 0.95, penalties: dict[str, float] | None = None,
                  min_gain: float = 0.01, stop_below: float | None = None,
                  reconnect_below: float | None = None, watch_above: float | None = None,
-                 watch_reset: float = 0.05, lookahead: dict[str, Any] | None = None):
+                 watch_reset: float = 0.05, lookahead: dict[str, Any] | None = None,
+                 optimised: bool = False):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
         weakens the grid for the steps after, a redispatch is a setpoint that stays; an
@@ -71,7 +74,12 @@ class GuidedPlanner(PolicyPlanner):
         (``look_above``, ``horizon``, ``width``, ``max_rollouts``, ...). Its look-ahead on
         forecast envs checks this planner's move, and a searched sequence predicted to
         survive replaces it (``None``: no look-ahead). It plans for the whole grid: one
-        planner only."""
+        planner only.
+        ``optimised``: in danger, the relieving move of ``optim`` (redispatch, curtailment
+        and storage sized by a DC program, :mod:`hierzoo.agents.optim`) is one more
+        candidate, played as the ``redispatch`` intent when predicted lower than the best
+        intent by ``min_gain``; below optim's ``rho_safe`` its recovery (back toward the
+        reference dispatch) is played when there is something to undo. One planner only."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -88,6 +96,7 @@ class GuidedPlanner(PolicyPlanner):
         self.reconnect_below = reconnect_below
         self.watch_above, self.watch_reset = watch_above, watch_reset
         self._search_flows = 0
+        self._optim = OptimPlanner() if optimised else None
         try:
             self._lookahead = None if lookahead is None else ForecastForesight(**lookahead)
         except TypeError as exc:
@@ -162,16 +171,23 @@ class GuidedPlanner(PolicyPlanner):
         """The policy's intent, searched in danger and in the watch band."""
         rho = float(context.observation.rho.max())
         if rho > self.rho_danger:
-            return self._best_of(logits, mask, context, self.top_k)
+            best, score = self._best_of(logits, mask, context, self.top_k)
+            return best if self._optim is None else self._or_optimised(best, score, context, mask)
         if self.watch_above is not None:
             zone = np.asarray(context.zone_lines).tobytes()
             if rho > self.watch_above and zone not in self._watched:
                 self._watched.add(zone)
-                choice = self._best_of(logits, mask, context, 1)
+                choice = self._best_of(logits, mask, context, 1)[0]
                 if choice:
                     return choice
             elif rho <= self.watch_above - self.watch_reset:
                 self._watched.discard(zone)
+        if self._optim is not None and rho < self._optim.settings.rho_safe:
+            before = self._optim.simulations
+            choice = self._optim.recover(context.observation, context, mask[0].numpy())
+            self._search_flows += self._optim.simulations - before
+            if choice:
+                return choice
         if self.reconnect_below is not None and mask[0, RECONNECT]:
             proposal = context.ground("reconnect_line")
             self._search_flows += proposal.simulations
@@ -180,10 +196,28 @@ class GuidedPlanner(PolicyPlanner):
                 return RECONNECT
         return int(logits.argmax())
 
+    def _or_optimised(self, best: int, score: float, context: PlannerContext,
+                      mask: torch.Tensor) -> int:
+        """``best`` (priced ``score``), or optim's relieving move offered as the
+        ``redispatch`` intent when it is predicted lower by ``min_gain``."""
+        assert self._optim is not None
+        kept = context.ground("redispatch") if best == REDISPATCH else None  # paid already
+        before = self._optim.simulations
+        choice = self._optim.relieve(context.observation, context, mask[0].numpy())
+        self._search_flows += self._optim.simulations - before
+        if choice == REDISPATCH:
+            move = context.ground("redispatch").prediction
+            if move is not None and move.max_rho + self.min_gain < score:
+                return REDISPATCH
+            if kept is not None:  # optim's offer replaced the intent's own grounding
+                context.offer("redispatch", kept)
+        return best
+
     def _best_of(self, logits: np.ndarray, mask: torch.Tensor, context: PlannerContext,
-                 top_k: int) -> int:
+                 top_k: int) -> tuple[int, float]:
         """The least loaded of the policy's ``top_k`` legal acting intents, by prediction
-        plus penalty, or do nothing (0) when none beats doing nothing by ``min_gain``."""
+        plus penalty, or do nothing (0) when none beats doing nothing by ``min_gain``; and
+        its priced score."""
         legal = [int(k) for k in np.argsort(-logits, kind="stable")
                  if k and mask[0, k] and math.isfinite(self.penalty[k])]
         noop, flows = context.predict_do_nothing()
@@ -199,7 +233,7 @@ class GuidedPlanner(PolicyPlanner):
                 best, best_score = k, priced + self.min_gain
             if self.stop_below is not None and priced <= self.stop_below:
                 break
-        return best
+        return best, best_score
 
 
 def search_options(options: Any) -> dict[str, Any]:

@@ -230,13 +230,15 @@ class OptimPlanner(Planner):
         max_rho = float(obs.rho.max(initial=0.0))
         mask = observation["action_mask"]
         if max_rho > s.rho_danger:
-            return self._relieve(obs, context, mask)
+            return self.relieve(obs, context, mask)
         if max_rho < s.rho_safe:
-            return self._recover(obs, context, mask)
+            return self.recover(obs, context, mask)
         return 0
 
     # ----- the two modes ------------------------------------------------------------------
-    def _relieve(self, obs: BaseObservation, context: PlannerContext, mask: np.ndarray) -> int:
+    def relieve(self, obs: BaseObservation, context: PlannerContext, mask: np.ndarray) -> int:
+        """Danger mode: the relieving move offered as the ``redispatch`` intent when it is
+        predicted safe and beats do nothing by ``min_gain`` (else 0)."""
         s = self.settings
         noop = context.do_nothing()
         base, pred = self._base(obs, noop)
@@ -250,7 +252,9 @@ class OptimPlanner(Planner):
             return self._offer(context, "redispatch", action, check)
         return 0
 
-    def _recover(self, obs: BaseObservation, context: PlannerContext, mask: np.ndarray) -> int:
+    def recover(self, obs: BaseObservation, context: PlannerContext, mask: np.ndarray) -> int:
+        """Safe mode: a reconnection and the move back toward the reference state, offered
+        as an intent when predicted out of danger (else 0)."""
         s = self.settings
         free = np.flatnonzero(~obs.line_status & (obs.time_before_cooldown_line == 0))
         reconnect = (obs.action_helper({"set_line_status": [(int(free[0]), 1)]})
