@@ -134,3 +134,48 @@ def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
         assert getattr(planner, "searches", 0) == 0
     assert played[0] == played[1] == played[2] and len(played[0]) == 40 and any(played[0])
     assert flows[2] <= flows[1] < flows[0]  # the watchful one looks ahead only near danger
+
+
+def test_the_guided_planner_follows_a_searched_sequence_with_a_lookahead_key(tmp_path):
+    """stress_wide 40 (0001@96/L17): the shipped guided planner ends it at step 3 by
+    overflow; with a ``lookahead`` search key it follows a sequence searched on forecast
+    envs and lasts 8 steps. Its flows include the look-ahead's."""
+    from hierzoo.agents.controllers import CHECKPOINT_DIR, resolve_controller
+    from hierzoo.agents.policy import load_checkpoint, save_checkpoint
+
+    shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")
+    path = tmp_path / "lookahead.pt"
+    save_checkpoint(path, shipped | {"search": shipped["search"] | {"lookahead": {}}})
+    records, followed = {}, []
+    for name, ckpt in (("plain", CHECKPOINT_DIR / "hier.pt"), ("lookahead", path)):
+        spec = resolve_controller("hier+safer", ckpt)
+        planner = spec.make_planner()
+        if name == "lookahead":
+            consult = planner.lookahead.consult
+
+            def tracing(*args, consult=consult, planner=planner):
+                action = consult(*args)
+                followed.append(planner.lookahead.following)
+                return action
+
+            planner.lookahead.consult = tracing
+        env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": 8}, **spec.env_kwargs())
+        records[name] = run_episode(env, planner, WIDE, WIDE.episodes[40], episode_seed(0, 40),
+                                    name, 8)
+        env.close()
+    assert records["plain"]["steps"] == 3 and records["plain"]["failure_mode"] == "overload"
+    assert records["lookahead"]["steps"] == 8 and records["lookahead"]["survived"]
+    assert any(followed) and records["lookahead"]["simulations"] > 10 * records["plain"]["simulations"]
+
+
+def test_a_bad_lookahead_key_is_one_clear_error(tmp_path):
+    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.agents.policy import CheckpointError, RowPolicy, save_checkpoint
+
+    net = RowPolicy()
+    path = tmp_path / "bad.pt"
+    save_checkpoint(path, {"model": net.state_dict(), "config": net.config(),
+                           "mode": "hierarchical", "search": {"lookahead": {"depth": 3}}})
+    with pytest.raises(CheckpointError, match="lookahead options.*depth") as err:
+        resolve_controller("hier+safer", path)
+    assert "\n" not in str(err.value)

@@ -167,3 +167,37 @@ def test_the_watch_band_tries_once_per_visit_and_acts_only_on_a_gain(tmp_path, g
     planner.reset(0)  # the last step opened a visit; a new episode starts afresh
     planner.act(view, _fake_context(0.92, grounded_rho, asked))
     assert len(asked) == 1
+
+
+def test_the_optimised_key_plays_optims_move_when_it_relieves_most(tmp_path):
+    """stress case 4 (max ρ 1.26 at the first step) with only redispatch legal: the guided
+    planner's own redispatch grounding, priced 0.05 as the shipped key prices it, loses to
+    optim's sized move, which it plays as the redispatch intent; without the key it does
+    nothing (its own move, so priced, gains too little)."""
+    import numpy as np
+
+    from hierzoo.agents.optim import OptimPlanner
+
+    scen = get_scenario("stress")
+    redispatch = INTENTS.index("redispatch")
+    played = {}
+    for key in (False, True):
+        path = _checkpoint(tmp_path / f"p{key}.pt", search={"optimised": key,
+                                                         "penalties": {"redispatch": 0.05}})
+        spec = resolve_controller("hier+safer", path)
+        env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 5}, **spec.env_kwargs())
+        env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 5))
+        view = dict(env.observe("planner_0"))
+        view["action_mask"] = np.isin(np.arange(len(INTENTS)), [0, redispatch]).astype(np.int8)
+        planner, context = spec.make_planner(), env.planner_context("planner_0")
+        choice = planner.act(view, context)
+        played[key] = (choice, context.ground("redispatch"), planner.simulations)
+        if key:  # what optim alone offers at the same state
+            optim = OptimPlanner()
+            assert optim.relieve(env.grid_observation, context, view["action_mask"]) == redispatch
+            offered = context.ground("redispatch")
+        env.close()
+    (plain, own, plain_flows), (choice, move, flows) = played[False], played[True]
+    assert plain == 0 and choice == redispatch and move.action == offered.action != own.action
+    assert move.prediction.max_rho + 0.01 < own.prediction.max_rho + 0.05  # the penalty priced
+    assert flows == plain_flows + 2  # optim's base and its check

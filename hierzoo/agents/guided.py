@@ -125,6 +125,11 @@ class GuidedPlanner(PolicyPlanner):
             raise CheckpointError(f"checkpoint {path}: {exc}") from None
 
     @property
+    def lookahead(self) -> ForecastForesight | None:
+        """The look-ahead that checks this planner's moves (the ``lookahead`` key), or None."""
+        return self._lookahead
+
+    @property
     def simulations(self) -> int:
         """Power flows of the search (the evaluation loop reads it like the expert's)."""
         return self._search_flows
