@@ -79,7 +79,8 @@ class GuidedPlanner(PolicyPlanner):
         and storage sized by a DC program, :mod:`hierzoo.agents.optim`) is one more
         candidate, played as the ``redispatch`` intent when predicted lower than the best
         intent by ``min_gain``; below optim's ``rho_safe`` its recovery (back toward the
-        reference dispatch) is played when there is something to undo. One planner only."""
+        reference dispatch) is played when there is something to undo. A whole-grid
+        operator: a zonal planner (``planners=N``) plays without it."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -149,7 +150,7 @@ class GuidedPlanner(PolicyPlanner):
                       choose: Callable[[], int]) -> int:
         """``choose()``'s intent, unless the look-ahead follows a searched sequence."""
         assert self._lookahead is not None
-        if len(context.zone_lines) != context.observation.n_line:
+        if not _whole_grid(context):
             raise ValueError("the guided look-ahead plans for the whole grid: run it with one planner")
         chosen: list[int] = []
 
@@ -177,7 +178,9 @@ class GuidedPlanner(PolicyPlanner):
         rho = float(context.observation.rho.max())
         if rho > self.rho_danger:
             best, score = self._best_of(logits, mask, context, self.top_k)
-            return best if self._optim is None else self._or_optimised(best, score, context, mask)
+            if self._optim is None or not _whole_grid(context):
+                return best
+            return self._or_optimised(best, score, context, mask)
         if self.watch_above is not None:
             zone = np.asarray(context.zone_lines).tobytes()
             if rho > self.watch_above and zone not in self._watched:
@@ -187,7 +190,8 @@ class GuidedPlanner(PolicyPlanner):
                     return choice
             elif rho <= self.watch_above - self.watch_reset:
                 self._watched.discard(zone)
-        if self._optim is not None and rho < self._optim.settings.rho_safe:
+        if (self._optim is not None and rho < self._optim.settings.rho_safe
+                and _whole_grid(context)):
             before = self._optim.simulations
             choice = self._optim.recover(context.observation, context, mask[0].numpy())
             self._search_flows += self._optim.simulations - before
@@ -239,6 +243,11 @@ class GuidedPlanner(PolicyPlanner):
             if self.stop_below is not None and priced <= self.stop_below:
                 break
         return best, best_score
+
+
+def _whole_grid(context: PlannerContext) -> bool:
+    """Does this planner's zone cover the whole grid (one planner)?"""
+    return len(context.zone_lines) == len(context.observation.rho)
 
 
 def search_options(options: Any) -> dict[str, Any]:
