@@ -50,6 +50,7 @@ from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.foresight import ForesightPlanner, Rollout
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.privileged import FuturePort
+from hierzoo.predict.simulation import predict
 
 #: A forecast env holds this many horizons of rows: a plan kept for several real steps is
 #: extended a step per step on the env it was built on.
@@ -82,19 +83,24 @@ class ForecastForesight(ForesightPlanner):
     privileged = False
 
     def __init__(self, tolerance: float = 0.03, horizon: int = 4,
-                 look_above: float | None = None, screen: bool = False, **options):
+                 look_above: float | None = None, screen: bool = False,
+                 skip_below: float | None = None, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
         this max ρ the default move is played with no look-ahead (None: look ahead every
         step). ``screen``: look ahead first with do nothing after the default move (one
         power flow a step), and with the continuation expert only when that dies.
+        ``skip_below``: no look-ahead when the default move's one-step prediction (one power
+        flow) is below this max ρ: on a forecast held flat, a move that leaves no line
+        overloaded is followed by no game over the look-ahead could see.
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
         if not tolerance >= 0:
             raise ValueError("tolerance must be >= 0")
         self.tolerance, self.look_above, self.screen = tolerance, look_above, screen
+        self.skip_below = skip_below
         self._obs: BaseObservation | None = None
         self._root: BaseEnv | None = None
         self._following = False
@@ -130,12 +136,22 @@ class ForecastForesight(ForesightPlanner):
         self._close_root()
         if self._plan is not None and not self._following:
             self._drop()  # no searched sequence to follow: look ahead afresh from the real state
-        if (not self._following and self.look_above is not None
-                and float(obs.rho.max(initial=0.0)) < self.look_above):
+        if not self._following and self._calm(obs):
             self._step_index += 1
             return self._decision()  # calm: the default move, no look-ahead
         action = self._next_action(obs)
         return action if self._following else self._decision()
+
+    def _calm(self, obs: BaseObservation) -> bool:
+        """Is no look-ahead needed: max ρ below ``look_above``, or the default move
+        predicted below ``skip_below``?"""
+        if self.look_above is not None and float(obs.rho.max(initial=0.0)) < self.look_above:
+            return True
+        if self.skip_below is None:
+            return False
+        self.simulations += 1
+        check = predict(obs, self._decision())
+        return check.ok and check.max_rho < self.skip_below
 
     @property
     def following(self) -> bool:
