@@ -14,7 +14,6 @@ Exit 0 when they agree on at least one episode or row, 1 when they differ, 2 on 
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from pathlib import Path
@@ -29,23 +28,10 @@ TIME_COLUMN = re.compile(r"\bms\b|wall|\bs\b|time", re.IGNORECASE)
 
 
 def records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
-    """The records of a journal, paper.json or evaluate.py JSON, by episode key."""
-    if path.suffix == ".jsonl":  # a journal, perhaps of a killed run (its cut line dropped)
-        with path.open() as fh:
-            head = json.loads(fh.readline() or "{}")
-        rows = list(jr.read(path, head.get("run")).values())
-    else:
-        doc = json.loads(path.read_text())
-        found = doc.get("records")
-        if isinstance(found, dict):  # paper.json: scenario -> controller -> records
-            rows = [r for by_ctrl in found.values() for recs in by_ctrl.values() for r in recs]
-        elif isinstance(found, list):
-            rows = found
-        else:
-            raise ValueError(f"{path} holds no records: give a journal, paper.json or an "
-                             "eval/evaluate.py JSON file")
-    return {jr.record_key(r): {k: v for k, v in r.items() if k not in CLOCK_FIELDS}
-            for r in rows}
+    """The records of a journal, paper.json or evaluate.py JSON, by episode key, clock
+    fields out."""
+    return {key: {k: v for k, v in r.items() if k not in CLOCK_FIELDS}
+            for key, r in jr.read_records(path).items()}
 
 
 def table_rows(path: Path) -> dict[tuple[str, ...], list[tuple[str, ...]]]:

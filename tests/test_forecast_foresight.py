@@ -136,29 +136,29 @@ def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
     assert flows[2] <= flows[1] < flows[0]  # the watchful one looks ahead only near danger
 
 
-def test_the_guided_planner_follows_a_searched_sequence_with_a_lookahead_key(tmp_path):
+def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_key(tmp_path):
     """stress_wide 40 (0001@96/L17): the shipped guided planner ends it at step 3 by
-    overflow; with a ``lookahead`` search key it follows a sequence searched on forecast
+    overflow; with a ``forecast_search`` key it follows a sequence searched on forecast
     envs and lasts 8 steps. Its flows include the look-ahead's."""
     from hierzoo.agents.controllers import CHECKPOINT_DIR, resolve_controller
     from hierzoo.agents.policy import load_checkpoint, save_checkpoint
 
     shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")
     path = tmp_path / "lookahead.pt"
-    save_checkpoint(path, shipped | {"search": shipped["search"] | {"lookahead": {}}})
+    save_checkpoint(path, shipped | {"search": shipped["search"] | {"forecast_search": {}}})
     records, followed = {}, []
     for name, ckpt in (("plain", CHECKPOINT_DIR / "hier.pt"), ("lookahead", path)):
         spec = resolve_controller("hier+safer", ckpt)
         planner = spec.make_planner()
         if name == "lookahead":
-            consult = planner.lookahead.consult
+            consult = planner.forecast_search.consult
 
             def tracing(*args, consult=consult, planner=planner):
                 action = consult(*args)
-                followed.append(planner.lookahead.following)
+                followed.append(planner.forecast_search.following)
                 return action
 
-            planner.lookahead.consult = tracing
+            planner.forecast_search.consult = tracing
         env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": 8}, **spec.env_kwargs())
         records[name] = run_episode(env, planner, WIDE, WIDE.episodes[40], episode_seed(0, 40),
                                     name, 8)
@@ -168,14 +168,14 @@ def test_the_guided_planner_follows_a_searched_sequence_with_a_lookahead_key(tmp
     assert any(followed) and records["lookahead"]["simulations"] > 10 * records["plain"]["simulations"]
 
 
-def test_a_bad_lookahead_key_is_one_clear_error(tmp_path):
+def test_a_bad_forecast_search_key_is_one_clear_error(tmp_path):
     from hierzoo.agents.controllers import resolve_controller
     from hierzoo.agents.policy import CheckpointError, RowPolicy, save_checkpoint
 
     net = RowPolicy()
     path = tmp_path / "bad.pt"
     save_checkpoint(path, {"model": net.state_dict(), "config": net.config(),
-                           "mode": "hierarchical", "search": {"lookahead": {"depth": 3}}})
-    with pytest.raises(CheckpointError, match="lookahead options.*depth") as err:
+                           "mode": "hierarchical", "search": {"forecast_search": {"depth": 3}}})
+    with pytest.raises(CheckpointError, match="forecast_search options.*depth") as err:
         resolve_controller("hier+safer", path)
     assert "\n" not in str(err.value)

@@ -52,7 +52,7 @@ class GuidedPlanner(PolicyPlanner):
                  rho_danger: float = 0.95, penalties: dict[str, float] | None = None,
                  min_gain: float = 0.01, stop_below: float | None = None,
                  reconnect_below: float | None = None, watch_above: float | None = None,
-                 watch_reset: float = 0.05, lookahead: dict[str, Any] | None = None,
+                 watch_reset: float = 0.05, forecast_search: dict[str, Any] | None = None,
                  optimised: bool = False):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
@@ -70,7 +70,7 @@ class GuidedPlanner(PolicyPlanner):
         tries once per visit of the band, a visit ending when max ρ falls to
         ``watch_above - watch_reset``: a grid that lingers in the band pays for one try,
         not one a step.
-        ``lookahead``: options of :class:`~hierzoo.agents.forecast_foresight.ForecastForesight`
+        ``forecast_search``: options of :class:`~hierzoo.agents.forecast_foresight.ForecastForesight`
         (``look_above``, ``horizon``, ``width``, ``max_rollouts``, ...). Its look-ahead on
         forecast envs checks this planner's move, and a searched sequence predicted to
         survive replaces it (``None``: no look-ahead). It plans for the whole grid: one
@@ -99,9 +99,9 @@ class GuidedPlanner(PolicyPlanner):
         self._search_flows = 0
         self._optim = OptimPlanner() if optimised else None
         try:
-            self._lookahead = None if lookahead is None else ForecastForesight(**lookahead)
+            self._forecast_search = None if forecast_search is None else ForecastForesight(**forecast_search)
         except TypeError as exc:
-            raise ValueError(f"lookahead options: {exc}; see ForecastForesight") from None
+            raise ValueError(f"forecast_search options: {exc}; see ForecastForesight") from None
         # the zones (by their lines) that made their preventive try in this visit of the band:
         # one planner object plays every zonal planner agent
         self._watched: set[bytes] = set()
@@ -109,8 +109,8 @@ class GuidedPlanner(PolicyPlanner):
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self._watched.clear()
-        if self._lookahead is not None:
-            self._lookahead.reset(seed)
+        if self._forecast_search is not None:
+            self._forecast_search.reset(seed)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, greedy: bool = True) -> GuidedPlanner:
@@ -126,9 +126,9 @@ class GuidedPlanner(PolicyPlanner):
             raise CheckpointError(f"checkpoint {path}: {exc}") from None
 
     @property
-    def lookahead(self) -> ForecastForesight | None:
-        """The look-ahead that checks this planner's moves (the ``lookahead`` key), or None."""
-        return self._lookahead
+    def forecast_search(self) -> ForecastForesight | None:
+        """The look-ahead that checks this planner's moves (the ``forecast_search`` key), or None."""
+        return self._forecast_search
 
     @property
     def simulations(self) -> int:
@@ -142,14 +142,14 @@ class GuidedPlanner(PolicyPlanner):
         logits = self.net(rows, mask)[0][0].numpy()
         if context is None:
             raise ValueError("the guided planner searches: call act(observation, context)")
-        if self._lookahead is None:
+        if self._forecast_search is None:
             return self._choose(logits, mask, context)
         return self._looked_ahead(observation, context, lambda: self._choose(logits, mask, context))
 
     def _looked_ahead(self, observation: dict[str, np.ndarray], context: PlannerContext,
                       choose: Callable[[], int]) -> int:
         """``choose()``'s intent, unless the look-ahead follows a searched sequence."""
-        assert self._lookahead is not None
+        assert self._forecast_search is not None
         if not _whole_grid(context):
             raise ValueError("the guided look-ahead plans for the whole grid: run it with one planner")
         chosen: list[int] = []
@@ -162,10 +162,10 @@ class GuidedPlanner(PolicyPlanner):
             self._search_flows += proposal.simulations
             return proposal.action
 
-        before = self._lookahead.simulations
-        action = self._lookahead.consult(context.observation, decide)
-        self._search_flows += self._lookahead.simulations - before
-        if not self._lookahead.following:
+        before = self._forecast_search.simulations
+        action = self._forecast_search.consult(context.observation, decide)
+        self._search_flows += self._forecast_search.simulations - before
+        if not self._forecast_search.following:
             return chosen[0]
         kind = kind_of(action)
         if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:

@@ -87,3 +87,22 @@ class Journal:
 def journal_path(out: Path) -> Path:
     """The journal beside a results file ``out`` (``X.json`` → ``X.journal.jsonl``)."""
     return out.with_name(out.stem + ".journal.jsonl")
+
+
+def read_records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """The records of any run's output, by :func:`record_key`: a journal (perhaps of a
+    killed run), ``paper.json`` or an ``eval/evaluate.py`` JSON file. A ValueError names a
+    file that holds none."""
+    if path.suffix == ".jsonl":
+        with path.open() as fh:
+            head = json.loads(fh.readline() or "{}")
+        return read(path, head.get("run"))
+    found = json.loads(path.read_text()).get("records")
+    if isinstance(found, dict):  # paper.json: scenario -> controller -> records
+        rows = [r for by_ctrl in found.values() for recs in by_ctrl.values() for r in recs]
+    elif isinstance(found, list):
+        rows = found
+    else:
+        raise ValueError(f"{path} holds no records: give a journal, paper.json or an "
+                         "eval/evaluate.py JSON file")
+    return {record_key(r): r for r in rows}

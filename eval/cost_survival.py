@@ -1,0 +1,98 @@
+"""Survival against cost: where each controller sits on one scenario, as a picture.
+
+    python eval/cost_survival.py --scenario stress_wide --out docs/figures/cost_survival.png \
+        runs/paper/paper.journal.jsonl docs/foresight/lookahead_stress_wide.json=hier+safer+lookahead
+
+Each RUN is a journal, ``paper.json`` or ``eval/evaluate.py`` JSON (``hierzoo.evaluation.journal.read_records``
+reads them all). Every controller that played ``--scenario`` in it is a point: power flows
+a step (log scale) against episodes survived, with a 95% Wilson interval. ``RUN=LABEL``
+names the points of a run that holds one controller (a checkpoint variant played as
+``hier+safer``, say). Dashed lines mark the bars given by ``--max-flows`` and
+``--min-survival``. A controller named in two runs keeps the later run's point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from hierzoo.atomic import atomic_write
+from hierzoo.evaluation.journal import read_records
+from hierzoo.evaluation.report import wilson
+
+
+def points(runs: list[str], scenario: str) -> dict[str, tuple[float, int, int]]:
+    """label -> (power flows a step, survived, episodes) over the scenario's records."""
+    out: dict[str, tuple[float, int, int]] = {}
+    for run in runs:
+        path, _, label = run.partition("=")
+        by_controller: dict[str, list[dict]] = {}
+        for (controller, scen, _), rec in read_records(Path(path)).items():
+            if scen == scenario:
+                by_controller.setdefault(controller, []).append(rec)
+        if label and len(by_controller) != 1:
+            raise ValueError(f"{path}: {len(by_controller)} controllers play {scenario}; "
+                             "RUN=LABEL names a run of one")
+        for controller, recs in by_controller.items():
+            steps = sum(r["steps"] for r in recs)
+            flows = sum(r["simulations"] for r in recs) / max(steps, 1)
+            out[label or controller] = (flows, sum(bool(r["survived"]) for r in recs), len(recs))
+    return out
+
+
+def plot(found: dict[str, tuple[float, int, int]], scenario: str, out: Path,
+         max_flows: float | None, min_survival: int | None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    for label, (flows, survived, n) in sorted(found.items(), key=lambda kv: kv[1][0]):
+        lo, hi = wilson(survived, n)
+        x = max(flows, 0.01)  # do nothing computes none: drawn at the axis' left edge
+        ax.errorbar([x], [survived], yerr=[[survived - lo * n], [hi * n - survived]], fmt="o",
+                    capsize=3, color="tab:red" if "foresight" in label or "lookahead" in label
+                    else "tab:blue")
+        ax.annotate(label, (x, survived), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    if max_flows is not None:
+        ax.axvline(max_flows, ls="--", color="grey", lw=1)
+    if min_survival is not None:
+        ax.axhline(min_survival, ls="--", color="grey", lw=1)
+    n = max(v[2] for v in found.values())
+    ax.set(xscale="log", xlabel="power flows a step (log)", ylabel=f"episodes survived of {n}",
+           title=f"{scenario}: survival against cost (95% Wilson intervals)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    atomic_write(out, lambda fh: fig.savefig(fh, format=out.suffix.lstrip(".") or "png",
+                                             dpi=130), binary=True)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", metavar="RUN", help="records file, or FILE=LABEL")
+    p.add_argument("--scenario", default="stress_wide")
+    p.add_argument("--out", type=Path, required=True, help="image file (.png or .svg)")
+    p.add_argument("--max-flows", type=float, default=None, help="a cost bar to draw")
+    p.add_argument("--min-survival", type=int, default=None, help="a survival bar to draw")
+    args = p.parse_args(argv)
+    missing = [r.partition("=")[0] for r in args.runs if not Path(r.partition("=")[0]).is_file()]
+    if missing:
+        p.error(f"no such records file: {', '.join(missing)}")
+    try:
+        found = points(args.runs, args.scenario)
+    except ValueError as exc:
+        p.error(str(exc))
+    if not found:
+        p.error(f"no run holds a record of scenario {args.scenario!r}")
+    plot(found, args.scenario, args.out, args.max_flows, args.min_survival)
+    for label, (flows, survived, n) in sorted(found.items(), key=lambda kv: -kv[1][1]):
+        print(f"{label}: {survived}/{n}, {flows:.2f} flows a step")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
