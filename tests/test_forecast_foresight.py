@@ -179,3 +179,23 @@ def test_a_bad_forecast_search_key_is_one_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="forecast_search options.*depth") as err:
         resolve_controller("hier+safer", path)
     assert "\n" not in str(err.value)
+
+
+def test_skip_below_looks_ahead_only_when_the_move_leaves_an_overload():
+    """stress_wide 22 (0000@276/L15, do nothing dies at step 3): with ``skip_below`` above
+    any prediction the look-ahead runs only where the move's prediction fails (a failed
+    simulation counts as unsafe), so it builds far fewer forecast envs and spends fewer
+    flows, and it ends where the expert ends."""
+    from hierzoo.agents.expert import ExpertPlanner
+
+    records, copies = {}, {}
+    for name, planner in (("skip", ForecastForesight(skip_below=10.0)),
+                          ("look", ForecastForesight()), ("expert", ExpertPlanner())):
+        env = _env(8, DOOMED, "flat" if name == "expert" else "hierarchical")
+        records[name] = run_episode(env, planner, WIDE, WIDE.episodes[DOOMED],
+                                    episode_seed(0, DOOMED), name, 8)
+        env.close()
+        copies[name] = getattr(planner, "copies", 0)
+    assert copies["skip"] < copies["look"] / 2
+    assert records["skip"]["steps"] == records["expert"]["steps"]
+    assert records["skip"]["simulations"] < records["look"]["simulations"]
