@@ -84,7 +84,8 @@ class ForecastForesight(ForesightPlanner):
 
     def __init__(self, tolerance: float = 0.03, horizon: int = 4,
                  look_above: float | None = None, screen: bool = False,
-                 skip_below: float | None = None, **options):
+                 skip_below: float | None = None, flows_per_step: float | None = None,
+                 flows_at_start: float = 0.0, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
@@ -94,6 +95,10 @@ class ForecastForesight(ForesightPlanner):
         ``skip_below``: no look-ahead when the default move's one-step prediction (one power
         flow) is below this max ρ: on a forecast held flat, a move that leaves no line
         overloaded is followed by no game over the look-ahead could see.
+        ``flows_per_step``, ``flows_at_start``: a budget. The look-ahead runs only while the
+        power flows this planner has spent in the episode stay below ``flows_at_start +
+        flows_per_step`` × steps played (None: no budget); a searched sequence being followed
+        is followed to its end.
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
@@ -101,6 +106,10 @@ class ForecastForesight(ForesightPlanner):
             raise ValueError("tolerance must be >= 0")
         self.tolerance, self.look_above, self.screen = tolerance, look_above, screen
         self.skip_below = skip_below
+        if flows_per_step is not None and not (flows_per_step >= 0 and flows_at_start >= 0):
+            raise ValueError("flows_per_step and flows_at_start must be >= 0")
+        self.flows_per_step, self.flows_at_start = flows_per_step, flows_at_start
+        self._spent_before = 0
         self._obs: BaseObservation | None = None
         self._root: BaseEnv | None = None
         self._following = False
@@ -115,6 +124,7 @@ class ForecastForesight(ForesightPlanner):
         super().reset(seed)
         self._close_root()
         self._following = False
+        self._spent_before = self.simulations
 
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "foresight_forecast reads the live observation"
@@ -143,10 +153,14 @@ class ForecastForesight(ForesightPlanner):
         return action if self._following else self._decision()
 
     def _calm(self, obs: BaseObservation) -> bool:
-        """Is no look-ahead needed: max ρ below ``look_above``, or the default move
-        predicted below ``skip_below``?"""
+        """Is no look-ahead needed: max ρ below ``look_above``, the budget spent, or the
+        default move predicted below ``skip_below``?"""
         if self.look_above is not None and float(obs.rho.max(initial=0.0)) < self.look_above:
             return True
+        if self.flows_per_step is not None and (
+                self.simulations - self._spent_before
+                >= self.flows_at_start + self.flows_per_step * self._step_index):
+            return True  # the budget is spent: the default move, unchecked
         if self.skip_below is None:
             return False
         self.simulations += 1
