@@ -181,15 +181,19 @@ def test_a_bad_forecast_search_key_is_one_clear_error(tmp_path):
     assert "\n" not in str(err.value)
 
 
-def test_skip_below_looks_ahead_only_when_the_move_leaves_an_overload():
+def test_skip_below_and_a_spent_budget_look_ahead_only_where_needed():
     """stress_wide 22 (0000@276/L15, do nothing dies at step 3): with ``skip_below`` above
     any prediction the look-ahead runs only where the move's prediction fails (a failed
     simulation counts as unsafe), so it builds far fewer forecast envs and spends fewer
-    flows, and it ends where the expert ends."""
+    flows, and it ends where the expert ends. So does a look-ahead whose budget is nothing;
+    a negative budget is an error."""
+    with pytest.raises(ValueError, match="flows_per_step"):
+        ForecastForesight(flows_per_step=-1.0)
     from hierzoo.agents.expert import ExpertPlanner
 
     records, copies = {}, {}
     for name, planner in (("skip", ForecastForesight(skip_below=10.0)),
+                          ("spent", ForecastForesight(flows_per_step=0.0)),
                           ("look", ForecastForesight()), ("expert", ExpertPlanner())):
         env = _env(8, DOOMED, "flat" if name == "expert" else "hierarchical")
         records[name] = run_episode(env, planner, WIDE, WIDE.episodes[DOOMED],
@@ -197,5 +201,6 @@ def test_skip_below_looks_ahead_only_when_the_move_leaves_an_overload():
         env.close()
         copies[name] = getattr(planner, "copies", 0)
     assert copies["skip"] < copies["look"] / 2
-    assert records["skip"]["steps"] == records["expert"]["steps"]
+    assert copies["spent"] <= 2  # a budget of nothing: never a plan, the expert alone
+    assert records["skip"]["steps"] == records["spent"]["steps"] == records["expert"]["steps"]
     assert records["skip"]["simulations"] < records["look"]["simulations"]
