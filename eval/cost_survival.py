@@ -42,20 +42,24 @@ def points(runs: list[str], scenario: str) -> dict[str, tuple[float, int, int]]:
 
 
 def plot(found: dict[str, tuple[float, int, int]], scenario: str, out: Path,
-         max_flows: float | None, min_survival: int | None) -> None:
+         max_flows: float | None, min_survival: int | None,
+         highlight: tuple[str, ...] = ()) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5.5))
-    for label, (flows, survived, n) in sorted(found.items(), key=lambda kv: kv[1][0]):
+    fig, ax = plt.subplots(figsize=(10, 6.5))
+    ordered = sorted(found.items(), key=lambda kv: (kv[1][1], kv[1][0]))
+    for i, (label, (flows, survived, n)) in enumerate(ordered):
         lo, hi = wilson(survived, n)
         x = max(flows, 0.01)  # do nothing computes none: drawn at the axis' left edge
+        color = "tab:red" if label in highlight else "tab:blue"
         ax.errorbar([x], [survived], yerr=[[survived - lo * n], [hi * n - survived]], fmt="o",
-                    capsize=3, color="tab:red" if "foresight" in label or "lookahead" in label
-                    else "tab:blue")
-        ax.annotate(label, (x, survived), textcoords="offset points", xytext=(5, 4), fontsize=7)
+                    capsize=3, color=color, alpha=0.8)
+        # neighbours in survival alternate above and below their point
+        ax.annotate(label, (x, survived), textcoords="offset points",
+                    xytext=(6, 5 if i % 2 else -11), fontsize=7.5, color=color)
     if max_flows is not None:
         ax.axvline(max_flows, ls="--", color="grey", lw=1)
     if min_survival is not None:
@@ -63,6 +67,7 @@ def plot(found: dict[str, tuple[float, int, int]], scenario: str, out: Path,
     n = max(v[2] for v in found.values())
     ax.set(xscale="log", xlabel="power flows a step (log)", ylabel=f"episodes survived of {n}",
            title=f"{scenario}: survival against cost (95% Wilson intervals)")
+    ax.set_xlim(0.005, 6 * max(max(v[0] for v in found.values()), 1.0))  # room for labels
     ax.grid(alpha=0.3)
     fig.tight_layout()
     atomic_write(out, lambda fh: fig.savefig(fh, format=out.suffix.lstrip(".") or "png",
@@ -77,6 +82,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="image file (.png or .svg)")
     p.add_argument("--max-flows", type=float, default=None, help="a cost bar to draw")
     p.add_argument("--min-survival", type=int, default=None, help="a survival bar to draw")
+    p.add_argument("--only", nargs="+", default=None, metavar="LABEL",
+                   help="draw these points only (controller names or RUN=LABEL labels)")
+    p.add_argument("--highlight", nargs="+", default=(), metavar="LABEL",
+                   help="draw these points in red")
     args = p.parse_args(argv)
     missing = [r.partition("=")[0] for r in args.runs if not Path(r.partition("=")[0]).is_file()]
     if missing:
@@ -85,9 +94,16 @@ def main(argv: list[str] | None = None) -> int:
         found = points(args.runs, args.scenario)
     except ValueError as exc:
         p.error(str(exc))
+    if args.only:
+        unknown = sorted(set(args.only) - set(found))
+        if unknown:
+            p.error(f"--only: no point is named {', '.join(unknown)}; the points: "
+                    f"{', '.join(sorted(found))}")
+        found = {k: v for k, v in found.items() if k in args.only}
     if not found:
         p.error(f"no run holds a record of scenario {args.scenario!r}")
-    plot(found, args.scenario, args.out, args.max_flows, args.min_survival)
+    plot(found, args.scenario, args.out, args.max_flows, args.min_survival,
+         tuple(args.highlight))
     for label, (flows, survived, n) in sorted(found.items(), key=lambda kv: -kv[1][1]):
         print(f"{label}: {survived}/{n}, {flows:.2f} flows a step")
     print(f"wrote {args.out}")

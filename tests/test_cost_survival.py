@@ -29,13 +29,17 @@ def test_each_controller_is_a_point_and_a_label_renames_a_run(tmp_path, capsys):
     assert "expert: 3/4, 2.00 flows a step" in printed
     assert "hier+safer+search: 3/4, 17.00 flows a step" in printed
     assert cost_survival.points([a], "stress") == {"expert": (2.0, 1, 1)}
+    assert cost_survival.main([a, b, "--out", str(out), "--only", "expert",
+                               "--highlight", "expert"]) == 0
+    assert "hier+safer" not in capsys.readouterr().out
 
 
 def test_bad_input_is_one_clear_error(tmp_path, capsys):
     a = _run(tmp_path / "a.json", "expert", [True], 2)
     for argv, problem in (([str(tmp_path / "none.json")], "no such records file"),
                           ([a, "--scenario", "icaps"], "no run holds a record of scenario"),
-                          ([f"{a}=x", "--scenario", "nominal"], "0 controllers play nominal")):
+                          ([f"{a}=x", "--scenario", "nominal"], "0 controllers play nominal"),
+                          ([a, "--only", "optim"], "no point is named optim; the points: expert")):
         with pytest.raises(SystemExit):
             cost_survival.main([*argv, "--out", str(tmp_path / "x.png")])
         assert problem in capsys.readouterr().err
