@@ -17,6 +17,13 @@ score is its grounding's predicted max ρ (the grounding rejects any candidate w
 simulation trips a line), and do nothing's prediction is shared with the shield
 (:meth:`hierzoo.actions.intents.Grounder.predict_do_nothing`). A step in danger therefore
 costs at most ``top_k`` groundings and one simulation.
+
+Two more keys (issue 23, ``docs/FORESIGHT.md``): ``optimised`` adds optim's sized
+redispatch and curtailment as a candidate in danger, and its way back to the reference
+dispatch when safe (two power flows and a convex program a step in danger; shipped in
+``hier.pt``); ``forecast_search`` checks each move on forecast envs and follows a searched
+sequence when the move's plan dies (:meth:`hierzoo.agents.forecast_foresight.ForecastForesight.consult`:
+several times the flows, not shipped).
 """
 
 from __future__ import annotations
