@@ -167,6 +167,11 @@ class ForecastForesight(ForesightPlanner):
         check = predict(obs, self._decision())
         return check.ok and check.max_rho < self.skip_below
 
+    def expert_move(self, obs: BaseObservation) -> BaseAction:
+        """The expert's one-step move at ``obs`` (this planner's own default), its power
+        flows counted in :attr:`simulations`."""
+        return self._continuation(obs)
+
     @property
     def following(self) -> bool:
         """Does this step play a searched sequence (else the default move)?"""

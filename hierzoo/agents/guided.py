@@ -60,7 +60,7 @@ class GuidedPlanner(PolicyPlanner):
                  min_gain: float = 0.01, stop_below: float | None = None,
                  reconnect_below: float | None = None, watch_above: float | None = None,
                  watch_reset: float = 0.05, forecast_search: dict[str, Any] | None = None,
-                 optimised: bool = False):
+                 forecast_default: str = "policy", optimised: bool = False):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
         weakens the grid for the steps after, a redispatch is a setpoint that stays; an
@@ -81,7 +81,9 @@ class GuidedPlanner(PolicyPlanner):
         (``look_above``, ``horizon``, ``width``, ``max_rollouts``, ...). Its look-ahead on
         forecast envs checks this planner's move, and a searched sequence predicted to
         survive replaces it (``None``: no look-ahead). It plans for the whole grid: one
-        planner only.
+        planner only. ``forecast_default``: the move it checks in danger, ``policy`` (this
+        planner's) or ``expert`` (the expert's one-step rule, as ``foresight_forecast``
+        plays).
         ``optimised``: in danger, the relieving move of ``optim`` (redispatch, curtailment
         and storage sized by a DC program, :mod:`hierzoo.agents.optim`) is one more
         candidate, played as the ``redispatch`` intent when predicted lower than the best
@@ -104,6 +106,9 @@ class GuidedPlanner(PolicyPlanner):
         self.reconnect_below = reconnect_below
         self.watch_above, self.watch_reset = watch_above, watch_reset
         self._search_flows = 0
+        if forecast_default not in ("policy", "expert"):
+            raise ValueError(f"forecast_default must be 'policy' or 'expert', got {forecast_default!r}")
+        self.forecast_default = forecast_default
         self._optim = OptimPlanner() if optimised else None
         try:
             self._forecast_search = None if forecast_search is None else ForecastForesight(**forecast_search)
@@ -169,11 +174,14 @@ class GuidedPlanner(PolicyPlanner):
             self._search_flows += proposal.simulations
             return proposal.action
 
-        before = self._forecast_search.simulations
-        action = self._forecast_search.consult(context.observation, decide)
-        self._search_flows += self._forecast_search.simulations - before
-        if not self._forecast_search.following:
-            return chosen[0]
+        search = self._forecast_search
+        expert = (self.forecast_default == "expert"
+                  and float(context.observation.rho.max()) > self.rho_danger)
+        before = search.simulations
+        action = search.consult(context.observation, search.expert_move if expert else decide)
+        self._search_flows += search.simulations - before
+        if chosen and not search.following:
+            return chosen[0]  # the policy's own move, grounded as usual
         kind = kind_of(action)
         if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
             return 0
