@@ -204,3 +204,25 @@ def test_skip_below_and_a_spent_budget_look_ahead_only_where_needed():
     assert copies["spent"] <= 2  # a budget of nothing: never a plan, the expert alone
     assert records["skip"]["steps"] == records["spent"]["steps"] == records["expert"]["steps"]
     assert records["skip"]["simulations"] < records["look"]["simulations"]
+
+
+def test_the_expert_default_checks_the_move_that_saves_stress_wide_25(tmp_path):
+    """stress_wide 25 (0000@276/L2+L3), 10 steps: when the look-ahead checks the policy's
+    move, the policy does nothing at step 2, the held forecast finds no death and the grid
+    dies at step 5; checking the expert's move in danger (``forecast_default: expert``) it
+    lives through all 10 steps."""
+    from hierzoo.agents.controllers import CHECKPOINT_DIR, resolve_controller
+    from hierzoo.agents.policy import load_checkpoint, save_checkpoint
+
+    shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")
+    steps = {}
+    for default in ("policy", "expert"):
+        path = tmp_path / f"{default}.pt"
+        save_checkpoint(path, shipped | {"search": shipped["search"] | {
+            "forecast_search": {}, "forecast_default": default}})
+        spec = resolve_controller("hier+safer", path)
+        env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": 10}, **spec.env_kwargs())
+        steps[default] = run_episode(env, spec.make_planner(), WIDE, WIDE.episodes[25],
+                                     episode_seed(0, 25), default, 10)["steps"]
+        env.close()
+    assert steps == {"policy": 5, "expert": 10}

@@ -58,7 +58,8 @@ def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
 
 @pytest.mark.parametrize("search, problem", [({"top_k": 0}, "top_k must be"),
                                              ({"penalties": {"split": 1.0}}, "split"),
-                                             ({"depth": 2}, "depth"), ("fast", "fast")])
+                                             ({"depth": 2}, "depth"), ("fast", "fast"),
+                                             ({"forecast_default": "oracle"}, "forecast_default")])
 def test_a_bad_search_key_is_one_clear_error(tmp_path, search, problem):
     path = _checkpoint(tmp_path / "bad.pt", search=search)
     with pytest.raises(CheckpointError, match=problem) as err:
