@@ -225,17 +225,13 @@ class GuidedPlanner(PolicyPlanner):
         """``best`` (priced ``score``), or optim's relieving move offered as the
         ``redispatch`` intent when it is predicted lower by ``min_gain``."""
         assert self._optim is not None
-        kept = context.ground("redispatch") if best == REDISPATCH else None  # paid already
         before = self._optim.simulations
-        choice = self._optim.relieve(context.observation, context, mask[0].numpy())
+        found = self._optim.relieving_move(context.observation, context, bool(mask[0, REDISPATCH]))
         self._search_flows += self._optim.simulations - before
-        if choice == REDISPATCH:
-            move = context.ground("redispatch").prediction
-            if move is not None and move.max_rho + self.min_gain < score:
-                return REDISPATCH
-            if kept is not None:  # optim's offer replaced the intent's own grounding
-                context.offer("redispatch", kept)
-        return best
+        if found is None or not found[1].max_rho + self.min_gain < score:
+            return best
+        context.offer("redispatch", Proposal(found[0], "redispatch", prediction=found[1]))
+        return REDISPATCH
 
     def _best_of(self, logits: np.ndarray, mask: torch.Tensor, context: PlannerContext,
                  top_k: int) -> tuple[int, float]:

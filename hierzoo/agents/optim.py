@@ -237,20 +237,24 @@ class OptimPlanner(Planner):
 
     # ----- the two modes ------------------------------------------------------------------
     def relieve(self, obs: BaseObservation, context: PlannerContext, mask: np.ndarray) -> int:
-        """Danger mode: the relieving move offered as the ``redispatch`` intent when it is
-        predicted safe and beats do nothing by ``min_gain`` (else 0)."""
+        """Danger mode: the relieving move offered as the ``redispatch`` intent (else 0)."""
+        found = self.relieving_move(obs, context, bool(mask[REDISPATCH]))
+        return 0 if found is None else self._offer(context, "redispatch", *found)
+
+    def relieving_move(self, obs: BaseObservation, context: PlannerContext,
+                       allowed: bool = True) -> tuple[BaseAction, Prediction] | None:
+        """The relieving move and its prediction when it is predicted safe and beats do
+        nothing by ``min_gain``; None otherwise, or when not ``allowed`` (the program is
+        solved all the same). Nothing is offered: the caller decides."""
         s = self.settings
-        noop = context.do_nothing()
-        base, pred = self._base(obs, noop)
+        base, pred = self._base(obs, context.do_nothing())
         controls = _controls(obs, base or obs, _susceptances(obs), False, s)
         action = self._solve(obs, controls, np.zeros(controls.problem.lower.size),
                              _prices(controls, s), s.relieve_flow_weight)
-        if action is None or not mask[REDISPATCH]:
-            return 0
+        if action is None or not allowed:
+            return None
         check = self._predict(obs, action)
-        if check.ok and check.max_rho < pred.max_rho - s.min_gain:
-            return self._offer(context, "redispatch", action, check)
-        return 0
+        return (action, check) if check.ok and check.max_rho < pred.max_rho - s.min_gain else None
 
     def recover(self, obs: BaseObservation, context: PlannerContext, mask: np.ndarray) -> int:
         """Safe mode: a reconnection and the move back toward the reference state, offered
