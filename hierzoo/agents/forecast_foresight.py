@@ -21,8 +21,7 @@ What changes against the teacher:
   divergence). A forecast held flat is often pessimistic (loads fall as often as they
   rise), so a warning alone never replaces the default move: only a searched way out does.
   Playing the plan's own moves instead (decided at predicted states) lost episodes the
-  expert survives (docs/FORESIGHT.md). With ``screen``, the plan first plays do nothing
-  after the default move, and the continuation expert runs only when that plan dies;
+  expert survives (docs/FORESIGHT.md);
 - predictions at a forecast node go through ``simulate`` at ``time_step=0`` (the node's
   own injections; :func:`hierzoo.predict.simulation.simulate_step`);
 - the chosen action is offered as the grounding of its kind of intent
@@ -83,15 +82,13 @@ class ForecastForesight(ForesightPlanner):
     privileged = False
 
     def __init__(self, tolerance: float = 0.03, horizon: int = 4,
-                 look_above: float | None = None, screen: bool = False,
-                 skip_below: float | None = None, flows_per_step: float | None = None,
+                 look_above: float | None = None, skip_below: float | None = None, flows_per_step: float | None = None,
                  flows_at_start: float = 0.0, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
         this max ρ the default move is played with no look-ahead (None: look ahead every
-        step). ``screen``: look ahead first with do nothing after the default move (one
-        power flow a step), and with the continuation expert only when that dies.
+        step).
         ``skip_below``: no look-ahead when the default move's one-step prediction (one power
         flow) is below this max ρ: on a forecast held flat, a move that leaves no line
         overloaded is followed by no game over the look-ahead could see.
@@ -104,7 +101,7 @@ class ForecastForesight(ForesightPlanner):
         super().__init__(horizon=horizon, **options)
         if not tolerance >= 0:
             raise ValueError("tolerance must be >= 0")
-        self.tolerance, self.look_above, self.screen = tolerance, look_above, screen
+        self.tolerance, self.look_above = tolerance, look_above
         self.skip_below = skip_below
         if flows_per_step is not None and not (flows_per_step >= 0 and flows_at_start >= 0):
             raise ValueError("flows_per_step and flows_at_start must be >= 0")
@@ -185,19 +182,9 @@ class ForecastForesight(ForesightPlanner):
         return self._decided
 
     def _fresh_plan(self) -> Rollout:
-        """A plan that starts with the default move; with ``screen``, do nothing after it
-        when that survives the horizon (the continuation expert then never runs)."""
+        """A plan that starts with the default move (the continuation extends it)."""
         plan = Rollout(env=self._copy(None))
         self._step(plan, self._decision())
-        if self.screen and not (plan.over or plan.ended):
-            assert plan.env is not None
-            cheap = Rollout(list(plan.actions), list(plan.rhos), self._copy(plan.env))
-            noop = self._grounder_for().do_nothing()
-            self._extend(cheap, lambda _obs: noop)
-            if self._survives(cheap):
-                plan.close()
-                return cheap
-            cheap.close()
         return plan
 
     def _about_to_play(self, plan: Rollout) -> None:

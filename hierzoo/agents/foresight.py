@@ -37,7 +37,6 @@ the continuation policy. Copies (about 30 ms each on case14) are counted in :att
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import islice
 
@@ -185,13 +184,10 @@ class ForesightPlanner(Planner):
         """A new plan from the real state (a hook: here, an empty one on a fresh copy)."""
         return Rollout(env=self._copy(None))
 
-    def _extend(self, r: Rollout, policy: Callable[[BaseObservation], BaseAction] | None = None
-                ) -> None:
-        """Play ``policy`` (default: the continuation policy) on ``r``'s copy until the
-        horizon or its end."""
-        policy = policy or self._continuation
+    def _extend(self, r: Rollout) -> None:
+        """Play the continuation policy on ``r``'s copy until the horizon or its end."""
         while r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon:
-            self._step(r, policy(r.env.current_obs))
+            self._step(r, self._continuation(r.env.current_obs))
 
     def _advance(self, plan: Rollout) -> BaseAction:
         """The plan's first action, taken off it; the state it predicts is checked next step."""
