@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 import hierzoo
-from hierzoo.agents.controllers import SCRIPTED
+from hierzoo.agents.controllers import CHECKPOINT_DIR, SCRIPTED, resolve_controller
 from hierzoo.agents.forecast_foresight import (
     ExactForecastForesight,
     ForecastForesight,
     WatchfulForecastForesight,
     forecast_env,
 )
+from hierzoo.agents.policy import load_checkpoint, save_checkpoint
 from hierzoo.agents.privileged import FuturePort, bind_privileged, is_privileged
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
@@ -32,6 +33,23 @@ def _env(steps: int, index: int, mode: str = "hierarchical") -> hierzoo.raw_env:
     grid2op_private.canonical_opponent(env.grid_env, 0, steps)
     env.reset(seed=0, options=WIDE.reset_options(WIDE.episodes[index], steps))
     return env
+
+
+def _shipped_with(path, **search):
+    """The shipped hier.pt with ``search`` added to its search key, saved at ``path``."""
+    shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")
+    save_checkpoint(path, shipped | {"search": shipped["search"] | search})
+    return path
+
+
+def _play_guided(checkpoint, index: int, steps: int, planner=None) -> dict:
+    """The record of ``hier+safer`` with ``checkpoint`` on stress_wide episode ``index``."""
+    spec = resolve_controller("hier+safer", checkpoint)
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, **spec.env_kwargs())
+    record = run_episode(env, planner or spec.make_planner(), WIDE, WIDE.episodes[index],
+                         episode_seed(0, index), "hier+safer", steps)
+    env.close()
+    return record
 
 
 def test_a_forecast_env_starts_at_the_observation_and_foresees_the_game_over():
@@ -140,37 +158,25 @@ def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_k
     """stress_wide 40 (0001@96/L17): the shipped guided planner ends it at step 3 by
     overflow; with a ``forecast_search`` key it follows a sequence searched on forecast
     envs and lasts 8 steps. Its flows include the look-ahead's."""
-    from hierzoo.agents.controllers import CHECKPOINT_DIR, resolve_controller
-    from hierzoo.agents.policy import load_checkpoint, save_checkpoint
+    path = _shipped_with(tmp_path / "lookahead.pt", forecast_search={})
+    planner = resolve_controller("hier+safer", path).make_planner()
+    consult, followed = planner.forecast_search.consult, []
 
-    shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")
-    path = tmp_path / "lookahead.pt"
-    save_checkpoint(path, shipped | {"search": shipped["search"] | {"forecast_search": {}}})
-    records, followed = {}, []
-    for name, ckpt in (("plain", CHECKPOINT_DIR / "hier.pt"), ("lookahead", path)):
-        spec = resolve_controller("hier+safer", ckpt)
-        planner = spec.make_planner()
-        if name == "lookahead":
-            consult = planner.forecast_search.consult
+    def tracing(*args):
+        action = consult(*args)
+        followed.append(planner.forecast_search.following)
+        return action
 
-            def tracing(*args, consult=consult, planner=planner):
-                action = consult(*args)
-                followed.append(planner.forecast_search.following)
-                return action
-
-            planner.forecast_search.consult = tracing
-        env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": 8}, **spec.env_kwargs())
-        records[name] = run_episode(env, planner, WIDE, WIDE.episodes[40], episode_seed(0, 40),
-                                    name, 8)
-        env.close()
+    planner.forecast_search.consult = tracing
+    records = {"plain": _play_guided(CHECKPOINT_DIR / "hier.pt", 40, 8),
+               "lookahead": _play_guided(path, 40, 8, planner)}
     assert records["plain"]["steps"] == 3 and records["plain"]["failure_mode"] == "overload"
     assert records["lookahead"]["steps"] == 8 and records["lookahead"]["survived"]
     assert any(followed) and records["lookahead"]["simulations"] > 10 * records["plain"]["simulations"]
 
 
 def test_a_bad_forecast_search_key_is_one_clear_error(tmp_path):
-    from hierzoo.agents.controllers import resolve_controller
-    from hierzoo.agents.policy import CheckpointError, RowPolicy, save_checkpoint
+    from hierzoo.agents.policy import CheckpointError, RowPolicy
 
     net = RowPolicy()
     path = tmp_path / "bad.pt"
@@ -211,18 +217,7 @@ def test_the_expert_default_checks_the_move_that_saves_stress_wide_25(tmp_path):
     move, the policy does nothing at step 2, the held forecast finds no death and the grid
     dies at step 5; checking the expert's move in danger (``forecast_default: expert``) it
     lives through all 10 steps."""
-    from hierzoo.agents.controllers import CHECKPOINT_DIR, resolve_controller
-    from hierzoo.agents.policy import load_checkpoint, save_checkpoint
-
-    shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")
-    steps = {}
-    for default in ("policy", "expert"):
-        path = tmp_path / f"{default}.pt"
-        save_checkpoint(path, shipped | {"search": shipped["search"] | {
-            "forecast_search": {}, "forecast_default": default}})
-        spec = resolve_controller("hier+safer", path)
-        env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": 10}, **spec.env_kwargs())
-        steps[default] = run_episode(env, spec.make_planner(), WIDE, WIDE.episodes[25],
-                                     episode_seed(0, 25), default, 10)["steps"]
-        env.close()
+    steps = {default: _play_guided(_shipped_with(tmp_path / f"{default}.pt", forecast_search={},
+                                                 forecast_default=default), 25, 10)["steps"]
+             for default in ("policy", "expert")}
     assert steps == {"policy": 5, "expert": 10}
