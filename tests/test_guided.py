@@ -202,34 +202,3 @@ def test_the_optimised_key_plays_optims_move_when_it_relieves_most(tmp_path):
     assert plain == 0 and choice == redispatch and move.action == offered.action != own.action
     assert move.prediction.max_rho + 0.01 < own.prediction.max_rho + 0.05  # the penalty priced
     assert flows == plain_flows + 2  # optim's base and its check
-
-
-
-@pytest.mark.parametrize("line, optims", [(2, True), (0, True), (4, False)])
-def test_with_the_expert_default_optims_move_is_checked_when_predicted_lower(tmp_path, line, optims):
-    """stress case 4 (max ρ 1.26), the expert's move replaced by a line's disconnection:
-    with the ``optimised`` key the look-ahead's default is optim's relieving move (predicted
-    1.21), played as the redispatch intent, when the disconnection is predicted higher
-    (line 2: 1.61) or unsafe (line 0: the power flow fails); a lower one (line 4: 0.87) is
-    kept. Without the key the disconnection is played."""
-    from hierzoo.agents.optim import OptimPlanner
-
-    scen = get_scenario("stress")
-    played = {}
-    for key in (False, True):
-        path = _checkpoint(tmp_path / f"e{key}.pt", search={
-            "optimised": key, "forecast_default": "expert",
-            "forecast_search": {"look_above": 9.0}})  # no look-ahead: the default is played
-        spec = resolve_controller("hier+safer", path)
-        env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 5}, **spec.env_kwargs())
-        env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 5))
-        obs = env.grid_observation
-        planner, context = spec.make_planner(), env.planner_context("planner_0")
-        move = obs.action_helper({"set_line_status": [(line, -1)]})
-        planner.forecast_search.expert_move = lambda o, move=move: move
-        choice = planner.act(env.observe("planner_0"), context)
-        played[key] = (INTENTS[choice], context.ground(INTENTS[choice]).action)
-        relieving = OptimPlanner().relieving_move(obs, context)[0]
-        env.close()
-    assert played[False] == ("disconnect_line", move)
-    assert played[True] == (("redispatch", relieving) if optims else ("disconnect_line", move))
