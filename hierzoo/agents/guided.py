@@ -45,7 +45,6 @@ from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
 from hierzoo.agents.teacher import DISCONNECT_PENALTY
-from hierzoo.predict.simulation import Prediction, predict
 
 RECONNECT = INTENTS.index("reconnect_line")
 REDISPATCH = INTENTS.index("redispatch")
@@ -84,8 +83,7 @@ class GuidedPlanner(PolicyPlanner):
         survive replaces it (``None``: no look-ahead). It plans for the whole grid: one
         planner only. ``forecast_default``: the move it checks in danger, ``policy`` (this
         planner's) or ``expert`` (the expert's one-step rule, as ``foresight_forecast``
-        plays; with ``optimised``, optim's relieving move instead when predicted lower by
-        ``min_gain``).
+        plays).
         ``optimised``: in danger, the relieving move of ``optim`` (redispatch, curtailment
         and storage sized by a DC program, :mod:`hierzoo.agents.optim`) is one more
         candidate, played as the ``redispatch`` intent when predicted lower than the best
@@ -176,26 +174,11 @@ class GuidedPlanner(PolicyPlanner):
             self._search_flows += proposal.simulations
             return proposal.action
 
-        def expert_or_optimised(obs: BaseObservation) -> BaseAction:
-            # the expert's move, or optim's (with the optimised key) when predicted lower
-            move = search.expert_move(obs)
-            found = self._relieving_move(context, bool(observation["action_mask"][REDISPATCH]))
-            if found is None:
-                return move
-            if move.can_affect_something():  # else optim's move beats doing nothing already
-                self._search_flows += 1
-                check = predict(obs, move)
-                if check.ok and not found[1].max_rho + self.min_gain < check.max_rho:
-                    return move
-            context.offer("redispatch", Proposal(found[0], "redispatch", prediction=found[1]))
-            chosen.append(REDISPATCH)
-            return found[0]
-
         search = self._forecast_search
         expert = (self.forecast_default == "expert"
                   and float(context.observation.rho.max()) > self.rho_danger)
         before = search.simulations
-        action = search.consult(context.observation, expert_or_optimised if expert else decide)
+        action = search.consult(context.observation, search.expert_move if expert else decide)
         self._search_flows += search.simulations - before
         if chosen and not search.following:
             return chosen[0]  # the policy's own move, grounded as usual
@@ -210,6 +193,8 @@ class GuidedPlanner(PolicyPlanner):
         rho = float(context.observation.rho.max())
         if rho > self.rho_danger:
             best, score = self._best_of(logits, mask, context, self.top_k)
+            if self._optim is None or not _whole_grid(context):
+                return best
             return self._or_optimised(best, score, context, mask)
         if self.watch_above is not None:
             zone = np.asarray(context.zone_lines).tobytes()
@@ -239,22 +224,14 @@ class GuidedPlanner(PolicyPlanner):
                       mask: torch.Tensor) -> int:
         """``best`` (priced ``score``), or optim's relieving move offered as the
         ``redispatch`` intent when it is predicted lower by ``min_gain``."""
-        found = self._relieving_move(context, bool(mask[0, REDISPATCH]))
+        assert self._optim is not None
+        before = self._optim.simulations
+        found = self._optim.relieving_move(context.observation, context, bool(mask[0, REDISPATCH]))
+        self._search_flows += self._optim.simulations - before
         if found is None or not found[1].max_rho + self.min_gain < score:
             return best
         context.offer("redispatch", Proposal(found[0], "redispatch", prediction=found[1]))
         return REDISPATCH
-
-    def _relieving_move(self, context: PlannerContext, allowed: bool
-                        ) -> tuple[BaseAction, Prediction] | None:
-        """optim's relieving move and its prediction (None without the ``optimised`` key, for
-        a zonal planner, or when it does not relieve), its power flows counted."""
-        if self._optim is None or not _whole_grid(context):
-            return None
-        before = self._optim.simulations
-        found = self._optim.relieving_move(context.observation, context, allowed)
-        self._search_flows += self._optim.simulations - before
-        return found
 
     def _best_of(self, logits: np.ndarray, mask: torch.Tensor, context: PlannerContext,
                  top_k: int) -> tuple[int, float]:
