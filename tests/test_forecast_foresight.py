@@ -10,6 +10,7 @@ import pytest
 import hierzoo
 from hierzoo.agents.controllers import CHECKPOINT_DIR, SCRIPTED, resolve_controller
 from hierzoo.agents.forecast_foresight import (
+    FLOW_PARTS,
     ExactForecastForesight,
     ForecastForesight,
     WatchfulForecastForesight,
@@ -157,7 +158,8 @@ def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
 def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_key(tmp_path):
     """stress_wide 40 (0001@96/L17): the shipped guided planner ends it at step 3 by
     overflow; with a ``forecast_search`` key it follows a sequence searched on forecast
-    envs and lasts 8 steps. Its flows include the look-ahead's."""
+    envs and lasts 8 steps. Its flows include the look-ahead's, split by what they paid
+    for: the followed search among them, the parts adding up to the look-ahead's total."""
     path = _shipped_with(tmp_path / "lookahead.pt", forecast_search={})
     planner = resolve_controller("hier+safer", path).make_planner()
     consult, followed = planner.forecast_search.consult, []
@@ -173,6 +175,10 @@ def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_k
     assert records["plain"]["steps"] == 3 and records["plain"]["failure_mode"] == "overload"
     assert records["lookahead"]["steps"] == 8 and records["lookahead"]["survived"]
     assert any(followed) and records["lookahead"]["simulations"] > 10 * records["plain"]["simulations"]
+    parts = planner.forecast_search.flows_by_part
+    assert set(parts) == set(FLOW_PARTS) and min(parts.values()) >= 0
+    assert sum(parts.values()) == planner.forecast_search.simulations
+    assert parts["search_followed"] > 0 and parts["default"] == 0  # the policy's moves: its own
 
 
 def test_a_bad_forecast_search_key_is_one_clear_error(tmp_path):

@@ -33,7 +33,9 @@ What changes against the teacher:
 perfect forecast, and so how much of the gap to the teacher is the forecast's.
 
 Every power flow is counted in :attr:`simulations`, as the teacher counts them; building a
-forecast env or copying one is counted in :attr:`copies`.
+forecast env or copying one is counted in :attr:`copies`. :attr:`flows_by_part` says what
+they paid for (``eval/flow_split.py`` prints it per run): the default moves, the searches
+(whose sequence was followed or not), the rest being the look-ahead's checks.
 """
 
 from __future__ import annotations
@@ -50,6 +52,9 @@ from hierzoo.agents.foresight import ForesightPlanner, Rollout
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.privileged import FuturePort
 from hierzoo.predict.simulation import predict
+
+#: What :attr:`ForecastForesight.flows_by_part` splits the power flows into.
+FLOW_PARTS = ("default", "check", "search_followed", "search_unfollowed")
 
 #: A forecast env holds this many horizons of rows: a plan kept for several real steps is
 #: extended a step per step on the env it was built on.
@@ -113,6 +118,7 @@ class ForecastForesight(ForesightPlanner):
         """Is this step's action a searched sequence's (else the default move)?"""
         self._decide: Callable[[BaseObservation], BaseAction] = self._continuation
         self._decided: BaseAction | None = None
+        self._parts = dict.fromkeys(FLOW_PARTS, 0)
 
     def bind_future(self, port) -> None:  # pragma: no cover - never privileged
         raise RuntimeError("foresight_forecast plays on forecasts, never the real future")
@@ -170,6 +176,16 @@ class ForecastForesight(ForesightPlanner):
         return self._continuation(obs)
 
     @property
+    def flows_by_part(self) -> dict[str, int]:
+        """:attr:`simulations` split by what they paid for (:data:`FLOW_PARTS`): the
+        default moves (``decide``'s flows only when it counts them here, as the expert's
+        move does), the searches whose sequence was followed or not, and the checks (the
+        look-ahead's plans and ``skip_below``'s predictions: the rest)."""
+        parts = dict(self._parts)
+        parts["check"] = self.simulations - sum(parts.values())
+        return parts
+
+    @property
     def following(self) -> bool:
         """Does this step play a searched sequence (else the default move)?"""
         return self._following
@@ -178,8 +194,17 @@ class ForecastForesight(ForesightPlanner):
         """The default move at the real observation, decided once a step."""
         if self._decided is None:
             assert self._obs is not None
+            before = self.simulations
             self._decided = self._decide(self._obs)
+            self._parts["default"] += self.simulations - before
         return self._decided
+
+    def _search(self, obs: BaseObservation, baseline: Rollout) -> Rollout:
+        before = self.simulations
+        plan = super()._search(obs, baseline)
+        followed = plan.fixed > 0 and self._survives(plan)
+        self._parts["search_followed" if followed else "search_unfollowed"] += self.simulations - before
+        return plan
 
     def _fresh_plan(self) -> Rollout:
         """A plan that starts with the default move (the continuation extends it)."""
