@@ -3,22 +3,31 @@
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
+
+# the process's umask, read once (os.umask can only be read by setting it)
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[Any]], None],
                  binary: bool = False) -> None:
     """Call ``write(fh)`` on a temporary file beside ``path``, then rename it over ``path``.
 
-    A failure or an interruption leaves ``path`` as it was and no temporary file behind.
+    A failure or an interruption leaves ``path`` as it was and no temporary file behind. The
+    file gets the mode ``open`` would give it (an existing file's own, else 0o666 less the
+    umask), not the temporary file's owner-only 0o600.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = stat.S_IMODE(path.stat().st_mode) if path.exists() else 0o666 & ~_UMASK
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, mode)
         with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
             write(fh)
         os.replace(tmp, path)

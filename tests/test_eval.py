@@ -318,3 +318,19 @@ def test_expert_is_bounded_and_quiet_out_of_danger(stress_env):
         env.step(int(env.observe("shield_0")["action_mask"].argmax()))
     assert acted_in_danger > 0 and quiet > 0
     env.close()
+
+
+def test_a_written_file_is_readable_as_open_would_leave_it(tmp_path):
+    """Not the temporary file's owner-only 0o600: a new file gets 0o666 less the umask (a
+    results file, a checkpoint others load), an existing one keeps its own mode."""
+    import os
+
+    umask = os.umask(0)  # read it (set, then set back)
+    os.umask(umask)
+    atomic_write(tmp_path / "new.json", lambda fh: fh.write("{}"))
+    kept = tmp_path / "kept.json"
+    kept.write_text("old")
+    kept.chmod(0o640)
+    atomic_write(kept, lambda fh: fh.write("new"))
+    assert (tmp_path / "new.json").stat().st_mode & 0o777 == 0o666 & ~umask
+    assert kept.stat().st_mode & 0o777 == 0o640 and kept.read_text() == "new"
