@@ -199,12 +199,9 @@ class ForecastForesight(ForesightPlanner):
             self._parts["default"] += self.simulations - before
         return self._decided
 
-    def _search(self, obs: BaseObservation, baseline: Rollout) -> Rollout:
-        before = self.simulations
-        plan = super()._search(obs, baseline)
-        followed = plan.fixed > 0 and self._survives(plan)
-        self._parts["search_followed" if followed else "search_unfollowed"] += self.simulations - before
-        return plan
+    def _searched(self, plan: Rollout, flows: int) -> None:
+        followed = plan.fixed > 0 and self._survives(plan)  # what _about_to_play will find
+        self._parts["search_followed" if followed else "search_unfollowed"] += flows
 
     def _fresh_plan(self) -> Rollout:
         """A plan that starts with the default move (the continuation extends it)."""

@@ -151,7 +151,9 @@ class ForesightPlanner(Planner):
         """This step's action: the plan's first, after a search when the plan dies."""
         plan = self._current_plan(obs.rho)
         if plan.over and self._step_index >= self._retry_at:
+            before = self.simulations
             plan = self._plan = self._search(obs, plan)
+            self._searched(plan, self.simulations - before)
             # a search that finds no surviving sequence is retried later, ever less often
             # (a grid that no sequence saves would otherwise pay for one every step)
             self._failures = 0 if self._survives(plan) else self._failures + 1
@@ -162,6 +164,9 @@ class ForesightPlanner(Planner):
 
     def _about_to_play(self, plan: Rollout) -> None:
         """Called with the plan whose first action this step plays (a hook; nothing here)."""
+
+    def _searched(self, plan: Rollout, flows: int) -> None:
+        """Called after each search with the plan it chose and its power flows (a hook)."""
 
     # ----- the plan, kept across steps while the real state is the predicted one ---------------
     def _plan_holds(self, rho: np.ndarray) -> bool:
