@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from hierzoo.atomic import atomic_write
 from hierzoo.evaluation.journal import read_records
@@ -41,6 +42,30 @@ def points(runs: list[str], scenario: str) -> dict[str, tuple[float, int, int]]:
     return out
 
 
+#: Where a point's label may go (offset in points, alignment), tried in this order.
+LABEL_PLACES = [(6, 5, "left"), (6, -11, "left"), (-6, 5, "right"), (-6, -11, "right"),
+                (6, 15, "left"), (6, -21, "left"), (-6, 15, "right"), (-6, -21, "right"),
+                (6, 25, "left"), (6, -31, "left")]
+
+
+def _untangle(fig: Any, labels: list[Any]) -> None:
+    """Move each label to the first of :data:`LABEL_PLACES` where it overlaps no label placed
+    before it (else leave it at the first): crowded points stay readable."""
+    renderer = fig.canvas.get_renderer()
+    placed: list[Any] = []
+    for ann in labels:
+        for dx, dy, ha in LABEL_PLACES:
+            ann.set_position((dx, dy))
+            ann.set_ha(ha)
+            box = ann.get_window_extent(renderer).expanded(1.05, 1.15)
+            if not any(box.overlaps(other) for other in placed):
+                break
+        else:
+            ann.set_position(LABEL_PLACES[0][:2])
+            ann.set_ha(LABEL_PLACES[0][2])
+        placed.append(ann.get_window_extent(renderer))
+
+
 def plot(found: dict[str, tuple[float, int, int]], scenario: str, out: Path,
          max_flows: float | None, min_survival: int | None,
          highlight: tuple[str, ...] = ()) -> None:
@@ -51,15 +76,16 @@ def plot(found: dict[str, tuple[float, int, int]], scenario: str, out: Path,
 
     fig, ax = plt.subplots(figsize=(10, 6.5))
     ordered = sorted(found.items(), key=lambda kv: (kv[1][1], kv[1][0]))
-    for i, (label, (flows, survived, n)) in enumerate(ordered):
+    labels = []
+    for label, (flows, survived, n) in ordered:
         lo, hi = wilson(survived, n)
         x = max(flows, 0.01)  # do nothing computes none: drawn at the axis' left edge
         color = "tab:red" if label in highlight else "tab:blue"
         ax.errorbar([x], [survived], yerr=[[survived - lo * n], [hi * n - survived]], fmt="o",
                     capsize=3, color=color, alpha=0.8)
-        # neighbours in survival alternate above and below their point
-        ax.annotate(label, (x, survived), textcoords="offset points",
-                    xytext=(6, 5 if i % 2 else -11), fontsize=7.5, color=color)
+        labels.append(ax.annotate(label, (x, survived), textcoords="offset points",
+                                  xytext=LABEL_PLACES[0][:2], ha=LABEL_PLACES[0][2],
+                                  fontsize=7.5, color=color))
     if max_flows is not None:
         ax.axvline(max_flows, ls="--", color="grey", lw=1)
     if min_survival is not None:
@@ -70,6 +96,7 @@ def plot(found: dict[str, tuple[float, int, int]], scenario: str, out: Path,
     ax.set_xlim(0.005, 6 * max(max(v[0] for v in found.values()), 1.0))  # room for labels
     ax.grid(alpha=0.3)
     fig.tight_layout()
+    _untangle(fig, labels)  # once the axes' scales, limits and place are final
     atomic_write(out, lambda fh: fig.savefig(fh, format=out.suffix.lstrip(".") or "png",
                                              dpi=130), binary=True)
     plt.close(fig)
