@@ -48,7 +48,7 @@ LABEL_PLACES = [(6, 5, "left"), (6, -11, "left"), (-6, 5, "right"), (-6, -11, "r
                 (6, 25, "left"), (6, -31, "left")]
 
 
-def _untangle(fig: Any, labels: list[Any]) -> None:
+def untangle(fig: Any, labels: list[Any]) -> None:
     """Move each label to the first of :data:`LABEL_PLACES` where it overlaps no label placed
     before it (else leave it at the first): crowded points stay readable."""
     renderer = fig.canvas.get_renderer()
@@ -96,7 +96,7 @@ def plot(found: dict[str, tuple[float, int, int]], scenario: str, out: Path,
     ax.set_xlim(0.005, 6 * max(max(v[0] for v in found.values()), 1.0))  # room for labels
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    _untangle(fig, labels)  # once the axes' scales, limits and place are final
+    untangle(fig, labels)  # once the axes' scales, limits and place are final
     atomic_write(out, lambda fh: fig.savefig(fh, format=out.suffix.lstrip(".") or "png",
                                              dpi=130), binary=True)
     plt.close(fig)

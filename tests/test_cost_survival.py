@@ -57,7 +57,7 @@ def test_labels_of_points_at_the_same_place_do_not_overlap():
     ax.set(xscale="log", xlim=(0.005, 100), ylim=(20, 90))
     labels = [ax.annotate(text, (2.14, 63), textcoords="offset points", xytext=(6, 5))
               for text in ("expert", "hier_forecast.pt key, no look-ahead", "a third")]
-    cost_survival._untangle(fig, labels)
+    cost_survival.untangle(fig, labels)
     boxes = [a.get_window_extent(fig.canvas.get_renderer()) for a in labels]
     plt.close(fig)
     assert not any(boxes[i].overlaps(boxes[j]) for i in range(3) for j in range(i + 1, 3))
