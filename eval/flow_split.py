@@ -30,8 +30,9 @@ from typing import Any
 
 from tqdm import tqdm
 
+from hierzoo.agents.controllers import resolve_controller
 from hierzoo.atomic import atomic_write
-from hierzoo.evaluation.flows import WORKER, init_worker, look_ahead_of, play_split, summary, table
+from hierzoo.evaluation.flows import init_worker, look_ahead_of, play_split, summary, table
 from hierzoo.evaluation.journal import read_records
 from hierzoo.evaluation.scenarios import get_scenario
 from hierzoo.workers import WorkerPool
@@ -52,16 +53,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--versus", type=Path, help="a run of the same scenario: split saved episodes out")
     p.add_argument("--out", type=Path, help="JSON of the per-episode parts and the summaries")
     args = p.parse_args(argv)
-    try:
+    try:  # checked here, before any worker starts: no env is built for it
         scen = get_scenario(args.scenario)
-        init_worker(args.controller, args.checkpoint, args.scenario)
-        look_ahead_of(WORKER["spec"].make_planner())
+        look_ahead_of(resolve_controller(args.controller, args.checkpoint).make_planner())
         versus = None if args.versus is None else {
             r["episode"]: r for r in read_records(args.versus).values() if r["scenario"] == scen.name}
     except (ValueError, OSError) as exc:
         print(f"flow_split.py: error: {exc}", file=sys.stderr)
         return 2
-    WORKER["env"].close()
     indices = list(range(len(scen.episodes)))[: args.episodes]
     rows: list[dict[str, Any]] = [{}] * len(indices)
     with WorkerPool(play_split, workers=args.workers, initializer=init_worker,
@@ -70,9 +69,10 @@ def main(argv: list[str] | None = None) -> int:
             rows[i] = row
     groups = {"all": rows}
     if versus is not None:
-        saved = [r for r in rows if r["survived"] and r["episode"] in versus
-                 and not versus[r["episode"]]["survived"]]
-        groups |= {"saved": saved, "the others": [r for r in rows if r not in saved]}
+        saved = {r["episode"] for r in rows if r["survived"] and r["episode"] in versus
+                 and not versus[r["episode"]]["survived"]}
+        groups |= {"saved": [r for r in rows if r["episode"] in saved],
+                   "the others": [r for r in rows if r["episode"] not in saved]}
     print(f"{args.controller} on {scen.name}: {sum(r['survived'] for r in rows)}/{len(rows)} survived")
     print(table(groups))
     if args.out is not None:

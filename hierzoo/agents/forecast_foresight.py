@@ -87,8 +87,8 @@ class ForecastForesight(ForesightPlanner):
     privileged = False
 
     def __init__(self, tolerance: float = 0.03, horizon: int = 4,
-                 look_above: float | None = None, skip_below: float | None = None, flows_per_step: float | None = None,
-                 flows_at_start: float = 0.0, **options):
+                 look_above: float | None = None, skip_below: float | None = None,
+                 flows_per_step: float | None = None, flows_at_start: float = 0.0, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
