@@ -227,3 +227,57 @@ def test_the_expert_default_checks_the_move_that_saves_stress_wide_25(tmp_path):
                                                  forecast_default=default), 25, 10)["steps"]
              for default in ("policy", "expert")}
     assert steps == {"policy": 5, "expert": 10}
+
+
+def test_when_the_default_moves_plan_dies_a_surviving_fallback_is_followed_with_no_search():
+    """stress_wide 22 (do nothing dies at step 3): with do nothing as the default move and
+    the expert's move as the fallback, the step the default's plan dies plays the fallback's
+    move, followed, with no search; its plan's flows are the ``fallback`` part. With no
+    fallback the search runs there instead."""
+    for fallback in (True, False):
+        env, search = _env(10, DOOMED), ForecastForesight()
+        search.reset(0)
+        grid, tried = env.grid_env, []
+
+        def expert(obs, tried=tried, search=search):
+            tried.append(search.expert_move(obs))
+            return tried[-1]
+
+        for _ in range(3):
+            noop = grid.action_space({})
+            action = search.consult(grid.current_obs, lambda obs, noop=noop: noop,
+                                    expert if fallback else None)
+            if search.following or search.searches:
+                break
+            grid.step(action)
+        env.close()
+        parts = search.flows_by_part
+        assert sum(parts.values()) == search.simulations
+        if fallback:
+            assert search.following and search.searches == 0 and action == tried[-1] != noop
+            assert parts["fallback"] > 0 and parts["search_followed"] == 0
+        else:
+            assert search.searches == 1 and parts["fallback"] == 0
+
+
+def test_hier_forecast_follows_optims_move_where_the_experts_plan_dies():
+    """stress_wide 25 (0000@276/L2+L3), 20 steps, with hier_forecast.pt's keys (the expert's
+    move checked in danger, ``optimised``): once, the expert's move's plan dies and optim's
+    relieving move's plan survives; that move is played as the redispatch intent, with no
+    search that step."""
+    from hierzoo.actions.intents import INTENTS
+
+    planner = resolve_controller("hier+safer", CHECKPOINT_DIR / "hier_forecast.pt").make_planner()
+    search, act, fallbacks = planner.forecast_search, planner.act, []
+
+    def tracing(observation, context):
+        before = (search.flows_by_part["fallback"], search.searches)
+        intent = act(observation, context)
+        if search.flows_by_part["fallback"] > before[0]:
+            fallbacks.append((intent, search.following, search.searches - before[1]))
+        return intent
+
+    planner.act = tracing
+    record = _play_guided(CHECKPOINT_DIR / "hier_forecast.pt", 25, 20, planner)
+    assert record["survived"] and fallbacks
+    assert all(f == (INTENTS.index("redispatch"), True, 0) for f in fallbacks)

@@ -92,6 +92,18 @@ def test_optim_is_deterministic_and_its_move_is_exposed(congested):
     assert actions[0] == actions[1]
 
 
+
+def test_a_move_of_injections_alone_is_of_the_redispatch_kind(congested):
+    """Curtailment or storage without redispatch (optim's move can be either) is an
+    injection move, offered as the redispatch intent, not a topology one."""
+    from hierzoo.actions.intents import kind_of
+
+    space = congested.grid_env.action_space
+    renewable = int(np.flatnonzero(space.gen_renewable)[0])
+    assert kind_of(space({"curtail": [(renewable, 0.5)]})) == "redispatch"
+    assert kind_of(space({"set_bus": {"lines_or_id": [(0, 2)]}})) == "topology"
+    assert kind_of(space({})) == "do_nothing"
+
 def test_a_solver_failure_is_do_nothing(congested, monkeypatch):
     monkeypatch.setattr(optim, "solve_dispatch", lambda *args, **kwargs: None)
     planner = optim.OptimPlanner()

@@ -61,8 +61,8 @@ def kind_of(action: BaseAction) -> str:
     """The kind (:data:`INTENTS`) of a concrete action, from what it sets."""
     if not action.can_affect_something():
         return "do_nothing"
-    if np.any(action.redispatch):
-        return "redispatch"
+    if np.any(action.redispatch) or np.any(action.curtail >= 0) or np.any(action.storage_p):
+        return "redispatch"  # a move of injections: optim's curtailment and storage are one
     status = action.line_set_status
     if np.any(status < 0):
         return "disconnect_line"

@@ -34,8 +34,9 @@ perfect forecast, and so how much of the gap to the teacher is the forecast's.
 
 Every power flow is counted in :attr:`simulations`, as the teacher counts them; building a
 forecast env or copying one is counted in :attr:`copies`. :attr:`flows_by_part` says what
-they paid for (``eval/flow_split.py`` prints it per run): the default moves, the searches
-(whose sequence was followed or not), the rest being the look-ahead's checks.
+they paid for (``eval/flow_split.py`` prints it per run): the default moves, the fallback
+moves' plans that were followed, the searches (whose sequence was followed or not), the rest
+being the look-ahead's checks.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ from hierzoo.agents.privileged import FuturePort
 from hierzoo.predict.simulation import predict
 
 #: What :attr:`ForecastForesight.flows_by_part` splits the power flows into.
-FLOW_PARTS = ("default", "check", "search_followed", "search_unfollowed")
+FLOW_PARTS = ("default", "check", "fallback", "search_followed", "search_unfollowed")
 
 #: A forecast env holds this many horizons of rows: a plan kept for several real steps is
 #: extended a step per step on the env it was built on.
@@ -118,6 +119,7 @@ class ForecastForesight(ForesightPlanner):
         """Is this step's action a searched sequence's (else the default move)?"""
         self._decide: Callable[[BaseObservation], BaseAction] = self._continuation
         self._decided: BaseAction | None = None
+        self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
         self._parts = dict.fromkeys(FLOW_PARTS, 0)
 
     def bind_future(self, port) -> None:  # pragma: no cover - never privileged
@@ -138,14 +140,18 @@ class ForecastForesight(ForesightPlanner):
         context.offer(kind, Proposal(action, kind))
         return INTENTS.index(kind)
 
-    def consult(self, obs: BaseObservation,
-                decide: Callable[[BaseObservation], BaseAction]) -> BaseAction:
+    def consult(self, obs: BaseObservation, decide: Callable[[BaseObservation], BaseAction],
+                fallback: Callable[[BaseObservation], BaseAction | None] | None = None
+                ) -> BaseAction:
         """This step's action: the next one of a searched sequence being followed, else the
         default move ``decide(obs)`` (decided on the real observation, once). The look-ahead
         starts its plan with that move; when the plan dies within the horizon, the search
         runs, and a sequence it finds that survives is followed from this step on.
-        :attr:`following` says which of the two this step plays."""
-        self._obs, self._decide, self._decided = obs, decide, None
+        ``fallback(obs)``, when given, is a second move (or None) tried first when the
+        default's plan dies: its plan, that move then the continuation, is followed like a
+        searched sequence when it survives the horizon, and no search runs. :attr:`following`
+        says whether this step plays a followed sequence (else the default move)."""
+        self._obs, self._decide, self._decided, self._fallback = obs, decide, None, fallback
         self._close_root()
         if self._plan is not None and not self._following:
             self._drop()  # no searched sequence to follow: look ahead afresh from the real state
@@ -179,8 +185,9 @@ class ForecastForesight(ForesightPlanner):
     def flows_by_part(self) -> dict[str, int]:
         """:attr:`simulations` split by what they paid for (:data:`FLOW_PARTS`): the
         default moves (``decide``'s flows only when it counts them here, as the expert's
-        move does), the searches whose sequence was followed or not, and the checks (the
-        look-ahead's plans and ``skip_below``'s predictions: the rest)."""
+        move does), the followed plans of ``consult``'s fallback moves, the searches whose
+        sequence was followed or not, and the checks (the look-ahead's plans, fallback
+        plans that died and ``skip_below``'s predictions: the rest)."""
         parts = dict(self._parts)
         parts["check"] = self.simulations - sum(parts.values())
         return parts
@@ -198,6 +205,22 @@ class ForecastForesight(ForesightPlanner):
             self._decided = self._decide(self._obs)
             self._parts["default"] += self.simulations - before
         return self._decided
+
+    def _first_try(self, obs: BaseObservation) -> Rollout | None:
+        """The fallback move's plan when it survives the horizon (its flows counted as
+        ``fallback``), else None (a plan that dies was a check, counted as one)."""
+        move = None if self._fallback is None else self._fallback(obs)
+        if move is None or move == self._decision():
+            return None
+        before = self.simulations
+        plan = Rollout(env=self._copy(None), fixed=1)
+        self._step(plan, move)
+        self._extend(plan)
+        if not self._survives(plan):
+            plan.close()
+            return None
+        self._parts["fallback"] += self.simulations - before
+        return plan
 
     def _searched(self, plan: Rollout, flows: int) -> None:
         followed = plan.fixed > 0 and self._survives(plan)  # what _about_to_play will find

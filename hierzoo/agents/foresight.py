@@ -151,19 +151,29 @@ class ForesightPlanner(Planner):
         """This step's action: the plan's first, after a search when the plan dies."""
         plan = self._current_plan(obs.rho)
         if plan.over and self._step_index >= self._retry_at:
-            before = self.simulations
-            plan = self._plan = self._search(obs, plan)
-            self._searched(plan, self.simulations - before)
-            # a search that finds no surviving sequence is retried later, ever less often
-            # (a grid that no sequence saves would otherwise pay for one every step)
-            self._failures = 0 if self._survives(plan) else self._failures + 1
-            self._retry_at = self._step_index + 2 ** self._failures
+            tried = self._first_try(obs)
+            if tried is not None:  # another move's plan survives: followed, no search
+                plan.close()
+                plan = self._plan = tried
+            else:
+                before = self.simulations
+                plan = self._plan = self._search(obs, plan)
+                self._searched(plan, self.simulations - before)
+                # a search that finds no surviving sequence is retried later, ever less
+                # often (a grid that no sequence saves would otherwise pay for one a step)
+                self._failures = 0 if self._survives(plan) else self._failures + 1
+                self._retry_at = self._step_index + 2 ** self._failures
         self._step_index += 1
         self._about_to_play(plan)
         return self._advance(plan)
 
     def _about_to_play(self, plan: Rollout) -> None:
         """Called with the plan whose first action this step plays (a hook; nothing here)."""
+
+    def _first_try(self, obs: BaseObservation) -> Rollout | None:
+        """When the plan dies, a surviving plan to follow instead of searching (a hook:
+        None here, so the search runs)."""
+        return None
 
     def _searched(self, plan: Rollout, flows: int) -> None:
         """Called after each search with the plan it chose and its power flows (a hook)."""

@@ -83,7 +83,8 @@ class GuidedPlanner(PolicyPlanner):
         survive replaces it (``None``: no look-ahead). It plans for the whole grid: one
         planner only. ``forecast_default``: the move it checks in danger, ``policy`` (this
         planner's) or ``expert`` (the expert's one-step rule, as ``foresight_forecast``
-        plays).
+        plays; with ``optimised``, when the expert's move's plan dies, optim's relieving
+        move's plan is tried before the search and followed when it survives).
         ``optimised``: in danger, the relieving move of ``optim`` (redispatch, curtailment
         and storage sized by a DC program, :mod:`hierzoo.agents.optim`) is one more
         candidate, played as the ``redispatch`` intent when predicted lower than the best
@@ -174,11 +175,20 @@ class GuidedPlanner(PolicyPlanner):
             self._search_flows += proposal.simulations
             return proposal.action
 
+        def relieving(obs: BaseObservation) -> BaseAction | None:
+            assert self._optim is not None
+            before = self._optim.simulations
+            found = self._optim.relieving_move(obs, context, bool(observation["action_mask"][REDISPATCH]))
+            self._search_flows += self._optim.simulations - before
+            return None if found is None else found[0]
+
         search = self._forecast_search
         expert = (self.forecast_default == "expert"
                   and float(context.observation.rho.max()) > self.rho_danger)
+        # behind the expert's move, optim's is tried before any search (idf: 13 -> 16 of 20)
+        fallback = relieving if expert and self._optim is not None else None
         before = search.simulations
-        action = search.consult(context.observation, search.expert_move if expert else decide)
+        action = search.consult(context.observation, search.expert_move if expert else decide, fallback)
         self._search_flows += search.simulations - before
         if chosen and not search.following:
             return chosen[0]  # the policy's own move, grounded as usual
