@@ -11,7 +11,8 @@ zone each, proposals merged within the grid's limits; a learned policy shares it
 Episodes run in worker processes (``--workers``) and are merged in episode order; each is
 seeded from ``--seed`` (:func:`hierzoo.evaluation.scenarios.episode_seed`), so the same
 seed gives the same records (``wall_s`` aside) with any worker count. The record fields
-are :data:`hierzoo.evaluation.episodes.RECORD_FIELDS`. The three outputs are written
+are :data:`hierzoo.evaluation.episodes.RECORD_FIELDS`, and the ``flows_<part>`` split of
+``simulations`` for a planner that runs a forecast search (``eval/flow_split.py`` reads it). The three outputs are written
 atomically (temporary file, then rename): a failed or interrupted run never leaves an
 earlier results file half-written. Bad inputs are one line on stderr and exit code 2.
 
@@ -40,7 +41,7 @@ from tqdm import tqdm
 from hierzoo.agents.controllers import ControllerSpec, UnknownControllerError, resolve_controller
 from hierzoo.agents.policy import CheckpointError
 from hierzoo.evaluation import report
-from hierzoo.evaluation.episodes import RECORD_FIELDS
+from hierzoo.evaluation.episodes import RECORD_FIELDS, flow_fields
 from hierzoo.evaluation.journal import JournalError, journal_path
 from hierzoo.evaluation.journal import read as read_journal
 from hierzoo.evaluation.outputs import EvaluationError, check_writable, versions, write_results
@@ -155,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "timeouts": played.timeouts,
         "wall_s": round(time.perf_counter() - t0, 2),
         "summary": report.summarize(records),
-        "records": [{k: r[k] for k in RECORD_FIELDS} for r in records],
+        "records": [{k: r[k] for k in RECORD_FIELDS} | flow_fields(r) for r in records],
     }
     if args.trace is not None:
         try:

@@ -148,6 +148,16 @@ class GuidedPlanner(PolicyPlanner):
         """Power flows of the search (the evaluation loop reads it like the expert's)."""
         return self._search_flows
 
+    @property
+    def flows_by_part(self) -> dict[str, int] | None:
+        """:attr:`simulations` split as the look-ahead's
+        (:attr:`~hierzoo.agents.forecast_foresight.ForecastForesight.flows_by_part`), with
+        ``planner`` for this planner's own groundings and programs; None with no look-ahead."""
+        if self._forecast_search is None:
+            return None
+        search = self._forecast_search
+        return {"planner": self._search_flows - search.simulations, **search.flows_by_part}
+
     @torch.no_grad()
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         rows = torch.as_tensor(observation["observation"]).unsqueeze(0)

@@ -19,6 +19,11 @@ over the grid's per-step limits on lines and substations changed); ``retries`` a
 ``timeouts`` the times the episode was played again because its worker died or missed the
 ``--task-timeout`` deadline (:class:`hierzoo.workers.WorkerPool`; a replay is seeded alike, so
 every other field is the first try's).
+
+A planner that splits its power flows by what they paid for (a ``flows_by_part`` dict, as a
+forecast search's, :mod:`hierzoo.agents.forecast_foresight`) adds one ``flows_<part>`` field
+a part (:func:`flow_fields`), and ``flows_env`` for the rest of ``simulations``: the shield's
+and the groundings the env pays for.
 """
 
 from __future__ import annotations
@@ -50,6 +55,20 @@ RECORD_FIELDS: tuple[str, ...] = (
     "case_id", "initial_rho", "replaced", "illegal", "survived", "shield_failures", "error",
     "planners", "merge_skipped", "retries", "timeouts",
 )
+
+
+#: The prefix of the optional fields that split ``simulations`` (:func:`flow_fields`).
+FLOWS_PREFIX = "flows_"
+
+
+def flow_fields(record: dict[str, Any]) -> dict[str, int]:
+    """The record's ``flows_<part>`` fields, if its planner split its flows (else empty)."""
+    return {k: v for k, v in record.items() if k.startswith(FLOWS_PREFIX)}
+
+
+def _flow_parts(planner: Planner) -> dict[str, int] | None:
+    parts = getattr(planner, "flows_by_part", None)
+    return None if parts is None else dict(parts)
 
 
 def _empty(t0: float) -> dict[str, Any]:
@@ -85,7 +104,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
     rhos = [float(env.grid_observation.rho.max())]
     if tracer is not None:
         tracer.start(env, planner, record)
-    sims0 = planner.simulations
+    sims0, parts0 = planner.simulations, _flow_parts(planner)
     reward, vetoes, replaced, illegal, sims, failures, skipped = 0.0, 0, 0, 0, 0, 0, 0
     while True:
         try:
@@ -116,6 +135,10 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         failure_mode=env.failure_mode, survived=env.failure_mode == "time_limit",
         shield_failures=failures, error="", merge_skipped=skipped, wall_s=round(time.perf_counter() - t0, 4),
     )
+    parts = _flow_parts(planner)
+    if parts is not None and parts0 is not None:
+        record.update({FLOWS_PREFIX + k: v - parts0.get(k, 0) for k, v in parts.items()})
+        record[FLOWS_PREFIX + "env"] = sims
     return record
 
 

@@ -103,7 +103,8 @@ def inside_ci(stat: dict[str, float | None], value: float, tol: float = 1e-9) ->
 
 
 def write_csv(fh: IO[str], records: Sequence[dict[str, Any]]) -> None:
-    writer = csv.DictWriter(fh, fieldnames=list(records[0]) if records else [])
+    # every record's fields, in order of first appearance (optional ones may be absent)
+    writer = csv.DictWriter(fh, fieldnames=list(dict.fromkeys(k for r in records for k in r)))
     writer.writeheader()
     writer.writerows(records)
 
