@@ -89,7 +89,8 @@ class ForecastForesight(ForesightPlanner):
 
     def __init__(self, tolerance: float = 0.03, horizon: int = 4,
                  look_above: float | None = None, skip_below: float | None = None,
-                 flows_per_step: float | None = None, flows_at_start: float = 0.0, **options):
+                 flows_per_step: float | None = None, flows_at_start: float = 0.0,
+                 reuse_within: float | None = None, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
@@ -102,6 +103,11 @@ class ForecastForesight(ForesightPlanner):
         power flows this planner has spent in the episode stay below ``flows_at_start +
         flows_per_step`` × steps played (None: no budget); a searched sequence being followed
         is followed to its end.
+        ``reuse_within``: a plan whose next action is this step's default move, and whose
+        loadings the real ones still match within this gap, is kept and extended by one step
+        instead of rebuilt from the new observation (a step of look-ahead a step, not
+        ``horizon``; its forecast env is then up to ``(PLAN_ROWS - 1) × horizon`` steps old;
+        None: rebuilt every step).
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
@@ -112,6 +118,11 @@ class ForecastForesight(ForesightPlanner):
         if flows_per_step is not None and not (flows_per_step >= 0 and flows_at_start >= 0):
             raise ValueError("flows_per_step and flows_at_start must be >= 0")
         self.flows_per_step, self.flows_at_start = flows_per_step, flows_at_start
+        if reuse_within is not None and not reuse_within >= 0:
+            raise ValueError("reuse_within must be >= 0 or None")
+        self.reuse_within = reuse_within
+        self._root_step = 0
+        """The step the last forecast env was built at (a kept plan plays on it)."""
         self._spent_before = 0
         self._obs: BaseObservation | None = None
         self._root: BaseEnv | None = None
@@ -153,13 +164,20 @@ class ForecastForesight(ForesightPlanner):
         says whether this step plays a followed sequence (else the default move)."""
         self._obs, self._decide, self._decided, self._fallback = obs, decide, None, fallback
         self._close_root()
-        if self._plan is not None and not self._following:
+        if self._plan is not None and not self._following and not self._reusable(self._plan):
             self._drop()  # no searched sequence to follow: look ahead afresh from the real state
         if not self._following and self._calm(obs):
             self._step_index += 1
             return self._decision()  # calm: the default move, no look-ahead
         action = self._next_action(obs)
         return action if self._following else self._decision()
+
+    def _reusable(self, plan: Rollout) -> bool:
+        """May ``plan`` be kept (``reuse_within``): it plays this step's default move next, and
+        its forecast env has rows left for it to be extended?"""
+        return (self.reuse_within is not None and bool(plan.actions) and not plan.over
+                and self._step_index - self._root_step < (PLAN_ROWS - 1) * self.horizon
+                and plan.actions[0] == self._decision())
 
     def _calm(self, obs: BaseObservation) -> bool:
         """Is no look-ahead needed: max ρ below ``look_above``, the budget spent, or the
@@ -238,8 +256,10 @@ class ForecastForesight(ForesightPlanner):
         self._following = plan.fixed > 0 and self._survives(plan)
 
     def _plan_holds(self, rho: np.ndarray) -> bool:
-        """A forecast plan holds while every line's real loading is within ``tolerance`` of it."""
-        return self._expected is None or float(np.abs(self._expected - rho).max()) <= self.tolerance
+        """A forecast plan holds while every line's real loading is within ``tolerance`` of
+        it (``reuse_within`` for a plan kept that was not being followed)."""
+        gap = self.tolerance if self._following or self.reuse_within is None else self.reuse_within
+        return self._expected is None or float(np.abs(self._expected - rho).max()) <= gap
 
     # ----- copies are forecast envs -------------------------------------------------------------
     def _copy(self, env: BaseEnv | None) -> BaseEnv:
@@ -252,6 +272,7 @@ class ForecastForesight(ForesightPlanner):
             # rows for a kept plan to extend into, a step per real step
             steps = PLAN_ROWS * self.horizon
             self._root = forecast_env(self._obs, steps, self._injections(steps))
+            self._root_step = self._step_index
         return self._root.copy()
 
     def _injections(self, steps: int) -> tuple[np.ndarray, ...] | None:
