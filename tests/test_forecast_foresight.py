@@ -281,3 +281,23 @@ def test_hier_forecast_follows_optims_move_where_the_experts_plan_dies():
     record = _play_guided(CHECKPOINT_DIR / "hier_forecast.pt", 25, 20, planner)
     assert record["survived"] and fallbacks
     assert all(f == (INTENTS.index("redispatch"), True, 0) for f in fallbacks)
+
+
+def test_a_reused_check_plan_is_extended_a_step_not_rebuilt():
+    """stress_wide 28 (0000@300/L17), 15 steps of a long overload, the expert's move as the
+    default: with ``reuse_within`` a plan playing this step's move next is kept, so far fewer
+    forecast envs are built and fewer flows checked; a negative gap is an error."""
+    with pytest.raises(ValueError, match="reuse_within"):
+        ForecastForesight(reuse_within=-0.1)
+    copies, checks = {}, {}
+    for name, search in (("rebuilt", ForecastForesight()), ("reused", ForecastForesight(reuse_within=1.0))):
+        env = _env(15, 28)
+        search.reset(0)
+        grid = env.grid_env
+        for _ in range(15):
+            _, _, done, _ = grid.step(search.consult(grid.current_obs, search.expert_move))
+            if done:
+                break
+        env.close()
+        copies[name], checks[name] = search.copies, search.flows_by_part["check"]
+    assert copies["reused"] < copies["rebuilt"] / 2 and checks["reused"] < checks["rebuilt"] / 2
