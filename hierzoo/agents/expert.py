@@ -12,7 +12,11 @@ runs in the same AEC env as every other planner and any shield can be put after 
    beats do nothing by ``min_gain``; otherwise do nothing.
 
 At most ``max_simulations`` (30) simulations per step, and none while out of danger with
-every line in.
+every line in. With a ``ranker`` (:class:`hierzoo.agents.candidate_rows.CandidateRanker`,
+learned by ``train/rank_expert.py`` from this expert's own simulations), only the
+``rank_top`` candidates it scores best are simulated in danger: do nothing and 3 power
+flows a step in danger instead of about 26. ``observer(context, do_nothing, predictions)``,
+when set, is shown every danger step's predictions (the ranker's labels are made so).
 
 **Per zone.** Run as one of several zonal planners (``planners=N``), the expert is a
 regional operator: it judges danger on the lines touching its zone (a zone far from the
@@ -26,10 +30,16 @@ stay until another split of the same substation is chosen; the hierarchical inte
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from hierzoo.agents.candidate_rows import CandidateRanker, candidate_rows, substation_hops
 from hierzoo.agents.planners import Planner, PlannerContext
 from hierzoo.predict.simulation import Prediction, least_loaded
+
+#: Substation hops per grid (observation class), for the ranker's rows.
+_HOPS: dict[type, np.ndarray] = {}
 
 
 class ExpertPlanner(Planner):
@@ -40,9 +50,14 @@ class ExpertPlanner(Planner):
 
     def __init__(self, rho_danger: float = 0.95, rho_safe: float = 1.0,
                  max_simulations: int = 30, max_reconnections: int = 4,
-                 max_disconnections: int = 4, min_gain: float = 0.01):
+                 max_disconnections: int = 4, min_gain: float = 0.01,
+                 ranker: CandidateRanker | None = None, rank_top: int = 3):
         if max_simulations < 2:
             raise ValueError("max_simulations must be >= 2 (do nothing and one candidate)")
+        if rank_top < 1:
+            raise ValueError(f"rank_top must be >= 1, got {rank_top}")
+        self.ranker, self.rank_top = ranker, rank_top
+        self.observer: Callable[[PlannerContext, Prediction, list[tuple[int, Prediction]]], None] | None = None
         self.rho_danger, self.rho_safe = rho_danger, rho_safe
         self.max_simulations = max_simulations
         self.max_reconnections, self.max_disconnections = max_reconnections, max_disconnections
@@ -68,7 +83,11 @@ class ExpertPlanner(Planner):
         hottest = context.zone_lines[np.argsort(-rho, kind="stable")]
         disc = [layout.disconnect(li) for li in hottest if mask[layout.disconnect(li)]][: min(self.max_disconnections, room // 2)]
         topo = [i for i in self._hot_topologies(context) if mask[i]][: room - len(disc)]
-        best, pred = self._best(context, reco + topo + disc)
+        cands = self._ranked(context, reco + topo + disc)
+        preds = [(index, self._simulate(context, index)) for index in cands]
+        if self.observer is not None:
+            self.observer(context, base, preds)
+        best, pred = self._least_loaded(preds)
         if pred is not None and pred.max_rho < base_rho - self.min_gain:
             return best
         return 0
@@ -78,10 +97,22 @@ class ExpertPlanner(Planner):
         self.simulations += 1
         return context.predict(context.flat_action(index))
 
+    def _ranked(self, context: PlannerContext, indices: list[int]) -> list[int]:
+        """``indices``, or the ranker's ``rank_top`` best of them."""
+        if self.ranker is None or len(indices) <= self.rank_top:
+            return indices
+        obs = context.observation
+        hops = _HOPS.setdefault(type(obs), substation_hops(obs))
+        rows = candidate_rows(obs, context.layout, context.topologies, indices, hops)
+        return [indices[i] for i in self.ranker.order(rows)[: self.rank_top]]
+
     def _best(self, context: PlannerContext, indices: list[int]) -> tuple[int, Prediction | None]:
         """The flat index with the lowest predicted max ρ among those that simulate safely
         (the grounding's rule: near-ties go to the first)."""
-        preds = [(index, self._simulate(context, index)) for index in indices]
+        return self._least_loaded([(index, self._simulate(context, index)) for index in indices])
+
+    @staticmethod
+    def _least_loaded(preds: list[tuple[int, Prediction]]) -> tuple[int, Prediction | None]:
         safe = [(index, pred) for index, pred in preds if pred.ok]
         if not safe:
             return 0, None

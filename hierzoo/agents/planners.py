@@ -15,6 +15,7 @@ import numpy as np
 from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
+from hierzoo.actions.catalog import Topology
 from hierzoo.actions.intents import INTENTS, Grounder, Proposal
 from hierzoo.actions.layout import FlatLayout
 from hierzoo.predict.simulation import Prediction
@@ -41,6 +42,11 @@ class PlannerContext:
     def topology_subs(self) -> tuple[int, ...]:
         """The substation of each catalogued split (``layout.topology(i)``'s substation)."""
         return tuple(t.sub for t in self._grounder.catalog.topologies)
+
+    @property
+    def topologies(self) -> tuple[Topology, ...]:
+        """The catalogued splits (``layout.topology(i)`` is split ``i``)."""
+        return self._grounder.catalog.topologies
 
     def flat_action(self, index: int) -> BaseAction:
         """The concrete action of flat index ``index`` in this state."""
