@@ -46,8 +46,9 @@ NEAR = 0.005
 class Args:
     out: str = "runs/ranker"
     """run directory: ranker.pt, states.npz, progress.csv, metrics.json"""
-    shifts: str = "0,-12,12"
-    """steps by which each training-pool outage's start is moved (one episode per shift)"""
+    shifts: str = "-12,12"
+    """steps by which each training-pool outage's start is moved (one episode per shift; its own
+    start is an evaluation start, where training may not start)"""
     episodes: int = 0
     """play only the first N episodes (0: all of them)"""
     workers: int = 2

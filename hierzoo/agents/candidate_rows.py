@@ -29,8 +29,11 @@ from torch import nn
 from hierzoo.actions.catalog import Topology
 from hierzoo.actions.layout import FlatLayout
 from hierzoo.agents.policy import CheckpointError, save_checkpoint
+from hierzoo.data import CHECKPOINTS, data_dir
 
 RANKER_FORMAT = "hierzoo-ranker-v1"
+#: The shipped ranker (``checkpoints/expert_ranker.pt``, made by ``train/rank_expert.py``).
+RANKER_FILE = "expert_ranker.pt"
 KINDS = ("do_nothing", "disconnect_line", "reconnect_line", "topology")
 ROW_DIM = 24
 HOPS_SCALE = 5.0
@@ -165,3 +168,8 @@ def load_ranker(path: str | os.PathLike) -> CandidateRanker:
         raise CheckpointError(f"ranker {path} holds weights of another shape "
                               f"({type(exc).__name__}): retrain it") from None
     return ranker.eval()
+
+
+def shipped_ranker() -> CandidateRanker:
+    """The ranker shipped in ``checkpoints/`` (:data:`RANKER_FILE`)."""
+    return load_ranker(data_dir() / CHECKPOINTS / RANKER_FILE)

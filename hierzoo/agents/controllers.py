@@ -2,7 +2,9 @@
 
 A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing``,
 ``reconnect`` (grid2op's RecoPowerlineAgent: reconnect a line whenever one can be),
-``random`` (uniform over the flat mask), ``expert`` (:mod:`hierzoo.agents.expert`) and ``teacher``
+``random`` (uniform over the flat mask), ``expert`` (:mod:`hierzoo.agents.expert`;
+``expert_ranked`` simulates in danger only the 3 candidates the shipped
+``checkpoints/expert_ranker.pt`` ranks first, ``train/rank_expert.py``) and ``teacher``
 (:mod:`hierzoo.agents.teacher`, which plays intents; ``teacher_act``
 never does nothing in danger when an intent grounds, ``teacher_dp`` adds 0.05 to a
 disconnection's score), ``optim`` (:mod:`hierzoo.agents.optim`: redispatch, curtailment and
@@ -39,6 +41,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from hierzoo.agents.candidate_rows import shipped_ranker
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.forecast_foresight import ForecastForesight, WatchfulForecastForesight
 from hierzoo.agents.foresight import ForesightPlanner
@@ -58,12 +61,19 @@ from hierzoo.agents.teacher import ActingTeacher, CautiousTeacher, SearchTeacher
 from hierzoo.data import CHECKPOINTS, data_dir
 from hierzoo.shields import SHIELDS
 
+
+def ranked_expert() -> ExpertPlanner:
+    """The expert simulating in danger only the shipped ranker's 3 best candidates."""
+    return ExpertPlanner(ranker=shipped_ranker(), rank_top=3)
+
+
 #: Scripted planners and the layout they play in (flat: concrete actions, no grounding).
 SCRIPTED: dict[str, Callable[[], Planner]] = {
     "donothing": DoNothingPlanner,
     "reconnect": ReconnectPlanner,
     "random": RandomPlanner,
     "expert": ExpertPlanner,
+    "expert_ranked": ranked_expert,
     "teacher": SearchTeacher,
     "teacher_act": ActingTeacher,
     "teacher_dp": CautiousTeacher,

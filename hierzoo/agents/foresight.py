@@ -47,6 +47,7 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import Candidate, Grounder
+from hierzoo.agents.candidate_rows import shipped_ranker
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.optim import optimal_redispatch
 from hierzoo.agents.planners import Planner, PlannerContext
@@ -99,14 +100,17 @@ class ForesightPlanner(Planner):
 
     def __init__(self, horizon: int = 12, width: int = 8, beam: int = 3,
                  max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30,
-                 optimised: bool = False):
+                 optimised: bool = False, rank_top: int | None = None):
         """``continuation_simulations``: the continuation expert's one-step predictions per
         step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
         0000@204/L15 at step 28, which 30 saves). ``optimised``: the relieving move of
         :func:`hierzoo.agents.optim.optimal_redispatch` (redispatch, curtailment and storage
         sized by a DC program) is a candidate, alone and joined to the best splits, and the
         continuation policy plays it in danger when the expert would do nothing (off by
-        default: the measured ``foresight`` runs are without it, docs/FORESIGHT.md)."""
+        default: the measured ``foresight`` runs are without it, docs/FORESIGHT.md).
+        ``rank_top``: the continuation expert simulates in danger only the ``rank_top``
+        candidates the shipped ranker orders first (``expert_ranked``,
+        :mod:`hierzoo.agents.candidate_rows`; None: its whole list)."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         self.horizon, self.width, self.beam = horizon, width, beam
@@ -122,7 +126,8 @@ class ForesightPlanner(Planner):
         """Real steps whose state differed from the plan's prediction (0 when copies are exact)."""
         self._port: FuturePort | None = None
         self._grounder: Grounder | None = None
-        self._expert = ExpertPlanner(max_simulations=continuation_simulations)
+        self._expert = ExpertPlanner(max_simulations=continuation_simulations, rank_top=rank_top or 1,
+                                     ranker=None if rank_top is None else shipped_ranker())
         self._plan: Rollout | None = None
         self._expected: np.ndarray | None = None
         self._step_index = 0

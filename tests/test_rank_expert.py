@@ -1,0 +1,115 @@
+"""The ranker of the expert's candidates: flow-free rows of one width on every grid, the
+expert that simulates only the ranked first few, the training script, bad files refused."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import load_script
+
+import hierzoo
+from hierzoo.agents.candidate_rows import (
+    KINDS,
+    RANKER_FILE,
+    ROW_DIM,
+    CandidateRanker,
+    candidate_rows,
+    load_ranker,
+    save_ranker,
+    substation_hops,
+)
+from hierzoo.agents.controllers import CHECKPOINT_DIR, resolve_controller
+from hierzoo.agents.expert import ExpertPlanner
+from hierzoo.agents.policy import CheckpointError
+from hierzoo.evaluation.episodes import run_episode
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+
+rank_expert = load_script("train/rank_expert.py")
+STRESS = get_scenario("stress")
+#: stress 4 (0000@240, line 1 out): max ρ 1.26 at the first step, the expert acts.
+CONGESTED = 4
+
+
+def _play(planner: ExpertPlanner, steps: int = 12) -> tuple[dict, list]:
+    """The record of ``planner`` on the congested stress case and its danger steps'
+    (candidates simulated, flows spent) pairs."""
+    env = hierzoo.raw_env(**STRESS.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
+    seen = []
+    planner.observer = lambda context, noop, preds: seen.append(
+        (context, [i for i, _ in preds], min((p.max_rho for _, p in preds if p.ok), default=np.inf)))
+    record = run_episode(env, planner, STRESS, STRESS.episodes[CONGESTED],
+                         episode_seed(0, CONGESTED), "expert", steps)
+    env.close()
+    return record, seen
+
+
+@pytest.mark.parametrize("grid", ["l2rpn_case14_sandbox", "l2rpn_icaps_2021"])
+def test_rows_have_one_width_on_every_grid_and_name_their_candidate(grid):
+    env = hierzoo.raw_env(grid=grid, mode="flat", shield="none", max_steps=3)
+    env.reset(seed=0)
+    context = env.planner_context("planner_0")
+    obs, layout = context.observation, context.layout
+    indices = [0, layout.disconnect(0), layout.reconnect(1), layout.topology(0)]
+    rows = candidate_rows(obs, layout, context.topologies, indices, substation_hops(obs))
+    env.close()
+    assert rows.shape == (4, ROW_DIM) and np.isfinite(rows).all()
+    assert [KINDS[int(np.argmax(r[:4]))] for r in rows] == list(KINDS)
+    assert np.allclose(rows[:, 4], obs.rho.max())  # the grid's max ρ on every row
+    assert not rows[0, 8:].any()  # do nothing: nothing of its own
+    assert rows[1, 8] == pytest.approx(obs.rho[0]) and rows[3, 12] > 0  # a split moves elements
+
+
+def test_the_ranked_expert_simulates_only_its_first_few_and_equals_the_expert_unranked():
+    """With ``rank_top`` 3 a danger step simulates do nothing and 3 candidates (the expert:
+    about 26); with ``rank_top`` above the list it is the expert, move for move."""
+    full, full_seen = _play(ExpertPlanner())
+    ranker = CandidateRanker()
+    wide, wide_seen = _play(ExpertPlanner(ranker=ranker, rank_top=99))
+    assert [s[1] for s in wide_seen] == [s[1] for s in full_seen]
+    assert wide["simulations"] == full["simulations"] and wide["steps"] == full["steps"]
+    ranked, ranked_seen = _play(ExpertPlanner(ranker=ranker, rank_top=3))
+    assert ranked_seen and all(len(s[1]) <= 3 for s in ranked_seen)
+    assert len(full_seen[0][1]) > 10
+    danger_flows = ranked["simulations"] / len(ranked_seen)
+    assert danger_flows <= 4.5 < full["simulations"] / len(full_seen)
+    with pytest.raises(ValueError, match="rank_top"):
+        ExpertPlanner(rank_top=0)
+
+
+def test_the_script_labels_the_pool_trains_and_saves_a_ranker_that_loads(tmp_path):
+    out = tmp_path / "run"
+    assert rank_expert.main(["--out", str(out), "--episodes", "4", "--epochs", "3",
+                             "--eval-every", "1", "--workers", "1", "--shifts", "12"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["danger_states"] > 0 and metrics["episodes"] == 4
+    assert 0.0 <= metrics["held_out"]["recall@3"] <= metrics["held_out"]["recall@5"] <= 1.0
+    assert (out / "progress.csv").read_text().count("\n") == 4  # a header and 3 epochs
+    labels = np.load(out / "states.npz", allow_pickle=False)
+    assert labels["rows"].shape == (labels["sizes"].sum(), ROW_DIM)
+    ranker = load_ranker(out / "ranker.pt")
+    assert ranker.order(labels["rows"][:5]).shape == (5,)
+
+
+def test_a_bad_ranker_file_is_one_clear_error(tmp_path):
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a torch file")
+    save_ranker(tmp_path / "ok.pt", CandidateRanker(hidden=8))
+    for path, problem in ((tmp_path / "missing.pt", "does not exist"),
+                          (corrupt, "corrupt"),
+                          (CHECKPOINT_DIR / "hier.pt", "not a hierzoo candidate ranker")):
+        with pytest.raises(CheckpointError, match=problem) as err:
+            load_ranker(path)
+        assert "\n" not in str(err.value)
+    assert load_ranker(tmp_path / "ok.pt").hidden == 8
+
+
+def test_the_shipped_ranked_expert_plays_behind_any_shield():
+    spec = resolve_controller("expert_ranked+safer")
+    assert (CHECKPOINT_DIR / RANKER_FILE).is_file()
+    env = hierzoo.raw_env(**STRESS.env_kwargs() | {"max_steps": 6}, **spec.env_kwargs())
+    record = run_episode(env, spec.make_planner(), STRESS, STRESS.episodes[CONGESTED],
+                         episode_seed(0, CONGESTED), spec.name, 6)
+    env.close()
+    assert record["steps"] >= 1 and record["failure_mode"] != "error"
