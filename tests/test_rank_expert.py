@@ -113,3 +113,13 @@ def test_the_shipped_ranked_expert_plays_behind_any_shield():
                          episode_seed(0, CONGESTED), spec.name, 6)
     env.close()
     assert record["steps"] >= 1 and record["failure_mode"] != "error"
+
+
+def test_expert_ranked_takes_a_ranker_as_its_checkpoint_and_refuses_anything_else(tmp_path):
+    save_ranker(tmp_path / "seed1.pt", CandidateRanker(hidden=8))
+    spec = resolve_controller("expert_ranked", tmp_path / "seed1.pt")
+    assert spec.make_planner().ranker.hidden == 8
+    with pytest.raises(CheckpointError, match="not a hierzoo candidate ranker"):
+        resolve_controller("expert_ranked", CHECKPOINT_DIR / "hier.pt")
+    with pytest.raises(ValueError, match="takes no checkpoint"):
+        resolve_controller("expert", tmp_path / "seed1.pt")

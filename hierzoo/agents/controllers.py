@@ -4,7 +4,8 @@ A name is ``PLANNER`` or ``PLANNER+SHIELD``. Planners: the scripted ``donothing`
 ``reconnect`` (grid2op's RecoPowerlineAgent: reconnect a line whenever one can be),
 ``random`` (uniform over the flat mask), ``expert`` (:mod:`hierzoo.agents.expert`;
 ``expert_ranked`` simulates in danger only the 3 candidates the shipped
-``checkpoints/expert_ranker.pt`` ranks first, ``train/rank_expert.py``) and ``teacher``
+``checkpoints/expert_ranker.pt``, or the ranker given as its checkpoint, ranks first,
+``train/rank_expert.py``) and ``teacher``
 (:mod:`hierzoo.agents.teacher`, which plays intents; ``teacher_act``
 never does nothing in danger when an intent grounds, ``teacher_dp`` adds 0.05 to a
 disconnection's score), ``optim`` (:mod:`hierzoo.agents.optim`: redispatch, curtailment and
@@ -41,7 +42,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from hierzoo.agents.candidate_rows import shipped_ranker
+from hierzoo.agents.candidate_rows import load_ranker, shipped_ranker
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.forecast_foresight import ForecastForesight, WatchfulForecastForesight
 from hierzoo.agents.foresight import ForesightPlanner
@@ -61,10 +62,13 @@ from hierzoo.agents.teacher import ActingTeacher, CautiousTeacher, SearchTeacher
 from hierzoo.data import CHECKPOINTS, data_dir
 from hierzoo.shields import SHIELDS
 
+#: Candidates ``expert_ranked`` simulates in danger (beside do nothing).
+RANK_TOP = 3
+
 
 def ranked_expert() -> ExpertPlanner:
     """The expert simulating in danger only the shipped ranker's 3 best candidates."""
-    return ExpertPlanner(ranker=shipped_ranker(), rank_top=3)
+    return ExpertPlanner(ranker=shipped_ranker(), rank_top=RANK_TOP)
 
 
 #: Scripted planners and the layout they play in (flat: concrete actions, no grounding).
@@ -118,6 +122,8 @@ class ControllerSpec:
 
     def make_planner(self) -> Planner:
         if self.planner in SCRIPTED:
+            if self.checkpoint is not None:  # expert_ranked with a ranker of its own
+                return ExpertPlanner(ranker=load_ranker(self.checkpoint), rank_top=RANK_TOP)
             return SCRIPTED[self.planner]()
         assert self.checkpoint is not None
         return load_planner(self.checkpoint, search=self.planner == "guided")
@@ -178,7 +184,7 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None,
     spec = _resolve(base, checkpoint)
     if n == 1:
         return spec
-    if spec.checkpoint is not None:
+    if spec.checkpoint is not None and spec.planner in LEARNED:
         check_planners(load_checkpoint(spec.checkpoint), n, spec.checkpoint)
     return replace(spec, name=f"{base}@{n}", planners=n)
 
@@ -194,9 +200,12 @@ def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
     if shield not in SHIELDS:
         raise _unknown(name, f"no shield {parts[1]!r}")
     if planner in SCRIPTED:
+        if checkpoint is not None and planner == "expert_ranked":
+            load_ranker(checkpoint)  # checked here: one clear error, before any worker starts
+            return ControllerSpec(name, planner, shield, "flat", str(Path(checkpoint).resolve()))
         if checkpoint is not None:
             raise UnknownControllerError(f"controller {name!r} is scripted: it takes no "
-                                         "checkpoint")
+                                         "checkpoint (expert_ranked takes a ranker)")
         mode = getattr(SCRIPTED[planner], "mode", "flat")  # the teacher chooses intents
         return ControllerSpec(name, planner, shield, mode)
     default = "hier" if planner == "guided" else planner
