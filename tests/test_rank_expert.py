@@ -90,6 +90,11 @@ def test_the_script_labels_the_pool_trains_and_saves_a_ranker_that_loads(tmp_pat
     assert labels["rows"].shape == (labels["sizes"].sum(), ROW_DIM)
     ranker = load_ranker(out / "ranker.pt")
     assert ranker.order(labels["rows"][:5]).shape == (5,)
+    again = tmp_path / "again"  # the same labels, read back: the same ranker, no episode played
+    assert rank_expert.main(["--out", str(again), "--labels", str(out / "states.npz"),
+                             "--epochs", "3", "--eval-every", "1"]) == 0
+    assert json.loads((again / "metrics.json").read_text())["held_out"] == metrics["held_out"]
+    assert rank_expert.main(["--out", str(again), "--labels", str(tmp_path / "none.npz")]) == 2
 
 
 def test_a_bad_ranker_file_is_one_clear_error(tmp_path):

@@ -46,6 +46,8 @@ NEAR = 0.005
 class Args:
     out: str = "runs/ranker"
     """run directory: ranker.pt, states.npz, progress.csv, metrics.json"""
+    labels: str = ""
+    """an earlier run's states.npz: train on its labels, play no episode"""
     shifts: str = "-12,12"
     """steps by which each training-pool outage's start is moved (one episode per shift; its own
     start is an evaluation start, where training may not start)"""
@@ -84,6 +86,26 @@ def collect(args: Args) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
     return states, n
 
 
+def read_labels(path: Path) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
+    """The danger states of a states.npz (plain arrays, read without pickle)."""
+    with np.load(path, allow_pickle=False) as d:
+        ends = np.cumsum(d["sizes"])
+        rows, rho = np.split(d["rows"], ends[:-1]), np.split(d["rho"], ends[:-1])
+        episodes = d["episode"]
+    return [(int(e), r, h) for e, r, h in zip(episodes, rows, rho, strict=True)], len(set(episodes.tolist()))
+
+
+def padded(batch: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Rows (B, N, ROW_DIM), soft labels (B, N) and a mask of real candidates (B, N)."""
+    width = max(len(r) for r, _ in batch)
+    rows = np.zeros((len(batch), width, batch[0][0].shape[1]), dtype=np.float32)
+    labels = np.zeros((len(batch), width), dtype=np.float32)
+    mask = np.zeros((len(batch), width), dtype=bool)
+    for i, (r, y) in enumerate(batch):
+        rows[i, :len(r)], labels[i, :len(r)], mask[i, :len(r)] = r, y, True
+    return torch.as_tensor(rows), torch.as_tensor(labels), torch.as_tensor(mask)
+
+
 def soft_label(rho: np.ndarray, temperature: float) -> np.ndarray:
     """Mass on the candidates predicted safe, the least loaded most."""
     z = np.where(np.isfinite(rho), -(rho - rho[np.isfinite(rho)].min()) / temperature, -np.inf)
@@ -112,7 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     # 1. label: the expert's own predictions at its danger steps on the training pool
-    states, n_episodes = collect(args)
+    try:
+        states, n_episodes = read_labels(Path(args.labels)) if args.labels else collect(args)
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"rank_expert.py: error: --labels {args.labels}: {exc}", file=sys.stderr)
+        return 2
     if not states:
         print("rank_expert.py: error: the expert met no danger in these episodes: play more "
               "(--episodes 0)", file=sys.stderr)
@@ -128,8 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     held = set(rng.choice(episodes, size=max(1, round(len(episodes) * args.held_out)), replace=False).tolist())
     train = [s for s in states if s[0] not in held]
     test = [s for s in states if s[0] in held] or train
-    labels = [(torch.as_tensor(r), torch.as_tensor(soft_label(h, args.temperature), dtype=torch.float32))
-              for _, r, h in train]
+    labels = [(r, soft_label(h, args.temperature)) for _, r, h in train]
     # 3. listwise cross-entropy against the soft labels
     torch.manual_seed(args.seed)
     ranker = CandidateRanker(args.hidden)
@@ -139,13 +164,13 @@ def main(argv: list[str] | None = None) -> int:
         ranker.train()
         total, order = 0.0, rng.permutation(len(labels))
         for start in range(0, len(labels), args.batch):
-            batch = [labels[i] for i in order[start:start + args.batch]]
-            loss = sum(-(y * torch.log_softmax(ranker(x), 0)).sum() for x, y in batch)
-            loss = loss / len(batch)
+            rows, target, mask = padded([labels[i] for i in order[start:start + args.batch]])
+            logp = torch.log_softmax(ranker(rows).masked_fill(~mask, -torch.inf), dim=1)
+            loss = -(target * logp.masked_fill(~mask, 0.0)).sum(dim=1).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += loss.item() * len(batch)
+            total += loss.item() * len(rows)
         if epoch % args.eval_every == 0 or epoch == args.epochs:
             ranker.eval()
             curve.append({"epoch": epoch, "losses/listwise": total / len(labels)} | {
