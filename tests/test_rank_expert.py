@@ -74,6 +74,9 @@ def test_the_ranked_expert_simulates_only_its_first_few_and_equals_the_expert_un
     assert len(full_seen[0][1]) > 10
     danger_flows = ranked["simulations"] / len(ranked_seen)
     assert danger_flows <= 4.5 < full["simulations"] / len(full_seen)
+    labelled = ExpertPlanner(ranker=ranker, rank_top=3)
+    labelled.observe_all = True  # the observer sees the whole list, as the labels need
+    assert _play(labelled)[1][0][1] == full_seen[0][1]
     with pytest.raises(ValueError, match="rank_top"):
         ExpertPlanner(rank_top=0)
 
@@ -91,10 +94,11 @@ def test_the_script_labels_the_pool_trains_and_saves_a_ranker_that_loads(tmp_pat
     ranker = load_ranker(out / "ranker.pt")
     assert ranker.order(labels["rows"][:5]).shape == (5,)
     again = tmp_path / "again"  # the same labels, read back: the same ranker, no episode played
-    assert rank_expert.main(["--out", str(again), "--labels", str(out / "states.npz"),
+    assert rank_expert.main(["--out", str(again), "--labels", str(out / "states.npz"), "--no-play",
                              "--epochs", "3", "--eval-every", "1"]) == 0
     assert json.loads((again / "metrics.json").read_text())["held_out"] == metrics["held_out"]
-    assert rank_expert.main(["--out", str(again), "--labels", str(tmp_path / "none.npz")]) == 2
+    assert rank_expert.main(["--out", str(again), "--labels", str(tmp_path / "none.npz"),
+                             "--no-play"]) == 2
 
 
 def test_a_bad_ranker_file_is_one_clear_error(tmp_path):

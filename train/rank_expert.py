@@ -47,7 +47,11 @@ class Args:
     out: str = "runs/ranker"
     """run directory: ranker.pt, states.npz, progress.csv, metrics.json"""
     labels: str = ""
-    """an earlier run's states.npz: train on its labels, play no episode"""
+    """earlier runs' states.npz files (comma-separated): train on their labels too"""
+    play_ranker: str = ""
+    """a ranker file: the expert plays the best of its first 3 (DAgger: label its own states)"""
+    play: bool = True
+    """play episodes for labels (--no-play: train on --labels alone)"""
     shifts: str = "-12,12"
     """steps by which each training-pool outage's start is moved (one episode per shift; its own
     start is an evaluation start, where training may not start)"""
@@ -78,7 +82,7 @@ def collect(args: Args) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
     shifts = tuple(int(s) for s in args.shifts.split(","))
     n = len(pool_episodes(shifts).episodes)
     n = min(n, args.episodes) if args.episodes else n
-    tasks = [(shifts, i, args.seed * 1000 + i) for i in range(n)]
+    tasks = [(shifts, i, args.seed * 1000 + i, args.play_ranker) for i in range(n)]
     states: list[tuple[int, np.ndarray, np.ndarray]] = []
     with WorkerPool(collect_episode, args.workers) as pool:
         for i, result in tqdm(pool.imap(tasks), total=n, desc="expert episodes"):
@@ -135,10 +139,15 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     # 1. label: the expert's own predictions at its danger steps on the training pool
     try:
-        states, n_episodes = read_labels(Path(args.labels)) if args.labels else collect(args)
+        earlier = [read_labels(Path(p)) for p in args.labels.split(",") if p]
     except (OSError, KeyError, ValueError) as exc:
         print(f"rank_expert.py: error: --labels {args.labels}: {exc}", file=sys.stderr)
         return 2
+    states, n_episodes = collect(args) if args.play else ([], 0)
+    # an earlier file's episodes are numbered after this run's (its own split stays whole)
+    for k, (old, n_old) in enumerate(earlier, start=1):
+        states += [(e + 100_000 * k, r, h) for e, r, h in old]
+        n_episodes += n_old
     if not states:
         print("rank_expert.py: error: the expert met no danger in these episodes: play more "
               "(--episodes 0)", file=sys.stderr)

@@ -16,7 +16,8 @@ every line in. With a ``ranker`` (:class:`hierzoo.agents.candidate_rows.Candidat
 learned by ``train/rank_expert.py`` from this expert's own simulations), only the
 ``rank_top`` candidates it scores best are simulated in danger: do nothing and 3 power
 flows a step in danger instead of about 26. ``observer(context, do_nothing, predictions)``,
-when set, is shown every danger step's predictions (the ranker's labels are made so).
+when set, is shown every danger step's predictions (the ranker's labels are made so; with
+``observe_all``, those of the whole list, still playing the best of the ranker's first).
 
 **Per zone.** Run as one of several zonal planners (``planners=N``), the expert is a
 regional operator: it judges danger on the lines touching its zone (a zone far from the
@@ -58,6 +59,8 @@ class ExpertPlanner(Planner):
             raise ValueError(f"rank_top must be >= 1, got {rank_top}")
         self.ranker, self.rank_top = ranker, rank_top
         self.observer: Callable[[PlannerContext, Prediction, list[tuple[int, Prediction]]], None] | None = None
+        self.observe_all = False
+        """Show the observer every listed candidate, simulated, not only the ranker's first."""
         self.rho_danger, self.rho_safe = rho_danger, rho_safe
         self.max_simulations = max_simulations
         self.max_reconnections, self.max_disconnections = max_reconnections, max_disconnections
@@ -83,11 +86,15 @@ class ExpertPlanner(Planner):
         hottest = context.zone_lines[np.argsort(-rho, kind="stable")]
         disc = [layout.disconnect(li) for li in hottest if mask[layout.disconnect(li)]][: min(self.max_disconnections, room // 2)]
         topo = [i for i in self._hot_topologies(context) if mask[i]][: room - len(disc)]
-        cands = self._ranked(context, reco + topo + disc)
-        preds = [(index, self._simulate(context, index)) for index in cands]
+        listed = reco + topo + disc
+        cands = self._ranked(context, listed)
+        # an observer of every candidate (the ranker's labels on its own states) pays for all
+        shown = listed if self.observe_all and self.observer is not None else cands
+        preds = [(index, self._simulate(context, index)) for index in shown]
         if self.observer is not None:
             self.observer(context, base, preds)
-        best, pred = self._least_loaded(preds)
+        chosen = set(cands)
+        best, pred = self._least_loaded([(i, p) for i, p in preds if i in chosen])
         if pred is not None and pred.max_rho < base_rho - self.min_gain:
             return best
         return 0

@@ -37,17 +37,22 @@ def pool_episodes(shifts: tuple[int, ...]) -> Scenario:
                     EPISODE_STEPS, locked_outages=True)
 
 
-def collect_episode(task: tuple[tuple[int, ...], int, int]) -> dict[str, Any]:
+def collect_episode(task: tuple[tuple[int, ...], int, int, str]) -> dict[str, Any]:
     """Play the expert on episode ``index`` of ``pool_episodes(shifts)`` (seed ``seed``):
-    its record and, per danger step, the candidates' rows and predicted max ρ."""
+    its record and, per danger step, the candidates' rows and predicted max ρ. With a
+    ``ranker`` file, the expert plays the best of that ranker's first 3 (its own states,
+    as DAgger labels them), and every candidate is still simulated for the label."""
     import hierzoo
+    from hierzoo.agents.candidate_rows import load_ranker
     from hierzoo.evaluation.episodes import run_episode
 
-    shifts, index, seed = task
+    shifts, index, seed, ranker = task
     scenario = pool_episodes(shifts)
     if "env" not in _ENVS:
         _ENVS["env"] = hierzoo.raw_env(**scenario.env_kwargs(), mode="flat", shield="none")
-    env, planner, states = _ENVS["env"], ExpertPlanner(), []
+    env, states = _ENVS["env"], []
+    planner = ExpertPlanner(ranker=load_ranker(ranker), rank_top=3) if ranker else ExpertPlanner()
+    planner.observe_all = True
     hops: dict[type, np.ndarray] = {}
 
     def observe(context: PlannerContext, noop: Prediction, preds: list[tuple[int, Prediction]]) -> None:
