@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 from conftest import load_script
 
 import hierzoo
@@ -65,6 +66,7 @@ def test_the_ranked_expert_simulates_only_its_first_few_and_equals_the_expert_un
     """With ``rank_top`` 3 a danger step simulates do nothing and 3 candidates (the expert:
     about 26); with ``rank_top`` above the list it is the expert, move for move."""
     full, full_seen = _play(ExpertPlanner())
+    torch.manual_seed(0)  # an untrained ranker, the same in any test order
     ranker = CandidateRanker()
     wide, wide_seen = _play(ExpertPlanner(ranker=ranker, rank_top=99))
     assert [s[1] for s in wide_seen] == [s[1] for s in full_seen]
