@@ -34,12 +34,12 @@ CONGESTED = 4
 
 
 def _play(planner: ExpertPlanner, steps: int = 12) -> tuple[dict, list]:
-    """The record of ``planner`` on the congested stress case and its danger steps'
-    (candidates simulated, flows spent) pairs."""
+    """The record of ``planner`` on the congested stress case and, per danger step, its
+    power flows so far and the candidates it simulated."""
     env = hierzoo.raw_env(**STRESS.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
     seen = []
     planner.observer = lambda context, noop, preds: seen.append(
-        (context, [i for i, _ in preds], min((p.max_rho for _, p in preds if p.ok), default=np.inf)))
+        (planner.simulations, [i for i, _ in preds]))
     record = run_episode(env, planner, STRESS, STRESS.episodes[CONGESTED],
                          episode_seed(0, CONGESTED), "expert", steps)
     env.close()
@@ -74,8 +74,9 @@ def test_the_ranked_expert_simulates_only_its_first_few_and_equals_the_expert_un
     ranked, ranked_seen = _play(ExpertPlanner(ranker=ranker, rank_top=3))
     assert ranked_seen and all(len(s[1]) <= 3 for s in ranked_seen)
     assert len(full_seen[0][1]) > 10
-    danger_flows = ranked["simulations"] / len(ranked_seen)
-    assert danger_flows <= 4.5 < full["simulations"] / len(full_seen)
+    # the first step, in danger, is the same state in both: it pays do nothing and 3
+    # candidates, where the expert pays do nothing and its whole list
+    assert ranked_seen[0][0] == 4 and full_seen[0][0] == 1 + len(full_seen[0][1])
     labelled = ExpertPlanner(ranker=ranker, rank_top=3)
     labelled.observe_all = True  # the observer sees the whole list, as the labels need
     assert _play(labelled)[1][0][1] == full_seen[0][1]
