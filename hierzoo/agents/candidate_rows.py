@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 import torch
 from grid2op.Observation import BaseObservation
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import shortest_path
 from torch import nn
 
 from hierzoo.actions.catalog import Topology
@@ -39,22 +41,21 @@ ROW_DIM = 24
 HOPS_SCALE = 5.0
 
 
+#: Substation hops per grid (observation class): a grid's lines do not move.
+_HOPS: dict[type, np.ndarray] = {}
+
+
 def substation_hops(obs: BaseObservation) -> np.ndarray:
-    """(n_sub, n_sub) hops between substations over every line, in or out (99: none)."""
-    n = obs.n_sub
-    hops = np.full((n, n), 99, dtype=int)
-    neighbours: list[set[int]] = [set() for _ in range(n)]
-    for a, b in zip(obs.line_or_to_subid, obs.line_ex_to_subid, strict=True):
-        neighbours[a].add(int(b))
-        neighbours[b].add(int(a))
-    for s in range(n):
-        hops[s, s], frontier = 0, [s]
-        while frontier:
-            nxt = [v for u in frontier for v in neighbours[u] if hops[s, v] == 99]
-            for v in nxt:
-                hops[s, v] = hops[s, frontier[0]] + 1
-            frontier = list(dict.fromkeys(nxt))
-    return hops
+    """(n_sub, n_sub) hops between substations over every line, in or out (99: none),
+    computed once per grid."""
+    key = type(obs)
+    if key not in _HOPS:
+        n = obs.n_sub
+        graph = coo_matrix((np.ones(obs.n_line), (obs.line_or_to_subid, obs.line_ex_to_subid)),
+                           shape=(n, n))
+        hops = shortest_path(graph, directed=False, unweighted=True)
+        _HOPS[key] = np.where(np.isfinite(hops), hops, 99).astype(int)
+    return _HOPS[key]
 
 
 def _element_power(obs: BaseObservation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -39,9 +39,6 @@ from hierzoo.agents.candidate_rows import CandidateRanker, candidate_rows, subst
 from hierzoo.agents.planners import Planner, PlannerContext
 from hierzoo.predict.simulation import Prediction, least_loaded
 
-#: Substation hops per grid (observation class), for the ranker's rows.
-_HOPS: dict[type, np.ndarray] = {}
-
 
 class ExpertPlanner(Planner):
     """Acts only when the grid is in danger; simulates a bounded set; keeps the best."""
@@ -109,8 +106,7 @@ class ExpertPlanner(Planner):
         if self.ranker is None or len(indices) <= self.rank_top:
             return indices
         obs = context.observation
-        hops = _HOPS.setdefault(type(obs), substation_hops(obs))
-        rows = candidate_rows(obs, context.layout, context.topologies, indices, hops)
+        rows = candidate_rows(obs, context.layout, context.topologies, indices, substation_hops(obs))
         return [indices[i] for i in self.ranker.order(rows)[: self.rank_top]]
 
     def _best(self, context: PlannerContext, indices: list[int]) -> tuple[int, Prediction | None]:

@@ -53,12 +53,11 @@ def collect_episode(task: tuple[tuple[int, ...], int, int, str]) -> dict[str, An
     env, states = _ENVS["env"], []
     planner = ExpertPlanner(ranker=load_ranker(ranker), rank_top=3) if ranker else ExpertPlanner()
     planner.observe_all = True
-    hops: dict[type, np.ndarray] = {}
 
     def observe(context: PlannerContext, noop: Prediction, preds: list[tuple[int, Prediction]]) -> None:
         obs = context.observation
         rows = candidate_rows(obs, context.layout, context.topologies, [i for i, _ in preds],
-                              hops.setdefault(type(obs), substation_hops(obs)))
+                              substation_hops(obs))
         rho = np.array([p.max_rho if p.ok else np.inf for _, p in preds])
         states.append((rows.astype(np.float32), rho, noop.max_rho if noop.ok else np.inf))
 
