@@ -45,6 +45,7 @@ from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
 from hierzoo.agents.teacher import DISCONNECT_PENALTY
+from hierzoo.predict.simulation import Prediction
 
 RECONNECT = INTENTS.index("reconnect_line")
 REDISPATCH = INTENTS.index("redispatch")
@@ -186,10 +187,7 @@ class GuidedPlanner(PolicyPlanner):
             return proposal.action
 
         def relieving(obs: BaseObservation) -> BaseAction | None:
-            assert self._optim is not None
-            before = self._optim.simulations
-            found = self._optim.relieving_move(obs, context, bool(observation["action_mask"][REDISPATCH]))
-            self._search_flows += self._optim.simulations - before
+            found = self._relieving_move(context, bool(observation["action_mask"][REDISPATCH]))
             return None if found is None else found[0]
 
         search = self._forecast_search
@@ -244,14 +242,20 @@ class GuidedPlanner(PolicyPlanner):
                       mask: torch.Tensor) -> int:
         """``best`` (priced ``score``), or optim's relieving move offered as the
         ``redispatch`` intent when it is predicted lower by ``min_gain``."""
-        assert self._optim is not None
-        before = self._optim.simulations
-        found = self._optim.relieving_move(context.observation, context, bool(mask[0, REDISPATCH]))
-        self._search_flows += self._optim.simulations - before
+        found = self._relieving_move(context, bool(mask[0, REDISPATCH]))
         if found is None or not found[1].max_rho + self.min_gain < score:
             return best
         context.offer("redispatch", Proposal(found[0], "redispatch", prediction=found[1]))
         return REDISPATCH
+
+    def _relieving_move(self, context: PlannerContext,
+                        allowed: bool) -> tuple[BaseAction, Prediction] | None:
+        """optim's relieving move at this step and its prediction (its flows counted), or None."""
+        assert self._optim is not None
+        before = self._optim.simulations
+        found = self._optim.relieving_move(context.observation, context, allowed)
+        self._search_flows += self._optim.simulations - before
+        return found
 
     def _best_of(self, logits: np.ndarray, mask: torch.Tensor, context: PlannerContext,
                  top_k: int) -> tuple[int, float]:
