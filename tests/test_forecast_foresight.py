@@ -301,3 +301,36 @@ def test_a_reused_check_plan_is_extended_a_step_not_rebuilt():
         env.close()
         copies[name], checks[name] = search.copies, search.flows_by_part["check"]
     assert copies["reused"] < copies["rebuilt"] / 2 and checks["reused"] < checks["rebuilt"] / 2
+
+
+def test_a_ranked_search_predicts_only_the_rankers_first_splits(monkeypatch):
+    """``rank_splits`` 2: each search node predicts 2 of the splits the unranked search
+    predicts there (DOOMED played with do nothing until its plan dies and a search runs)."""
+    from hierzoo.actions.intents import Grounder
+
+    predict_many, nodes = Grounder.predict_many, []
+
+    def counting(self, obs, cands):
+        nodes.append([c.action for c in cands if c.kind == "topology"])
+        return predict_many(self, obs, cands)
+
+    monkeypatch.setattr(Grounder, "predict_many", counting)
+    splits = []
+    for options in ({}, {"rank_splits": 2}):
+        env = _env(6, DOOMED)
+        planner, grid = ForecastForesight(**options), env.grid_env
+        planner.reset(0)
+        for _ in range(3):
+            nodes[:] = []
+            noop = grid.action_space({})
+            planner.consult(grid.current_obs, lambda obs, noop=noop: noop)
+            if planner.searches:
+                break
+            grid.step(noop)
+        env.close()
+        assert planner.searches == 1
+        splits.append([n for n in nodes if n])
+    assert len(splits[0][0]) > 2 and all(len(n) == 2 for n in splits[1])
+    assert all(a in splits[0][0] for a in splits[1][0])  # the root's: the same state
+    with pytest.raises(ValueError, match="rank_splits"):
+        ForecastForesight(rank_splits=0)

@@ -135,3 +135,17 @@ def test_expert_ranked_takes_a_ranker_as_its_checkpoint_and_refuses_anything_els
         resolve_controller("expert_ranked", CHECKPOINT_DIR / "hier.pt")
     with pytest.raises(ValueError, match="takes no checkpoint"):
         resolve_controller("expert", tmp_path / "seed1.pt")
+
+
+def test_escalation_simulates_the_whole_list_only_when_the_rankers_first_fall_short():
+    """``escalate_above`` 0 escalates every danger step: the flows of the whole list, as the
+    expert pays; above any loading it never does: the ranked expert's own flows."""
+    full, full_seen = _play(ExpertPlanner(), steps=1)
+    torch.manual_seed(0)
+    ranker = CandidateRanker()
+    always = ExpertPlanner(ranker=ranker, rank_top=3, escalate_above=0.0)
+    never = ExpertPlanner(ranker=ranker, rank_top=3, escalate_above=10.0)
+    ranked = ExpertPlanner(ranker=ranker, rank_top=3)
+    flows = [_play(p, steps=1)[0]["simulations"] for p in (always, never, ranked)]
+    assert flows[0] == full["simulations"] == 1 + len(full_seen[0][1]) and always.escalations == 1
+    assert flows[1] == flows[2] == 4 and never.escalations == 0

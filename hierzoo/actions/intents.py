@@ -240,6 +240,15 @@ class Grounder:
                 moves.append((int(units[i]), -float(down[i])))
         return moves
 
+    def hot_topologies(self, obs: BaseObservation) -> list[int]:
+        """Catalogue indices of the splits of :meth:`hot_subs`, hottest substation first (the
+        order of the topology candidates)."""
+        return [int(i) for sub in self.hot_subs(obs) for i in np.flatnonzero(self._topo_sub == sub)]
+
+    def topology_candidate(self, obs: BaseObservation, index: int) -> Candidate:
+        """The topology candidate of the catalogue's split ``index`` (its target: the substation)."""
+        return Candidate("topology", int(self._topo_sub[index]), self.topology_action(obs, index))
+
     def candidates(self, obs: BaseObservation, kind: str) -> Iterator[Candidate]:
         """The bounded, ordered candidates that ground ``kind`` (lazy: built on demand)."""
         free = obs.time_before_cooldown_line == 0
@@ -251,9 +260,8 @@ class Grounder:
             for line in np.flatnonzero(~obs.line_status & free & self._zone_line):
                 yield Candidate(kind, int(line), self.line_action(line, +1))
         elif kind == "topology":
-            for sub in self.hot_subs(obs):
-                for i in np.flatnonzero(self._topo_sub == sub):
-                    yield Candidate(kind, int(sub), self.topology_action(obs, int(i)))
+            for i in self.hot_topologies(obs):
+                yield self.topology_candidate(obs, i)
         elif kind == "redispatch":
             for gen, amount in self.redispatch_moves(obs):
                 yield Candidate(kind, gen, self.redispatch_action(gen, amount))

@@ -49,12 +49,19 @@ class ExpertPlanner(Planner):
     def __init__(self, rho_danger: float = 0.95, rho_safe: float = 1.0,
                  max_simulations: int = 30, max_reconnections: int = 4,
                  max_disconnections: int = 4, min_gain: float = 0.01,
-                 ranker: CandidateRanker | None = None, rank_top: int = 3):
+                 ranker: CandidateRanker | None = None, rank_top: int = 3,
+                 escalate_above: float | None = None):
+        """``escalate_above`` (with a ranker): when neither do nothing nor the ranker's first
+        are predicted below this max ρ, the rest of the list is simulated too and the best of
+        all is played (None: never): the ranker saves flows where its first are good enough."""
         if max_simulations < 2:
             raise ValueError("max_simulations must be >= 2 (do nothing and one candidate)")
         if rank_top < 1:
             raise ValueError(f"rank_top must be >= 1, got {rank_top}")
         self.ranker, self.rank_top = ranker, rank_top
+        self.escalate_above = escalate_above
+        self.escalations = 0
+        """Danger steps at which the ranker's first were not enough and the whole list was simulated."""
         self.observer: Callable[[PlannerContext, Prediction, list[tuple[int, Prediction]]], None] | None = None
         self.observe_all = False
         """Show the observer every listed candidate, simulated, not only the ranker's first."""
@@ -92,6 +99,12 @@ class ExpertPlanner(Planner):
             self.observer(context, base, preds)
         chosen = set(cands)
         best, pred = self._least_loaded([(i, p) for i, p in preds if i in chosen])
+        known = min(base_rho, np.inf if pred is None else pred.max_rho)
+        if self.escalate_above is not None and len(chosen) < len(listed) and known >= self.escalate_above:
+            self.escalations += 1
+            seen = {i for i, _ in preds}
+            preds += [(i, self._simulate(context, i)) for i in listed if i not in seen]
+            best, pred = self._least_loaded(preds)
         if pred is not None and pred.max_rho < base_rho - self.min_gain:
             return best
         return 0

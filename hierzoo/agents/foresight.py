@@ -47,7 +47,7 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import Candidate, Grounder
-from hierzoo.agents.candidate_rows import shipped_ranker
+from hierzoo.agents.candidate_rows import candidate_rows, shipped_ranker, substation_hops
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.optim import optimal_redispatch
 from hierzoo.agents.planners import Planner, PlannerContext
@@ -100,7 +100,9 @@ class ForesightPlanner(Planner):
 
     def __init__(self, horizon: int = 12, width: int = 8, beam: int = 3,
                  max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30,
-                 optimised: bool = False, rank_top: int | None = None):
+                 optimised: bool = False, rank_top: int | None = None,
+                 rank_splits: int | None = None, escalate_above: float | None = None,
+                 retry_growth: int = 2):
         """``continuation_simulations``: the continuation expert's one-step predictions per
         step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
         0000@204/L15 at step 28, which 30 saves). ``optimised``: the relieving move of
@@ -110,9 +112,21 @@ class ForesightPlanner(Planner):
         default: the measured ``foresight`` runs are without it, docs/FORESIGHT.md).
         ``rank_top``: the continuation expert simulates in danger only the ``rank_top``
         candidates the shipped ranker orders first (``expert_ranked``,
-        :mod:`hierzoo.agents.candidate_rows`; None: its whole list)."""
+        :mod:`hierzoo.agents.candidate_rows`; None: its whole list). ``rank_splits``: each
+        search node predicts only the ``rank_splits`` catalogued splits the shipped ranker
+        orders first (None: every split around the hottest lines, two thirds of a node's
+        predictions on case14). ``escalate_above``: the ranked expert simulates its whole list
+        when neither do nothing nor its ranker's first are predicted below this max ρ
+        (:class:`~hierzoo.agents.expert.ExpertPlanner`; None: never). ``retry_growth``: after
+        ``f`` searches in a row that find no surviving sequence, the next waits
+        ``retry_growth ** f`` steps."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
+        if retry_growth < 1:
+            raise ValueError(f"retry_growth must be >= 1, got {retry_growth}")
+        self.retry_growth = retry_growth
+        if rank_splits is not None and rank_splits < 1:
+            raise ValueError(f"rank_splits must be >= 1 or None, got {rank_splits}")
         self.horizon, self.width, self.beam = horizon, width, beam
         self.max_rollouts, self.combined = max_rollouts, combined
         self.optimised = optimised
@@ -126,8 +140,12 @@ class ForesightPlanner(Planner):
         """Real steps whose state differed from the plan's prediction (0 when copies are exact)."""
         self._port: FuturePort | None = None
         self._grounder: Grounder | None = None
+        ranked = rank_top is not None or rank_splits is not None
+        self._ranker = shipped_ranker() if ranked else None
+        self.rank_splits = rank_splits
         self._expert = ExpertPlanner(max_simulations=continuation_simulations, rank_top=rank_top or 1,
-                                     ranker=None if rank_top is None else shipped_ranker())
+                                     ranker=None if rank_top is None else self._ranker,
+                                     escalate_above=escalate_above)
         self._plan: Rollout | None = None
         self._expected: np.ndarray | None = None
         self._step_index = 0
@@ -167,7 +185,7 @@ class ForesightPlanner(Planner):
                 # a search that finds no surviving sequence is retried later, ever less
                 # often (a grid that no sequence saves would otherwise pay for one a step)
                 self._failures = 0 if self._survives(plan) else self._failures + 1
-                self._retry_at = self._step_index + 2 ** self._failures
+                self._retry_at = self._step_index + self.retry_growth ** self._failures
         self._step_index += 1
         self._about_to_play(plan)
         return self._advance(plan)
@@ -356,7 +374,7 @@ class ForesightPlanner(Planner):
         one-step predicted max ρ (those predicted unsafe left out)."""
         g = self._grounder_for()
         lines = list(islice(g.candidates(obs, "disconnect_line"), HOT_LINES))
-        cands = [*lines, *g.candidates(obs, "reconnect_line"), *g.candidates(obs, "topology"),
+        cands = [*lines, *g.candidates(obs, "reconnect_line"), *self._splits(g, obs),
                  *g.candidates(obs, "revert_topology"), *g.candidates(obs, "redispatch")]
         scored = self._predicted(g, obs, cands)
         splits = [c for _, c in scored if c.kind == "topology"][: self.combined]
@@ -368,6 +386,16 @@ class ForesightPlanner(Planner):
         scored += self._predicted(g, obs, mixed)
         scored.sort(key=lambda s: s[0])
         return [g.do_nothing(), *(c.action for _, c in scored)]
+
+    def _splits(self, g: Grounder, obs: BaseObservation) -> list[Candidate]:
+        """The topology candidates at ``obs``: all, or the ranker's first ``rank_splits``."""
+        index = g.hot_topologies(obs)
+        if self.rank_splits is not None and len(index) > self.rank_splits:
+            assert self._ranker is not None
+            flat = [g.layout.topology(i) for i in index]
+            rows = candidate_rows(obs, g.layout, g.catalog.topologies, flat, substation_hops(obs))
+            index = [index[j] for j in self._ranker.order(rows)[: self.rank_splits]]
+        return [g.topology_candidate(obs, i) for i in index]
 
     def _predicted(self, g: Grounder, obs: BaseObservation, cands: list[Candidate]
                    ) -> list[tuple[float, Candidate]]:
