@@ -131,12 +131,14 @@ def test_an_exact_forecast_replays_the_real_future_and_only_a_teacher_gets_it():
 
 def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
     """stress_wide 3 (0000@9/L1+L12), 40 steps: the expert acts once and no plan dies; the
-    planner executes the expert's very actions."""
+    planner executes the expert's very actions (``idle_first`` too, checking its plans with
+    fewer flows: doing nothing after the move survives)."""
     from hierzoo.agents.expert import ExpertPlanner
 
     played, flows = [], []
     for planner, mode in ((ForecastForesight(), "hierarchical"),
-                          (WatchfulForecastForesight(), "hierarchical"), (ExpertPlanner(), "flat")):
+                          (WatchfulForecastForesight(), "hierarchical"), (ExpertPlanner(), "flat"),
+                          (ForecastForesight(idle_first=True), "hierarchical")):
         env = _env(40, 3, mode)
         executable, actions = env.cycle.executable, []
 
@@ -151,8 +153,9 @@ def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
         played.append(actions)
         flows.append(rec["simulations"])
         assert getattr(planner, "searches", 0) == 0
-    assert played[0] == played[1] == played[2] and len(played[0]) == 40 and any(played[0])
+    assert played[0] == played[1] == played[2] == played[3] and len(played[0]) == 40 and any(played[0])
     assert flows[2] <= flows[1] < flows[0]  # the watchful one looks ahead only near danger
+    assert flows[3] < flows[0]
 
 
 def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_key(tmp_path):
@@ -303,9 +306,29 @@ def test_a_reused_check_plan_is_extended_a_step_not_rebuilt():
     assert copies["reused"] < copies["rebuilt"] / 2 and checks["reused"] < checks["rebuilt"] / 2
 
 
+def _search_doomed(seen: list | None = None, **options) -> ForecastForesight:
+    """A ForecastForesight with ``options`` consulted on DOOMED with do nothing as the default
+    move, step after step, until its plan dies and one search runs (``seen``: emptied before
+    each consult)."""
+    env = _env(6, DOOMED)
+    planner, grid = ForecastForesight(**options), env.grid_env
+    planner.reset(0)
+    for _ in range(3):
+        noop = grid.action_space({})
+        if seen is not None:
+            seen.clear()
+        planner.consult(grid.current_obs, lambda obs, noop=noop: noop)
+        if planner.searches:
+            break
+        grid.step(noop)
+    env.close()
+    assert planner.searches == 1
+    return planner
+
+
 def test_a_ranked_search_predicts_only_the_rankers_first_splits(monkeypatch):
     """``rank_splits`` 2: each search node predicts 2 of the splits the unranked search
-    predicts there (DOOMED played with do nothing until its plan dies and a search runs)."""
+    predicts there (the root's: the same state)."""
     from hierzoo.actions.intents import Grounder
 
     predict_many, nodes = Grounder.predict_many, []
@@ -317,20 +340,33 @@ def test_a_ranked_search_predicts_only_the_rankers_first_splits(monkeypatch):
     monkeypatch.setattr(Grounder, "predict_many", counting)
     splits = []
     for options in ({}, {"rank_splits": 2}):
-        env = _env(6, DOOMED)
-        planner, grid = ForecastForesight(**options), env.grid_env
-        planner.reset(0)
-        for _ in range(3):
-            nodes[:] = []
-            noop = grid.action_space({})
-            planner.consult(grid.current_obs, lambda obs, noop=noop: noop)
-            if planner.searches:
-                break
-            grid.step(noop)
-        env.close()
-        assert planner.searches == 1
+        _search_doomed(nodes, **options)
         splits.append([n for n in nodes if n])
     assert len(splits[0][0]) > 2 and all(len(n) == 2 for n in splits[1])
-    assert all(a in splits[0][0] for a in splits[1][0])  # the root's: the same state
+    assert all(a in splits[0][0] for a in splits[1][0])
     with pytest.raises(ValueError, match="rank_splits"):
         ForecastForesight(rank_splits=0)
+
+
+def test_enough_stops_a_node_at_its_first_surviving_rollout():
+    full, first = _search_doomed(), _search_doomed(enough=1)
+    assert first.rollouts < full.rollouts and first.simulations < full.simulations
+    assert first.following and full.following  # both found a way out
+    with pytest.raises(ValueError, match="enough"):
+        ForecastForesight(enough=0)
+
+
+def test_escalate_above_widens_the_default_move_only():
+    """With ``rank_top`` 3, DOOMED's first step (in danger) costs the default move do nothing
+    and the ranker's first 3; with ``escalate_above`` 0 the default move pays the whole list,
+    and the look-ahead's continuation stays ranked (the checks cost the same)."""
+    parts = []
+    for options in ({}, {"escalate_above": 0.0}):
+        env = _env(4, DOOMED)
+        planner = ForecastForesight(rank_top=3, **options)
+        planner.reset(0)
+        planner.consult(env.grid_env.current_obs, planner.expert_move)
+        env.close()
+        parts.append(planner.flows_by_part)
+    assert parts[0]["default"] == 4 < parts[1]["default"]
+    assert parts[0]["check"] == parts[1]["check"] > 0

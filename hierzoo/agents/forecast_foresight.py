@@ -41,6 +41,7 @@ being the look-ahead's checks.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 
 import numpy as np
@@ -90,7 +91,8 @@ class ForecastForesight(ForesightPlanner):
     def __init__(self, tolerance: float = 0.03, horizon: int = 4,
                  look_above: float | None = None, skip_below: float | None = None,
                  flows_per_step: float | None = None, flows_at_start: float = 0.0,
-                 reuse_within: float | None = None, **options):
+                 reuse_within: float | None = None, escalate_above: float | None = None,
+                 **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
@@ -108,6 +110,10 @@ class ForecastForesight(ForesightPlanner):
         instead of rebuilt from the new observation (a step of look-ahead a step, not
         ``horizon``; its forecast env is then up to ``(PLAN_ROWS - 1) × horizon`` steps old;
         None: rebuilt every step).
+        ``escalate_above``: with ``rank_top``, the default move's ranked expert simulates its
+        whole list when neither do nothing nor the ranker's first are predicted below this
+        max ρ (:class:`~hierzoo.agents.expert.ExpertPlanner`; the continuation's never does:
+        everywhere, it cost 13.4 flows a step on stress_wide; None: never).
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
@@ -121,6 +127,10 @@ class ForecastForesight(ForesightPlanner):
         if reuse_within is not None and not reuse_within >= 0:
             raise ValueError("reuse_within must be >= 0 or None")
         self.reuse_within = reuse_within
+        self._default_expert = self._expert
+        if escalate_above is not None:
+            self._default_expert = copy.copy(self._expert)  # the same ranker, its own counts
+            self._default_expert.escalate_above = escalate_above
         self._root_step = 0
         """The step the last forecast env was built at (a kept plan plays on it)."""
         self._spent_before = 0
@@ -128,7 +138,7 @@ class ForecastForesight(ForesightPlanner):
         self._root: BaseEnv | None = None
         self._following = False
         """Is this step's action a searched sequence's (else the default move)?"""
-        self._decide: Callable[[BaseObservation], BaseAction] = self._continuation
+        self._decide: Callable[[BaseObservation], BaseAction] = self.expert_move
         self._decided: BaseAction | None = None
         self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
         self._parts = dict.fromkeys(FLOW_PARTS, 0)
@@ -144,7 +154,7 @@ class ForecastForesight(ForesightPlanner):
 
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "foresight_forecast reads the live observation"
-        action = self.consult(context.observation, self._continuation)
+        action = self.consult(context.observation, self.expert_move)
         kind = kind_of(action)
         if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
             return 0
@@ -197,7 +207,7 @@ class ForecastForesight(ForesightPlanner):
     def expert_move(self, obs: BaseObservation) -> BaseAction:
         """The expert's one-step move at ``obs`` (this planner's own default), its power
         flows counted in :attr:`simulations`."""
-        return self._continuation(obs)
+        return self._continuation(obs, self._default_expert)
 
     @property
     def flows_by_part(self) -> dict[str, int]:

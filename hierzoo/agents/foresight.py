@@ -101,8 +101,8 @@ class ForesightPlanner(Planner):
     def __init__(self, horizon: int = 12, width: int = 8, beam: int = 3,
                  max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30,
                  optimised: bool = False, rank_top: int | None = None,
-                 rank_splits: int | None = None, escalate_above: float | None = None,
-                 retry_growth: int = 2):
+                 rank_splits: int | None = None, retry_growth: int = 2,
+                 enough: int | None = None, idle_first: bool = False):
         """``continuation_simulations``: the continuation expert's one-step predictions per
         step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
         0000@204/L15 at step 28, which 30 saves). ``optimised``: the relieving move of
@@ -115,16 +115,22 @@ class ForesightPlanner(Planner):
         :mod:`hierzoo.agents.candidate_rows`; None: its whole list). ``rank_splits``: each
         search node predicts only the ``rank_splits`` catalogued splits the shipped ranker
         orders first (None: every split around the hottest lines, two thirds of a node's
-        predictions on case14). ``escalate_above``: the ranked expert simulates its whole list
-        when neither do nothing nor its ranker's first are predicted below this max ρ
-        (:class:`~hierzoo.agents.expert.ExpertPlanner`; None: never). ``retry_growth``: after
+        predictions on case14). ``retry_growth``: after
         ``f`` searches in a row that find no surviving sequence, the next waits
-        ``retry_growth ** f`` steps."""
+        ``retry_growth ** f`` steps. ``enough``: a node stops rolling out its candidates once
+        this many of its rollouts survive (None: its ``width`` best, always). ``idle_first``:
+        a plan or rollout is first extended by doing nothing, and by the continuation policy
+        only when that dies within the horizon (a sequence that survives idle needs no
+        expert; off: the continuation always)."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         if retry_growth < 1:
             raise ValueError(f"retry_growth must be >= 1, got {retry_growth}")
         self.retry_growth = retry_growth
+        if enough is not None and enough < 1:
+            raise ValueError(f"enough must be >= 1 or None, got {enough}")
+        self.enough = enough
+        self.idle_first = idle_first
         if rank_splits is not None and rank_splits < 1:
             raise ValueError(f"rank_splits must be >= 1 or None, got {rank_splits}")
         self.horizon, self.width, self.beam = horizon, width, beam
@@ -144,8 +150,7 @@ class ForesightPlanner(Planner):
         self._ranker = shipped_ranker() if ranked else None
         self.rank_splits = rank_splits
         self._expert = ExpertPlanner(max_simulations=continuation_simulations, rank_top=rank_top or 1,
-                                     ranker=None if rank_top is None else self._ranker,
-                                     escalate_above=escalate_above)
+                                     ranker=None if rank_top is None else self._ranker)
         self._plan: Rollout | None = None
         self._expected: np.ndarray | None = None
         self._step_index = 0
@@ -223,9 +228,24 @@ class ForesightPlanner(Planner):
         return Rollout(env=self._copy(None))
 
     def _extend(self, r: Rollout) -> None:
-        """Play the continuation policy on ``r``'s copy until the horizon or its end."""
-        while r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon:
+        """Play the continuation policy on ``r``'s copy until the horizon or its end (first
+        doing nothing, with ``idle_first``: kept when it survives)."""
+        if self.idle_first and self._open(r):
+            assert r.env is not None
+            idle = Rollout(list(r.actions), list(r.rhos), self._copy(r.env), r.fixed)
+            while self._open(idle):
+                self._step(idle, self._grounder_for().do_nothing())
+            if self._survives(idle):
+                r.close()
+                r.actions, r.rhos, r.env, r.over, r.ended = idle.actions, idle.rhos, idle.env, idle.over, idle.ended
+                return
+            idle.close()
+        while self._open(r):
             self._step(r, self._continuation(r.env.current_obs))
+
+    def _open(self, r: Rollout) -> bool:
+        """Can ``r`` be played further (alive, short of the horizon)?"""
+        return r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon
 
     def _advance(self, plan: Rollout) -> BaseAction:
         """The plan's first action, taken off it; the state it predicts is checked next step."""
@@ -297,6 +317,8 @@ class ForesightPlanner(Planner):
             self._step(r, action)
             self._extend(r)
             out.append(r)
+            if self.enough is not None and sum(map(self._survives, out)) >= self.enough:
+                break
         if node is not None:
             node.close()
         return out
@@ -339,12 +361,14 @@ class ForesightPlanner(Planner):
             env.close()
         return self._grounder
 
-    def _continuation(self, obs: BaseObservation) -> BaseAction:
-        """The expert's one-step rule at ``obs`` (a copy's), its power flows counted."""
+    def _continuation(self, obs: BaseObservation, expert: ExpertPlanner | None = None) -> BaseAction:
+        """The expert's one-step rule at ``obs`` (a copy's), its power flows counted
+        (``expert``: another expert's rule, else the continuation's)."""
         g = self._grounder_for()
-        before = self._expert.simulations
-        index = self._expert.act({"action_mask": g.flat_mask(obs)}, PlannerContext(obs, "flat", g))
-        self.simulations += self._expert.simulations - before
+        expert = expert or self._expert
+        before = expert.simulations
+        index = expert.act({"action_mask": g.flat_mask(obs)}, PlannerContext(obs, "flat", g))
+        self.simulations += expert.simulations - before
         if index or not self.optimised or float(obs.rho.max()) <= self._expert.rho_danger:
             return g.flat_proposal(obs, index).action
         move, noop = self.optimised_move(obs, g.do_nothing())
