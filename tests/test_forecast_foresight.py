@@ -131,14 +131,12 @@ def test_an_exact_forecast_replays_the_real_future_and_only_a_teacher_gets_it():
 
 def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
     """stress_wide 3 (0000@9/L1+L12), 40 steps: the expert acts once and no plan dies; the
-    planner executes the expert's very actions (``idle_first`` too, checking its plans with
-    fewer flows: doing nothing after the move survives)."""
+    planner executes the expert's very actions."""
     from hierzoo.agents.expert import ExpertPlanner
 
     played, flows = [], []
     for planner, mode in ((ForecastForesight(), "hierarchical"),
-                          (WatchfulForecastForesight(), "hierarchical"), (ExpertPlanner(), "flat"),
-                          (ForecastForesight(idle_first=True), "hierarchical")):
+                          (WatchfulForecastForesight(), "hierarchical"), (ExpertPlanner(), "flat")):
         env = _env(40, 3, mode)
         executable, actions = env.cycle.executable, []
 
@@ -153,9 +151,8 @@ def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
         played.append(actions)
         flows.append(rec["simulations"])
         assert getattr(planner, "searches", 0) == 0
-    assert played[0] == played[1] == played[2] == played[3] and len(played[0]) == 40 and any(played[0])
+    assert played[0] == played[1] == played[2] and len(played[0]) == 40 and any(played[0])
     assert flows[2] <= flows[1] < flows[0]  # the watchful one looks ahead only near danger
-    assert flows[3] < flows[0]
 
 
 def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_key(tmp_path):
@@ -370,3 +367,15 @@ def test_escalate_above_widens_the_default_move_only():
         parts.append(planner.flows_by_part)
     assert parts[0]["default"] == 4 < parts[1]["default"]
     assert parts[0]["check"] == parts[1]["check"] > 0
+
+
+def test_skip_below_reads_the_experts_own_prediction_of_its_move():
+    """In danger the expert has predicted the move it returns: ``skip_below`` spends no
+    flow of its own on it (the default move's flows are the whole step's)."""
+    env = _env(4, DOOMED)
+    planner = ForecastForesight(skip_below=10.0)
+    planner.reset(0)
+    planner.consult(env.grid_env.current_obs, planner.expert_move)
+    env.close()
+    parts = planner.flows_by_part
+    assert parts["default"] > 1 and parts["check"] == 0 and planner.simulations == parts["default"]

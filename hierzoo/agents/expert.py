@@ -50,17 +50,21 @@ class ExpertPlanner(Planner):
                  max_simulations: int = 30, max_reconnections: int = 4,
                  max_disconnections: int = 4, min_gain: float = 0.01,
                  ranker: CandidateRanker | None = None, rank_top: int = 3,
-                 escalate_above: float | None = None):
+                 escalate_above: float | None = None, escalate_top: int | None = None):
         """``escalate_above`` (with a ranker): when neither do nothing nor the ranker's first
         are predicted below this max ρ, the rest of the list is simulated too and the best of
-        all is played (None: never): the ranker saves flows where its first are good enough."""
+        all is played (None: never): the ranker saves flows where its first are good enough.
+        ``escalate_top``: an escalation simulates only the ranker's first ``escalate_top``
+        (None: the whole list)."""
         if max_simulations < 2:
             raise ValueError("max_simulations must be >= 2 (do nothing and one candidate)")
         if rank_top < 1:
             raise ValueError(f"rank_top must be >= 1, got {rank_top}")
         self.ranker, self.rank_top = ranker, rank_top
-        self.escalate_above = escalate_above
+        self.escalate_above, self.escalate_top = escalate_above, escalate_top
         self.escalations = 0
+        self.last_prediction: Prediction | None = None
+        """The one-step prediction of the move the last :meth:`act` returned, when it made one."""
         """Danger steps at which the ranker's first were not enough and the whole list was simulated."""
         self.observer: Callable[[PlannerContext, Prediction, list[tuple[int, Prediction]]], None] | None = None
         self.observe_all = False
@@ -75,6 +79,7 @@ class ExpertPlanner(Planner):
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "the expert simulates: it needs the planner context"
         obs, layout = context.observation, context.layout
+        self.last_prediction = None
         mask = observation["action_mask"].astype(bool)
         reco = [layout.reconnect(li) for li in np.flatnonzero(layout.reconnections(mask))]
         reco = reco[: self.max_reconnections]
@@ -91,7 +96,8 @@ class ExpertPlanner(Planner):
         disc = [layout.disconnect(li) for li in hottest if mask[layout.disconnect(li)]][: min(self.max_disconnections, room // 2)]
         topo = [i for i in self._hot_topologies(context) if mask[i]][: room - len(disc)]
         listed = reco + topo + disc
-        cands = self._ranked(context, listed)
+        order = self._ranked(context, listed)
+        cands = order if self.ranker is None else order[: self.rank_top]
         # an observer of every candidate (the ranker's labels on its own states) pays for all
         shown = listed if self.observe_all and self.observer is not None else cands
         preds = [(index, self._simulate(context, index)) for index in shown]
@@ -103,10 +109,12 @@ class ExpertPlanner(Planner):
         if self.escalate_above is not None and len(chosen) < len(listed) and known >= self.escalate_above:
             self.escalations += 1
             seen = {i for i, _ in preds}
-            preds += [(i, self._simulate(context, i)) for i in listed if i not in seen]
+            preds += [(i, self._simulate(context, i)) for i in order[: self.escalate_top] if i not in seen]
             best, pred = self._least_loaded(preds)
         if pred is not None and pred.max_rho < base_rho - self.min_gain:
+            self.last_prediction = pred
             return best
+        self.last_prediction = base
         return 0
 
     # ----- helpers ---------------------------------------------------------------------------
@@ -115,12 +123,12 @@ class ExpertPlanner(Planner):
         return context.predict(context.flat_action(index))
 
     def _ranked(self, context: PlannerContext, indices: list[int]) -> list[int]:
-        """``indices``, or the ranker's ``rank_top`` best of them."""
+        """``indices`` in the ranker's order (as listed with no ranker or at most ``rank_top``)."""
         if self.ranker is None or len(indices) <= self.rank_top:
             return indices
         obs = context.observation
         rows = candidate_rows(obs, context.layout, context.topologies, indices, substation_hops(obs))
-        return [indices[i] for i in self.ranker.order(rows)[: self.rank_top]]
+        return [indices[i] for i in self.ranker.order(rows)]
 
     def _best(self, context: PlannerContext, indices: list[int]) -> tuple[int, Prediction | None]:
         """The flat index with the lowest predicted max ρ among those that simulate safely

@@ -53,7 +53,7 @@ from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.foresight import ForesightPlanner, Rollout
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.privileged import FuturePort
-from hierzoo.predict.simulation import predict
+from hierzoo.predict.simulation import Prediction, predict
 
 #: What :attr:`ForecastForesight.flows_by_part` splits the power flows into.
 FLOW_PARTS = ("default", "check", "fallback", "search_followed", "search_unfollowed")
@@ -92,7 +92,7 @@ class ForecastForesight(ForesightPlanner):
                  look_above: float | None = None, skip_below: float | None = None,
                  flows_per_step: float | None = None, flows_at_start: float = 0.0,
                  reuse_within: float | None = None, escalate_above: float | None = None,
-                 **options):
+                 escalate_top: int | None = None, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
@@ -113,7 +113,8 @@ class ForecastForesight(ForesightPlanner):
         ``escalate_above``: with ``rank_top``, the default move's ranked expert simulates its
         whole list when neither do nothing nor the ranker's first are predicted below this
         max ρ (:class:`~hierzoo.agents.expert.ExpertPlanner`; the continuation's never does:
-        everywhere, it cost 13.4 flows a step on stress_wide; None: never).
+        everywhere, it cost 13.4 flows a step on stress_wide; None: never), and
+        ``escalate_top`` how many of the ranker's first it then simulates (None: all).
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
@@ -131,6 +132,7 @@ class ForecastForesight(ForesightPlanner):
         if escalate_above is not None:
             self._default_expert = copy.copy(self._expert)  # the same ranker, its own counts
             self._default_expert.escalate_above = escalate_above
+            self._default_expert.escalate_top = escalate_top
         self._root_step = 0
         """The step the last forecast env was built at (a kept plan plays on it)."""
         self._spent_before = 0
@@ -142,6 +144,11 @@ class ForecastForesight(ForesightPlanner):
         self._decided: BaseAction | None = None
         self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
         self._parts = dict.fromkeys(FLOW_PARTS, 0)
+        self._known_at: BaseObservation | None = None
+        self._known_move: BaseAction | None = None
+        self._known: Prediction | None = None
+        """The last expert move, its observation and its one-step prediction (``skip_below``
+        reads it instead of predicting the move again)."""
 
     def bind_future(self, port) -> None:  # pragma: no cover - never privileged
         raise RuntimeError("foresight_forecast plays on forecasts, never the real future")
@@ -200,14 +207,20 @@ class ForecastForesight(ForesightPlanner):
             return True  # the budget is spent: the default move, unchecked
         if self.skip_below is None:
             return False
-        self.simulations += 1
-        check = predict(obs, self._decision())
+        decided = self._decision()
+        known = self._known_at is obs and decided is self._known_move
+        check = self._known if known else None
+        if check is None:  # the expert's own prediction of its move is reused, else one flow
+            self.simulations += 1
+            check = predict(obs, decided)
         return check.ok and check.max_rho < self.skip_below
 
     def expert_move(self, obs: BaseObservation) -> BaseAction:
         """The expert's one-step move at ``obs`` (this planner's own default), its power
         flows counted in :attr:`simulations`."""
-        return self._continuation(obs, self._default_expert)
+        move = self._continuation(obs, self._default_expert)
+        self._known_at, self._known_move, self._known = obs, move, self._default_expert.last_prediction
+        return move
 
     @property
     def flows_by_part(self) -> dict[str, int]:

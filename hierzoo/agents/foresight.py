@@ -102,7 +102,7 @@ class ForesightPlanner(Planner):
                  max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30,
                  optimised: bool = False, rank_top: int | None = None,
                  rank_splits: int | None = None, retry_growth: int = 2,
-                 enough: int | None = None, idle_first: bool = False):
+                 enough: int | None = None):
         """``continuation_simulations``: the continuation expert's one-step predictions per
         step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
         0000@204/L15 at step 28, which 30 saves). ``optimised``: the relieving move of
@@ -118,10 +118,7 @@ class ForesightPlanner(Planner):
         predictions on case14). ``retry_growth``: after
         ``f`` searches in a row that find no surviving sequence, the next waits
         ``retry_growth ** f`` steps. ``enough``: a node stops rolling out its candidates once
-        this many of its rollouts survive (None: its ``width`` best, always). ``idle_first``:
-        a plan or rollout is first extended by doing nothing, and by the continuation policy
-        only when that dies within the horizon (a sequence that survives idle needs no
-        expert; off: the continuation always)."""
+        this many of its rollouts survive (None: its ``width`` best, always)."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         if retry_growth < 1:
@@ -130,7 +127,6 @@ class ForesightPlanner(Planner):
         if enough is not None and enough < 1:
             raise ValueError(f"enough must be >= 1 or None, got {enough}")
         self.enough = enough
-        self.idle_first = idle_first
         if rank_splits is not None and rank_splits < 1:
             raise ValueError(f"rank_splits must be >= 1 or None, got {rank_splits}")
         self.horizon, self.width, self.beam = horizon, width, beam
@@ -228,24 +224,9 @@ class ForesightPlanner(Planner):
         return Rollout(env=self._copy(None))
 
     def _extend(self, r: Rollout) -> None:
-        """Play the continuation policy on ``r``'s copy until the horizon or its end (first
-        doing nothing, with ``idle_first``: kept when it survives)."""
-        if self.idle_first and self._open(r):
-            assert r.env is not None
-            idle = Rollout(list(r.actions), list(r.rhos), self._copy(r.env), r.fixed)
-            while self._open(idle):
-                self._step(idle, self._grounder_for().do_nothing())
-            if self._survives(idle):
-                r.close()
-                r.actions, r.rhos, r.env, r.over, r.ended = idle.actions, idle.rhos, idle.env, idle.over, idle.ended
-                return
-            idle.close()
-        while self._open(r):
+        """Play the continuation policy on ``r``'s copy until the horizon or its end."""
+        while r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon:
             self._step(r, self._continuation(r.env.current_obs))
-
-    def _open(self, r: Rollout) -> bool:
-        """Can ``r`` be played further (alive, short of the horizon)?"""
-        return r.env is not None and not (r.over or r.ended) and len(r.actions) < self.horizon
 
     def _advance(self, plan: Rollout) -> BaseAction:
         """The plan's first action, taken off it; the state it predicts is checked next step."""
