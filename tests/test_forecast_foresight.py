@@ -379,3 +379,17 @@ def test_skip_below_reads_the_experts_own_prediction_of_its_move():
     env.close()
     parts = planner.flows_by_part
     assert parts["default"] > 1 and parts["check"] == 0 and planner.simulations == parts["default"]
+
+
+def test_the_lean_checkpoint_plays_its_keys():
+    """``hier_forecast_lean.pt``: the ranked search with its lean keys, played through the
+    evaluation loop (DOOMED, where it searches twice before the end at step 4)."""
+    spec = resolve_controller("hier+safer", CHECKPOINT_DIR / "hier_forecast_lean.pt")
+    planner = spec.make_planner()
+    search = planner.forecast_search
+    assert (search.rank_splits, search.enough, search.max_rollouts, search.retry_growth) == (6, 1, 16, 4)
+    record = _play_guided(CHECKPOINT_DIR / "hier_forecast_lean.pt", DOOMED, 6, planner)
+    assert record["failure_mode"] != "error" and search.searches >= 1
+    assert search.rollouts <= 16 * search.searches
+    parts = planner.flows_by_part
+    assert sum(parts.values()) == planner.simulations
