@@ -367,6 +367,8 @@ def test_escalate_above_widens_the_default_move_only():
         parts.append(planner.flows_by_part)
     assert parts[0]["default"] == 4 < parts[1]["default"]
     assert parts[0]["check"] == parts[1]["check"] > 0
+    with pytest.raises(ValueError, match="set rank_top too"):
+        ForecastForesight(escalate_above=1.0)
 
 
 def test_skip_below_reads_the_experts_own_prediction_of_its_move():

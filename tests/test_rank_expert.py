@@ -151,3 +151,5 @@ def test_escalation_simulates_the_whole_list_only_when_the_rankers_first_fall_sh
     assert flows[1] == flows[2] == 4 and never.escalations == 0
     first5 = ExpertPlanner(ranker=ranker, rank_top=3, escalate_above=0.0, escalate_top=5)
     assert _play(first5, steps=1)[0]["simulations"] == 6  # do nothing and the ranker's first 5
+    with pytest.raises(ValueError, match="escalate_top"):
+        ExpertPlanner(escalate_top=0)

@@ -62,10 +62,12 @@ class ExpertPlanner(Planner):
             raise ValueError(f"rank_top must be >= 1, got {rank_top}")
         self.ranker, self.rank_top = ranker, rank_top
         self.escalate_above, self.escalate_top = escalate_above, escalate_top
+        if escalate_top is not None and escalate_top < 1:
+            raise ValueError(f"escalate_top must be >= 1 or None, got {escalate_top}")
         self.escalations = 0
+        """Danger steps at which the ranker's first were not enough and more were simulated."""
         self.last_prediction: Prediction | None = None
         """The one-step prediction of the move the last :meth:`act` returned, when it made one."""
-        """Danger steps at which the ranker's first were not enough and the whole list was simulated."""
         self.observer: Callable[[PlannerContext, Prediction, list[tuple[int, Prediction]]], None] | None = None
         self.observe_all = False
         """Show the observer every listed candidate, simulated, not only the ranker's first."""

@@ -130,6 +130,8 @@ class ForecastForesight(ForesightPlanner):
         self.reuse_within = reuse_within
         self._default_expert = self._expert
         if escalate_above is not None:
+            if self._expert.ranker is None:
+                raise ValueError("escalate_above widens a ranked default move: set rank_top too")
             self._default_expert = copy.copy(self._expert)  # the same ranker, its own counts
             self._default_expert.escalate_above = escalate_above
             self._default_expert.escalate_top = escalate_top

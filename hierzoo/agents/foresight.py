@@ -115,10 +115,10 @@ class ForesightPlanner(Planner):
         :mod:`hierzoo.agents.candidate_rows`; None: its whole list). ``rank_splits``: each
         search node predicts only the ``rank_splits`` catalogued splits the shipped ranker
         orders first (None: every split around the hottest lines, two thirds of a node's
-        predictions on case14). ``retry_growth``: after
-        ``f`` searches in a row that find no surviving sequence, the next waits
-        ``retry_growth ** f`` steps. ``enough``: a node stops rolling out its candidates once
-        this many of its rollouts survive (None: its ``width`` best, always)."""
+        predictions on case14). ``retry_growth``: after ``f`` searches in a row that find no
+        surviving sequence, the next waits ``retry_growth ** f`` steps. ``enough``: a node
+        stops rolling out its candidates once this many of its rollouts survive (None: its
+        ``width`` best, always)."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         if retry_growth < 1:
