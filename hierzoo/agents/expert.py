@@ -96,7 +96,7 @@ class ExpertPlanner(Planner):
         room = self.max_simulations - 1 - len(reco)
         hottest = context.zone_lines[np.argsort(-rho, kind="stable")]
         disc = [layout.disconnect(li) for li in hottest if mask[layout.disconnect(li)]][: min(self.max_disconnections, room // 2)]
-        topo = [i for i in self._hot_topologies(context) if mask[i]][: room - len(disc)]
+        topo = [i for i in context.hot_topologies() if mask[i]][: room - len(disc)]
         listed = reco + topo + disc
         order = self._ranked(context, listed)
         cands = order if self.ranker is None else order[: self.rank_top]
@@ -143,13 +143,3 @@ class ExpertPlanner(Planner):
         if not safe:
             return 0, None
         return safe[least_loaded([pred for _, pred in safe])]
-
-    @staticmethod
-    def _hot_topologies(context: PlannerContext) -> list[int]:
-        """Flat indices of the catalogued splits around the most loaded lines, hottest first."""
-        subs = context.hot_subs()
-        by_sub: dict[int, list[int]] = {s: [] for s in subs}
-        for i, sub in enumerate(context.topology_subs):
-            if sub in by_sub:
-                by_sub[sub].append(context.layout.topology(i))
-        return [i for s in subs for i in by_sub[s]]

@@ -146,11 +146,9 @@ class ForecastForesight(ForesightPlanner):
         self._decided: BaseAction | None = None
         self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
         self._parts = dict.fromkeys(FLOW_PARTS, 0)
-        self._known_at: BaseObservation | None = None
-        self._known_move: BaseAction | None = None
-        self._known: Prediction | None = None
-        """The last expert move, its observation and its one-step prediction (``skip_below``
-        reads it instead of predicting the move again)."""
+        self._known: tuple[BaseObservation, BaseAction, Prediction | None] | None = None
+        """The last expert move's observation, the move and its one-step prediction
+        (``skip_below`` reads it instead of predicting the move again)."""
 
     def bind_future(self, port) -> None:  # pragma: no cover - never privileged
         raise RuntimeError("foresight_forecast plays on forecasts, never the real future")
@@ -210,8 +208,8 @@ class ForecastForesight(ForesightPlanner):
         if self.skip_below is None:
             return False
         decided = self._decision()
-        known = self._known_at is obs and decided is self._known_move
-        check = self._known if known else None
+        known = self._known
+        check = known[2] if known is not None and known[0] is obs and known[1] is decided else None
         if check is None:  # the expert's own prediction of its move is reused, else one flow
             self.simulations += 1
             check = predict(obs, decided)
@@ -221,7 +219,7 @@ class ForecastForesight(ForesightPlanner):
         """The expert's one-step move at ``obs`` (this planner's own default), its power
         flows counted in :attr:`simulations`."""
         move = self._continuation(obs, self._default_expert)
-        self._known_at, self._known_move, self._known = obs, move, self._default_expert.last_prediction
+        self._known = (obs, move, self._default_expert.last_prediction)
         return move
 
     @property

@@ -39,11 +39,6 @@ class PlannerContext:
         return self._grounder.layout
 
     @property
-    def topology_subs(self) -> tuple[int, ...]:
-        """The substation of each catalogued split (``layout.topology(i)``'s substation)."""
-        return tuple(t.sub for t in self._grounder.catalog.topologies)
-
-    @property
     def topologies(self) -> tuple[Topology, ...]:
         """The catalogued splits (``layout.topology(i)`` is split ``i``)."""
         return self._grounder.catalog.topologies
@@ -86,6 +81,12 @@ class PlannerContext:
     def hot_subs(self) -> list[int]:
         """Substations at the ends of the most loaded lines of the planner's zone."""
         return self._grounder.hot_subs(self.observation)
+
+    def hot_topologies(self) -> list[int]:
+        """Flat indices of the catalogued splits of :meth:`hot_subs`, hottest first (the
+        grounder's topology candidates, in their order)."""
+        layout = self._grounder.layout
+        return [layout.topology(i) for i in self._grounder.hot_topologies(self.observation)]
 
 
 class Planner(ABC):
