@@ -371,6 +371,28 @@ def test_escalate_above_widens_the_default_move_only():
         ForecastForesight(escalate_above=1.0)
 
 
+def test_an_escalation_budget_spent_keeps_the_default_move_ranked():
+    """``escalate_per_step`` 0: with nothing at the start the default move never escalates
+    (do nothing and the ranker's first 3), with one flow at the start its first danger step
+    does; ``escalation_flows`` counts what the escalation added."""
+    defaults, added = [], []
+    for start in (0.0, 1.0):
+        env = _env(4, DOOMED)
+        planner = ForecastForesight(rank_top=3, escalate_above=0.0, escalate_per_step=0.0,
+                                    escalate_at_start=start)
+        planner.reset(0)
+        planner.consult(env.grid_env.current_obs, planner.expert_move)
+        env.close()
+        defaults.append(planner.flows_by_part["default"])
+        added.append(planner.escalation_flows)
+    assert defaults[0] == 4 and added[0] == 0
+    assert defaults[1] == 4 + added[1] and added[1] > 0
+    with pytest.raises(ValueError, match="set escalate_above too"):
+        ForecastForesight(rank_top=3, escalate_per_step=0.1)
+    with pytest.raises(ValueError, match="must be >= 0"):
+        ForecastForesight(rank_top=3, escalate_above=1.0, escalate_per_step=-1.0)
+
+
 def test_skip_below_reads_the_experts_own_prediction_of_its_move():
     """In danger the expert has predicted the move it returns: ``skip_below`` spends no
     flow of its own on it (the default move's flows are the whole step's)."""

@@ -66,6 +66,8 @@ class ExpertPlanner(Planner):
             raise ValueError(f"escalate_top must be >= 1 or None, got {escalate_top}")
         self.escalations = 0
         """Danger steps at which the ranker's first were not enough and more were simulated."""
+        self.escalation_flows = 0
+        """The power flows those escalations added (never reset, like :attr:`simulations`)."""
         self.last_prediction: Prediction | None = None
         """The one-step prediction of the move the last :meth:`act` returned, when it made one."""
         self.observer: Callable[[PlannerContext, Prediction, list[tuple[int, Prediction]]], None] | None = None
@@ -110,8 +112,9 @@ class ExpertPlanner(Planner):
         known = min(base_rho, np.inf if pred is None else pred.max_rho)
         if self.escalate_above is not None and len(chosen) < len(listed) and known >= self.escalate_above:
             self.escalations += 1
-            seen = {i for i, _ in preds}
+            seen, before = {i for i, _ in preds}, self.simulations
             preds += [(i, self._simulate(context, i)) for i in order[: self.escalate_top] if i not in seen]
+            self.escalation_flows += self.simulations - before
             best, pred = self._least_loaded(preds)
         if pred is not None and pred.max_rho < base_rho - self.min_gain:
             self.last_prediction = pred

@@ -92,7 +92,8 @@ class ForecastForesight(ForesightPlanner):
                  look_above: float | None = None, skip_below: float | None = None,
                  flows_per_step: float | None = None, flows_at_start: float = 0.0,
                  reuse_within: float | None = None, escalate_above: float | None = None,
-                 escalate_top: int | None = None, **options):
+                 escalate_top: int | None = None, escalate_per_step: float | None = None,
+                 escalate_at_start: float = 0.0, **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
@@ -115,6 +116,10 @@ class ForecastForesight(ForesightPlanner):
         max ρ (:class:`~hierzoo.agents.expert.ExpertPlanner`; the continuation's never does:
         everywhere, it cost 13.4 flows a step on stress_wide; None: never), and
         ``escalate_top`` how many of the ranker's first it then simulates (None: all).
+        ``escalate_per_step``, ``escalate_at_start``: a budget of the escalations alone. The
+        default move escalates only while the flows its escalations added in the episode stay
+        below ``escalate_at_start + escalate_per_step`` × steps played (None: no budget), so
+        one long crisis cannot spend a whole episode's flows on its wider lists.
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
@@ -135,6 +140,13 @@ class ForecastForesight(ForesightPlanner):
             self._default_expert = copy.copy(self._expert)  # the same ranker, its own counts
             self._default_expert.escalate_above = escalate_above
             self._default_expert.escalate_top = escalate_top
+        elif escalate_per_step is not None:
+            raise ValueError("escalate_per_step budgets escalations: set escalate_above too")
+        if escalate_per_step is not None and not (escalate_per_step >= 0 and escalate_at_start >= 0):
+            raise ValueError("escalate_per_step and escalate_at_start must be >= 0")
+        self._escalate_above = escalate_above
+        self.escalate_per_step, self.escalate_at_start = escalate_per_step, escalate_at_start
+        self._escalated_before = 0
         self._root_step = 0
         """The step the last forecast env was built at (a kept plan plays on it)."""
         self._spent_before = 0
@@ -158,6 +170,7 @@ class ForecastForesight(ForesightPlanner):
         self._close_root()
         self._following = False
         self._spent_before = self.simulations
+        self._escalated_before = self._default_expert.escalation_flows
 
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "foresight_forecast reads the live observation"
@@ -218,6 +231,10 @@ class ForecastForesight(ForesightPlanner):
     def expert_move(self, obs: BaseObservation) -> BaseAction:
         """The expert's one-step move at ``obs`` (this planner's own default), its power
         flows counted in :attr:`simulations`."""
+        if self.escalate_per_step is not None:  # escalate while the budget lasts
+            spent = self._default_expert.escalation_flows - self._escalated_before
+            allowed = spent < self.escalate_at_start + self.escalate_per_step * self._step_index
+            self._default_expert.escalate_above = self._escalate_above if allowed else None
         move = self._continuation(obs, self._default_expert)
         self._known = (obs, move, self._default_expert.last_prediction)
         return move
@@ -232,6 +249,11 @@ class ForecastForesight(ForesightPlanner):
         parts = dict(self._parts)
         parts["check"] = self.simulations - sum(parts.values())
         return parts
+
+    @property
+    def escalation_flows(self) -> int:
+        """The power flows the default move's escalations added (part of ``default``)."""
+        return self._default_expert.escalation_flows
 
     @property
     def following(self) -> bool:
