@@ -181,6 +181,19 @@ def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_k
     assert parts["search_followed"] > 0 and parts["default"] == 0  # the policy's moves: its own
 
 
+def test_zonal_planners_play_a_looking_ahead_checkpoint_without_its_look_ahead(tmp_path):
+    """The look-ahead plans for the whole grid: with 2 zonal planners the same file plays
+    its one-step search in danger (flows spent), and the look-ahead none."""
+    path = _shipped_with(tmp_path / "lookahead.pt", forecast_search={})
+    spec = resolve_controller("hier+safer", path)
+    planner = spec.make_planner()
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": 8, "planners": 2}, **spec.env_kwargs())
+    record = run_episode(env, planner, WIDE, WIDE.episodes[40], episode_seed(0, 40), "hier+safer", 8)
+    env.close()
+    assert record["steps"] >= 3 and record["simulations"] > 0
+    assert planner.forecast_search.simulations == 0
+
+
 def test_a_bad_forecast_search_key_is_one_clear_error(tmp_path):
     from hierzoo.agents.policy import CheckpointError, RowPolicy
 

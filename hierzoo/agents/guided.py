@@ -81,8 +81,8 @@ class GuidedPlanner(PolicyPlanner):
         ``forecast_search``: options of :class:`~hierzoo.agents.forecast_foresight.ForecastForesight`
         (``look_above``, ``horizon``, ``width``, ``max_rollouts``, ...). Its look-ahead on
         forecast envs checks this planner's move, and a searched sequence predicted to
-        survive replaces it (``None``: no look-ahead). It plans for the whole grid: one
-        planner only. ``forecast_default``: the move it checks in danger, ``policy`` (this
+        survive replaces it (``None``: no look-ahead). It plans for the whole grid: zonal
+        planners (more than one) play without it. ``forecast_default``: the move it checks in danger, ``policy`` (this
         planner's) or ``expert`` (the expert's one-step rule, as ``foresight_forecast``
         plays; with ``optimised``, when the expert's move's plan dies, optim's relieving
         move's plan is tried before the search and followed when it survives).
@@ -166,16 +166,14 @@ class GuidedPlanner(PolicyPlanner):
         logits = self.net(rows, mask)[0][0].numpy()
         if context is None:
             raise ValueError("the guided planner searches: call act(observation, context)")
-        if self._forecast_search is None:
-            return self._choose(logits, mask, context)
+        if self._forecast_search is None or not _whole_grid(context):
+            return self._choose(logits, mask, context)  # zonal planners: no look-ahead (one grid)
         return self._looked_ahead(observation, context, lambda: self._choose(logits, mask, context))
 
     def _looked_ahead(self, observation: dict[str, np.ndarray], context: PlannerContext,
                       choose: Callable[[], int]) -> int:
         """``choose()``'s intent, unless the look-ahead follows a searched sequence."""
-        assert self._forecast_search is not None
-        if not _whole_grid(context):
-            raise ValueError("the guided look-ahead plans for the whole grid: run it with one planner")
+        assert self._forecast_search is not None and _whole_grid(context)
         chosen: list[int] = []
 
         def decide(obs: BaseObservation) -> BaseAction:
