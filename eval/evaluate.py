@@ -67,7 +67,7 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="evaluate.py", description=__doc__.splitlines()[0])
     p.add_argument("--controller", required=True, help="e.g. donothing, expert, random+shield")
     where = p.add_mutually_exclusive_group(required=True)
-    where.add_argument("--scenario", help="nominal, stress, stress_wide, unseen, icaps or idf")
+    where.add_argument("--scenario", help="nominal, stress, stress_wide, stress_val (validation), unseen, icaps or idf")
     where.add_argument("--grid", help="any bundled grid2op grid (scenario grid:NAME)")
     p.add_argument("--planners", type=int,
                    help="zonal planners the controller runs as (default 1)")

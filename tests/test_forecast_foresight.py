@@ -37,9 +37,11 @@ def _env(steps: int, index: int, mode: str = "hierarchical") -> hierzoo.raw_env:
 
 
 def _shipped_with(path, **search):
-    """The shipped hier.pt with ``search`` added to its search key, saved at ``path``."""
+    """The shipped hier.pt with ``search`` added to its search key (``None`` values
+    removed), saved at ``path``."""
     shipped = load_checkpoint(CHECKPOINT_DIR / "hier.pt")
-    save_checkpoint(path, shipped | {"search": shipped["search"] | search})
+    merged = {k: v for k, v in (shipped["search"] | search).items() if v is not None}
+    save_checkpoint(path, shipped | {"search": merged})
     return path
 
 
@@ -160,7 +162,7 @@ def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_k
     overflow; with a ``forecast_search`` key it follows a sequence searched on forecast
     envs and lasts 8 steps. Its flows include the look-ahead's, split by what they paid
     for: the followed search among them, the parts adding up to the look-ahead's total."""
-    path = _shipped_with(tmp_path / "lookahead.pt", forecast_search={})
+    path = _shipped_with(tmp_path / "lookahead.pt", forecast_search={}, forecast_default=None)
     planner = resolve_controller("hier+safer", path).make_planner()
     consult, followed = planner.forecast_search.consult, []
 
@@ -170,7 +172,8 @@ def test_the_guided_planner_follows_a_searched_sequence_with_a_forecast_search_k
         return action
 
     planner.forecast_search.consult = tracing
-    records = {"plain": _play_guided(CHECKPOINT_DIR / "hier.pt", 40, 8),
+    plain = _shipped_with(tmp_path / "plain.pt", forecast_search=None)
+    records = {"plain": _play_guided(plain, 40, 8),
                "lookahead": _play_guided(path, 40, 8, planner)}
     assert records["plain"]["steps"] == 3 and records["plain"]["failure_mode"] == "overload"
     assert records["lookahead"]["steps"] == 8 and records["lookahead"]["survived"]

@@ -24,8 +24,8 @@ def test_wide_has_100_single_and_double_cases_at_starts_of_its_own():
     sizes = [len(ep.outage_lines) for ep in eps]
     assert len(eps) == 100 and sizes.count(1) == 70 and sizes.count(2) == 30
     assert all(ep.outage_line == ep.outage_lines[0] for ep in eps)
-    others = {ep.start for name, s in scenarios().items() if name != "stress_wide"
-              for ep in s.episodes}
+    others = {ep.start for name, s in scenarios().items()
+              if name not in ("stress_wide", "stress_val") for ep in s.episodes}
     stress = {ep.start for ep in get_scenario("stress").episodes}
     assert {ep.start for ep in eps} <= set(WIDE_STARTS)
     assert not set(WIDE_STARTS) & others
@@ -34,6 +34,21 @@ def test_wide_has_100_single_and_double_cases_at_starts_of_its_own():
         assert not training_start_allowed(ep.chronic, ep.start)
         assert not any(stress_case_allowed(ep.chronic_index, ep.start, li)
                        for li in ep.outage_lines)
+
+
+def test_the_validation_set_shares_the_starts_and_none_of_the_cases():
+    """stress_val: 70 single and 30 double endangering outages of the same scan at
+    stress_wide's starts, none of its evaluation cases, none free for training."""
+    val, wide = get_scenario("stress_val").episodes, get_scenario("stress_wide").episodes
+    sizes = [len(ep.outage_lines) for ep in val]
+    assert len(val) == 100 and sizes.count(1) == 70 and sizes.count(2) == 30
+    assert not {ep.case_id for ep in val} & {ep.case_id for ep in wide}
+    assert {ep.case_id for ep in val} <= {c["id"] for c in WIDE["cases"]}
+    assert {ep.start for ep in val} <= set(WIDE_STARTS)
+    assert len({ep.chronic for ep in val}) == 3
+    for ep in val:
+        assert not training_start_allowed(ep.chronic, ep.start)
+        assert not any(stress_case_allowed(ep.chronic_index, ep.start, li) for li in ep.outage_lines)
 
 
 def test_wide_cases_are_endangering_under_do_nothing():

@@ -152,6 +152,21 @@ def _wide_episodes() -> tuple[EpisodeSpec, ...]:
 
 
 @cache
+def _validation_episodes() -> tuple[EpisodeSpec, ...]:
+    """70 single and 30 double outages of ``stress_wide.json`` outside its evaluation set,
+    evenly spaced in the file's order (chronic, start, lines): the same starts, other lines."""
+    data = json.loads(data_file(STRESS_WIDE).read_text())
+    held = set(data["eval_ids"])
+    free = [c for c in data["cases"] if c["id"] not in held]
+    chosen = []
+    for size, n in ((1, 70), (2, 30)):
+        group = [c for c in free if len(c["lines"]) == size]
+        chosen += [group[round(i * (len(group) - 1) / (n - 1))] for i in range(n)]
+    return tuple(EpisodeSpec(i, c["chronic"], c["chronic_index"], c["start"], c["lines"][0],
+                             c["id"], tuple(c["lines"])) for i, c in enumerate(chosen))
+
+
+@cache
 def scenarios() -> dict[str, Scenario]:
     """All scenarios by name."""
     return {
@@ -162,6 +177,9 @@ def scenarios() -> dict[str, Scenario]:
         "stress_wide": Scenario("stress_wide", CASE14, "case14, one or two endangering lines "
                                 "locked out from the first step, at starts no other scenario "
                                 "or training uses", _wide_episodes(), locked_outages=True),
+        "stress_val": Scenario("stress_val", CASE14, "stress_wide's starts with other endangering "
+                               "outages: a validation set to choose options on, never trained on",
+                               _validation_episodes(), locked_outages=True),
         "unseen": Scenario("unseen", UNSEEN, "case14 with other line parameters, zero-shot",
                            _interleaved(UNSEEN, UNSEEN_STARTS, 20)),
         "icaps": Scenario("icaps", ICAPS, "icaps 2021 (36 subs) with its GeometricOpponent, "
@@ -259,4 +277,4 @@ def stress_case_allowed(chronic: str | int, start: int, line: int) -> bool:
     name = _chronic_name(CASE14, chronic)
     return all((ep.chronic, ep.start) != (name, start) or line not in
                (ep.outage_lines or (ep.outage_line,))
-               for s in ("stress", "stress_wide") for ep in scenarios()[s].episodes)
+               for s in ("stress", "stress_wide", "stress_val") for ep in scenarios()[s].episodes)
