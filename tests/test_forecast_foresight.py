@@ -257,7 +257,7 @@ def test_when_the_default_moves_plan_dies_a_surviving_fallback_is_followed_with_
 
         def expert(obs, tried=tried, search=search):
             tried.append(search.expert_move(obs))
-            return [tried[-1]]
+            return tried[-1]
 
         for _ in range(3):
             noop = grid.action_space({})
@@ -274,32 +274,6 @@ def test_when_the_default_moves_plan_dies_a_surviving_fallback_is_followed_with_
             assert parts["fallback"] > 0 and parts["search_followed"] == 0
         else:
             assert search.searches == 1 and parts["fallback"] == 0
-
-
-def test_policy_fallback_tries_the_planners_own_move_where_the_experts_plan_dies(tmp_path):
-    """stress_wide 25 with hier_forecast.pt's keys but ``optimised`` off: where the expert's
-    move's plan dies, ``policy_fallback`` offers the planner's own move before any search;
-    without it no fallback is offered."""
-    offered = {}
-    for on in (False, True):
-        path = _shipped_with(tmp_path / f"p{on}.pt", optimised=False, policy_fallback=on,
-                             forecast_default="expert", forecast_search={"look_above": 0.9})
-        planner = resolve_controller("hier+safer", path).make_planner()
-        search, moves = planner.forecast_search, []
-        consult = search.consult
-
-        def tracing(obs, decide, fallback=None, consult=consult, moves=moves):
-            def counted(o):
-                for move in fallback(o):
-                    moves.append(move)
-                    yield move
-            return consult(obs, decide, None if fallback is None else counted)
-
-        search.consult = tracing
-        _play_guided(path, 25, 20, planner)
-        offered[on] = (len(moves), search.flows_by_part["fallback"])
-    assert offered[False] == (0, 0)
-    assert offered[True][0] > 0
 
 
 def test_hier_forecast_follows_optims_move_where_the_experts_plan_dies():

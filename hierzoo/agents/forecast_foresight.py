@@ -42,7 +42,7 @@ being the look-ahead's checks.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 
 import numpy as np
 from grid2op.Action import BaseAction
@@ -156,7 +156,7 @@ class ForecastForesight(ForesightPlanner):
         """Is this step's action a searched sequence's (else the default move)?"""
         self._decide: Callable[[BaseObservation], BaseAction] = self.expert_move
         self._decided: BaseAction | None = None
-        self._fallback: Callable[[BaseObservation], Iterable[BaseAction]] | None = None
+        self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
         self._parts = dict.fromkeys(FLOW_PARTS, 0)
         self._known: tuple[BaseObservation, BaseAction, Prediction | None] | None = None
         """The last expert move's observation, the move and its one-step prediction
@@ -182,16 +182,15 @@ class ForecastForesight(ForesightPlanner):
         return INTENTS.index(kind)
 
     def consult(self, obs: BaseObservation, decide: Callable[[BaseObservation], BaseAction],
-                fallback: Callable[[BaseObservation], Iterable[BaseAction]] | None = None
+                fallback: Callable[[BaseObservation], BaseAction | None] | None = None
                 ) -> BaseAction:
         """This step's action: the next one of a searched sequence being followed, else the
         default move ``decide(obs)`` (decided on the real observation, once). The look-ahead
         starts its plan with that move; when the plan dies within the horizon, the search
         runs, and a sequence it finds that survives is followed from this step on.
-        ``fallback(obs)``, when given, gives further moves (maybe none; an iterator is read
-        lazily) tried in order when the default's plan dies: the first whose plan, that move
-        then the continuation, survives the horizon is followed like a searched sequence,
-        and no search runs. :attr:`following`
+        ``fallback(obs)``, when given, is a second move (or None) tried first when the
+        default's plan dies: its plan, that move then the continuation, is followed like a
+        searched sequence when it survives the horizon, and no search runs. :attr:`following`
         says whether this step plays a followed sequence (else the default move)."""
         self._obs, self._decide, self._decided, self._fallback = obs, decide, None, fallback
         self._close_root()
@@ -271,20 +270,20 @@ class ForecastForesight(ForesightPlanner):
         return self._decided
 
     def _first_try(self, obs: BaseObservation) -> Rollout | None:
-        """The first fallback move's plan that survives the horizon (its flows counted as
-        ``fallback``), else None (plans that die were checks, counted as such)."""
-        for move in () if self._fallback is None else self._fallback(obs):
-            if move == self._decision():
-                continue
-            before = self.simulations
-            plan = Rollout(env=self._copy(None), fixed=1)
-            self._step(plan, move)
-            self._extend(plan)
-            if self._survives(plan):
-                self._parts["fallback"] += self.simulations - before
-                return plan
+        """The fallback move's plan when it survives the horizon (its flows counted as
+        ``fallback``), else None (a plan that dies was a check, counted as one)."""
+        move = None if self._fallback is None else self._fallback(obs)
+        if move is None or move == self._decision():
+            return None
+        before = self.simulations
+        plan = Rollout(env=self._copy(None), fixed=1)
+        self._step(plan, move)
+        self._extend(plan)
+        if not self._survives(plan):
             plan.close()
-        return None
+            return None
+        self._parts["fallback"] += self.simulations - before
+        return plan
 
     def _searched(self, plan: Rollout, flows: int) -> None:
         followed = plan.fixed > 0 and self._survives(plan)  # what _about_to_play will find

@@ -31,7 +31,7 @@ from __future__ import annotations
 import inspect
 import math
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -61,8 +61,7 @@ class GuidedPlanner(PolicyPlanner):
                  min_gain: float = 0.01, stop_below: float | None = None,
                  reconnect_below: float | None = None, watch_above: float | None = None,
                  watch_reset: float = 0.05, forecast_search: dict[str, Any] | None = None,
-                 forecast_default: str = "policy", optimised: bool = False,
-                 policy_fallback: bool = False):
+                 forecast_default: str = "policy", optimised: bool = False):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
         weakens the grid for the steps after, a redispatch is a setpoint that stays; an
@@ -92,10 +91,7 @@ class GuidedPlanner(PolicyPlanner):
         candidate, played as the ``redispatch`` intent when predicted lower than the best
         intent by ``min_gain``; below optim's ``rho_safe`` its recovery (back toward the
         reference dispatch) is played when there is something to undo. A whole-grid
-        operator: a zonal planner (``planners=N``) plays without it.
-        ``policy_fallback``: with ``forecast_default`` expert, when the expert's move's plan
-        dies (and optim's, tried first), this planner's own move's plan is tried before the
-        search (the move played without a look-ahead; False: not tried)."""
+        operator: a zonal planner (``planners=N``) plays without it."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -115,7 +111,6 @@ class GuidedPlanner(PolicyPlanner):
         if forecast_default not in ("policy", "expert"):
             raise ValueError(f"forecast_default must be 'policy' or 'expert', got {forecast_default!r}")
         self.forecast_default = forecast_default
-        self.policy_fallback = policy_fallback
         self._optim = OptimPlanner() if optimised else None
         try:
             self._forecast_search = None if forecast_search is None else ForecastForesight(**forecast_search)
@@ -189,23 +184,15 @@ class GuidedPlanner(PolicyPlanner):
             self._search_flows += proposal.simulations
             return proposal.action
 
-        def fallbacks(obs: BaseObservation) -> Iterator[BaseAction]:
-            if self._optim is not None:  # optim's relieving move
-                found = self._relieving_move(context, bool(observation["action_mask"][REDISPATCH]))
-                if found is not None:
-                    yield found[0]
-            if self.policy_fallback:  # this planner's own move, grounded
-                intent = choose()
-                if intent:
-                    proposal = context.ground(INTENTS[intent])
-                    self._search_flows += proposal.simulations
-                    yield proposal.action
+        def relieving(obs: BaseObservation) -> BaseAction | None:
+            found = self._relieving_move(context, bool(observation["action_mask"][REDISPATCH]))
+            return None if found is None else found[0]
 
         search = self._forecast_search
         expert = (self.forecast_default == "expert"
                   and float(context.observation.rho.max()) > self.rho_danger)
         # behind the expert's move, optim's is tried before any search (idf: 13 -> 16 of 20)
-        fallback = fallbacks if expert and (self._optim is not None or self.policy_fallback) else None
+        fallback = relieving if expert and self._optim is not None else None
         before = search.simulations
         action = search.consult(context.observation, search.expert_move if expert else decide, fallback)
         self._search_flows += search.simulations - before
