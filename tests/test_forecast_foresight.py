@@ -276,6 +276,33 @@ def test_when_the_default_moves_plan_dies_a_surviving_fallback_is_followed_with_
             assert search.searches == 1 and parts["fallback"] == 0
 
 
+def test_policy_when_doomed_plays_the_planners_move_where_no_plan_survives(tmp_path):
+    """stress_val 80 (0001@9/L3+L11) with the lean file's keys: at step 0 no plan survives
+    the look-ahead; the expert's move played there dies at step 3, the planner's own move
+    (``policy_when_doomed``) keeps the grid up. Flagged doomed at that step only then."""
+    lean = load_checkpoint(CHECKPOINT_DIR / "hier_forecast_lean.pt")["search"]
+    val = get_scenario("stress_val")
+    steps, doomed = {}, {}
+    for on in (False, True):
+        path = _shipped_with(tmp_path / f"d{on}.pt", **lean, policy_when_doomed=on)
+        spec = resolve_controller("hier+safer", path)
+        planner = spec.make_planner()
+        flags, act = [], planner.act
+
+        def tracing(observation, context, act=act, flags=flags, planner=planner):
+            intent = act(observation, context)
+            flags.append(planner.forecast_search.doomed)
+            return intent
+
+        planner.act = tracing
+        env = hierzoo.raw_env(**val.env_kwargs() | {"max_steps": 6}, **spec.env_kwargs())
+        record = run_episode(env, planner, val, val.episodes[80], episode_seed(0, 80), "hier+safer", 6)
+        env.close()
+        steps[on], doomed[on] = record["steps"], flags
+    assert steps == {False: 3, True: 6}
+    assert doomed[True][0] and doomed[False][0]
+
+
 def test_hier_forecast_follows_optims_move_where_the_experts_plan_dies():
     """stress_wide 25 (0000@276/L2+L3), 20 steps, with hier_forecast.pt's keys (the expert's
     move checked in danger, ``optimised``): once, the expert's move's plan dies and optim's

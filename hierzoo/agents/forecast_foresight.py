@@ -154,6 +154,7 @@ class ForecastForesight(ForesightPlanner):
         self._root: BaseEnv | None = None
         self._following = False
         """Is this step's action a searched sequence's (else the default move)?"""
+        self._doomed = False
         self._decide: Callable[[BaseObservation], BaseAction] = self.expert_move
         self._decided: BaseAction | None = None
         self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
@@ -193,6 +194,7 @@ class ForecastForesight(ForesightPlanner):
         searched sequence when it survives the horizon, and no search runs. :attr:`following`
         says whether this step plays a followed sequence (else the default move)."""
         self._obs, self._decide, self._decided, self._fallback = obs, decide, None, fallback
+        self._doomed = False
         self._close_root()
         if self._plan is not None and not self._following and not self._reusable(self._plan):
             self._drop()  # no searched sequence to follow: look ahead afresh from the real state
@@ -256,6 +258,12 @@ class ForecastForesight(ForesightPlanner):
         return self._default_expert.escalation_flows
 
     @property
+    def doomed(self) -> bool:
+        """Did this step's look-ahead find no plan that survives its horizon (the default
+        move is then played with nothing seen to say it helps)?"""
+        return self._doomed
+
+    @property
     def following(self) -> bool:
         """Does this step play a searched sequence (else the default move)?"""
         return self._following
@@ -299,6 +307,7 @@ class ForecastForesight(ForesightPlanner):
         # a searched sequence is followed while it is predicted to survive; otherwise the
         # plan only warns (the expert plays), as a forecast held flat is often pessimistic
         self._following = plan.fixed > 0 and self._survives(plan)
+        self._doomed = not self._survives(plan)
 
     def _plan_holds(self, rho: np.ndarray) -> bool:
         """A forecast plan holds while every line's real loading is within ``tolerance`` of

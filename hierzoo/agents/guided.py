@@ -61,7 +61,8 @@ class GuidedPlanner(PolicyPlanner):
                  min_gain: float = 0.01, stop_below: float | None = None,
                  reconnect_below: float | None = None, watch_above: float | None = None,
                  watch_reset: float = 0.05, forecast_search: dict[str, Any] | None = None,
-                 forecast_default: str = "policy", optimised: bool = False):
+                 forecast_default: str = "policy", optimised: bool = False,
+                 policy_when_doomed: bool = False):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
         weakens the grid for the steps after, a redispatch is a setpoint that stays; an
@@ -91,7 +92,10 @@ class GuidedPlanner(PolicyPlanner):
         candidate, played as the ``redispatch`` intent when predicted lower than the best
         intent by ``min_gain``; below optim's ``rho_safe`` its recovery (back toward the
         reference dispatch) is played when there is something to undo. A whole-grid
-        operator: a zonal planner (``planners=N``) plays without it."""
+        operator: a zonal planner (``planners=N``) plays without it.
+        ``policy_when_doomed``: with ``forecast_default`` expert, a step whose look-ahead finds
+        no surviving plan (:attr:`ForecastForesight.doomed`) plays this planner's own move,
+        as it would with no look-ahead, instead of the expert's."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -111,6 +115,7 @@ class GuidedPlanner(PolicyPlanner):
         if forecast_default not in ("policy", "expert"):
             raise ValueError(f"forecast_default must be 'policy' or 'expert', got {forecast_default!r}")
         self.forecast_default = forecast_default
+        self.policy_when_doomed = policy_when_doomed
         self._optim = OptimPlanner() if optimised else None
         try:
             self._forecast_search = None if forecast_search is None else ForecastForesight(**forecast_search)
@@ -198,6 +203,8 @@ class GuidedPlanner(PolicyPlanner):
         self._search_flows += search.simulations - before
         if chosen and not search.following:
             return chosen[0]  # the policy's own move, grounded as usual
+        if expert and self.policy_when_doomed and search.doomed:
+            return choose()  # nothing seen survives: the move it plays with no look-ahead
         kind = kind_of(action)
         if kind == "do_nothing" or not observation["action_mask"][INTENTS.index(kind)]:
             return 0
