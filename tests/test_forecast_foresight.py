@@ -448,6 +448,21 @@ def test_skip_below_reads_the_experts_own_prediction_of_its_move():
     assert parts["default"] > 1 and parts["check"] == 0 and planner.simulations == parts["default"]
 
 
+def test_the_bounded_checkpoint_plays_the_lean_search_within_its_budgets():
+    """``hier_forecast_bounded.pt``: the lean keys, escalations and the look-ahead under
+    budgets, the planner's own move where no plan survives; played through the evaluation
+    loop on DOOMED, it searches, and its escalations stay within their budget (plus the one
+    list that may overrun it)."""
+    spec = resolve_controller("hier+safer", CHECKPOINT_DIR / "hier_forecast_bounded.pt")
+    planner = spec.make_planner()
+    search = planner.forecast_search
+    assert planner.policy_when_doomed and search.escalate_per_step == 0.2
+    assert (search.flows_per_step, search.flows_at_start, search.retry_growth) == (10, 1000, 8)
+    record = _play_guided(CHECKPOINT_DIR / "hier_forecast_bounded.pt", DOOMED, 6, planner)
+    assert record["failure_mode"] != "error" and search.searches >= 1
+    assert search.escalation_flows <= 24 + 0.2 * record["steps"] + 30  # one list may overrun
+
+
 def test_the_lean_checkpoint_plays_its_keys():
     """``hier_forecast_lean.pt``: the ranked search with its lean keys, played through the
     evaluation loop (DOOMED, where it searches twice before the end at step 4)."""
