@@ -241,7 +241,7 @@ def test_learned_controllers_run_from_a_checkpoint(tmp_path):
 @pytest.mark.parametrize("args,message", [
     (["--controller", "nope"], "unknown controller 'nope'"),
     (["--controller", "random+wall"], "no shield 'wall'"),
-    (["--scenario", "mars"], "known scenarios are nominal, stress, stress_wide, unseen, icaps"),
+    (["--scenario", "mars"], "known scenarios are nominal, stress, stress_wide, stress_val, unseen, icaps"),
     (["--controller", "hier", "--checkpoint", "/nonexistent/hier.pt"], "does not exist"),
     (["--controller", "flat", "--checkpoint", "CORRUPT"], "corrupt"),
     (["--episodes", "0"], "--episodes must be between 1 and 20"),
