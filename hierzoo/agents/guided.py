@@ -83,10 +83,11 @@ class GuidedPlanner(PolicyPlanner):
         (``look_above``, ``horizon``, ``width``, ``max_rollouts``, ...). Its look-ahead on
         forecast envs checks this planner's move, and a searched sequence predicted to
         survive replaces it (``None``: no look-ahead). It plans for the whole grid: zonal
-        planners (more than one) play without it. ``forecast_default``: the move it checks in danger, ``policy`` (this
-        planner's) or ``expert`` (the expert's one-step rule, as ``foresight_forecast``
-        plays; with ``optimised``, when the expert's move's plan dies, optim's relieving
-        move's plan is tried before the search and followed when it survives).
+        planners (more than one) play without it. ``forecast_default``: the move it checks
+        in danger, ``policy`` (this planner's) or ``expert`` (the expert's one-step rule, as
+        ``foresight_forecast`` plays; with ``optimised``, when the expert's move's plan dies,
+        optim's relieving move's plan is tried before the search and followed when it
+        survives).
         ``optimised``: in danger, the relieving move of ``optim`` (redispatch, curtailment
         and storage sized by a DC program, :mod:`hierzoo.agents.optim`) is one more
         candidate, played as the ``redispatch`` intent when predicted lower than the best
