@@ -45,11 +45,14 @@ def _shipped_with(path, **search):
     return path
 
 
-def _play_guided(checkpoint, index: int, steps: int, planner=None) -> dict:
-    """The record of ``hier+safer`` with ``checkpoint`` on stress_wide episode ``index``."""
+def _play_guided(checkpoint, index: int, steps: int, planner=None, scenario=WIDE,
+                 **env_options) -> dict:
+    """The record of ``hier+safer`` with ``checkpoint`` on ``scenario``'s episode ``index``
+    (stress_wide's by default; ``env_options``: more env constructor options)."""
     spec = resolve_controller("hier+safer", checkpoint)
-    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, **spec.env_kwargs())
-    record = run_episode(env, planner or spec.make_planner(), WIDE, WIDE.episodes[index],
+    env = hierzoo.raw_env(**scenario.env_kwargs() | {"max_steps": steps} | env_options,
+                          **spec.env_kwargs())
+    record = run_episode(env, planner or spec.make_planner(), scenario, scenario.episodes[index],
                          episode_seed(0, index), "hier+safer", steps)
     env.close()
     return record
@@ -188,11 +191,8 @@ def test_zonal_planners_play_a_looking_ahead_checkpoint_without_its_look_ahead(t
     """The look-ahead plans for the whole grid: with 2 zonal planners the same file plays
     its one-step search in danger (flows spent), and the look-ahead none."""
     path = _shipped_with(tmp_path / "lookahead.pt", forecast_search={})
-    spec = resolve_controller("hier+safer", path)
-    planner = spec.make_planner()
-    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": 8, "planners": 2}, **spec.env_kwargs())
-    record = run_episode(env, planner, WIDE, WIDE.episodes[40], episode_seed(0, 40), "hier+safer", 8)
-    env.close()
+    planner = resolve_controller("hier+safer", path).make_planner()
+    record = _play_guided(path, 40, 8, planner, planners=2)
     assert record["steps"] >= 3 and record["simulations"] > 0
     assert planner.forecast_search.simulations == 0
 
@@ -281,12 +281,10 @@ def test_policy_when_doomed_plays_the_planners_move_where_no_plan_survives(tmp_p
     the look-ahead; the expert's move played there dies at step 3, the planner's own move
     (``policy_when_doomed``) keeps the grid up. Flagged doomed at that step only then."""
     lean = load_checkpoint(CHECKPOINT_DIR / "hier_forecast_lean.pt")["search"]
-    val = get_scenario("stress_val")
     steps, doomed = {}, {}
     for on in (False, True):
         path = _shipped_with(tmp_path / f"d{on}.pt", **lean, policy_when_doomed=on)
-        spec = resolve_controller("hier+safer", path)
-        planner = spec.make_planner()
+        planner = resolve_controller("hier+safer", path).make_planner()
         flags, act = [], planner.act
 
         def tracing(observation, context, act=act, flags=flags, planner=planner):
@@ -295,9 +293,7 @@ def test_policy_when_doomed_plays_the_planners_move_where_no_plan_survives(tmp_p
             return intent
 
         planner.act = tracing
-        env = hierzoo.raw_env(**val.env_kwargs() | {"max_steps": 6}, **spec.env_kwargs())
-        record = run_episode(env, planner, val, val.episodes[80], episode_seed(0, 80), "hier+safer", 6)
-        env.close()
+        record = _play_guided(path, 80, 6, planner, get_scenario("stress_val"))
         steps[on], doomed[on] = record["steps"], flags
     assert steps == {False: 3, True: 6}
     assert doomed[True][0] and doomed[False][0]

@@ -216,9 +216,8 @@ class ForecastForesight(ForesightPlanner):
         default move predicted below ``skip_below``?"""
         if self.look_above is not None and float(obs.rho.max(initial=0.0)) < self.look_above:
             return True
-        if self.flows_per_step is not None and (
-                self.simulations - self._spent_before
-                >= self.flows_at_start + self.flows_per_step * self._step_index):
+        if self.flows_per_step is not None and not self._within(
+                self.simulations - self._spent_before, self.flows_at_start, self.flows_per_step):
             return True  # the budget is spent: the default move, unchecked
         if self.skip_below is None:
             return False
@@ -234,8 +233,8 @@ class ForecastForesight(ForesightPlanner):
         """The expert's one-step move at ``obs`` (this planner's own default), its power
         flows counted in :attr:`simulations`."""
         if self.escalate_per_step is not None:  # escalate while the budget lasts
-            spent = self._default_expert.escalation_flows - self._escalated_before
-            allowed = spent < self.escalate_at_start + self.escalate_per_step * self._step_index
+            allowed = self._within(self._default_expert.escalation_flows - self._escalated_before,
+                                   self.escalate_at_start, self.escalate_per_step)
             self._default_expert.escalate_above = self._escalate_above if allowed else None
         move = self._continuation(obs, self._default_expert)
         self._known = (obs, move, self._default_expert.last_prediction)
@@ -251,6 +250,10 @@ class ForecastForesight(ForesightPlanner):
         parts = dict(self._parts)
         parts["check"] = self.simulations - sum(parts.values())
         return parts
+
+    def _within(self, spent: int, at_start: float, per_step: float) -> bool:
+        """Are ``spent`` flows this episode below a budget of ``at_start + per_step`` × steps?"""
+        return spent < at_start + per_step * self._step_index
 
     @property
     def escalation_flows(self) -> int:
@@ -306,8 +309,8 @@ class ForecastForesight(ForesightPlanner):
     def _about_to_play(self, plan: Rollout) -> None:
         # a searched sequence is followed while it is predicted to survive; otherwise the
         # plan only warns (the expert plays), as a forecast held flat is often pessimistic
-        self._following = plan.fixed > 0 and self._survives(plan)
-        self._doomed = not self._survives(plan)
+        survives = self._survives(plan)
+        self._following, self._doomed = plan.fixed > 0 and survives, not survives
 
     def _plan_holds(self, rho: np.ndarray) -> bool:
         """A forecast plan holds while every line's real loading is within ``tolerance`` of

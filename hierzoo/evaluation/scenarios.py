@@ -143,27 +143,35 @@ def _stress_episodes() -> tuple[EpisodeSpec, ...]:
 
 
 @cache
-def _wide_episodes() -> tuple[EpisodeSpec, ...]:
-    data = json.loads(data_file(STRESS_WIDE).read_text())
-    by_id = {c["id"]: c for c in data["cases"]}
-    cases = [by_id[i] for i in data["eval_ids"]]
+def _wide_data() -> dict[str, Any]:
+    """The committed wide stress scan (``hierzoo/data/stress_wide.json``), read once."""
+    return json.loads(data_file(STRESS_WIDE).read_text())
+
+
+def _wide_specs(cases: list[dict[str, Any]]) -> tuple[EpisodeSpec, ...]:
     return tuple(EpisodeSpec(i, c["chronic"], c["chronic_index"], c["start"], c["lines"][0],
                              c["id"], tuple(c["lines"])) for i, c in enumerate(cases))
+
+
+@cache
+def _wide_episodes() -> tuple[EpisodeSpec, ...]:
+    data = _wide_data()
+    by_id = {c["id"]: c for c in data["cases"]}
+    return _wide_specs([by_id[i] for i in data["eval_ids"]])
 
 
 @cache
 def _validation_episodes() -> tuple[EpisodeSpec, ...]:
     """70 single and 30 double outages of ``stress_wide.json`` outside its evaluation set,
     evenly spaced in the file's order (chronic, start, lines): the same starts, other lines."""
-    data = json.loads(data_file(STRESS_WIDE).read_text())
+    data = _wide_data()
     held = set(data["eval_ids"])
     free = [c for c in data["cases"] if c["id"] not in held]
     chosen = []
     for size, n in ((1, 70), (2, 30)):
         group = [c for c in free if len(c["lines"]) == size]
         chosen += [group[round(i * (len(group) - 1) / (n - 1))] for i in range(n)]
-    return tuple(EpisodeSpec(i, c["chronic"], c["chronic_index"], c["start"], c["lines"][0],
-                             c["id"], tuple(c["lines"])) for i, c in enumerate(chosen))
+    return _wide_specs(chosen)
 
 
 @cache
