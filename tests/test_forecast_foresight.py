@@ -471,3 +471,20 @@ def test_the_lean_checkpoint_plays_its_keys():
     assert search.rollouts <= 16 * search.searches
     parts = planner.flows_by_part
     assert sum(parts.values()) == planner.simulations
+
+
+def test_the_ranker_key_names_the_file_the_search_ranks_with(tmp_path):
+    """``ranker``: a path (or a name in checkpoints/) read for ``rank_top`` and
+    ``rank_splits``; a missing file or a ranker with nothing to rank is one clear error."""
+    from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker
+    from hierzoo.agents.policy import CheckpointError
+
+    save_ranker(tmp_path / "ens.pt", CandidateRanker(hidden=8, members=2))
+    search = ForecastForesight(rank_top=3, rank_splits=6, escalate_above=1.0,
+                               ranker=str(tmp_path / "ens.pt"))
+    assert search._expert.ranker.members == 2 and search._default_expert.ranker.members == 2
+    assert ForecastForesight(rank_top=3)._expert.ranker.members == 1  # the shipped file
+    with pytest.raises(CheckpointError, match="does not exist"):
+        ForecastForesight(rank_top=3, ranker="no_such_ranker.pt")
+    with pytest.raises(ValueError, match="rank_top or rank_splits"):
+        ForecastForesight(ranker=str(tmp_path / "ens.pt"))

@@ -153,3 +153,36 @@ def test_escalation_simulates_the_whole_list_only_when_the_rankers_first_fall_sh
     assert _play(first5, steps=1)[0]["simulations"] == 6  # do nothing and the ranker's first 5
     with pytest.raises(ValueError, match="escalate_top"):
         ExpertPlanner(escalate_top=0)
+
+
+def test_an_ensemble_averages_its_members_and_a_file_of_one_network_still_loads(tmp_path):
+    """``members`` networks, saved and read back, score the mean of their scores; the
+    shipped file, written before ensembles (keys ``net.*``), loads as one member."""
+    torch.manual_seed(0)
+    ensemble = CandidateRanker(hidden=8, members=3)
+    rows = torch.rand(7, ROW_DIM)
+    mean = torch.stack([ensemble(rows, m) for m in range(3)]).mean(dim=0)
+    assert torch.allclose(ensemble(rows), mean)
+    assert not torch.allclose(ensemble(rows, 0), ensemble(rows, 1))  # initialised apart
+    save_ranker(tmp_path / "ens.pt", ensemble)
+    loaded = load_ranker(tmp_path / "ens.pt")
+    assert loaded.members == 3 and torch.allclose(loaded(rows), mean)
+    shipped = load_ranker(CHECKPOINT_DIR / RANKER_FILE)
+    assert shipped.members == 1
+    old = torch.load(CHECKPOINT_DIR / RANKER_FILE, weights_only=True)["model"]
+    assert "members" not in torch.load(CHECKPOINT_DIR / RANKER_FILE, weights_only=True)["config"]
+    assert torch.equal(shipped.nets[0][0].weight, old["net.0.weight"])
+    with pytest.raises(ValueError, match="members"):
+        CandidateRanker(members=0)
+
+
+def test_the_script_trains_every_member_of_an_ensemble(tmp_path):
+    out = tmp_path / "ens"
+    assert rank_expert.main(["--out", str(out), "--episodes", "3", "--epochs", "2",
+                             "--eval-every", "1", "--workers", "1", "--shifts", "12",
+                             "--members", "2"]) == 0
+    ranker = load_ranker(out / "ranker.pt")
+    torch.manual_seed(0)
+    untrained = CandidateRanker(hidden=64, members=2)  # the script's seed-0 initialisation
+    for m in range(2):
+        assert not torch.equal(ranker.nets[m][0].weight, untrained.nets[m][0].weight)

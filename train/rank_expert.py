@@ -73,6 +73,8 @@ class Args:
     """of the soft label: ρ this much above the best weighs e times less"""
     hidden: int = 64
     """units of the ranker's two hidden layers"""
+    members: int = 1
+    """networks of a deep ensemble, each of its own initialisation and batches (scores averaged)"""
     eval_every: int = 10
     """epochs between two measurements on the held-out episodes"""
 
@@ -164,22 +166,25 @@ def main(argv: list[str] | None = None) -> int:
     train = [s for s in states if s[0] not in held]
     test = [s for s in states if s[0] in held] or train
     labels = [(r, soft_label(h, args.temperature)) for _, r, h in train]
-    # 3. listwise cross-entropy against the soft labels
+    # 3. listwise cross-entropy against the soft labels, each member on its own batches
     torch.manual_seed(args.seed)
-    ranker = CandidateRanker(args.hidden)
-    opt = torch.optim.Adam(ranker.parameters(), lr=args.learning_rate)
+    ranker = CandidateRanker(args.hidden, args.members)
+    opts = [torch.optim.Adam(net.parameters(), lr=args.learning_rate) for net in ranker.nets]
     curve = []
     for epoch in tqdm(range(1, args.epochs + 1), desc="epochs"):
         ranker.train()
-        total, order = 0.0, rng.permutation(len(labels))
-        for start in range(0, len(labels), args.batch):
-            rows, target, mask = padded([labels[i] for i in order[start:start + args.batch]])
-            logp = torch.log_softmax(ranker(rows).masked_fill(~mask, -torch.inf), dim=1)
-            loss = -(target * logp.masked_fill(~mask, 0.0)).sum(dim=1).mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += loss.item() * len(rows)
+        total = 0.0
+        for member, opt in enumerate(opts):
+            order = rng.permutation(len(labels))
+            for start in range(0, len(labels), args.batch):
+                rows, target, mask = padded([labels[i] for i in order[start:start + args.batch]])
+                scores = ranker(rows, member).masked_fill(~mask, -torch.inf)
+                logp = torch.log_softmax(scores, dim=1)
+                loss = -(target * logp.masked_fill(~mask, 0.0)).sum(dim=1).mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += loss.item() * len(rows) / args.members
         if epoch % args.eval_every == 0 or epoch == args.epochs:
             ranker.eval()
             curve.append({"epoch": epoch, "losses/listwise": total / len(labels)} | {

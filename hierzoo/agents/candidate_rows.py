@@ -19,6 +19,7 @@ observation with no power flow; the width is the same on every grid (size-agnost
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -118,19 +119,30 @@ def candidate_rows(obs: BaseObservation, layout: FlatLayout, topologies: tuple[T
 
 
 class CandidateRanker(nn.Module):
-    """Scores candidate rows (higher: simulate sooner); one network for every grid."""
+    """Scores candidate rows (higher: simulate sooner); one network for every grid.
 
-    def __init__(self, hidden: int = 64):
+    With ``members`` > 1 it is a deep ensemble: networks of their own initialisation, each
+    trained alone (``train/rank_expert.py --members``), whose scores are averaged. One
+    network's order moves with its training seed (issue 23: behind three seeds the forecast
+    search saved 70, 64 and 66 of stress_wide); an average moves less."""
+
+    def __init__(self, hidden: int = 64, members: int = 1):
         super().__init__()
-        self.hidden = hidden
-        self.net = nn.Sequential(nn.Linear(ROW_DIM, hidden), nn.Tanh(), nn.Linear(hidden, hidden),
-                                 nn.Tanh(), nn.Linear(hidden, 1))
+        if members < 1:
+            raise ValueError(f"members must be >= 1, got {members}")
+        self.hidden, self.members = hidden, members
+        self.nets = nn.ModuleList(
+            nn.Sequential(nn.Linear(ROW_DIM, hidden), nn.Tanh(), nn.Linear(hidden, hidden),
+                          nn.Tanh(), nn.Linear(hidden, 1)) for _ in range(members))
 
-    def forward(self, rows: torch.Tensor) -> torch.Tensor:
-        return self.net(rows).squeeze(-1)
+    def forward(self, rows: torch.Tensor, member: int | None = None) -> torch.Tensor:
+        """Scores of ``rows``: one member's (``member``), else the members' mean."""
+        if member is not None:
+            return self.nets[member](rows).squeeze(-1)
+        return torch.stack([net(rows).squeeze(-1) for net in self.nets]).mean(dim=0)
 
     def config(self) -> dict[str, int]:
-        return {"hidden": self.hidden}
+        return {"hidden": self.hidden, "members": self.members}
 
     @torch.no_grad()
     def order(self, rows: np.ndarray) -> np.ndarray:
@@ -162,15 +174,20 @@ def load_ranker(path: str | os.PathLike) -> CandidateRanker:
     config = data.get("config")
     if not isinstance(config, dict) or config.get("row_dim") != ROW_DIM:
         raise CheckpointError(f"ranker {path} scores rows of another width than {ROW_DIM}: retrain it")
-    ranker = CandidateRanker(hidden=int(config["hidden"]))
     try:
-        ranker.load_state_dict(data["model"])
-    except (RuntimeError, KeyError, TypeError) as exc:
+        ranker = CandidateRanker(hidden=int(config["hidden"]), members=int(config.get("members", 1)))
+        model = data["model"]
+        if "members" not in config:  # a one-network file of before ensembles: its keys were net.*
+            model = {k.replace("net.", "nets.0.", 1): v for k, v in model.items()}
+        ranker.load_state_dict(model)
+    except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise CheckpointError(f"ranker {path} holds weights of another shape "
                               f"({type(exc).__name__}): retrain it") from None
     return ranker.eval()
 
 
-def shipped_ranker() -> CandidateRanker:
-    """The ranker shipped in ``checkpoints/`` (:data:`RANKER_FILE`)."""
-    return load_ranker(data_dir() / CHECKPOINTS / RANKER_FILE)
+def shipped_ranker(name: str = RANKER_FILE) -> CandidateRanker:
+    """A ranker shipped in ``checkpoints/`` (:data:`RANKER_FILE` by default), or the file
+    ``name`` names when it is a path (it holds a directory separator)."""
+    path = Path(name) if os.sep in name or "/" in name else data_dir() / CHECKPOINTS / name
+    return load_ranker(path)

@@ -47,7 +47,12 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import Candidate, Grounder
-from hierzoo.agents.candidate_rows import candidate_rows, shipped_ranker, substation_hops
+from hierzoo.agents.candidate_rows import (
+    RANKER_FILE,
+    candidate_rows,
+    shipped_ranker,
+    substation_hops,
+)
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.optim import optimal_redispatch
 from hierzoo.agents.planners import Planner, PlannerContext
@@ -102,7 +107,7 @@ class ForesightPlanner(Planner):
                  max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30,
                  optimised: bool = False, rank_top: int | None = None,
                  rank_splits: int | None = None, retry_growth: int = 2,
-                 enough: int | None = None):
+                 enough: int | None = None, ranker: str | None = None):
         """``continuation_simulations``: the continuation expert's one-step predictions per
         step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
         0000@204/L15 at step 28, which 30 saves). ``optimised``: the relieving move of
@@ -118,7 +123,8 @@ class ForesightPlanner(Planner):
         predictions on case14). ``retry_growth``: after ``f`` searches in a row that find no
         surviving sequence, the next waits ``retry_growth ** f`` steps. ``enough``: a node
         stops rolling out its candidates once this many of its rollouts survive (None: its
-        ``width`` best, always)."""
+        ``width`` best, always). ``ranker``: the ranker file of ``rank_top`` and
+        ``rank_splits``, a name in ``checkpoints/`` or a path (None: ``expert_ranker.pt``)."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         if retry_growth < 1:
@@ -143,7 +149,9 @@ class ForesightPlanner(Planner):
         self._port: FuturePort | None = None
         self._grounder: Grounder | None = None
         ranked = rank_top is not None or rank_splits is not None
-        self._ranker = shipped_ranker() if ranked else None
+        if ranker is not None and not ranked:
+            raise ValueError("ranker names the file of rank_top or rank_splits: set one of them")
+        self._ranker = shipped_ranker(ranker or RANKER_FILE) if ranked else None
         self.rank_splits = rank_splits
         self._expert = ExpertPlanner(max_simulations=continuation_simulations, rank_top=rank_top or 1,
                                      ranker=None if rank_top is None else self._ranker)
