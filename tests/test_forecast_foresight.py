@@ -454,6 +454,7 @@ def test_the_bounded_checkpoint_plays_the_lean_search_within_its_budgets():
     search = planner.forecast_search
     assert planner.policy_when_doomed and search.escalate_per_step == 0.2
     assert (search.flows_per_step, search.flows_at_start, search.retry_growth) == (10, 1000, 8)
+    assert search.ranker.members == 1  # expert_ranker_v1.pt, the ranker it was measured with
     record = _play_guided(CHECKPOINT_DIR / "hier_forecast_bounded.pt", DOOMED, 6, planner)
     assert record["failure_mode"] != "error" and search.searches >= 1
     assert search.escalation_flows <= 24 + 0.2 * record["steps"] + 30  # one list may overrun
@@ -466,6 +467,7 @@ def test_the_lean_checkpoint_plays_its_keys():
     planner = spec.make_planner()
     search = planner.forecast_search
     assert (search.rank_splits, search.enough, search.max_rollouts, search.retry_growth) == (6, 1, 16, 4)
+    assert search.ranker.members == 1  # expert_ranker_v1.pt, pinned: its records replay
     record = _play_guided(CHECKPOINT_DIR / "hier_forecast_lean.pt", DOOMED, 6, planner)
     assert record["failure_mode"] != "error" and search.searches >= 1
     assert search.rollouts <= 16 * search.searches
@@ -482,8 +484,9 @@ def test_the_ranker_key_names_the_file_the_search_ranks_with(tmp_path):
     save_ranker(tmp_path / "ens.pt", CandidateRanker(hidden=8, members=2))
     search = ForecastForesight(rank_top=3, rank_splits=6, escalate_above=1.0,
                                ranker=str(tmp_path / "ens.pt"))
-    assert search._expert.ranker.members == 2 and search._default_expert.ranker.members == 2
-    assert ForecastForesight(rank_top=3)._expert.ranker.members == 1  # the shipped file
+    assert search.ranker.members == 2
+    assert ForecastForesight(rank_top=3).ranker.members == 5  # the shipped ensemble
+    assert ForecastForesight(rank_top=3, ranker="expert_ranker_v1.pt").ranker.members == 1
     with pytest.raises(CheckpointError, match="does not exist"):
         ForecastForesight(rank_top=3, ranker="no_such_ranker.pt")
     with pytest.raises(ValueError, match="rank_top or rank_splits"):

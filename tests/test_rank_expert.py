@@ -156,8 +156,8 @@ def test_escalation_simulates_the_whole_list_only_when_the_rankers_first_fall_sh
 
 
 def test_an_ensemble_averages_its_members_and_a_file_of_one_network_still_loads(tmp_path):
-    """``members`` networks, saved and read back, score the mean of their scores; the
-    shipped file, written before ensembles (keys ``net.*``), loads as one member."""
+    """``members`` networks, saved and read back, score the mean of their scores; a file
+    written before ensembles (``expert_ranker_v1.pt``, keys ``net.*``) loads as one member."""
     torch.manual_seed(0)
     ensemble = CandidateRanker(hidden=8, members=3)
     rows = torch.rand(7, ROW_DIM)
@@ -167,11 +167,11 @@ def test_an_ensemble_averages_its_members_and_a_file_of_one_network_still_loads(
     save_ranker(tmp_path / "ens.pt", ensemble)
     loaded = load_ranker(tmp_path / "ens.pt")
     assert loaded.members == 3 and torch.allclose(loaded(rows), mean)
-    shipped = load_ranker(CHECKPOINT_DIR / RANKER_FILE)
-    assert shipped.members == 1
-    old = torch.load(CHECKPOINT_DIR / RANKER_FILE, weights_only=True)["model"]
-    assert "members" not in torch.load(CHECKPOINT_DIR / RANKER_FILE, weights_only=True)["config"]
-    assert torch.equal(shipped.nets[0][0].weight, old["net.0.weight"])
+    assert load_ranker(CHECKPOINT_DIR / RANKER_FILE).members == 5  # the shipped ensemble
+    v1 = torch.load(CHECKPOINT_DIR / "expert_ranker_v1.pt", weights_only=True)
+    assert "members" not in v1["config"]  # written before ensembles
+    first = load_ranker(CHECKPOINT_DIR / "expert_ranker_v1.pt")
+    assert first.members == 1 and torch.equal(first.nets[0][0].weight, v1["model"]["net.0.weight"])
     with pytest.raises(ValueError, match="members"):
         CandidateRanker(members=0)
 

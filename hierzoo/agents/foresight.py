@@ -49,6 +49,7 @@ from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import Candidate, Grounder
 from hierzoo.agents.candidate_rows import (
     RANKER_FILE,
+    CandidateRanker,
     candidate_rows,
     shipped_ranker,
     substation_hops,
@@ -160,6 +161,11 @@ class ForesightPlanner(Planner):
         self._step_index = 0
         self._failures = 0
         self._retry_at = 0
+
+    @property
+    def ranker(self) -> CandidateRanker | None:
+        """The ranker of ``rank_top`` and ``rank_splits`` (the ``ranker`` file), or None."""
+        return self._ranker
 
     # ----- the privileged hook ----------------------------------------------------------------
     def bind_future(self, port: FuturePort) -> None:
