@@ -4,12 +4,14 @@
     python eval/foresight_probe.py --scenario stress_wide --episodes 14 --option optimised=True
     python eval/foresight_probe.py --teacher foresight_intents --episodes 22,25 --max-steps 40
     python eval/foresight_probe.py --teacher foresight_forecast --episodes 22,25 --max-steps 40
+    python eval/foresight_probe.py --episodes 7,45 --option replan=True --moves
 
 One line per episode: steps, failure mode, power flows, wall time, and the teacher's own
 counters (searches, rollouts, env copies, divergences between plan and real state), which
 the evaluation's records do not hold. ``--option NAME=VALUE`` sets a
 :class:`hierzoo.agents.foresight.ForesightPlanner` option (a number, or True/False;
-``tolerance=0.05`` for ``foresight_forecast``).
+``tolerance=0.05`` for ``foresight_forecast``). ``--moves`` prints, per search, its step,
+the max ρ there, whether the sequence found survives and its first move.
 """
 
 from __future__ import annotations
@@ -17,6 +19,9 @@ from __future__ import annotations
 import argparse
 import inspect
 import warnings
+
+import numpy as np
+from grid2op.Action import BaseAction
 
 import hierzoo
 from hierzoo.agents.forecast_foresight import ExactForecastForesight, ForecastForesight
@@ -47,6 +52,23 @@ def option(text: str) -> tuple[str, int | float | bool]:
     raise argparse.ArgumentTypeError(f"{text!r}: the value must be a number, True or False")
 
 
+def describe(action: BaseAction) -> str:
+    """A move in a few words: the substations it splits, the MW it redispatches, the lines it
+    switches."""
+    parts, changes = [], action.as_dict()
+    for key in ("set_bus_vect", "change_bus_vect"):
+        if key in changes:
+            parts.append("split " + ",".join(f"sub {s}" for s in changes[key]["modif_subs_id"]))
+    shifts = np.asarray(action.redispatch)
+    if shifts.any():
+        parts.append(" ".join(f"gen {g} {shifts[g]:+.0f} MW" for g in np.flatnonzero(shifts)))
+    for key, verb in (("set_line_status", "line"), ("change_line_status", "line")):
+        if key in changes:
+            lines = [*changes[key].get("disconnected_id", []), *changes[key].get("connected_id", [])]
+            parts.append(f"{verb} {','.join(str(int(x)) for x in lines)} switched")
+    return " + ".join(parts) or "do nothing"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--teacher", choices=sorted(TEACHERS), default="foresight")
@@ -55,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, default=200)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--option", type=option, action="append", default=[])
+    p.add_argument("--moves", action="store_true", help="print each search's step and move")
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore")
     scenario = get_scenario(args.scenario)
@@ -81,6 +104,10 @@ def main(argv: list[str] | None = None) -> int:
               f"divergences {teacher.divergences}"
               + (f", labelled {teacher.labelled}" if hasattr(teacher, "labelled") else ""),
               flush=True)
+        if args.moves:
+            for step, rho, survives, move in teacher.moves:
+                print(f"  step {step}, max rho {rho:.3f}: {describe(move)}"
+                      + ("" if survives else " (no surviving sequence)"), flush=True)
     env.close()
     return 0
 

@@ -143,3 +143,34 @@ def test_intent_labels_put_their_mass_on_the_intents_whose_futures_survive():
     assert scored >= 1 and teacher.labelled == scored
     assert env.grid_env.current_obs.current_step == 20  # it plays its labels and survives
     assert teacher.divergences == 0  # following its own labels, the plan is never rebuilt
+
+
+def test_replan_rebuilds_the_plan_every_step_and_still_saves_the_episode():
+    """``replan``: a fresh plan from the real state each step (a copy a step at least, where
+    the kept plan needs fewer), so a searched sequence is played one move at a time; on
+    SAVED it still searches and survives the 24 steps."""
+    steps = 24
+    kept = ForesightPlanner(width=4, max_rollouts=8)
+    _play(kept, steps, SAVED)
+    replanned = ForesightPlanner(width=4, max_rollouts=8, replan=True)
+    record = _play(replanned, steps, SAVED)
+    assert record["survived"] and replanned.searches >= 1
+    assert replanned.copies >= steps > kept.copies - kept.rollouts
+
+
+def test_the_probe_prints_each_searched_move_in_words(capsys):
+    """``eval/foresight_probe.py --moves``: one line per search (stress_wide 40 searches at
+    step 0, max ρ 1.45), and moves described by what they split, redispatch and switch."""
+    from tests.conftest import load_script
+
+    probe = load_script("eval/foresight_probe.py")
+    assert probe.main(["--episodes", "40", "--max-steps", "14", "--option", "replan=True",
+                       "--option", "width=2", "--option", "max_rollouts=2", "--moves"]) == 0
+    out = capsys.readouterr().out
+    assert "  step 0, max rho 1.453: " in out
+    env = _env(2, SAVED)
+    space = env.grid_env.action_space
+    env.close()
+    assert probe.describe(space({})) == "do nothing"
+    assert probe.describe(space({"set_line_status": [(7, -1)]})) == "line 7 switched"
+    assert probe.describe(space({"redispatch": [(1, 10.0)]})) == "gen 1 +10 MW"

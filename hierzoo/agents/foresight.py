@@ -108,7 +108,7 @@ class ForesightPlanner(Planner):
                  max_rollouts: int = 32, combined: int = 3, continuation_simulations: int = 30,
                  optimised: bool = False, rank_top: int | None = None,
                  rank_splits: int | None = None, retry_growth: int = 2,
-                 enough: int | None = None, ranker: str | None = None):
+                 enough: int | None = None, ranker: str | None = None, replan: bool = False):
         """``continuation_simulations``: the continuation expert's one-step predictions per
         step in danger (its ``max_simulations``: 10 instead of the expert's 30 lost stress_wide
         0000@204/L15 at step 28, which 30 saves). ``optimised``: the relieving move of
@@ -125,12 +125,16 @@ class ForesightPlanner(Planner):
         surviving sequence, the next waits ``retry_growth ** f`` steps. ``enough``: a node
         stops rolling out its candidates once this many of its rollouts survive (None: its
         ``width`` best, always). ``ranker``: the ranker file of ``rank_top`` and
-        ``rank_splits``, a name in ``checkpoints/`` or a path (None: ``expert_ranker.pt``)."""
+        ``rank_splits``, a name in ``checkpoints/`` or a path (None: ``expert_ranker.pt``).
+        ``replan``: the plan is rebuilt from the real state every step, so a searched
+        sequence is played one action at a time, each chosen anew: the bound of a student
+        that picks one concrete move a step with the teacher's foresight (docs/FORESIGHT.md)."""
         if min(horizon, width, beam, max_rollouts) < 1 or combined < 0:
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         if retry_growth < 1:
             raise ValueError(f"retry_growth must be >= 1, got {retry_growth}")
         self.retry_growth = retry_growth
+        self.replan = replan
         if enough is not None and enough < 1:
             raise ValueError(f"enough must be >= 1 or None, got {enough}")
         self.enough = enough
@@ -147,6 +151,9 @@ class ForesightPlanner(Planner):
         self.rollouts = 0
         self.divergences = 0
         """Real steps whose state differed from the plan's prediction (0 when copies are exact)."""
+        self.moves: list[tuple[int, float, bool, BaseAction]] = []
+        """Per search: the step, max ρ there, whether the sequence found survives, its first
+        move (``eval/foresight_probe.py --moves`` prints them; never reset)."""
         self._port: FuturePort | None = None
         self._grounder: Grounder | None = None
         ranked = rank_top is not None or rank_splits is not None
@@ -187,6 +194,8 @@ class ForesightPlanner(Planner):
 
     def _next_action(self, obs: BaseObservation) -> BaseAction:
         """This step's action: the plan's first, after a search when the plan dies."""
+        if self.replan:
+            self._drop()
         plan = self._current_plan(obs.rho)
         if plan.over and self._step_index >= self._retry_at:
             tried = self._first_try(obs)
@@ -196,6 +205,8 @@ class ForesightPlanner(Planner):
             else:
                 before = self.simulations
                 plan = self._plan = self._search(obs, plan)
+                self.moves.append((self._step_index, float(obs.rho.max()), self._survives(plan),
+                                   plan.actions[0]))
                 self._searched(plan, self.simulations - before)
                 # a search that finds no surviving sequence is retried later, ever less
                 # often (a grid that no sequence saves would otherwise pay for one a step)
