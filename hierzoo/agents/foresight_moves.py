@@ -1,0 +1,115 @@
+"""Labels of concrete moves: the replanning foresight teacher's own rollouts (issue 23 item 2).
+
+A student of the six intents is bounded by them: the foresight teacher spent on intents
+saves 2 of the 14 stress_wide episodes only it saves. Replanning every step and playing one
+concrete move at a time (``ForesightPlanner(replan=True)``), it saves all 14
+(docs/FORESIGHT.md, "The bound of a student of concrete moves"). :class:`MoveLabeller` is
+that teacher, and it writes down what a student of concrete moves would learn from:
+
+- every state it plays at max ρ ≥ ``record_above`` or searches at: the observation (grid2op's
+  ``to_vect``), the step, whether it searched, the move it played;
+- at each search, the moves rolled out from the real state (the plan that died first, then
+  the search's candidates: splits, line switches, redispatches, their joins), each with its
+  future: whether it survives the horizon, the steps it lived and its worst max ρ. These
+  are the soft labels: the mass goes to the moves whose futures survive.
+
+Moves are kept as grid2op's ``as_serializable_dict`` in JSON, so that any row a student
+needs can be built from them later, and nothing read back runs code.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from grid2op.Action import BaseAction
+from grid2op.Environment import BaseEnv
+from grid2op.Observation import BaseObservation
+
+from hierzoo.agents.foresight import ForesightPlanner, Rollout
+
+
+def move_json(action: BaseAction) -> str:
+    """``action`` as JSON (grid2op's serialisable dict; ``action_space(json.loads(s))``
+    gives it back)."""
+    return json.dumps(action.as_serializable_dict(), sort_keys=True)
+
+
+class MoveLabeller(ForesightPlanner):
+    """The replanning foresight teacher, recording its states and its root rollouts."""
+
+    name = "foresight_moves"
+
+    def __init__(self, record_above: float = 0.9, **options):
+        """``record_above``: states at or above this max ρ are kept even when the teacher
+        does not search there (the moves it plays while its plan survives, for a student to
+        learn when not to act). ``options``: those of :class:`ForesightPlanner`; ``replan``
+        is always on."""
+        super().__init__(**options | {"replan": True})
+        self.record_above = record_above
+        self.states: list[dict[str, Any]] = []
+        """Per kept state: ``obs`` (float32 vector), ``step``, ``searched``, ``played`` (JSON)."""
+        self.candidates: list[dict[str, Any]] = []
+        """Per rolled-out move: ``state`` (its index in :attr:`states`), ``move`` (JSON),
+        ``survived``, ``steps`` (lived of the horizon) and ``worst_rho``."""
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.states, self.candidates = [], []
+
+    def _next_action(self, obs: BaseObservation) -> BaseAction:
+        searches, step = self.searches, self._step_index
+        action = super()._next_action(obs)
+        searched = self.searches > searches
+        if searched or float(obs.rho.max(initial=0.0)) >= self.record_above:
+            self.states.append({"obs": obs.to_vect().astype(np.float32), "step": step,
+                                "searched": searched, "played": move_json(action)})
+        else:
+            assert not self._pending(), "a search's moves belong to a kept state"
+        self._attach()
+        return action
+
+    def _search(self, obs: BaseObservation, baseline: Rollout) -> Rollout:
+        self._note(baseline)  # the plan that died: the move played had nothing been searched
+        return super()._search(obs, baseline)
+
+    def _expand(self, head: Rollout, obs: BaseObservation, node: BaseEnv | None, budget: int,
+                skip: BaseAction | None = None) -> list[Rollout]:
+        out = super()._expand(head, obs, node, budget, skip)
+        if node is None and not head.actions:  # the root: moves from the real state
+            for rollout in out:
+                self._note(rollout)
+        return out
+
+    # ----- bookkeeping ---------------------------------------------------------------------
+    def _note(self, rollout: Rollout) -> None:
+        """A root rollout's move and its future, for the state this step keeps."""
+        worst = max((float(r.max()) for r in rollout.rhos), default=np.inf)
+        self.candidates.append({"state": -1, "move": move_json(rollout.actions[0]),
+                                "survived": self._survives(rollout),
+                                "steps": len(rollout.rhos), "worst_rho": worst})
+
+    def _pending(self) -> list[dict[str, Any]]:
+        return [c for c in self.candidates if c["state"] < 0]
+
+    def _attach(self) -> None:
+        for c in self._pending():
+            c["state"] = len(self.states) - 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """This episode's labels as plain arrays (``np.savez``; read with
+        ``allow_pickle=False``)."""
+        obs = (np.stack([s["obs"] for s in self.states]) if self.states
+               else np.zeros((0, 0), dtype=np.float32))  # a calm episode keeps no state
+        return {
+            "obs": obs,
+            "step": np.array([s["step"] for s in self.states], dtype=np.int32),
+            "searched": np.array([s["searched"] for s in self.states], dtype=bool),
+            "played": np.array([s["played"] for s in self.states], dtype=str),
+            "cand_state": np.array([c["state"] for c in self.candidates], dtype=np.int32),
+            "cand_move": np.array([c["move"] for c in self.candidates], dtype=str),
+            "cand_survived": np.array([c["survived"] for c in self.candidates], dtype=bool),
+            "cand_steps": np.array([c["steps"] for c in self.candidates], dtype=np.int32),
+            "cand_worst_rho": np.array([c["worst_rho"] for c in self.candidates], dtype=np.float32),
+        }

@@ -1,0 +1,65 @@
+"""The concrete-move labels: the replanning teacher's kept states and root rollouts, plain
+arrays that load without pickle, moves that turn back into grid2op actions, a run that resumes."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+from conftest import load_script
+
+import hierzoo
+from hierzoo.agents.foresight_moves import MoveLabeller, move_json
+from hierzoo.evaluation.episodes import run_episode
+from hierzoo.evaluation.scenarios import get_scenario
+from hierzoo.predict import grid2op_private
+
+label_moves = load_script("train/label_moves.py")
+WIDE = get_scenario("stress_wide")
+#: stress_wide episode 18, 0000@204/L15: the expert loses it at step 22; the teacher searches.
+SAVED = 18
+
+
+def test_the_labeller_keeps_its_searched_states_and_the_futures_of_their_moves():
+    steps = 24
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
+    grid2op_private.canonical_opponent(env.grid_env, 0, steps)
+    teacher = MoveLabeller(width=4, max_rollouts=8)
+    record = run_episode(env, teacher, WIDE, WIDE.episodes[SAVED], 0, teacher.name, steps)
+    space = env.grid_env.action_space
+    env.close()
+    assert record["survived"] and teacher.replan and teacher.searches >= 1
+    labels = teacher.arrays()
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **labels)
+    buffer.seek(0)
+    with np.load(buffer, allow_pickle=False) as d:  # plain arrays: no pickle needed
+        searched = np.flatnonzero(d["searched"])
+        assert len(searched) == teacher.searches and d["obs"].shape[0] == len(d["step"])
+        # every rolled-out move belongs to a searched state; each search kept the dead plan
+        # (survived False) and at least one move whose future survives the horizon
+        assert set(d["cand_state"].tolist()) == set(searched.tolist())
+        for state in searched:
+            mine = d["cand_state"] == state
+            assert mine.sum() >= 2 and d["cand_survived"][mine].any()
+            assert not d["cand_survived"][np.flatnonzero(mine)[0]]
+        assert (d["cand_steps"] <= 12).all()
+        kept = d["step"][~d["searched"]]
+        assert (np.diff(d["step"]) > 0).all() and len(kept) + len(searched) == len(d["step"])
+        move = space(json.loads(str(d["cand_move"][0])))  # JSON back to a grid2op action
+        assert move_json(move) == str(d["cand_move"][0])
+
+
+def test_the_script_labels_the_pool_and_resumes_without_playing_again(tmp_path):
+    out = tmp_path / "moves"
+    argv = ["--out", str(out), "--episodes", "2", "--workers", "1", "--shifts", "12"]
+    assert label_moves.main(argv) == 0
+    files = sorted((out / "episodes").glob("*.npz"))
+    assert len(files) == 2
+    stamps = [f.stat().st_mtime_ns for f in files]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 2 and summary["steps"] > 0 and not summary["errors"]
+    assert label_moves.main(argv) == 0  # everything there: nothing played again
+    assert [f.stat().st_mtime_ns for f in files] == stamps
+    assert label_moves.main(argv[:-1] + ["-12"]) == 2  # other arguments: refused, not mixed
