@@ -45,6 +45,8 @@ def test_the_labeller_keeps_its_searched_states_and_the_futures_of_their_moves()
             assert mine.sum() >= 2 and d["cand_survived"][mine].any()
             assert not d["cand_survived"][np.flatnonzero(mine)[0]]
         assert (d["cand_steps"] <= 12).all()
+        lived = d["cand_steps"] > 0
+        assert (d["cand_first_rho"][lived] <= d["cand_worst_rho"][lived]).all()
         kept = d["step"][~d["searched"]]
         assert (np.diff(d["step"]) > 0).all() and len(kept) + len(searched) == len(d["step"])
         move = space(json.loads(str(d["cand_move"][0])))  # JSON back to a grid2op action

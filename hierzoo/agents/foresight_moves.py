@@ -10,8 +10,9 @@ that teacher, and it writes down what a student of concrete moves would learn fr
   ``to_vect``), the step, whether it searched, the move it played;
 - at each search, the moves rolled out from the real state (the plan that died first, then
   the search's candidates: splits, line switches, redispatches, their joins), each with its
-  future: whether it survives the horizon, the steps it lived and its worst max ρ. These
-  are the soft labels: the mass goes to the moves whose futures survive.
+  future: whether it survives the horizon, the steps it lived, its max ρ one step on (what
+  a one-step rule would judge it by) and its worst. These are the soft labels: the mass
+  goes to the moves whose futures survive.
 
 Moves are kept as grid2op's ``as_serializable_dict`` in JSON, so that any row a student
 needs can be built from them later, and nothing read back runs code.
@@ -85,10 +86,11 @@ class MoveLabeller(ForesightPlanner):
     # ----- bookkeeping ---------------------------------------------------------------------
     def _note(self, rollout: Rollout) -> None:
         """A root rollout's move and its future, for the state this step keeps."""
-        worst = max((float(r.max()) for r in rollout.rhos), default=np.inf)
+        peaks = [float(r.max()) for r in rollout.rhos]
         self.candidates.append({"state": -1, "move": move_json(rollout.actions[0]),
-                                "survived": self._survives(rollout),
-                                "steps": len(rollout.rhos), "worst_rho": worst})
+                                "survived": self._survives(rollout), "steps": len(peaks),
+                                "first_rho": peaks[0] if peaks else np.inf,
+                                "worst_rho": max(peaks, default=np.inf)})
 
     def _pending(self) -> list[dict[str, Any]]:
         return [c for c in self.candidates if c["state"] < 0]
@@ -111,5 +113,6 @@ class MoveLabeller(ForesightPlanner):
             "cand_move": np.array([c["move"] for c in self.candidates], dtype=str),
             "cand_survived": np.array([c["survived"] for c in self.candidates], dtype=bool),
             "cand_steps": np.array([c["steps"] for c in self.candidates], dtype=np.int32),
+            "cand_first_rho": np.array([c["first_rho"] for c in self.candidates], dtype=np.float32),
             "cand_worst_rho": np.array([c["worst_rho"] for c in self.candidates], dtype=np.float32),
         }
