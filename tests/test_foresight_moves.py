@@ -16,12 +16,13 @@ from hierzoo.evaluation.scenarios import get_scenario
 from hierzoo.predict import grid2op_private
 
 label_moves = load_script("train/label_moves.py")
+move_labels = load_script("eval/move_labels.py")
 WIDE = get_scenario("stress_wide")
 #: stress_wide episode 18, 0000@204/L15: the expert loses it at step 22; the teacher searches.
 SAVED = 18
 
 
-def test_the_labeller_keeps_its_searched_states_and_the_futures_of_their_moves():
+def test_the_labeller_keeps_its_searched_states_and_the_futures_of_their_moves(tmp_path):
     steps = 24
     env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
     grid2op_private.canonical_opponent(env.grid_env, 0, steps)
@@ -51,6 +52,16 @@ def test_the_labeller_keeps_its_searched_states_and_the_futures_of_their_moves()
         assert (np.diff(d["step"]) > 0).all() and len(kept) + len(searched) == len(d["step"])
         move = space(json.loads(str(d["cand_move"][0])))  # JSON back to a grid2op action
         assert move_json(move) == str(d["cand_move"][0])
+    # eval/move_labels.py reads such files back and counts them
+    (tmp_path / "episodes").mkdir()
+    (tmp_path / "episodes" / "0000.npz").write_bytes(buffer.getvalue())
+    summary = move_labels.summarise(tmp_path)
+    assert summary["searched_states"] == teacher.searches
+    assert summary["rolled_out"] == len(labels["cand_state"])
+    assert summary["one_step_best_survives"] + summary["one_step_best_dies"] == \
+        summary["states_with_a_survivor"] >= 1
+    assert sum(n for n, _ in summary["kinds"].values()) == summary["rolled_out"]
+    assert move_labels.kind(move_json(space({}))) == "do nothing"
 
 
 def test_the_script_labels_the_pool_and_resumes_without_playing_again(tmp_path):
