@@ -21,7 +21,6 @@ import warnings
 
 warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 
-import csv  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -35,6 +34,7 @@ from tqdm import tqdm  # noqa: E402
 from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker  # noqa: E402
 from hierzoo.atomic import atomic_write  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
+from hierzoo.training.listwise import soft_label, split_by_episode, train_epoch, write_curve  # noqa: E402
 from hierzoo.training.rank_data import collect_episode, pool_episodes  # noqa: E402
 from hierzoo.workers import WorkerPool  # noqa: E402
 
@@ -101,24 +101,6 @@ def read_labels(path: Path) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], i
     return [(int(e), r, h) for e, r, h in zip(episodes, rows, rho, strict=True)], len(set(episodes.tolist()))
 
 
-def padded(batch: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Rows (B, N, ROW_DIM), soft labels (B, N) and a mask of real candidates (B, N)."""
-    width = max(len(r) for r, _ in batch)
-    rows = np.zeros((len(batch), width, batch[0][0].shape[1]), dtype=np.float32)
-    labels = np.zeros((len(batch), width), dtype=np.float32)
-    mask = np.zeros((len(batch), width), dtype=bool)
-    for i, (r, y) in enumerate(batch):
-        rows[i, :len(r)], labels[i, :len(r)], mask[i, :len(r)] = r, y, True
-    return torch.as_tensor(rows), torch.as_tensor(labels), torch.as_tensor(mask)
-
-
-def soft_label(rho: np.ndarray, temperature: float) -> np.ndarray:
-    """Mass on the candidates predicted safe, the least loaded most."""
-    z = np.where(np.isfinite(rho), -(rho - rho[np.isfinite(rho)].min()) / temperature, -np.inf)
-    e = np.exp(z - z.max())
-    return e / e.sum()
-
-
 def measure(ranker: CandidateRanker, states: list, ks: tuple[int, ...] = (1, 2, 3, 5)) -> dict[str, float]:
     """recall@k and near@k of ``ranker`` over ``states``."""
     out: dict[str, float] = {}
@@ -161,10 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         binary=True)
     # 2. split by episode, so that no held-out state shares an episode with a training one
     rng = np.random.default_rng(args.seed)
-    episodes = sorted({e for e, _, _ in states})
-    held = set(rng.choice(episodes, size=max(1, round(len(episodes) * args.held_out)), replace=False).tolist())
-    train = [s for s in states if s[0] not in held]
-    test = [s for s in states if s[0] in held] or train
+    train, test = split_by_episode(states, args.held_out, rng)
     labels = [(r, soft_label(h, args.temperature)) for _, r, h in train]
     # 3. listwise cross-entropy against the soft labels, each member on its own batches
     torch.manual_seed(args.seed)
@@ -172,22 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     opts = [torch.optim.Adam(net.parameters(), lr=args.learning_rate) for net in ranker.nets]
     curve = []
     for epoch in tqdm(range(1, args.epochs + 1), desc="epochs"):
-        ranker.train()
-        total = 0.0
-        for member, opt in enumerate(opts):
-            order = rng.permutation(len(labels))
-            for start in range(0, len(labels), args.batch):
-                rows, target, mask = padded([labels[i] for i in order[start:start + args.batch]])
-                scores = ranker(rows, member).masked_fill(~mask, -torch.inf)
-                logp = torch.log_softmax(scores, dim=1)
-                loss = -(target * logp.masked_fill(~mask, 0.0)).sum(dim=1).mean()
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                total += loss.item() * len(rows) / args.members
+        loss = train_epoch(ranker, opts, labels, args.batch, rng)
         if epoch % args.eval_every == 0 or epoch == args.epochs:
             ranker.eval()
-            curve.append({"epoch": epoch, "losses/listwise": total / len(labels)} | {
+            curve.append({"epoch": epoch, "losses/listwise": loss} | {
                 f"charts/{k}": round(v, 4) for k, v in measure(ranker, test).items()})
     # 4. save the ranker, its labels' summary and its curve
     ranker.eval()
@@ -199,12 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     save_ranker(out / "ranker.pt", ranker, metrics=json.dumps(metrics))
     atomic_write(out / "metrics.json", lambda fh: json.dump(metrics, fh, indent=1))
 
-    def write_curve(fh) -> None:
-        writer = csv.DictWriter(fh, fieldnames=list(curve[0]))
-        writer.writeheader()
-        writer.writerows(curve)
-
-    atomic_write(out / "progress.csv", write_curve)
+    write_curve(out / "progress.csv", curve)
     print(f"ranker: {len(train)} training states, {len(test)} held out; " +
           ", ".join(f"{k} {v:.3f}" for k, v in final.items()) + f"; {out / 'ranker.pt'}")
     return 0

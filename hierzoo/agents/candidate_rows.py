@@ -126,13 +126,15 @@ class CandidateRanker(nn.Module):
     network's order moves with its training seed (issue 23: behind three seeds the forecast
     search saved 70, 64 and 66 of stress_wide); an average moves less."""
 
-    def __init__(self, hidden: int = 64, members: int = 1):
+    def __init__(self, hidden: int = 64, members: int = 1, row_dim: int = ROW_DIM):
+        """``row_dim``: the rows' width (:data:`ROW_DIM` for the expert's candidates; a
+        student of concrete moves scores wider ones, :mod:`hierzoo.agents.move_rows`)."""
         super().__init__()
         if members < 1:
             raise ValueError(f"members must be >= 1, got {members}")
-        self.hidden, self.members = hidden, members
+        self.hidden, self.members, self.row_dim = hidden, members, row_dim
         self.nets = nn.ModuleList(
-            nn.Sequential(nn.Linear(ROW_DIM, hidden), nn.Tanh(), nn.Linear(hidden, hidden),
+            nn.Sequential(nn.Linear(row_dim, hidden), nn.Tanh(), nn.Linear(hidden, hidden),
                           nn.Tanh(), nn.Linear(hidden, 1)) for _ in range(members))
 
     def forward(self, rows: torch.Tensor, member: int | None = None) -> torch.Tensor:
@@ -142,7 +144,7 @@ class CandidateRanker(nn.Module):
         return torch.stack([net(rows).squeeze(-1) for net in self.nets]).mean(dim=0)
 
     def config(self) -> dict[str, int]:
-        return {"hidden": self.hidden, "members": self.members}
+        return {"hidden": self.hidden, "members": self.members, "row_dim": self.row_dim}
 
     @torch.no_grad()
     def order(self, rows: np.ndarray) -> np.ndarray:
@@ -154,10 +156,10 @@ class CandidateRanker(nn.Module):
 def save_ranker(path: str | os.PathLike, ranker: CandidateRanker, **meta: Any) -> None:
     """Write ``ranker`` and plain metadata atomically (tensors and plain types only)."""
     save_checkpoint(path, {"format": RANKER_FORMAT, "model": ranker.state_dict(),
-                           "config": ranker.config() | {"row_dim": ROW_DIM}, **meta})
+                           "config": ranker.config(), **meta})
 
 
-def load_ranker(path: str | os.PathLike) -> CandidateRanker:
+def load_ranker(path: str | os.PathLike, row_dim: int = ROW_DIM) -> CandidateRanker:
     """The ranker in a file :func:`save_ranker` wrote, in eval mode; any problem is one
     :class:`~hierzoo.agents.policy.CheckpointError` (the file is read as data: torch's safe
     loader, nothing in it runs)."""
@@ -172,10 +174,11 @@ def load_ranker(path: str | os.PathLike) -> CandidateRanker:
     if not isinstance(data, dict) or data.get("format") != RANKER_FORMAT:
         raise CheckpointError(f"{path} is not a hierzoo candidate ranker ({RANKER_FORMAT})")
     config = data.get("config")
-    if not isinstance(config, dict) or config.get("row_dim") != ROW_DIM:
-        raise CheckpointError(f"ranker {path} scores rows of another width than {ROW_DIM}: retrain it")
+    if not isinstance(config, dict) or config.get("row_dim") != row_dim:
+        raise CheckpointError(f"ranker {path} scores rows of another width than {row_dim}: retrain it")
     try:
-        ranker = CandidateRanker(hidden=int(config["hidden"]), members=int(config.get("members", 1)))
+        ranker = CandidateRanker(hidden=int(config["hidden"]), members=int(config.get("members", 1)),
+                                 row_dim=row_dim)
         model = data["model"]
         if "members" not in config:  # a one-network file of before ensembles: its keys were net.*
             model = {k.replace("net.", "nets.0.", 1): v for k, v in model.items()}

@@ -48,6 +48,8 @@ from hierzoo.agents.forecast_foresight import ForecastForesight, WatchfulForecas
 from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.agents.guided import GuidedPlanner
+from hierzoo.agents.move_rows import MOVE_ROW_DIM
+from hierzoo.agents.move_student import MoveStudent
 from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
 from hierzoo.agents.policy import (
@@ -87,6 +89,8 @@ SCRIPTED: dict[str, Callable[[], Planner]] = {
     "foresight_forecast": ForecastForesight,  # the same search on forecasts: no privilege
     "foresight_forecast_watch": WatchfulForecastForesight,  # the same, only at max rho >= 0.9
 }
+#: Students of concrete moves: no shipped file, their checkpoint is required.
+STUDENTS: dict[str, type[MoveStudent]] = {"move_student": MoveStudent}
 #: Learned planners: the layout their checkpoint must have been trained in.
 LEARNED: dict[str, str] = {"flat": "flat", "hier": "hierarchical", "guided": "hierarchical"}
 SHIELD_ALIASES: dict[str, str] = {"shield": "simulate"}
@@ -121,6 +125,9 @@ class ControllerSpec:
     """Zonal planner agents the controller runs as (one connected zone each)."""
 
     def make_planner(self) -> Planner:
+        if self.planner in STUDENTS:
+            assert self.checkpoint is not None
+            return STUDENTS[self.planner].from_checkpoint(self.checkpoint)
         if self.planner in SCRIPTED:
             if self.checkpoint is not None:  # expert_ranked with a ranker of its own
                 return ExpertPlanner(ranker=load_ranker(self.checkpoint), rank_top=RANK_TOP)
@@ -195,10 +202,16 @@ def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
         raise _unknown(name, "expected one '+' at most")
     planner = parts[0]
     shield = SHIELD_ALIASES.get(parts[1], parts[1]) if len(parts) == 2 else "none"
-    if planner not in SCRIPTED and planner not in LEARNED:
+    if planner not in SCRIPTED and planner not in LEARNED and planner not in STUDENTS:
         raise _unknown(name, f"no planner {planner!r}")
     if shield not in SHIELDS:
         raise _unknown(name, f"no shield {parts[1]!r}")
+    if planner in STUDENTS:
+        if checkpoint is None:
+            raise UnknownControllerError(f"controller {name!r} needs --checkpoint STUDENT, a "
+                                         "student.pt of train/imitate_moves.py (none is shipped)")
+        load_ranker(checkpoint, row_dim=MOVE_ROW_DIM)  # one clear error, before any worker
+        return ControllerSpec(name, planner, shield, MoveStudent.mode, str(Path(checkpoint).resolve()))
     if planner in SCRIPTED:
         if checkpoint is not None and planner == "expert_ranked":
             load_ranker(checkpoint)  # checked here: one clear error, before any worker starts

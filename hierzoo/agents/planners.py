@@ -16,7 +16,7 @@ from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.catalog import Topology
-from hierzoo.actions.intents import INTENTS, Grounder, Proposal
+from hierzoo.actions.intents import INTENTS, Candidate, Grounder, Proposal
 from hierzoo.actions.layout import FlatLayout
 from hierzoo.predict.simulation import Prediction
 
@@ -63,6 +63,11 @@ class PlannerContext:
     def do_nothing(self) -> BaseAction:
         """The empty action of this grid."""
         return self._grounder.do_nothing()
+
+    def candidates(self, kind: str) -> list[Candidate]:
+        """The grounder's bounded candidates of ``kind`` at this observation, with no power
+        flow (:meth:`~hierzoo.actions.intents.Grounder.candidates`)."""
+        return list(self._grounder.candidates(self.observation, kind))
 
     def offer(self, intent: str, proposal: Proposal) -> None:
         """Make ``proposal`` this step's grounding of ``intent`` (hierarchical mode), so that

@@ -1,0 +1,97 @@
+"""The student of concrete moves: the teacher's foresight, learned, a few power flows a step.
+
+``train/imitate_moves.py`` teaches a scorer of concrete moves (flow-free rows,
+:mod:`hierzoo.agents.move_rows`) to put first the moves whose futures the replanning
+foresight teacher saw survive. This planner plays it:
+
+1. Out of danger (max ρ ≤ ``rho_danger``) a line that can come back is reconnected when its
+   grounded reconnection is predicted below max ρ 1 (the expert's rule); else do nothing.
+2. In danger it lists the moves the teacher chooses among, with no power flow: line
+   switches around the hottest lines, reconnections, the catalogued splits there and the
+   reverts of split substations, each generator's redispatch up and down, and every join of
+   one such split with one such redispatch. The student scores them all; the first
+   ``top_k`` are simulated in its order and the first predicted safe (no game over a step
+   on) is played, unless do nothing comes first. A step in danger costs at most ``top_k``
+   power flows and one program-free scoring.
+
+The move plays as the grounding of its kind of intent
+(:meth:`~hierzoo.agents.planners.PlannerContext.offer`), so any shield judges it; a kind the
+mask forbids is skipped.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from grid2op.Action import BaseAction
+
+from hierzoo.actions.intents import INTENTS, Proposal, kind_of
+from hierzoo.agents.candidate_rows import CandidateRanker, load_ranker
+from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows
+from hierzoo.agents.planners import Planner, PlannerContext
+
+#: The kinds of move listed in danger, as the teacher's candidates.
+LISTED = ("disconnect_line", "reconnect_line", "topology", "revert_topology", "redispatch")
+
+
+class MoveStudent(Planner):
+    """In danger, the student's first moves, simulated in its order; the first safe one plays."""
+
+    name = "move_student"
+    mode = "hierarchical"
+
+    def __init__(self, student: CandidateRanker, top_k: int = 3, rho_danger: float = 0.95,
+                 max_disconnections: int = 4):
+        """``top_k``: moves simulated at most per step in danger. ``max_disconnections``:
+        of the hottest lines, how many may be switched off (the expert's 4)."""
+        if student.row_dim != MOVE_ROW_DIM:
+            raise ValueError(f"the student scores rows of width {student.row_dim}, the moves' "
+                             f"are {MOVE_ROW_DIM}: train it with train/imitate_moves.py")
+        if top_k < 1:
+            raise ValueError(f"top_k must be >= 1, got {top_k}")
+        self.student, self.top_k, self.rho_danger = student, top_k, rho_danger
+        self.max_disconnections = max_disconnections
+        self.simulations = 0
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, **options) -> MoveStudent:
+        """The student in ``path`` (``train/imitate_moves.py``'s ``student.pt``, read as data)."""
+        return cls(load_ranker(path, row_dim=MOVE_ROW_DIM), **options)
+
+    def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
+        assert context is not None, "the student lists moves: it needs the planner context"
+        mask = observation["action_mask"]
+        if float(context.observation.rho.max()) <= self.rho_danger:
+            return self._reconnection(context, mask)
+        moves = self.moves(context)
+        order = self.student.order(move_rows(context.observation, moves))
+        for index in order[: self.top_k]:
+            move = moves[int(index)]
+            kind = kind_of(move)
+            if kind == "do_nothing":
+                return 0  # the student's first choice is to wait
+            if not mask[INTENTS.index(kind)]:
+                continue
+            self.simulations += 1
+            prediction = context.predict(move)
+            if prediction.ok:
+                context.offer(kind, Proposal(move, kind, prediction=prediction))
+                return INTENTS.index(kind)
+        return 0
+
+    def moves(self, context: PlannerContext) -> list[BaseAction]:
+        """Do nothing and every move the teacher chooses among in danger, joins included."""
+        listed = {kind: [c.action for c in context.candidates(kind)] for kind in LISTED}
+        listed["disconnect_line"] = listed["disconnect_line"][: self.max_disconnections]
+        joins = [split + shift for split in listed["topology"] for shift in listed["redispatch"]]
+        return [context.do_nothing(), *(a for kind in LISTED for a in listed[kind]), *joins]
+
+    def _reconnection(self, context: PlannerContext, mask: np.ndarray) -> int:
+        reconnect = INTENTS.index("reconnect_line")
+        if not mask[reconnect]:
+            return 0
+        proposal = context.ground("reconnect_line")
+        self.simulations += proposal.simulations
+        safe = proposal.prediction is not None and proposal.prediction.max_rho < 1.0
+        return reconnect if proposal.kind == "reconnect_line" and safe else 0

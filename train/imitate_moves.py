@@ -1,0 +1,155 @@
+"""A student of concrete moves: score moves as the replanning foresight teacher's futures do.
+
+    python train/label_moves.py --out runs/moves --workers 2          # the labels
+    python train/imitate_moves.py --labels runs/moves --out runs/move_student
+    python eval/evaluate.py --controller move_student --checkpoint runs/move_student/student.pt \
+        --scenario stress_wide
+
+At each state the teacher searched, it rolled out a few concrete moves (splits, line
+switches, redispatches, their joins) on copies of the real future
+(``train/label_moves.py``). The student scores a move from its flow-free row
+(:mod:`hierzoo.agents.move_rows`) and learns, listwise, to put first the moves whose futures
+survive the horizon (a soft label over them, the lowest worst max ρ most). Held-out
+episodes measure it against the one-step rule it must beat: how often the student's first
+move, and how often the move of lowest max ρ a step on, is one whose future survives. The
+student is written to ``OUT/student.pt`` (a ranker file of wider rows, plain tensors), its
+curve to ``OUT/progress.csv``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+warnings.filterwarnings("ignore", message="Numba cannot be loaded")
+
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import asdict, dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+import hierzoo  # noqa: E402
+from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker  # noqa: E402
+from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows  # noqa: E402
+from hierzoo.atomic import atomic_write  # noqa: E402
+from hierzoo.training import cli  # noqa: E402
+from hierzoo.training.listwise import soft_label, split_by_episode, train_epoch, write_curve  # noqa: E402
+from hierzoo.training.rank_data import pool_episodes  # noqa: E402
+
+
+@dataclass
+class Args:
+    labels: str = "runs/moves"
+    """a train/label_moves.py run directory (its episodes/*.npz)"""
+    out: str = "runs/move_student"
+    """run directory: student.pt, progress.csv, metrics.json"""
+    seed: int = 0
+    """seed of the held-out split and the network"""
+    held_out: float = 0.2
+    """share of the episodes kept out of training, to measure the student"""
+    epochs: int = 200
+    """passes over the training states"""
+    batch: int = 32
+    """searched states per gradient step"""
+    learning_rate: float = 3e-3
+    """Adam's learning rate"""
+    temperature: float = 0.05
+    """of the soft label over the surviving moves: a worst max rho this much above the best's
+    weighs e times less"""
+    hidden: int = 64
+    """units of the student's two hidden layers"""
+    members: int = 5
+    """networks of the ensemble, scores averaged"""
+    eval_every: int = 10
+    """epochs between two measurements on the held-out episodes"""
+
+
+def read_states(run: Path) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """(episode, rows, survived, first max ρ, worst max ρ) of every searched state of ``run``
+    where some rolled-out move survives."""
+    files = sorted((run / "episodes").glob("*.npz"))
+    if not files:
+        raise FileNotFoundError(f"{run / 'episodes'} holds no episode file: run "
+                                f"train/label_moves.py --out {run}")
+    shifts = tuple(int(s) for s in json.loads((run / "args.json").read_text())["shifts"].split(","))
+    env = hierzoo.raw_env(**pool_episodes(shifts).env_kwargs(), mode="flat", shield="none")
+    env.reset(seed=0)
+    grid = env.grid_env
+    states = []
+    for path in tqdm(files, desc="label files"):
+        with np.load(path, allow_pickle=False) as d:
+            for state in np.flatnonzero(d["searched"]):
+                mine = d["cand_state"] == state
+                survived = d["cand_survived"][mine]
+                if not survived.any():
+                    continue  # no move to put first
+                obs = grid.observation_space.from_vect(d["obs"][state])
+                moves = [grid.action_space(json.loads(str(m))) for m in d["cand_move"][mine]]
+                states.append((int(path.stem), move_rows(obs, moves), survived,
+                               d["cand_first_rho"][mine], d["cand_worst_rho"][mine]))
+    env.close()
+    return states
+
+
+def measure(student: CandidateRanker, states: list) -> dict[str, float]:
+    """How often the student's first move survives, and the one-step rule's (lowest max ρ a
+    step on), over ``states``."""
+    n = max(len(states), 1)
+    first = sum(bool(s[int(student.order(r)[0])]) for _, r, s, _, _ in states)
+    greedy = sum(bool(s[int(np.argmin(f))]) for _, _, s, f, _ in states)
+    top3 = sum(bool(s[student.order(r)[:3]].any()) for _, r, s, _, _ in states)
+    return {"first_survives": first / n, "one_step_best_survives": greedy / n,
+            "survivor_in_first_3": top3 / n}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, _ = cli.parse_args(Args, argv, __doc__.splitlines()[0])
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    # 1. the labels: rows of the moves rolled out at each searched state, and their futures
+    try:
+        states = read_states(Path(args.labels))
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"imitate_moves.py: error: --labels {args.labels}: {exc}", file=sys.stderr)
+        return 2
+    if len(states) < 2:
+        print(f"imitate_moves.py: error: {args.labels} holds {len(states)} searched state with a "
+              "surviving move: label more episodes", file=sys.stderr)
+        return 2
+    # 2. split by episode, so that no held-out state shares an episode with a training one
+    rng = np.random.default_rng(args.seed)
+    train, test = split_by_episode(states, args.held_out, rng)
+    labels = [(r, soft_label(np.where(s, w, np.inf), args.temperature)) for _, r, s, _, w in train]
+    # 3. listwise cross-entropy: the mass on the moves whose futures survive
+    torch.manual_seed(args.seed)
+    student = CandidateRanker(args.hidden, args.members, row_dim=MOVE_ROW_DIM)
+    opts = [torch.optim.Adam(net.parameters(), lr=args.learning_rate) for net in student.nets]
+    curve = []
+    for epoch in tqdm(range(1, args.epochs + 1), desc="epochs"):
+        loss = train_epoch(student, opts, labels, args.batch, rng)
+        if epoch % args.eval_every == 0 or epoch == args.epochs:
+            student.eval()
+            curve.append({"epoch": epoch, "losses/listwise": loss} | {
+                f"charts/{k}": round(v, 4) for k, v in measure(student, test).items()})
+    # 4. save the student, its measurement and its curve
+    student.eval()
+    metrics = {"args": asdict(args), "states": len(states), "train_states": len(train),
+               "held_out_states": len(test), "episodes": len({s[0] for s in states}),
+               "held_out": measure(student, test), "train": measure(student, train),
+               "wall_s": round(time.perf_counter() - t0, 1)}
+    save_ranker(out / "student.pt", student, metrics=json.dumps(metrics))
+    atomic_write(out / "metrics.json", lambda fh: json.dump(metrics, fh, indent=1))
+
+    write_curve(out / "progress.csv", curve)
+    print(f"student: {len(train)} training states, {len(test)} held out; " + ", ".join(
+        f"{k} {v:.3f}" for k, v in metrics["held_out"].items()) + f"; {out / 'student.pt'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
