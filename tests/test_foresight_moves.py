@@ -76,3 +76,27 @@ def test_the_script_labels_the_pool_and_resumes_without_playing_again(tmp_path):
     assert label_moves.main(argv) == 0  # everything there: nothing played again
     assert [f.stat().st_mtime_ns for f in files] == stamps
     assert label_moves.main(argv[:-1] + ["-12"]) == 2  # other arguments: refused, not mixed
+
+
+def test_branch_points_are_kept_as_states_of_their_own_and_change_nothing_played():
+    steps = 24
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
+    arrays = []
+    for branches in (False, True):  # a narrow search fails at its root, so it branches
+        grid2op_private.canonical_opponent(env.grid_env, 0, steps)
+        teacher = MoveLabeller(width=2, max_rollouts=8, branches=branches)
+        run_episode(env, teacher, WIDE, WIDE.episodes[SAVED], 0, teacher.name, steps)
+        arrays.append(teacher.arrays())
+    env.close()
+    plain, branched = arrays
+    real = branched["played"] != ""
+    # the states the teacher played, and what it played there, are the same either way
+    assert branched["step"][real].tolist() == plain["step"].tolist()
+    assert branched["played"][real].tolist() == plain["played"].tolist()
+    assert (plain["lookahead"][plain["searched"]] == 12).all()
+    # a branch point is searched, looks less far ahead, and holds its own rolled-out moves
+    branch = np.flatnonzero(~real)
+    assert len(branch) >= 1 and branched["searched"][branch].all()
+    assert ((branched["lookahead"][branch] > 0) & (branched["lookahead"][branch] < 12)).all()
+    assert set(branch.tolist()) <= set(branched["cand_state"].tolist())
+    assert len(plain["cand_state"]) == (np.isin(branched["cand_state"], np.flatnonzero(real))).sum()

@@ -80,6 +80,11 @@ def test_the_script_learns_from_the_teachers_labels(tmp_path):
         np.savez_compressed(buffer, **teacher.arrays())
         (labels / "episodes" / f"{k:04d}.npz").write_bytes(buffer.getvalue())
     (labels / "args.json").write_text(json.dumps({"shifts": "12"}))
+    # the moves the student lists but the teacher did not roll out join as known to no one
+    rolled, listed = (imitate_moves.read_states([labels], negatives=n) for n in (False, True))
+    assert [s[0] for s in rolled] == [s[0] for s in listed] and len(rolled) >= 2
+    for (_, r, s, _, _), (_, r2, s2, _, w2) in zip(rolled, listed, strict=True):
+        assert len(r2) > len(r) and s2.sum() == s.sum() and np.isinf(w2[len(r):]).all()
     out = tmp_path / "student"
     assert imitate_moves.main(["--labels", str(labels), "--out", str(out), "--epochs", "3",
                                "--eval-every", "1", "--members", "2"]) == 0

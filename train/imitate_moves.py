@@ -34,7 +34,9 @@ from tqdm import tqdm  # noqa: E402
 
 import hierzoo  # noqa: E402
 from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker  # noqa: E402
+from hierzoo.agents.foresight_moves import move_json  # noqa: E402
 from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows  # noqa: E402
+from hierzoo.agents.move_student import listed_moves  # noqa: E402
 from hierzoo.atomic import atomic_write  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.listwise import soft_label, split_by_episode, train_epoch, write_curve  # noqa: E402
@@ -44,7 +46,7 @@ from hierzoo.training.rank_data import pool_episodes  # noqa: E402
 @dataclass
 class Args:
     labels: str = "runs/moves"
-    """a train/label_moves.py run directory (its episodes/*.npz)"""
+    """train/label_moves.py run directories (their episodes/*.npz), comma-separated"""
     out: str = "runs/move_student"
     """run directory: student.pt, progress.csv, metrics.json"""
     seed: int = 0
@@ -66,33 +68,58 @@ class Args:
     """networks of the ensemble, scores averaged"""
     eval_every: int = 10
     """epochs between two measurements on the held-out episodes"""
+    min_lookahead: int = 6
+    """keep a branch point's state only if its moves' futures look this many steps ahead"""
+    negatives: bool = True
+    """add, as moves whose futures are unknown (no mass), every move the deployed student
+    lists that the teacher did not roll out: it learns to rank among what it will meet"""
 
 
-def read_states(run: Path) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """(episode, rows, survived, first max ρ, worst max ρ) of every searched state of ``run``
-    where some rolled-out move survives."""
-    files = sorted((run / "episodes").glob("*.npz"))
-    if not files:
-        raise FileNotFoundError(f"{run / 'episodes'} holds no episode file: run "
-                                f"train/label_moves.py --out {run}")
-    shifts = tuple(int(s) for s in json.loads((run / "args.json").read_text())["shifts"].split(","))
-    env = hierzoo.raw_env(**pool_episodes(shifts).env_kwargs(), mode="flat", shield="none")
-    env.reset(seed=0)
-    grid = env.grid_env
+def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 0
+                ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """(episode, rows, survived, first max ρ, worst max ρ) of every searched state of the
+    label ``runs`` where some rolled-out move survives and looks at least ``min_lookahead``
+    steps ahead (files written without branch points look the whole horizon ahead); with
+    ``negatives``, the moves the deployed student lists there that were not rolled out
+    follow (not survived, max ρ infinite). An episode is numbered run * 10000 + its file's."""
     states = []
-    for path in tqdm(files, desc="label files"):
-        with np.load(path, allow_pickle=False) as d:
-            for state in np.flatnonzero(d["searched"]):
-                mine = d["cand_state"] == state
-                survived = d["cand_survived"][mine]
-                if not survived.any():
-                    continue  # no move to put first
-                obs = grid.observation_space.from_vect(d["obs"][state])
-                moves = [grid.action_space(json.loads(str(m))) for m in d["cand_move"][mine]]
-                states.append((int(path.stem), move_rows(obs, moves), survived,
-                               d["cand_first_rho"][mine], d["cand_worst_rho"][mine]))
-    env.close()
+    for k, run in enumerate(runs):
+        files = sorted((run / "episodes").glob("*.npz"))
+        if not files:
+            raise FileNotFoundError(f"{run / 'episodes'} holds no episode file: run "
+                                    f"train/label_moves.py --out {run}")
+        shifts = tuple(int(s) for s in json.loads((run / "args.json").read_text())["shifts"].split(","))
+        env = hierzoo.raw_env(**pool_episodes(shifts).env_kwargs(), mode="hierarchical", shield="none")
+        env.reset(seed=0)
+        for path in tqdm(files, desc=f"label files of {run}"):
+            with np.load(path, allow_pickle=False) as d:
+                states += _searched_states(env, d, k * 10000 + int(path.stem), negatives, min_lookahead)
+        env.close()
     return states
+
+
+def _searched_states(env, d, episode: int, negatives: bool, min_lookahead: int) -> list[tuple]:
+    grid = env.grid_env
+    deep = d["lookahead"] >= min_lookahead if "lookahead" in d.files else True
+    out = []
+    for state in np.flatnonzero(d["searched"] & deep):
+        mine = d["cand_state"] == state
+        survived = d["cand_survived"][mine]
+        if not survived.any():
+            continue  # no move to put first
+        obs = grid.observation_space.from_vect(d["obs"][state])
+        rolled = [json.dumps(json.loads(str(m)), sort_keys=True) for m in d["cand_move"][mine]]
+        moves = [grid.action_space(json.loads(m)) for m in rolled]
+        first, worst = d["cand_first_rho"][mine], d["cand_worst_rho"][mine]
+        if negatives:
+            known = set(rolled)
+            unknown = [a for a in listed_moves(env.cycle.context("planner_0", obs))
+                       if move_json(a) not in known]
+            moves += unknown
+            survived, first, worst = (np.concatenate([x, np.full(len(unknown), v, x.dtype)])
+                                      for x, v in ((survived, False), (first, np.inf), (worst, np.inf)))
+        out.append((episode, move_rows(obs, moves), survived, first, worst))
+    return out
 
 
 def measure(student: CandidateRanker, states: list) -> dict[str, float]:
@@ -113,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     # 1. the labels: rows of the moves rolled out at each searched state, and their futures
     try:
-        states = read_states(Path(args.labels))
+        states = read_states([Path(p) for p in args.labels.split(",")], args.negatives,
+                             args.min_lookahead)
     except (OSError, KeyError, ValueError) as exc:
         print(f"imitate_moves.py: error: --labels {args.labels}: {exc}", file=sys.stderr)
         return 2

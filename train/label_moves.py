@@ -52,6 +52,9 @@ class Args:
     """the teacher's look-ahead, in steps"""
     max_rollouts: int = 32
     """the teacher's rollouts per search"""
+    branches: bool = True
+    """keep also the search's branch points (states some steps into a dying sequence, the
+    moves rolled out there and their futures): several times the labelled states"""
 
 
 def episode_path(out: Path, index: int) -> Path:
@@ -72,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     n = len(pool_episodes(shifts).episodes)
     n = min(n, args.episodes) if args.episodes else n
     options = {"record_above": args.record_above, "horizon": args.horizon,
-               "max_rollouts": args.max_rollouts}
+               "max_rollouts": args.max_rollouts, "branches": args.branches}
     todo = [i for i in range(n) if not episode_path(out, i).is_file()]
     tasks = [(shifts, i, args.seed * 1000 + i, options) for i in todo]
     t0, errors = time.perf_counter(), []

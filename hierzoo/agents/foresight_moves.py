@@ -42,15 +42,20 @@ class MoveLabeller(ForesightPlanner):
 
     name = "foresight_moves"
 
-    def __init__(self, record_above: float = 0.9, **options):
+    def __init__(self, record_above: float = 0.9, branches: bool = False, **options):
         """``record_above``: states at or above this max ρ are kept even when the teacher
         does not search there (the moves it plays while its plan survives, for a student to
-        learn when not to act). ``options``: those of :class:`ForesightPlanner`; ``replan``
-        is always on."""
+        learn when not to act). ``branches``: keep also the states of the search's branch
+        points (a copy's, some steps into a dying sequence) with the moves rolled out there:
+        states the teacher did not play, each labelled as the real one (its futures reach
+        the search's horizon, ``lookahead`` steps ahead of it). ``options``: those of
+        :class:`ForesightPlanner`; ``replan`` is always on."""
         super().__init__(**options | {"replan": True})
-        self.record_above = record_above
+        self.record_above, self.branches = record_above, branches
         self.states: list[dict[str, Any]] = []
-        """Per kept state: ``obs`` (float32 vector), ``step``, ``searched``, ``played`` (JSON)."""
+        """Per kept state: ``obs`` (float32 vector), ``step``, ``searched``, ``played`` (JSON;
+        empty at a branch point), ``lookahead`` (steps its rollouts look ahead; 0 where none
+        is rolled out)."""
         self.candidates: list[dict[str, Any]] = []
         """Per rolled-out move: ``state`` (its index in :attr:`states`), ``move`` (JSON),
         ``survived``, ``steps`` (lived of the horizon) and ``worst_rho``."""
@@ -64,8 +69,7 @@ class MoveLabeller(ForesightPlanner):
         action = super()._next_action(obs)
         searched = self.searches > searches
         if searched or float(obs.rho.max(initial=0.0)) >= self.record_above:
-            self.states.append({"obs": obs.to_vect().astype(np.float32), "step": step,
-                                "searched": searched, "played": move_json(action)})
+            self._keep(obs, step, searched, move_json(action), self.horizon if searched else 0)
         else:
             assert not self._pending(), "a search's moves belong to a kept state"
         self._attach()
@@ -81,13 +85,25 @@ class MoveLabeller(ForesightPlanner):
         if node is None and not head.actions:  # the root: moves from the real state
             for rollout in out:
                 self._note(rollout)
+        elif self.branches and head.actions:  # a branch point: a state of its own
+            lookahead = self.horizon - len(head.actions)
+            self._keep(obs, self._step_index + len(head.actions), True, "", lookahead)
+            for rollout in out:
+                self._note(rollout, state=len(self.states) - 1)
         return out
 
     # ----- bookkeeping ---------------------------------------------------------------------
-    def _note(self, rollout: Rollout) -> None:
-        """A root rollout's move and its future, for the state this step keeps."""
-        peaks = [float(r.max()) for r in rollout.rhos]
-        self.candidates.append({"state": -1, "move": move_json(rollout.actions[0]),
+    def _keep(self, obs: BaseObservation, step: int, searched: bool, played: str,
+              lookahead: int) -> None:
+        self.states.append({"obs": obs.to_vect().astype(np.float32), "step": step,
+                            "searched": searched, "played": played, "lookahead": lookahead})
+
+    def _note(self, rollout: Rollout, state: int = -1) -> None:
+        """A rollout's move (the first after its head's) and its future, for ``state`` (-1:
+        the state this step keeps)."""
+        at = max(rollout.fixed - 1, 0)  # the move's place in the sequence
+        peaks = [float(r.max()) for r in rollout.rhos[at:]]
+        self.candidates.append({"state": state, "move": move_json(rollout.actions[at]),
                                 "survived": self._survives(rollout), "steps": len(peaks),
                                 "first_rho": peaks[0] if peaks else np.inf,
                                 "worst_rho": max(peaks, default=np.inf)})
@@ -108,6 +124,7 @@ class MoveLabeller(ForesightPlanner):
             "obs": obs,
             "step": np.array([s["step"] for s in self.states], dtype=np.int32),
             "searched": np.array([s["searched"] for s in self.states], dtype=bool),
+            "lookahead": np.array([s["lookahead"] for s in self.states], dtype=np.int32),
             "played": np.array([s["played"] for s in self.states], dtype=str),
             "cand_state": np.array([c["state"] for c in self.candidates], dtype=np.int32),
             "cand_move": np.array([c["move"] for c in self.candidates], dtype=str),

@@ -35,6 +35,16 @@ from hierzoo.agents.planners import Planner, PlannerContext
 LISTED = ("disconnect_line", "reconnect_line", "topology", "revert_topology", "redispatch")
 
 
+def listed_moves(context: PlannerContext, max_disconnections: int = 4) -> list[BaseAction]:
+    """Do nothing, then every move of the kinds the teacher chooses among, with no power
+    flow: line switches (the ``max_disconnections`` hottest), reconnections, splits, reverts,
+    redispatches, and every join of one split with one redispatch."""
+    listed = {kind: [c.action for c in context.candidates(kind)] for kind in LISTED}
+    listed["disconnect_line"] = listed["disconnect_line"][:max_disconnections]
+    joins = [split + shift for split in listed["topology"] for shift in listed["redispatch"]]
+    return [context.do_nothing(), *(a for kind in LISTED for a in listed[kind]), *joins]
+
+
 class MoveStudent(Planner):
     """In danger, the student's first moves, simulated in its order; the first safe one plays."""
 
@@ -82,10 +92,7 @@ class MoveStudent(Planner):
 
     def moves(self, context: PlannerContext) -> list[BaseAction]:
         """Do nothing and every move the teacher chooses among in danger, joins included."""
-        listed = {kind: [c.action for c in context.candidates(kind)] for kind in LISTED}
-        listed["disconnect_line"] = listed["disconnect_line"][: self.max_disconnections]
-        joins = [split + shift for split in listed["topology"] for shift in listed["redispatch"]]
-        return [context.do_nothing(), *(a for kind in LISTED for a in listed[kind]), *joins]
+        return listed_moves(context, self.max_disconnections)
 
     def _reconnection(self, context: PlannerContext, mask: np.ndarray) -> int:
         reconnect = INTENTS.index("reconnect_line")
