@@ -189,8 +189,8 @@ def load_ranker(path: str | os.PathLike, row_dim: int = ROW_DIM) -> CandidateRan
     return ranker.eval()
 
 
-def shipped_ranker(name: str = RANKER_FILE) -> CandidateRanker:
+def shipped_ranker(name: str = RANKER_FILE, row_dim: int = ROW_DIM) -> CandidateRanker:
     """A ranker shipped in ``checkpoints/`` (:data:`RANKER_FILE` by default), or the file
     ``name`` names when it is a path (it holds a directory separator)."""
     path = Path(name) if os.sep in name or "/" in name else data_dir() / CHECKPOINTS / name
-    return load_ranker(path)
+    return load_ranker(path, row_dim)

@@ -40,7 +40,10 @@ from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import INTENTS, Proposal, kind_of
+from hierzoo.agents.candidate_rows import shipped_ranker
 from hierzoo.agents.forecast_foresight import ForecastForesight
+from hierzoo.agents.move_rows import MOVE_ROW_DIM
+from hierzoo.agents.move_student import MoveStudent
 from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
@@ -62,7 +65,7 @@ class GuidedPlanner(PolicyPlanner):
                  reconnect_below: float | None = None, watch_above: float | None = None,
                  watch_reset: float = 0.05, forecast_search: dict[str, Any] | None = None,
                  forecast_default: str = "policy", optimised: bool = False,
-                 policy_when_doomed: bool = False):
+                 policy_when_doomed: bool = False, student: dict[str, Any] | None = None):
         """``penalties`` ({intent: added to its score}, default a disconnection's 0.05, the
         teacher_dp rule) price what the one-step score cannot see: a switched-off line
         weakens the grid for the steps after, a redispatch is a setpoint that stays; an
@@ -96,7 +99,13 @@ class GuidedPlanner(PolicyPlanner):
         operator: a zonal planner (``planners=N``) plays without it.
         ``policy_when_doomed``: with ``forecast_default`` expert, a step whose look-ahead finds
         no surviving plan (:attr:`ForecastForesight.doomed`) plays this planner's own move,
-        as it would with no look-ahead, instead of the expert's."""
+        as it would with no look-ahead, instead of the expert's.
+        ``student``: a student of concrete moves consulted in danger
+        (:class:`~hierzoo.agents.move_student.MoveStudent`): ``file`` (a name in
+        ``checkpoints/`` or a path), ``top_k`` (its moves simulated at most), ``when``:
+        ``first`` (its first safe move plays, the intents' search only when it has none) or
+        ``fallback`` (consulted only when the intents' best is do nothing or predicted at or
+        above max ρ 1)."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -118,6 +127,7 @@ class GuidedPlanner(PolicyPlanner):
         self.forecast_default = forecast_default
         self.policy_when_doomed = policy_when_doomed
         self._optim = OptimPlanner() if optimised else None
+        self._student, self._student_when = _student(student, rho_danger)
         try:
             self._forecast_search = None if forecast_search is None else ForecastForesight(**forecast_search)
         except TypeError as exc:
@@ -149,6 +159,11 @@ class GuidedPlanner(PolicyPlanner):
     def forecast_search(self) -> ForecastForesight | None:
         """The look-ahead that checks this planner's moves (the ``forecast_search`` key), or None."""
         return self._forecast_search
+
+    @property
+    def student(self) -> MoveStudent | None:
+        """The student of concrete moves consulted in danger (the ``student`` key), or None."""
+        return self._student
 
     @property
     def simulations(self) -> int:
@@ -216,10 +231,17 @@ class GuidedPlanner(PolicyPlanner):
         """The policy's intent, searched in danger and in the watch band."""
         rho = float(context.observation.rho.max())
         if rho > self.rho_danger:
+            if self._student_when == "first" and (choice := self._consult(context, mask)) is not None:
+                return choice
             best, score = self._best_of(logits, mask, context, self.top_k)
-            if self._optim is None or not _whole_grid(context):
-                return best
-            return self._or_optimised(best, score, context, mask)
+            chosen = best
+            if self._optim is not None and _whole_grid(context):
+                chosen = self._or_optimised(best, score, context, mask)
+            stuck = chosen == 0 or (chosen == best and score >= 1.0)
+            if (self._student_when == "fallback" and stuck
+                    and (choice := self._consult(context, mask)) is not None):
+                return choice
+            return chosen
         if self.watch_above is not None:
             zone = np.asarray(context.zone_lines).tobytes()
             if rho > self.watch_above and zone not in self._watched:
@@ -243,6 +265,14 @@ class GuidedPlanner(PolicyPlanner):
                     and proposal.prediction.max_rho <= self.reconnect_below):
                 return RECONNECT
         return int(logits.argmax())
+
+    def _consult(self, context: PlannerContext, mask: torch.Tensor) -> int | None:
+        """The student's choice in danger (its flows counted), or None when it has none."""
+        assert self._student is not None
+        before = self._student.simulations
+        choice = self._student.choose(context, mask[0].numpy())
+        self._search_flows += self._student.simulations - before
+        return choice
 
     def _or_optimised(self, best: int, score: float, context: PlannerContext,
                       mask: torch.Tensor) -> int:
@@ -284,6 +314,21 @@ class GuidedPlanner(PolicyPlanner):
             if self.stop_below is not None and priced <= self.stop_below:
                 break
         return best, best_score
+
+
+def _student(options: dict[str, Any] | None, rho_danger: float) -> tuple[MoveStudent | None, str | None]:
+    """The ``student`` option's planner and its ``when``, or (None, None)."""
+    if options is None:
+        return None, None
+    unknown = sorted(set(options) - {"file", "top_k", "when"}) if isinstance(options, dict) else options
+    if unknown or "file" not in options:
+        raise ValueError(f"student options {unknown!r}: give file, and optionally top_k and when")
+    when = options.get("when", "first")
+    if when not in ("first", "fallback"):
+        raise ValueError(f"student when must be 'first' or 'fallback', got {when!r}")
+    student = MoveStudent(shipped_ranker(str(options["file"]), MOVE_ROW_DIM),
+                          top_k=int(options.get("top_k", 3)), rho_danger=rho_danger)
+    return student, when
 
 
 def _whole_grid(context: PlannerContext) -> bool:

@@ -74,6 +74,13 @@ class MoveStudent(Planner):
         mask = observation["action_mask"]
         if float(context.observation.rho.max()) <= self.rho_danger:
             return self._reconnection(context, mask)
+        choice = self.choose(context, mask)
+        return 0 if choice is None else choice
+
+    def choose(self, context: PlannerContext, mask: np.ndarray) -> int | None:
+        """In danger: the intent of the student's first move among its ``top_k`` predicted
+        safe (offered as that intent's grounding), 0 when do nothing comes first, None when
+        none of them is safe (a planner that consults the student then decides itself)."""
         moves = self.moves(context)
         order = self.student.order(move_rows(context.observation, moves))
         for index in order[: self.top_k]:
@@ -88,7 +95,7 @@ class MoveStudent(Planner):
             if prediction.ok:
                 context.offer(kind, Proposal(move, kind, prediction=prediction))
                 return INTENTS.index(kind)
-        return 0
+        return None
 
     def moves(self, context: PlannerContext) -> list[BaseAction]:
         """Do nothing and every move the teacher chooses among in danger, joins included."""
