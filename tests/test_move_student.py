@@ -12,8 +12,10 @@ import torch
 from conftest import load_script
 
 import hierzoo
+from hierzoo.actions.intents import INTENTS
 from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker
 from hierzoo.agents.controllers import UnknownControllerError, resolve_controller
+from hierzoo.agents.foresight import first_moves
 from hierzoo.agents.foresight_moves import MoveLabeller
 from hierzoo.agents.move_rows import MOVE_ROW_DIM, ROW_DIM, move_rows
 from hierzoo.agents.move_student import MoveStudent
@@ -67,6 +69,27 @@ def test_the_student_simulates_its_first_few_and_plays_a_move_it_may(tmp_path):
         resolve_controller("move_student", tmp_path / "narrow.pt")
 
 
+def test_a_student_of_the_searched_pool_chooses_among_the_teachers_first_moves(tmp_path):
+    torch.manual_seed(0)
+    save_ranker(tmp_path / "student.pt", CandidateRanker(hidden=8, row_dim=MOVE_ROW_DIM),
+                deploy={"pool": "searched", "width": 4})
+    planner = MoveStudent.from_checkpoint(tmp_path / "student.pt")
+    assert (planner.pool, planner.width) == ("searched", 4)
+    env = _env(3, HOT, mode="hierarchical")
+    context = env.planner_context("planner_0")
+    scored, flows = first_moves(context.grounder, context.observation,
+                                [context.grounder.topology_candidate(context.observation, i)
+                                 for i in context.grounder.hot_topologies(context.observation)], 3)
+    pool = [context.do_nothing(), *(c.action for _, c in scored)][:4]
+    choice = planner.act(env.observe("planner_0"), context)
+    played = env.grounder.context(context.observation).grounded.get(INTENTS[choice])
+    env.close()
+    assert planner.simulations == flows > 4  # every candidate simulated once
+    assert choice == 0 or any(played.action == move for move in pool[1:])
+    with pytest.raises(ValueError, match="pool must be"):
+        MoveStudent(CandidateRanker(hidden=8, row_dim=MOVE_ROW_DIM), pool="all")
+
+
 def test_the_script_learns_from_the_teachers_labels(tmp_path):
     steps = 24
     env = _env(steps, SAVED)
@@ -92,4 +115,5 @@ def test_the_script_learns_from_the_teachers_labels(tmp_path):
     assert metrics["states"] >= 2 and 0 <= metrics["held_out"]["first_survives"] <= 1
     assert (out / "progress.csv").read_text().count("\n") == 4
     assert MoveStudent.from_checkpoint(out / "student.pt").student.members == 2
+    assert MoveStudent.from_checkpoint(out / "student.pt").pool == "listed"  # taught on negatives
     assert imitate_moves.main(["--labels", str(tmp_path / "none"), "--out", str(out)]) == 2

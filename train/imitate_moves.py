@@ -170,7 +170,9 @@ def main(argv: list[str] | None = None) -> int:
                "held_out_states": len(test), "episodes": len({s[0] for s in states}),
                "held_out": measure(student, test), "train": measure(student, train),
                "wall_s": round(time.perf_counter() - t0, 1)}
-    save_ranker(out / "student.pt", student, metrics=json.dumps(metrics))
+    # a student taught among the teacher's own first moves chooses among them when deployed
+    deploy = {"pool": "listed" if args.negatives else "searched"}
+    save_ranker(out / "student.pt", student, metrics=json.dumps(metrics), deploy=deploy)
     atomic_write(out / "metrics.json", lambda fh: json.dump(metrics, fh, indent=1))
 
     write_curve(out / "progress.csv", curve)

@@ -189,8 +189,13 @@ def load_ranker(path: str | os.PathLike, row_dim: int = ROW_DIM) -> CandidateRan
     return ranker.eval()
 
 
-def shipped_ranker(name: str = RANKER_FILE, row_dim: int = ROW_DIM) -> CandidateRanker:
-    """A ranker shipped in ``checkpoints/`` (:data:`RANKER_FILE` by default), or the file
-    ``name`` names when it is a path (it holds a directory separator)."""
-    path = Path(name) if os.sep in name or "/" in name else data_dir() / CHECKPOINTS / name
-    return load_ranker(path, row_dim)
+def ranker_path(name: str) -> Path:
+    """The file of a ranker shipped in ``checkpoints/``, or ``name`` itself when it is a
+    path (it holds a directory separator)."""
+    return Path(name) if os.sep in name or "/" in name else data_dir() / CHECKPOINTS / name
+
+
+def shipped_ranker(name: str = RANKER_FILE) -> CandidateRanker:
+    """A ranker shipped in ``checkpoints/`` (:data:`RANKER_FILE` by default) or at the path
+    ``name``."""
+    return load_ranker(ranker_path(name))

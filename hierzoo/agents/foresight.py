@@ -403,18 +403,13 @@ class ForesightPlanner(Planner):
         """First actions worth rolling out at ``obs``: do nothing, then the rest by their
         one-step predicted max ρ (those predicted unsafe left out)."""
         g = self._grounder_for()
-        lines = list(islice(g.candidates(obs, "disconnect_line"), HOT_LINES))
-        cands = [*lines, *g.candidates(obs, "reconnect_line"), *self._splits(g, obs),
-                 *g.candidates(obs, "revert_topology"), *g.candidates(obs, "redispatch")]
-        scored = self._predicted(g, obs, cands)
-        splits = [c for _, c in scored if c.kind == "topology"][: self.combined]
-        moves = [c for _, c in scored if c.kind == "redispatch"][: max(self.combined - 1, 0)]
-        mixed = [Candidate("combined", -1, s.action + m.action) for s in splits for m in moves]
+        scored, flows = first_moves(g, obs, self._splits(g, obs), self.combined)
+        self.simulations += flows
         if self.optimised:
+            splits = [c for _, c in scored if c.kind == "topology"][: self.combined]
             joined = (self.optimised_move(obs, a)[0] for a in [g.do_nothing(), *(s.action for s in splits)])
-            mixed += [Candidate("optimised", -1, a) for a in joined if a is not None]
-        scored += self._predicted(g, obs, mixed)
-        scored.sort(key=lambda s: s[0])
+            scored += self._predicted(g, obs, [Candidate("optimised", -1, a) for a in joined if a is not None])
+            scored.sort(key=lambda s: s[0])
         return [g.do_nothing(), *(c.action for _, c in scored)]
 
     def _splits(self, g: Grounder, obs: BaseObservation) -> list[Candidate]:
@@ -430,7 +425,33 @@ class ForesightPlanner(Planner):
     def _predicted(self, g: Grounder, obs: BaseObservation, cands: list[Candidate]
                    ) -> list[tuple[float, Candidate]]:
         """(predicted max ρ, candidate) of the candidates predicted safe, lowest first."""
-        preds, flows = g.predict_many(obs, cands)
+        scored, flows = predicted_safe(g, obs, cands)
         self.simulations += flows
-        return sorted(((p.max_rho, c) for p, c in zip(preds, cands, strict=True) if p.ok),
-                      key=lambda s: s[0])
+        return scored
+
+
+def predicted_safe(g: Grounder, obs: BaseObservation, cands: list[Candidate]
+                   ) -> tuple[list[tuple[float, Candidate]], int]:
+    """(predicted max ρ, candidate) of the candidates predicted safe, lowest first, and the
+    power flows the predictions cost."""
+    preds, flows = g.predict_many(obs, cands)
+    return sorted(((p.max_rho, c) for p, c in zip(preds, cands, strict=True) if p.ok),
+                  key=lambda s: s[0]), flows
+
+
+def first_moves(g: Grounder, obs: BaseObservation, splits: list[Candidate], combined: int
+                ) -> tuple[list[tuple[float, Candidate]], int]:
+    """The search's first moves at ``obs`` predicted safe, lowest predicted max ρ first, and
+    the power flows they cost: disconnections of the ``HOT_LINES`` most loaded lines,
+    reconnections, ``splits``, reverts, redispatches, and the ``combined`` best splits each
+    joined with the ``combined - 1`` best redispatches. Simulation only, no privilege: the
+    teacher's candidates and a deployed student's."""
+    lines = list(islice(g.candidates(obs, "disconnect_line"), HOT_LINES))
+    cands = [*lines, *g.candidates(obs, "reconnect_line"), *splits,
+             *g.candidates(obs, "revert_topology"), *g.candidates(obs, "redispatch")]
+    scored, flows = predicted_safe(g, obs, cands)
+    best_splits = [c for _, c in scored if c.kind == "topology"][:combined]
+    moves = [c for _, c in scored if c.kind == "redispatch"][: max(combined - 1, 0)]
+    mixed, more = predicted_safe(g, obs, [Candidate("combined", -1, s.action + m.action)
+                                          for s in best_splits for m in moves])
+    return sorted(scored + mixed, key=lambda s: s[0]), flows + more

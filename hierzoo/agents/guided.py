@@ -40,10 +40,9 @@ from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import INTENTS, Proposal, kind_of
-from hierzoo.agents.candidate_rows import shipped_ranker
+from hierzoo.agents.candidate_rows import ranker_path
 from hierzoo.agents.forecast_foresight import ForecastForesight
-from hierzoo.agents.move_rows import MOVE_ROW_DIM
-from hierzoo.agents.move_student import MoveStudent
+from hierzoo.agents.move_student import DEPLOY_KEYS, MoveStudent
 from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
@@ -320,14 +319,17 @@ def _student(options: dict[str, Any] | None, rho_danger: float) -> tuple[MoveStu
     """The ``student`` option's planner and its ``when``, or (None, None)."""
     if options is None:
         return None, None
-    unknown = sorted(set(options) - {"file", "top_k", "when"}) if isinstance(options, dict) else options
+    keys = {"file", "when", *DEPLOY_KEYS}
+    unknown = sorted(set(options) - keys) if isinstance(options, dict) else options
     if unknown or "file" not in options:
-        raise ValueError(f"student options {unknown!r}: give file, and optionally top_k and when")
+        raise ValueError(f"student options {unknown!r}: give file, and optionally "
+                         f"{', '.join(sorted(keys - {'file'}))}")
     when = options.get("when", "first")
     if when not in ("first", "fallback"):
         raise ValueError(f"student when must be 'first' or 'fallback', got {when!r}")
-    student = MoveStudent(shipped_ranker(str(options["file"]), MOVE_ROW_DIM),
-                          top_k=int(options.get("top_k", 3)), rho_danger=rho_danger)
+    deploy = {k: v for k, v in options.items() if k in DEPLOY_KEYS}
+    student = MoveStudent.from_checkpoint(ranker_path(str(options["file"])), rho_danger=rho_danger,
+                                          **deploy)
     return student, when
 
 

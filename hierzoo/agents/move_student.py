@@ -24,15 +24,21 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import torch
 from grid2op.Action import BaseAction
 
 from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.candidate_rows import CandidateRanker, load_ranker
+from hierzoo.agents.foresight import first_moves
 from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows
 from hierzoo.agents.planners import Planner, PlannerContext
 
 #: The kinds of move listed in danger, as the teacher's candidates.
 LISTED = ("disconnect_line", "reconnect_line", "topology", "revert_topology", "redispatch")
+#: The options a student's file may set (its ``deploy`` key).
+DEPLOY_KEYS = ("pool", "width", "top_k")
+#: Splits joined with redispatches in the teacher's first moves (its ``combined``).
+COMBINED = 3
 
 
 def listed_moves(context: PlannerContext, max_disconnections: int = 4) -> list[BaseAction]:
@@ -52,9 +58,19 @@ class MoveStudent(Planner):
     mode = "hierarchical"
 
     def __init__(self, student: CandidateRanker, top_k: int = 3, rho_danger: float = 0.95,
-                 max_disconnections: int = 4):
+                 max_disconnections: int = 4, pool: str = "listed", width: int = 8):
         """``top_k``: moves simulated at most per step in danger. ``max_disconnections``:
-        of the hottest lines, how many may be switched off (the expert's 4)."""
+        of the hottest lines, how many may be switched off (the expert's 4). ``pool``:
+        ``listed`` (every listed move scored flow-free, its first ``top_k`` simulated) or
+        ``searched`` (the teacher's own first moves, :func:`~hierzoo.agents.foresight.first_moves`:
+        every candidate simulated, do nothing and the ``width - 1`` predicted least loaded
+        kept, and the student chooses among them, as it was taught: a power flow a
+        candidate)."""
+        if pool not in ("listed", "searched"):
+            raise ValueError(f"pool must be 'listed' or 'searched', got {pool!r}")
+        if width < 2:
+            raise ValueError(f"width must be >= 2 (do nothing and one move), got {width}")
+        self.pool, self.width = pool, width
         if student.row_dim != MOVE_ROW_DIM:
             raise ValueError(f"the student scores rows of width {student.row_dim}, the moves' "
                              f"are {MOVE_ROW_DIM}: train it with train/imitate_moves.py")
@@ -66,8 +82,13 @@ class MoveStudent(Planner):
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> MoveStudent:
-        """The student in ``path`` (``train/imitate_moves.py``'s ``student.pt``, read as data)."""
-        return cls(load_ranker(path, row_dim=MOVE_ROW_DIM), **options)
+        """The student in ``path`` (``train/imitate_moves.py``'s ``student.pt``, read as
+        data), deployed as the file's ``deploy`` key says (the pool it was taught on), unless
+        ``options`` say otherwise."""
+        student = load_ranker(path, row_dim=MOVE_ROW_DIM)
+        deploy = torch.load(path, map_location="cpu", weights_only=True).get("deploy", {})
+        known = {k: v for k, v in deploy.items() if k in DEPLOY_KEYS} if isinstance(deploy, dict) else {}
+        return cls(student, **known | options)
 
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "the student lists moves: it needs the planner context"
@@ -81,6 +102,8 @@ class MoveStudent(Planner):
         """In danger: the intent of the student's first move among its ``top_k`` predicted
         safe (offered as that intent's grounding), 0 when do nothing comes first, None when
         none of them is safe (a planner that consults the student then decides itself)."""
+        if self.pool == "searched":
+            return self._searched(context, mask)
         moves = self.moves(context)
         order = self.student.order(move_rows(context.observation, moves))
         for index in order[: self.top_k]:
@@ -100,6 +123,23 @@ class MoveStudent(Planner):
     def moves(self, context: PlannerContext) -> list[BaseAction]:
         """Do nothing and every move the teacher chooses among in danger, joins included."""
         return listed_moves(context, self.max_disconnections)
+
+    def _searched(self, context: PlannerContext, mask: np.ndarray) -> int | None:
+        """The student's first among the teacher's first moves (all predicted safe)."""
+        g, obs = context.grounder, context.observation
+        splits = [g.topology_candidate(obs, i) for i in g.hot_topologies(obs)]
+        scored, flows = first_moves(g, obs, splits, COMBINED)
+        self.simulations += flows
+        moves = [context.do_nothing(), *(c.action for _, c in scored)][: self.width]
+        for index in self.student.order(move_rows(obs, moves)):
+            move = moves[int(index)]
+            kind = kind_of(move)
+            if kind == "do_nothing":
+                return 0
+            if mask[INTENTS.index(kind)]:
+                context.offer(kind, Proposal(move, kind))
+                return INTENTS.index(kind)
+        return None
 
     def _reconnection(self, context: PlannerContext, mask: np.ndarray) -> int:
         reconnect = INTENTS.index("reconnect_line")

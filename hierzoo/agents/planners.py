@@ -39,6 +39,12 @@ class PlannerContext:
         return self._grounder.layout
 
     @property
+    def grounder(self) -> Grounder:
+        """The grounder of this planner's zone: its candidates and one-step predictions, for
+        a planner that builds its own list of moves (:mod:`hierzoo.agents.move_student`)."""
+        return self._grounder
+
+    @property
     def topologies(self) -> tuple[Topology, ...]:
         """The catalogued splits (``layout.topology(i)`` is split ``i``)."""
         return self._grounder.catalog.topologies
