@@ -100,9 +100,10 @@ def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 
 
 def _searched_states(env, d, episode: int, negatives: bool, min_lookahead: int) -> list[tuple]:
     grid = env.grid_env
-    deep = d["lookahead"] >= min_lookahead if "lookahead" in d.files else True
+    # the states with rolled-out moves: searched, branch points and labelled danger states
+    has_moves = d["lookahead"] >= max(min_lookahead, 1) if "lookahead" in d.files else d["searched"]
     out = []
-    for state in np.flatnonzero(d["searched"] & deep):
+    for state in np.flatnonzero(has_moves):
         mine = d["cand_state"] == state
         survived = d["cand_survived"][mine]
         if not survived.any():

@@ -52,6 +52,9 @@ class Args:
     """the teacher's look-ahead, in steps"""
     max_rollouts: int = 32
     """the teacher's rollouts per search"""
+    label_above: float = 0.95
+    """at every state above this max rho where the teacher does not search, roll out its
+    first moves too (the states a deployed student meets in danger; 0: searched states only)"""
     branches: bool = True
     """keep also the search's branch points (states some steps into a dying sequence, the
     moves rolled out there and their futures): several times the labelled states"""
@@ -75,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     n = len(pool_episodes(shifts).episodes)
     n = min(n, args.episodes) if args.episodes else n
     options = {"record_above": args.record_above, "horizon": args.horizon,
-               "max_rollouts": args.max_rollouts, "branches": args.branches}
+               "max_rollouts": args.max_rollouts, "branches": args.branches,
+               "label_above": args.label_above or None}
     todo = [i for i in range(n) if not episode_path(out, i).is_file()]
     tasks = [(shifts, i, args.seed * 1000 + i, options) for i in todo]
     t0, errors = time.perf_counter(), []

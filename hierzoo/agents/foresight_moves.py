@@ -42,16 +42,26 @@ class MoveLabeller(ForesightPlanner):
 
     name = "foresight_moves"
 
-    def __init__(self, record_above: float = 0.9, branches: bool = False, **options):
+    def __init__(self, record_above: float = 0.9, branches: bool = False,
+                 label_above: float | None = None, **options):
         """``record_above``: states at or above this max ρ are kept even when the teacher
         does not search there (the moves it plays while its plan survives, for a student to
         learn when not to act). ``branches``: keep also the states of the search's branch
         points (a copy's, some steps into a dying sequence) with the moves rolled out there:
         states the teacher did not play, each labelled as the real one (its futures reach
-        the search's horizon, ``lookahead`` steps ahead of it). ``options``: those of
+        the search's horizon, ``lookahead`` steps ahead of it). ``label_above``: at every
+        state above this max ρ where the teacher does not search (its plan survives), roll
+        out its first moves all the same and keep them beside the plan's own: labels of the
+        states a deployed student meets in danger, not only of those where the expert's
+        rule dies (None: only searched states). ``options``: those of
         :class:`ForesightPlanner`; ``replan`` is always on."""
         super().__init__(**options | {"replan": True})
-        self.record_above, self.branches = record_above, branches
+        if label_above is not None and label_above < record_above:
+            raise ValueError(f"label_above {label_above} is below record_above {record_above}: "
+                             "a labelled state must be kept")
+        self.record_above, self.branches, self.label_above = record_above, branches, label_above
+        self._obs: BaseObservation | None = None
+        self._searches_before, self._labelled = 0, False
         self.states: list[dict[str, Any]] = []
         """Per kept state: ``obs`` (float32 vector), ``step``, ``searched``, ``played`` (JSON;
         empty at a branch point), ``lookahead`` (steps its rollouts look ahead; 0 where none
@@ -66,14 +76,27 @@ class MoveLabeller(ForesightPlanner):
 
     def _next_action(self, obs: BaseObservation) -> BaseAction:
         searches, step = self.searches, self._step_index
+        self._obs, self._searches_before, self._labelled = obs, searches, False
         action = super()._next_action(obs)
         searched = self.searches > searches
         if searched or float(obs.rho.max(initial=0.0)) >= self.record_above:
-            self._keep(obs, step, searched, move_json(action), self.horizon if searched else 0)
+            rolled = searched or self._labelled
+            self._keep(obs, step, searched, move_json(action), self.horizon if rolled else 0)
         else:
             assert not self._pending(), "a search's moves belong to a kept state"
         self._attach()
         return action
+
+    def _about_to_play(self, plan: Rollout) -> None:
+        super()._about_to_play(plan)
+        obs = self._obs
+        if (self.label_above is None or self.searches > self._searches_before or obs is None
+                or float(obs.rho.max(initial=0.0)) <= self.label_above or not plan.actions):
+            return
+        self._labelled = True
+        self._note(plan)  # the move the teacher plays, and the future its plan foresees
+        for rollout in self._expand(Rollout(), obs, None, self.width, skip=plan.actions[0]):
+            rollout.close()  # noted by _expand at the root
 
     def _search(self, obs: BaseObservation, baseline: Rollout) -> Rollout:
         self._note(baseline)  # the plan that died: the move played had nothing been searched

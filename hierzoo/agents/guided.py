@@ -103,8 +103,8 @@ class GuidedPlanner(PolicyPlanner):
         (:class:`~hierzoo.agents.move_student.MoveStudent`): ``file`` (a name in
         ``checkpoints/`` or a path), ``top_k`` (its moves simulated at most), ``when``:
         ``first`` (its first safe move plays, the intents' search only when it has none) or
-        ``fallback`` (consulted only when the intents' best is do nothing or predicted at or
-        above max ρ 1)."""
+        ``fallback`` (consulted only when the intents' best, do nothing included, is predicted
+        at or above max ρ 1 or unsafe)."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -236,7 +236,7 @@ class GuidedPlanner(PolicyPlanner):
             chosen = best
             if self._optim is not None and _whole_grid(context):
                 chosen = self._or_optimised(best, score, context, mask)
-            stuck = chosen == 0 or (chosen == best and score >= 1.0)
+            stuck = chosen == best and score >= 1.0  # optim's move, or a best below 1: not stuck
             if (self._student_when == "fallback" and stuck
                     and (choice := self._consult(context, mask)) is not None):
                 return choice
