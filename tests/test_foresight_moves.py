@@ -7,6 +7,7 @@ import io
 import json
 
 import numpy as np
+import pytest
 from conftest import load_script
 
 import hierzoo
@@ -100,3 +101,26 @@ def test_branch_points_are_kept_as_states_of_their_own_and_change_nothing_played
     assert ((branched["lookahead"][branch] > 0) & (branched["lookahead"][branch] < 12)).all()
     assert set(branch.tolist()) <= set(branched["cand_state"].tolist())
     assert len(plain["cand_state"]) == (np.isin(branched["cand_state"], np.flatnonzero(real))).sum()
+
+
+def test_labelled_danger_states_hold_the_plans_move_and_its_rivals_and_change_nothing_played():
+    steps = 24
+    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
+    arrays = []
+    for label_above in (None, 0.95):
+        grid2op_private.canonical_opponent(env.grid_env, 0, steps)
+        teacher = MoveLabeller(width=4, max_rollouts=8, label_above=label_above)
+        run_episode(env, teacher, WIDE, WIDE.episodes[SAVED], 0, teacher.name, steps)
+        arrays.append(teacher.arrays())
+    env.close()
+    plain, labelled = arrays
+    assert labelled["played"].tolist() == plain["played"].tolist()  # the same play
+    assert labelled["searched"].tolist() == plain["searched"].tolist()
+    extra = np.flatnonzero(~labelled["searched"] & (labelled["lookahead"] > 0))
+    assert len(extra) >= 3 and (labelled["lookahead"][extra] == 12).all()
+    for state in extra:  # the plan's move first (its future survives: no search), then rivals
+        mine = np.flatnonzero(labelled["cand_state"] == state)
+        assert len(mine) >= 2 and labelled["cand_survived"][mine[0]]
+        assert str(labelled["cand_move"][mine[0]]) == str(labelled["played"][state])
+    with pytest.raises(ValueError, match="below record_above"):
+        MoveLabeller(label_above=0.5)
