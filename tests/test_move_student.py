@@ -115,5 +115,5 @@ def test_the_script_learns_from_the_teachers_labels(tmp_path):
     assert metrics["states"] >= 2 and 0 <= metrics["held_out"]["first_survives"] <= 1
     assert (out / "progress.csv").read_text().count("\n") == 4
     assert MoveStudent.from_checkpoint(out / "student.pt").student.members == 2
-    assert MoveStudent.from_checkpoint(out / "student.pt").pool == "listed"  # taught on negatives
+    assert MoveStudent.from_checkpoint(out / "student.pt").pool == "searched"  # as it was taught
     assert imitate_moves.main(["--labels", str(tmp_path / "none"), "--out", str(out)]) == 2

@@ -5,15 +5,17 @@
     python eval/evaluate.py --controller move_student --checkpoint runs/move_student/student.pt \
         --scenario stress_wide
 
-At each state the teacher searched, it rolled out a few concrete moves (splits, line
-switches, redispatches, their joins) on copies of the real future
-(``train/label_moves.py``). The student scores a move from its flow-free row
-(:mod:`hierzoo.agents.move_rows`) and learns, listwise, to put first the moves whose futures
-survive the horizon (a soft label over them, the lowest worst max ρ most). Held-out
-episodes measure it against the one-step rule it must beat: how often the student's first
-move, and how often the move of lowest max ρ a step on, is one whose future survives. The
-student is written to ``OUT/student.pt`` (a ranker file of wider rows, plain tensors), its
-curve to ``OUT/progress.csv``.
+At each state the teacher searched, and (``--label-above``) at each state in danger where
+it did not, it rolled out its first moves (splits, line switches, redispatches, their joins)
+on copies of the real future (``train/label_moves.py``). The student scores a move from its
+flow-free row (:mod:`hierzoo.agents.move_rows`) and learns, listwise, to put first the moves
+whose futures survive the horizon (a soft label over them, the lowest worst max ρ most).
+Deployed, it chooses among the same first moves, simulated as the teacher's are (pool
+``searched``). Held-out episodes measure it against the one-step rule it must beat: how
+often the student's first move, the move of lowest max ρ a step on, and a move drawn at
+random is one whose future survives. The student is written to ``OUT/student.pt`` (a
+ranker file of wider rows, plain tensors, with the pool it deploys on), its curve to
+``OUT/progress.csv``.
 """
 
 from __future__ import annotations
@@ -70,9 +72,10 @@ class Args:
     """epochs between two measurements on the held-out episodes"""
     min_lookahead: int = 6
     """keep a branch point's state only if its moves' futures look this many steps ahead"""
-    negatives: bool = True
-    """add, as moves whose futures are unknown (no mass), every move the deployed student
-    lists that the teacher did not roll out: it learns to rank among what it will meet"""
+    negatives: bool = False
+    """add, as moves whose futures are unknown (no mass), every move the flow-free student
+    lists that the teacher did not roll out (deployed with pool 'listed'); off: it learns
+    among the teacher's own first moves and chooses among them when deployed ('searched')"""
 
 
 def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 0
@@ -124,14 +127,15 @@ def _searched_states(env, d, episode: int, negatives: bool, min_lookahead: int) 
 
 
 def measure(student: CandidateRanker, states: list) -> dict[str, float]:
-    """How often the student's first move survives, and the one-step rule's (lowest max ρ a
-    step on), over ``states``."""
+    """How often the student's first move survives, the one-step rule's (lowest max ρ a
+    step on), one of the student's first 3, and a move drawn at random, over ``states``."""
     n = max(len(states), 1)
     first = sum(bool(s[int(student.order(r)[0])]) for _, r, s, _, _ in states)
     greedy = sum(bool(s[int(np.argmin(f))]) for _, _, s, f, _ in states)
     top3 = sum(bool(s[student.order(r)[:3]].any()) for _, r, s, _, _ in states)
+    chance = sum(float(s.mean()) for _, _, s, _, _ in states)
     return {"first_survives": first / n, "one_step_best_survives": greedy / n,
-            "survivor_in_first_3": top3 / n}
+            "survivor_in_first_3": top3 / n, "a_random_move_survives": chance / n}
 
 
 def main(argv: list[str] | None = None) -> int:
