@@ -3,7 +3,8 @@
     python eval/move_labels.py runs/moves
 
 Reads ``train/label_moves.py``'s episode files (plain arrays) and prints, over the states the
-replanning teacher searched at: how many moves it rolled out, how often a move's future
+replanning teacher rolled moves out at (searched, branch points of its searches, and the
+labelled states in danger where it did not search): how many moves it rolled out, how often a move's future
 survives, how often the move a one-step rule would pick (the lowest max ρ a step on, among
 those rolled out) survives, and which kinds of move survive (split, redispatch, their join,
 line switch, do nothing). The student of concrete moves needs to beat the one-step rule
@@ -37,11 +38,13 @@ def summarise(run: Path) -> dict[str, object]:
     if not files:
         raise FileNotFoundError(f"{run / 'episodes'} holds no episode file: run "
                                 "train/label_moves.py --out " + str(run))
-    states = rolled = surviving = any_survives = greedy_survives = differ = 0
+    states = labelled = rolled = surviving = any_survives = greedy_survives = differ = 0
     kinds_all, kinds_surviving = Counter(), Counter()
     for path in files:
         with np.load(path, allow_pickle=False) as d:
-            for state in np.flatnonzero(d["searched"]):
+            has_moves = d["lookahead"] > 0 if "lookahead" in d.files else d["searched"]
+            labelled += int((has_moves & ~d["searched"]).sum())
+            for state in np.flatnonzero(has_moves):
                 mine = d["cand_state"] == state
                 survived, first = d["cand_survived"][mine], d["cand_first_rho"][mine]
                 moves = [str(m) for m in d["cand_move"][mine]]
@@ -55,7 +58,8 @@ def summarise(run: Path) -> dict[str, object]:
                     best = int(np.argmin(first))
                     greedy_survives += bool(survived[best])
                     differ += not survived[best]
-    return {"episodes": len(files), "searched_states": states, "rolled_out": rolled,
+    return {"episodes": len(files), "searched_states": states - labelled,
+            "labelled_states": labelled, "rolled_out": rolled,
             "surviving": surviving, "states_with_a_survivor": any_survives,
             "one_step_best_survives": greedy_survives, "one_step_best_dies": differ,
             "kinds": {k: [kinds_all[k], kinds_surviving[k]] for k in kinds_all}}
@@ -72,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     n = max(int(s["states_with_a_survivor"]), 1)
     print(f"{s['episodes']} episodes, {s['searched_states']} searched states, "
+          f"{s['labelled_states']} labelled in danger where it did not search, "
           f"{s['rolled_out']} moves rolled out ({s['surviving']} survive the horizon)")
     print(f"states where some move survives: {s['states_with_a_survivor']}; there the "
           f"one-step best survives in {s['one_step_best_survives']} "
