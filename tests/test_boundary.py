@@ -15,12 +15,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def private_accesses(path: Path) -> list[int]:
-    """Lines of ``obj._name`` (not dunder) on anything but ``self`` and ``cls``."""
+    """Lines of ``obj._name`` (not dunder) on anything but ``self``, ``cls`` and ``super()``
+    (a subclass extending its own hooks)."""
     lines = []
     for node in ast.walk(ast.parse(path.read_text())):
+        own = (isinstance(node, ast.Attribute)
+               and ((isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))
+                    or (isinstance(node.value, ast.Call) and isinstance(node.value.func, ast.Name)
+                        and node.value.func.id == "super")))
         if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
-                and not node.attr.startswith("__")
-                and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+                and not node.attr.startswith("__") and not own):
             lines.append(node.lineno)
     return lines
 
