@@ -106,7 +106,7 @@ def test_the_script_learns_from_the_teachers_labels(tmp_path):
     # the moves the student lists but the teacher did not roll out join as known to no one
     rolled, listed = (imitate_moves.read_states([labels], negatives=n) for n in (False, True))
     assert [s[0] for s in rolled] == [s[0] for s in listed] and len(rolled) >= 2
-    for (_, r, s, _, _), (_, r2, s2, _, w2) in zip(rolled, listed, strict=True):
+    for (_, r, s, *_), (_, r2, s2, _, w2, _) in zip(rolled, listed, strict=True):
         assert len(r2) > len(r) and s2.sum() == s.sum() and np.isinf(w2[len(r):]).all()
     out = tmp_path / "student"
     assert imitate_moves.main(["--labels", str(labels), "--out", str(out), "--epochs", "3",

@@ -79,12 +79,13 @@ class Args:
 
 
 def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 0
-                ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """(episode, rows, survived, first max ρ, worst max ρ) of every searched state of the
-    label ``runs`` where some rolled-out move survives and looks at least ``min_lookahead``
-    steps ahead (files written without branch points look the whole horizon ahead); with
-    ``negatives``, the moves the deployed student lists there that were not rolled out
-    follow (not survived, max ρ infinite). An episode is numbered run * 10000 + its file's."""
+                ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]]:
+    """(episode, rows, survived, first max ρ, worst max ρ, searched) of every state of the
+    label ``runs`` with rolled-out moves (searched, a branch point, or labelled in danger)
+    where one of them survives and looks at least ``min_lookahead`` steps ahead (files
+    written without branch points look the whole horizon ahead); with ``negatives``, the
+    moves the flow-free student lists there that were not rolled out follow (not survived,
+    max ρ infinite). An episode is numbered run * 10000 + its file's."""
     states = []
     for k, run in enumerate(runs):
         files = sorted((run / "episodes").glob("*.npz"))
@@ -122,7 +123,7 @@ def _searched_states(env, d, episode: int, negatives: bool, min_lookahead: int) 
             moves += unknown
             survived, first, worst = (np.concatenate([x, np.full(len(unknown), v, x.dtype)])
                                       for x, v in ((survived, False), (first, np.inf), (worst, np.inf)))
-        out.append((episode, move_rows(obs, moves), survived, first, worst))
+        out.append((episode, move_rows(obs, moves), survived, first, worst, bool(d["searched"][state])))
     return out
 
 
@@ -130,10 +131,10 @@ def measure(student: CandidateRanker, states: list) -> dict[str, float]:
     """How often the student's first move survives, the one-step rule's (lowest max ρ a
     step on), one of the student's first 3, and a move drawn at random, over ``states``."""
     n = max(len(states), 1)
-    first = sum(bool(s[int(student.order(r)[0])]) for _, r, s, _, _ in states)
-    greedy = sum(bool(s[int(np.argmin(f))]) for _, _, s, f, _ in states)
-    top3 = sum(bool(s[student.order(r)[:3]].any()) for _, r, s, _, _ in states)
-    chance = sum(float(s.mean()) for _, _, s, _, _ in states)
+    first = sum(bool(s[int(student.order(r)[0])]) for _, r, s, *_ in states)
+    greedy = sum(bool(s[int(np.argmin(f))]) for _, _, s, f, *_ in states)
+    top3 = sum(bool(s[student.order(r)[:3]].any()) for _, r, s, *_ in states)
+    chance = sum(float(s.mean()) for _, _, s, *_ in states)
     return {"first_survives": first / n, "one_step_best_survives": greedy / n,
             "survivor_in_first_3": top3 / n, "a_random_move_survives": chance / n}
 
@@ -157,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     # 2. split by episode, so that no held-out state shares an episode with a training one
     rng = np.random.default_rng(args.seed)
     train, test = split_by_episode(states, args.held_out, rng)
-    labels = [(r, soft_label(np.where(s, w, np.inf), args.temperature)) for _, r, s, _, w in train]
+    labels = [(r, soft_label(np.where(s, w, np.inf), args.temperature)) for _, r, s, _, w, _ in train]
     # 3. listwise cross-entropy: the mass on the moves whose futures survive
     torch.manual_seed(args.seed)
     student = CandidateRanker(args.hidden, args.members, row_dim=MOVE_ROW_DIM)
@@ -174,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     metrics = {"args": asdict(args), "states": len(states), "train_states": len(train),
                "held_out_states": len(test), "episodes": len({s[0] for s in states}),
                "held_out": measure(student, test), "train": measure(student, train),
+               "held_out_searched": measure(student, [t for t in test if t[5]]),
                "wall_s": round(time.perf_counter() - t0, 1)}
     # a student taught among the teacher's own first moves chooses among them when deployed
     deploy = {"pool": "listed" if args.negatives else "searched"}
