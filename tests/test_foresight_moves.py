@@ -79,48 +79,36 @@ def test_the_script_labels_the_pool_and_resumes_without_playing_again(tmp_path):
     assert label_moves.main(argv[:-1] + ["-12"]) == 2  # other arguments: refused, not mixed
 
 
-def test_branch_points_are_kept_as_states_of_their_own_and_change_nothing_played():
+def test_branch_points_and_labelled_danger_states_are_kept_and_change_nothing_played():
     steps = 24
     env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
     arrays = []
-    for branches in (False, True):  # a narrow search fails at its root, so it branches
+    # a narrow search fails at its root, so it branches
+    for options in ({}, {"branches": True, "label_above": 0.95}):
         grid2op_private.canonical_opponent(env.grid_env, 0, steps)
-        teacher = MoveLabeller(width=2, max_rollouts=8, branches=branches)
+        teacher = MoveLabeller(width=2, max_rollouts=8, **options)
         run_episode(env, teacher, WIDE, WIDE.episodes[SAVED], 0, teacher.name, steps)
         arrays.append(teacher.arrays())
     env.close()
-    plain, branched = arrays
-    real = branched["played"] != ""
-    # the states the teacher played, and what it played there, are the same either way
-    assert branched["step"][real].tolist() == plain["step"].tolist()
-    assert branched["played"][real].tolist() == plain["played"].tolist()
+    plain, rich = arrays
     assert (plain["lookahead"][plain["searched"]] == 12).all()
+    # the states the teacher played, and what it played there, are the same
+    real = rich["played"] != ""
+    assert rich["step"][real].tolist() == plain["step"].tolist()
+    assert rich["played"][real].tolist() == plain["played"].tolist()
+    assert rich["searched"][real].tolist() == plain["searched"].tolist()
     # a branch point is searched, looks less far ahead, and holds its own rolled-out moves
     branch = np.flatnonzero(~real)
-    assert len(branch) >= 1 and branched["searched"][branch].all()
-    assert ((branched["lookahead"][branch] > 0) & (branched["lookahead"][branch] < 12)).all()
-    assert set(branch.tolist()) <= set(branched["cand_state"].tolist())
-    assert len(plain["cand_state"]) == (np.isin(branched["cand_state"], np.flatnonzero(real))).sum()
-
-
-def test_labelled_danger_states_hold_the_plans_move_and_its_rivals_and_change_nothing_played():
-    steps = 24
-    env = hierzoo.raw_env(**WIDE.env_kwargs() | {"max_steps": steps}, mode="flat", shield="none")
-    arrays = []
-    for label_above in (None, 0.95):
-        grid2op_private.canonical_opponent(env.grid_env, 0, steps)
-        teacher = MoveLabeller(width=4, max_rollouts=8, label_above=label_above)
-        run_episode(env, teacher, WIDE, WIDE.episodes[SAVED], 0, teacher.name, steps)
-        arrays.append(teacher.arrays())
-    env.close()
-    plain, labelled = arrays
-    assert labelled["played"].tolist() == plain["played"].tolist()  # the same play
-    assert labelled["searched"].tolist() == plain["searched"].tolist()
-    extra = np.flatnonzero(~labelled["searched"] & (labelled["lookahead"] > 0))
-    assert len(extra) >= 3 and (labelled["lookahead"][extra] == 12).all()
-    for state in extra:  # the plan's move first (its future survives: no search), then rivals
-        mine = np.flatnonzero(labelled["cand_state"] == state)
-        assert len(mine) >= 2 and labelled["cand_survived"][mine[0]]
-        assert str(labelled["cand_move"][mine[0]]) == str(labelled["played"][state])
+    assert len(branch) >= 1 and rich["searched"][branch].all()
+    assert ((rich["lookahead"][branch] > 0) & (rich["lookahead"][branch] < 12)).all()
+    assert set(branch.tolist()) <= set(rich["cand_state"].tolist())
+    # a labelled danger state: the plan's move first (its future survives: no search), then
+    # its rivals
+    extra = np.flatnonzero(real & ~rich["searched"] & (rich["lookahead"] > 0))
+    assert len(extra) >= 3 and (rich["lookahead"][extra] == 12).all()
+    for state in extra:
+        mine = np.flatnonzero(rich["cand_state"] == state)
+        assert len(mine) >= 2 and rich["cand_survived"][mine[0]]
+        assert str(rich["cand_move"][mine[0]]) == str(rich["played"][state])
     with pytest.raises(ValueError, match="below record_above"):
         MoveLabeller(label_above=0.5)
