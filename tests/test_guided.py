@@ -64,7 +64,9 @@ def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
                                              ({"forecast_default": "oracle"}, "forecast_default"),
                                              ({"student": {"path": "s.pt"}}, "student options"),
                                              ({"student": {"file": "s.pt", "when": "never"}}, "when"),
-                                             ({"student": {"file": "none/s.pt"}}, "none/s.pt")])
+                                             ({"student": {"file": "none/s.pt"}}, "none/s.pt"),
+                                             ({"student": {"file": "expert_ranker_v1.pt",
+                                                           "when": "doomed"}}, "another width")])
 def test_a_bad_search_key_is_one_clear_error(tmp_path, search, problem):
     path = _checkpoint(tmp_path / "bad.pt", search=search)
     with pytest.raises(CheckpointError, match=problem) as err:
@@ -116,6 +118,10 @@ def test_a_student_key_consults_the_student_of_moves_in_danger_only(tmp_path, wh
         assert consulted - before <= 2 and spent <= 2 + 3 * (budget + 1) + 1
     assert consulted > 0 or when == "fallback"
     assert planner.simulations >= consulted  # the student's flows are the planner's
+    doomed = _checkpoint(tmp_path / "d.pt", search={"student": {
+        "file": str(tmp_path / "student.pt"), "when": "doomed"}})
+    with pytest.raises(CheckpointError, match="needs forecast_search"):
+        resolve_controller("hier+safer", doomed)
 
 
 def test_simulate_accepts_do_nothing_without_a_power_flow(tmp_path):

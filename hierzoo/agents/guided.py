@@ -104,7 +104,9 @@ class GuidedPlanner(PolicyPlanner):
         ``checkpoints/`` or a path), ``top_k`` (its moves simulated at most), ``when``:
         ``first`` (its first safe move plays, the intents' search only when it has none) or
         ``fallback`` (consulted only when the intents' best, do nothing included, is predicted
-        at or above max ρ 1 or unsafe)."""
+        at or above max ρ 1 or unsafe) or ``doomed`` (with ``forecast_search``: its move is
+        the one tried where the default move's plan on forecasts dies, before any search:
+        the states it was taught on)."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
@@ -127,6 +129,9 @@ class GuidedPlanner(PolicyPlanner):
         self.policy_when_doomed = policy_when_doomed
         self._optim = OptimPlanner() if optimised else None
         self._student, self._student_when = _student(student, rho_danger)
+        if self._student_when == "doomed" and forecast_search is None:
+            raise ValueError("student when 'doomed' consults it where the forecast plan dies: "
+                             "it needs forecast_search")
         try:
             self._forecast_search = None if forecast_search is None else ForecastForesight(**forecast_search)
         except TypeError as exc:
@@ -213,6 +218,15 @@ class GuidedPlanner(PolicyPlanner):
                   and float(context.observation.rho.max()) > self.rho_danger)
         # behind the expert's move, optim's is tried before any search (idf: 13 -> 16 of 20)
         fallback = relieving if expert and self._optim is not None else None
+        if self._student_when == "doomed":  # where the default's plan dies: the student's move
+
+            def fallback(obs: BaseObservation) -> BaseAction | None:
+                assert self._student is not None
+                before = self._student.simulations
+                move = self._student.first_move(context, observation["action_mask"])
+                self._search_flows += self._student.simulations - before
+                return move
+
         before = search.simulations
         action = search.consult(context.observation, search.expert_move if expert else decide, fallback)
         self._search_flows += search.simulations - before
@@ -325,8 +339,8 @@ def _student(options: dict[str, Any] | None, rho_danger: float) -> tuple[MoveStu
         raise ValueError(f"student options {unknown!r}: give file, and optionally "
                          f"{', '.join(sorted(keys - {'file'}))}")
     when = options.get("when", "first")
-    if when not in ("first", "fallback"):
-        raise ValueError(f"student when must be 'first' or 'fallback', got {when!r}")
+    if when not in ("first", "fallback", "doomed"):
+        raise ValueError(f"student when must be 'first', 'fallback' or 'doomed', got {when!r}")
     deploy = {k: v for k, v in options.items() if k in DEPLOY_KEYS}
     student = MoveStudent.from_checkpoint(ranker_path(str(options["file"])), rho_danger=rho_danger,
                                           **deploy)

@@ -124,22 +124,30 @@ class MoveStudent(Planner):
         """Do nothing and every move the teacher chooses among in danger, joins included."""
         return listed_moves(context, self.max_disconnections)
 
-    def _searched(self, context: PlannerContext, mask: np.ndarray) -> int | None:
-        """The student's first among the teacher's first moves (all predicted safe)."""
+    def first_move(self, context: PlannerContext, mask: np.ndarray) -> BaseAction | None:
+        """The student's first move among the teacher's first moves that the mask allows
+        (``pool`` searched; do nothing included), not offered; None when none is allowed."""
         g, obs = context.grounder, context.observation
         splits = [g.topology_candidate(obs, i) for i in g.hot_topologies(obs)]
         scored, flows = first_moves(g, obs, splits, COMBINED)
         self.simulations += flows
         moves = [context.do_nothing(), *(c.action for _, c in scored)][: self.width]
         for index in self.student.order(move_rows(obs, moves)):
-            move = moves[int(index)]
-            kind = kind_of(move)
-            if kind == "do_nothing":
-                return 0
-            if mask[INTENTS.index(kind)]:
-                context.offer(kind, Proposal(move, kind))
-                return INTENTS.index(kind)
+            kind = kind_of(moves[int(index)])
+            if kind == "do_nothing" or mask[INTENTS.index(kind)]:
+                return moves[int(index)]
         return None
+
+    def _searched(self, context: PlannerContext, mask: np.ndarray) -> int | None:
+        """The student's first among the teacher's first moves (all predicted safe)."""
+        move = self.first_move(context, mask)
+        if move is None:
+            return None
+        kind = kind_of(move)
+        if kind == "do_nothing":
+            return 0
+        context.offer(kind, Proposal(move, kind))
+        return INTENTS.index(kind)
 
     def _reconnection(self, context: PlannerContext, mask: np.ndarray) -> int:
         reconnect = INTENTS.index("reconnect_line")
