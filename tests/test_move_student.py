@@ -86,6 +86,7 @@ def test_a_student_of_the_searched_pool_chooses_among_the_teachers_first_moves(t
     env.close()
     assert planner.simulations == flows > 4  # every candidate simulated once
     assert choice == 0 or any(played.action == move for move in pool[1:])
+    assert choice == 0 or played.prediction.ok  # the listing's prediction: no shield re-simulates
     with pytest.raises(ValueError, match="pool must be"):
         MoveStudent(CandidateRanker(hidden=8, row_dim=MOVE_ROW_DIM), pool="all")
 

@@ -97,12 +97,12 @@ def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 
         env.reset(seed=0)
         for path in tqdm(files, desc=f"label files of {run}"):
             with np.load(path, allow_pickle=False) as d:
-                states += _searched_states(env, d, k * 10000 + int(path.stem), negatives, min_lookahead)
+                states += _states_with_moves(env, d, k * 10000 + int(path.stem), negatives, min_lookahead)
         env.close()
     return states
 
 
-def _searched_states(env, d, episode: int, negatives: bool, min_lookahead: int) -> list[tuple]:
+def _states_with_moves(env, d, episode: int, negatives: bool, min_lookahead: int) -> list[tuple]:
     grid = env.grid_env
     # the states with rolled-out moves: searched, branch points and labelled danger states
     has_moves = d["lookahead"] >= max(min_lookahead, 1) if "lookahead" in d.files else d["searched"]

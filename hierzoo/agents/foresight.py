@@ -59,7 +59,7 @@ from hierzoo.agents.optim import optimal_redispatch
 from hierzoo.agents.planners import Planner, PlannerContext
 from hierzoo.agents.privileged import FuturePort
 from hierzoo.predict.screening import LineScreen
-from hierzoo.predict.simulation import predict, simulate_step, summarise
+from hierzoo.predict.simulation import Prediction, predict, simulate_step, summarise
 
 #: Steps before a rollout's game over at which a failed rollout is branched again.
 BRANCH_BEFORE_END = (0, 2, 5)
@@ -409,7 +409,7 @@ class ForesightPlanner(Planner):
             splits = [c for _, c in scored if c.kind == "topology"][: self.combined]
             joined = (self.optimised_move(obs, a)[0] for a in [g.do_nothing(), *(s.action for s in splits)])
             scored += self._predicted(g, obs, [Candidate("optimised", -1, a) for a in joined if a is not None])
-            scored.sort(key=lambda s: s[0])
+            scored.sort(key=lambda s: s[0].max_rho)
         return [g.do_nothing(), *(c.action for _, c in scored)]
 
     def _splits(self, g: Grounder, obs: BaseObservation) -> list[Candidate]:
@@ -423,30 +423,32 @@ class ForesightPlanner(Planner):
         return [g.topology_candidate(obs, i) for i in index]
 
     def _predicted(self, g: Grounder, obs: BaseObservation, cands: list[Candidate]
-                   ) -> list[tuple[float, Candidate]]:
-        """(predicted max ρ, candidate) of the candidates predicted safe, lowest first."""
+                   ) -> list[tuple[Prediction, Candidate]]:
+        """(prediction, candidate) of the candidates predicted safe, least loaded first."""
         scored, flows = predicted_safe(g, obs, cands)
         self.simulations += flows
         return scored
 
 
 def predicted_safe(g: Grounder, obs: BaseObservation, cands: list[Candidate]
-                   ) -> tuple[list[tuple[float, Candidate]], int]:
-    """(predicted max ρ, candidate) of the candidates predicted safe, lowest first, and the
+                   ) -> tuple[list[tuple[Prediction, Candidate]], int]:
+    """(prediction, candidate) of the candidates predicted safe, least loaded first, and the
     power flows the predictions cost."""
     preds, flows = g.predict_many(obs, cands)
-    return sorted(((p.max_rho, c) for p, c in zip(preds, cands, strict=True) if p.ok),
-                  key=lambda s: s[0]), flows
+    return sorted(((p, c) for p, c in zip(preds, cands, strict=True) if p.ok),
+                  key=lambda s: s[0].max_rho), flows
 
 
-def first_moves(g: Grounder, obs: BaseObservation, splits: list[Candidate], combined: int
-                ) -> tuple[list[tuple[float, Candidate]], int]:
-    """The search's first moves at ``obs`` predicted safe, lowest predicted max ρ first, and
-    the power flows they cost: disconnections of the ``HOT_LINES`` most loaded lines,
-    reconnections, ``splits``, reverts, redispatches, and the ``combined`` best splits each
-    joined with the ``combined - 1`` best redispatches. Simulation only, no privilege: the
-    teacher's candidates and a deployed student's."""
+def first_moves(g: Grounder, obs: BaseObservation, splits: list[Candidate] | None = None,
+                combined: int = 3) -> tuple[list[tuple[Prediction, Candidate]], int]:
+    """The search's first moves at ``obs`` predicted safe, least loaded first, with their
+    predictions, and the power flows they cost: disconnections of the ``HOT_LINES`` most
+    loaded lines, reconnections, ``splits`` (None: every topology candidate), reverts,
+    redispatches, and the ``combined`` best splits each joined with the ``combined - 1`` best
+    redispatches. Simulation only, no privilege: the teacher's candidates and a deployed
+    student's."""
     lines = list(islice(g.candidates(obs, "disconnect_line"), HOT_LINES))
+    splits = list(g.candidates(obs, "topology")) if splits is None else splits
     cands = [*lines, *g.candidates(obs, "reconnect_line"), *splits,
              *g.candidates(obs, "revert_topology"), *g.candidates(obs, "redispatch")]
     scored, flows = predicted_safe(g, obs, cands)
@@ -454,4 +456,4 @@ def first_moves(g: Grounder, obs: BaseObservation, splits: list[Candidate], comb
     moves = [c for _, c in scored if c.kind == "redispatch"][: max(combined - 1, 0)]
     mixed, more = predicted_safe(g, obs, [Candidate("combined", -1, s.action + m.action)
                                           for s in best_splits for m in moves])
-    return sorted(scored + mixed, key=lambda s: s[0]), flows + more
+    return sorted(scored + mixed, key=lambda s: s[0].max_rho), flows + more

@@ -223,9 +223,9 @@ class GuidedPlanner(PolicyPlanner):
             def fallback(obs: BaseObservation) -> BaseAction | None:
                 assert self._student is not None
                 before = self._student.simulations
-                move = self._student.first_move(context, observation["action_mask"])
+                proposal = self._student.first_move(context, observation["action_mask"])
                 self._search_flows += self._student.simulations - before
-                return move
+                return None if proposal is None else proposal.action
 
         before = search.simulations
         action = search.consult(context.observation, search.expert_move if expert else decide, fallback)

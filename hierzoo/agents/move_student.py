@@ -37,8 +37,6 @@ from hierzoo.agents.planners import Planner, PlannerContext
 LISTED = ("disconnect_line", "reconnect_line", "topology", "revert_topology", "redispatch")
 #: The options a student's file may set (its ``deploy`` key).
 DEPLOY_KEYS = ("pool", "width", "top_k")
-#: Splits joined with redispatches in the teacher's first moves (its ``combined``).
-COMBINED = 3
 
 
 def listed_moves(context: PlannerContext, max_disconnections: int = 4) -> list[BaseAction]:
@@ -124,30 +122,29 @@ class MoveStudent(Planner):
         """Do nothing and every move the teacher chooses among in danger, joins included."""
         return listed_moves(context, self.max_disconnections)
 
-    def first_move(self, context: PlannerContext, mask: np.ndarray) -> BaseAction | None:
+    def first_move(self, context: PlannerContext, mask: np.ndarray) -> Proposal | None:
         """The student's first move among the teacher's first moves that the mask allows
-        (``pool`` searched; do nothing included), not offered; None when none is allowed."""
-        g, obs = context.grounder, context.observation
-        splits = [g.topology_candidate(obs, i) for i in g.hot_topologies(obs)]
-        scored, flows = first_moves(g, obs, splits, COMBINED)
+        (``pool`` searched; do nothing included), with the prediction that listed it (a
+        shield reuses it), not offered; None when none is allowed."""
+        scored, flows = first_moves(context.grounder, context.observation)
         self.simulations += flows
-        moves = [context.do_nothing(), *(c.action for _, c in scored)][: self.width]
-        for index in self.student.order(move_rows(obs, moves)):
-            kind = kind_of(moves[int(index)])
-            if kind == "do_nothing" or mask[INTENTS.index(kind)]:
-                return moves[int(index)]
+        pool = [Proposal(context.do_nothing(), "do_nothing"),
+                *(Proposal(c.action, kind_of(c.action), prediction=p) for p, c in scored)][: self.width]
+        for index in self.student.order(move_rows(context.observation, [p.action for p in pool])):
+            proposal = pool[int(index)]
+            if proposal.kind == "do_nothing" or mask[INTENTS.index(proposal.kind)]:
+                return proposal
         return None
 
     def _searched(self, context: PlannerContext, mask: np.ndarray) -> int | None:
         """The student's first among the teacher's first moves (all predicted safe)."""
-        move = self.first_move(context, mask)
-        if move is None:
+        proposal = self.first_move(context, mask)
+        if proposal is None:
             return None
-        kind = kind_of(move)
-        if kind == "do_nothing":
+        if proposal.kind == "do_nothing":
             return 0
-        context.offer(kind, Proposal(move, kind))
-        return INTENTS.index(kind)
+        context.offer(proposal.kind, proposal)
+        return INTENTS.index(proposal.kind)
 
     def _reconnection(self, context: PlannerContext, mask: np.ndarray) -> int:
         reconnect = INTENTS.index("reconnect_line")
