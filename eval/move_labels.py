@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hierzoo.agents.foresight_moves import episode_files, states_with_moves
+
 
 def kind(move: str) -> str:
     """A move's kind from its JSON (grid2op's serialisable dict)."""
@@ -34,17 +36,14 @@ def kind(move: str) -> str:
 
 def summarise(run: Path) -> dict[str, object]:
     """The counts :func:`main` prints, over every episode file of ``run``."""
-    files = sorted((run / "episodes").glob("*.npz"))
-    if not files:
-        raise FileNotFoundError(f"{run / 'episodes'} holds no episode file: run "
-                                "train/label_moves.py --out " + str(run))
+    files = episode_files(run)
     states = labelled = rolled = surviving = any_survives = greedy_survives = differ = 0
     kinds_all, kinds_surviving = Counter(), Counter()
     for path in files:
         with np.load(path, allow_pickle=False) as d:
-            has_moves = d["lookahead"] > 0 if "lookahead" in d.files else d["searched"]
-            labelled += int((has_moves & ~d["searched"]).sum())
-            for state in np.flatnonzero(has_moves):
+            with_moves = states_with_moves(d)
+            labelled += int((~d["searched"][with_moves]).sum())
+            for state in with_moves:
                 mine = d["cand_state"] == state
                 survived, first = d["cand_survived"][mine], d["cand_first_rho"][mine]
                 moves = [str(m) for m in d["cand_move"][mine]]

@@ -29,6 +29,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import NamedTuple  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -36,7 +37,7 @@ from tqdm import tqdm  # noqa: E402
 
 import hierzoo  # noqa: E402
 from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker  # noqa: E402
-from hierzoo.agents.foresight_moves import move_json  # noqa: E402
+from hierzoo.agents.foresight_moves import episode_files, move_json, states_with_moves  # noqa: E402
 from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows  # noqa: E402
 from hierzoo.agents.move_student import listed_moves  # noqa: E402
 from hierzoo.atomic import atomic_write  # noqa: E402
@@ -78,20 +79,33 @@ class Args:
     among the teacher's own first moves and chooses among them when deployed ('searched')"""
 
 
+class LabelledState(NamedTuple):
+    """One state of the labels: its moves' rows and what their futures did."""
+
+    episode: int
+    """run * 10000 + the episode file's number"""
+    rows: np.ndarray
+    """the moves' flow-free rows (``move_rows``)"""
+    survived: np.ndarray
+    """per move: its future survived the horizon"""
+    first_rho: np.ndarray
+    """per move: max ρ one step on (what a one-step rule judges by)"""
+    worst_rho: np.ndarray
+    """per move: the worst max ρ of its future"""
+    searched: bool
+    """the teacher searched here (or at a branch point of its search)"""
+
+
 def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 0
-                ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]]:
-    """(episode, rows, survived, first max ρ, worst max ρ, searched) of every state of the
-    label ``runs`` with rolled-out moves (searched, a branch point, or labelled in danger)
-    where one of them survives and looks at least ``min_lookahead`` steps ahead (files
-    written without branch points look the whole horizon ahead); with ``negatives``, the
-    moves the flow-free student lists there that were not rolled out follow (not survived,
-    max ρ infinite). An episode is numbered run * 10000 + its file's."""
+                ) -> list[LabelledState]:
+    """Every state of the label ``runs`` with rolled-out moves (searched, a branch point, or
+    labelled in danger) where one of them survives and looks at least ``min_lookahead``
+    steps ahead (files written without branch points look the whole horizon ahead); with
+    ``negatives``, the moves the flow-free student lists there that were not rolled out
+    follow (not survived, max ρ infinite)."""
     states = []
     for k, run in enumerate(runs):
-        files = sorted((run / "episodes").glob("*.npz"))
-        if not files:
-            raise FileNotFoundError(f"{run / 'episodes'} holds no episode file: run "
-                                    f"train/label_moves.py --out {run}")
+        files = episode_files(run)
         shifts = tuple(int(s) for s in json.loads((run / "args.json").read_text())["shifts"].split(","))
         env = hierzoo.raw_env(**pool_episodes(shifts).env_kwargs(), mode="hierarchical", shield="none")
         env.reset(seed=0)
@@ -102,12 +116,11 @@ def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 
     return states
 
 
-def _states_with_moves(env, d, episode: int, negatives: bool, min_lookahead: int) -> list[tuple]:
+def _states_with_moves(env, d, episode: int, negatives: bool, min_lookahead: int
+                       ) -> list[LabelledState]:
     grid = env.grid_env
-    # the states with rolled-out moves: searched, branch points and labelled danger states
-    has_moves = d["lookahead"] >= max(min_lookahead, 1) if "lookahead" in d.files else d["searched"]
     out = []
-    for state in np.flatnonzero(has_moves):
+    for state in states_with_moves(d, min_lookahead):
         mine = d["cand_state"] == state
         survived = d["cand_survived"][mine]
         if not survived.any():
@@ -123,18 +136,19 @@ def _states_with_moves(env, d, episode: int, negatives: bool, min_lookahead: int
             moves += unknown
             survived, first, worst = (np.concatenate([x, np.full(len(unknown), v, x.dtype)])
                                       for x, v in ((survived, False), (first, np.inf), (worst, np.inf)))
-        out.append((episode, move_rows(obs, moves), survived, first, worst, bool(d["searched"][state])))
+        out.append(LabelledState(episode, move_rows(obs, moves), survived, first, worst,
+                                 bool(d["searched"][state])))
     return out
 
 
-def measure(student: CandidateRanker, states: list) -> dict[str, float]:
+def measure(student: CandidateRanker, states: list[LabelledState]) -> dict[str, float]:
     """How often the student's first move survives, the one-step rule's (lowest max ρ a
     step on), one of the student's first 3, and a move drawn at random, over ``states``."""
     n = max(len(states), 1)
-    first = sum(bool(s[int(student.order(r)[0])]) for _, r, s, *_ in states)
-    greedy = sum(bool(s[int(np.argmin(f))]) for _, _, s, f, *_ in states)
-    top3 = sum(bool(s[student.order(r)[:3]].any()) for _, r, s, *_ in states)
-    chance = sum(float(s.mean()) for _, _, s, *_ in states)
+    first = sum(bool(t.survived[int(student.order(t.rows)[0])]) for t in states)
+    greedy = sum(bool(t.survived[int(np.argmin(t.first_rho))]) for t in states)
+    top3 = sum(bool(t.survived[student.order(t.rows)[:3]].any()) for t in states)
+    chance = sum(float(t.survived.mean()) for t in states)
     return {"first_survives": first / n, "one_step_best_survives": greedy / n,
             "survivor_in_first_3": top3 / n, "a_random_move_survives": chance / n}
 
@@ -158,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     # 2. split by episode, so that no held-out state shares an episode with a training one
     rng = np.random.default_rng(args.seed)
     train, test = split_by_episode(states, args.held_out, rng)
-    labels = [(r, soft_label(np.where(s, w, np.inf), args.temperature)) for _, r, s, _, w, _ in train]
+    labels = [(t.rows, soft_label(np.where(t.survived, t.worst_rho, np.inf), args.temperature))
+              for t in train]
     # 3. listwise cross-entropy: the mass on the moves whose futures survive
     torch.manual_seed(args.seed)
     student = CandidateRanker(args.hidden, args.members, row_dim=MOVE_ROW_DIM)
@@ -173,9 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     # 4. save the student, its measurement and its curve
     student.eval()
     metrics = {"args": asdict(args), "states": len(states), "train_states": len(train),
-               "held_out_states": len(test), "episodes": len({s[0] for s in states}),
+               "held_out_states": len(test), "episodes": len({s.episode for s in states}),
                "held_out": measure(student, test), "train": measure(student, train),
-               "held_out_searched": measure(student, [t for t in test if t[5]]),
+               "held_out_searched": measure(student, [t for t in test if t.searched]),
                "wall_s": round(time.perf_counter() - t0, 1)}
     # a student taught among the teacher's own first moves chooses among them when deployed
     deploy = {"pool": "listed" if args.negatives else "searched"}

@@ -21,6 +21,8 @@ needs can be built from them later, and nothing read back runs code.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,6 +31,25 @@ from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
 
 from hierzoo.agents.foresight import ForesightPlanner, Rollout
+
+
+def episode_files(run: Path) -> list[Path]:
+    """The episode files of a ``train/label_moves.py`` run, in order (an error naming the
+    way out when it holds none)."""
+    files = sorted((run / "episodes").glob("*.npz"))
+    if not files:
+        raise FileNotFoundError(f"{run / 'episodes'} holds no episode file: run "
+                                f"train/label_moves.py --out {run}")
+    return files
+
+
+def states_with_moves(labels: Mapping[str, np.ndarray], min_lookahead: int = 1) -> np.ndarray:
+    """Indices of an episode file's states with rolled-out moves (searched, branch points,
+    labelled danger states) whose futures look at least ``min_lookahead`` steps ahead; in
+    files written before ``lookahead`` was recorded, the searched states."""
+    if "lookahead" not in labels:
+        return np.flatnonzero(labels["searched"])
+    return np.flatnonzero(labels["lookahead"] >= max(min_lookahead, 1))
 
 
 def move_json(action: BaseAction) -> str:
