@@ -134,6 +134,31 @@ def test_an_exact_forecast_replays_the_real_future_and_only_a_teacher_gets_it():
     env.close()
 
 
+def test_a_partly_exact_forecast_plays_the_next_real_loads_and_the_forecast_production():
+    env = _env(8, 3)
+    port, seen = FuturePort(env), []
+
+    class Recording(ExactForecastForesight):
+        def coming_injections(self, steps):
+            rows = super().coming_injections(steps)
+            seen.append((rows, port.injections(steps),
+                         env.grid_env.current_obs.get_forecast_arrays()))
+            return rows
+
+    run_episode(env, Recording(exact_rows=1, exact_production=False), WIDE, WIDE.episodes[3],
+                episode_seed(0, 3), "x", 8)
+    env.close()
+    assert seen
+    for rows, real, held in seen:
+        for part in (0, 1):  # the loads: the next real row alone (forecast_env holds it)
+            np.testing.assert_array_equal(rows[part], real[part][:1])
+        for part in (2, 3):  # the production: the observation's forecast, not the real row
+            np.testing.assert_array_equal(rows[part], held[part])
+        assert not np.allclose(real[2][0], held[2][0])
+    with pytest.raises(ValueError, match="exact_rows"):
+        ExactForecastForesight(exact_rows=0)
+
+
 def test_while_no_searched_sequence_is_followed_it_plays_the_experts_moves():
     """stress_wide 3 (0000@9/L1+L12), 40 steps: the expert acts once and no plan dies; the
     planner executes the expert's very actions."""

@@ -30,7 +30,8 @@ What changes against the teacher:
 
 :class:`ExactForecastForesight` feeds the same search the chronic's real coming injections
 (a teacher: :mod:`hierzoo.agents.privileged`). It measures what the search would buy with a
-perfect forecast, and so how much of the gap to the teacher is the forecast's.
+perfect forecast, and so how much of the gap to the teacher is the forecast's; its options
+play only the next real row, or only the real loads or production, to split that gap.
 
 Every power flow is counted in :attr:`simulations`, as the teacher counts them; building a
 forecast env or copying one is counted in :attr:`copies`. :attr:`flows_by_part` says what
@@ -328,12 +329,14 @@ class ForecastForesight(ForesightPlanner):
             assert self._obs is not None, "act() sets the observation before any copy"
             # rows for a kept plan to extend into, a step per real step
             steps = PLAN_ROWS * self.horizon
-            self._root = forecast_env(self._obs, steps, self._injections(steps))
+            self._root = forecast_env(self._obs, steps, self.coming_injections(steps))
             self._root_step = self._step_index
         return self._root.copy()
 
-    def _injections(self, steps: int) -> tuple[np.ndarray, ...] | None:
-        """The forecast the copies play (None: the observation's own, held)."""
+    def coming_injections(self, steps: int) -> tuple[np.ndarray, ...] | None:
+        """The forecast the copies play from this step: up to ``steps`` rows of load p, load q,
+        production p and voltage, the last row held (None: the observation's own one-step
+        forecast). A hook: :class:`ExactForecastForesight`'s are the chronic's."""
         return None
 
     def _close_root(self) -> None:
@@ -349,12 +352,32 @@ class ExactForecastForesight(ForecastForesight):
     name = "foresight_exact_forecast"
     privileged = True
 
+    def __init__(self, exact_rows: int | None = None, exact_loads: bool = True,
+                 exact_production: bool = True, **options):
+        """``exact_rows``: how many of the real coming rows are played, the last one then held
+        (None: the whole horizon; 1: only the next step is known). ``exact_loads``,
+        ``exact_production``: which injections are the real ones; the others are the
+        observation's one-step forecast, held (voltages follow production). They split the
+        gap between the forecast search and this one into its parts."""
+        super().__init__(**options)
+        if exact_rows is not None and exact_rows < 1:
+            raise ValueError(f"exact_rows={exact_rows}: at least 1 (None: every row)")
+        self.exact_rows = exact_rows
+        self.exact_loads, self.exact_production = exact_loads, exact_production
+
     def bind_future(self, port: FuturePort) -> None:
         self._port = port
 
-    def _injections(self, steps: int) -> tuple[np.ndarray, ...]:
+    def coming_injections(self, steps: int) -> tuple[np.ndarray, ...]:
         assert self._port is not None, "play it through the episode loop, which binds it"
-        return self._port.injections(steps)
+        load_p, load_q, gen_p, gen_v = self._port.injections(self.exact_rows or steps)
+        if not (self.exact_loads and self.exact_production):
+            held = self._obs.get_forecast_arrays()[:4]
+            if not self.exact_loads:
+                load_p, load_q = held[0], held[1]
+            if not self.exact_production:
+                gen_p, gen_v = held[2], held[3]
+        return load_p, load_q, gen_p, gen_v
 
 
 class WatchfulForecastForesight(ForecastForesight):
