@@ -16,8 +16,16 @@ real row t+h of:
   moving average over 13 steps (an hour): the best any trend forecast could add;
 - ``oracle_smooth``: S(t+h) itself, the real series without its step-to-step noise.
 
-Prints a table (``--json``: one JSON document). If ``fitted`` and ``oracle_drift`` stay near ``held`` at h = 1,
-what separates F from the real next row is noise no observation foretells.
+``--loading-starts N`` adds what those errors do to the lines: over 20 do-nothing steps from
+N of ``stress_val``'s starts, the largest error of any line's loading (ρ) one step ahead,
+predicted on a forecast env (:func:`~hierzoo.agents.forecast_foresight.forecast_env`) that
+plays the observation's own injections again (what the forecast searches' first step ahead
+plays), the t+1 forecast, the real next loads with the forecast production, the forecast
+loads with the real next production, or the real next row
+(:class:`~hierzoo.agents.privileged.FuturePort`).
+
+Prints tables (``--json``: one JSON document). If ``fitted`` and ``oracle_drift`` stay near
+``held`` at h = 1, what separates F from the real next row is noise no observation foretells.
 """
 
 from __future__ import annotations
@@ -31,7 +39,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+import hierzoo
+from hierzoo.agents.forecast_foresight import forecast_env, held_forecast
+from hierzoo.agents.privileged import FuturePort
+from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 from hierzoo.grid.grids import make_grid_env
+from hierzoo.predict import grid2op_private
 
 PARTS = {"loads": ("load_p", "load_p_forecasted"), "production": ("prod_p", "prod_p_forecasted")}
 HISTORY = 12  # the longest mean of the past the fitted predictor reads
@@ -106,25 +119,75 @@ def errors(dirs: list[Path], horizon: int) -> dict[str, dict[str, list[float]]]:
     return out
 
 
+#: What the one-step forecast env plays: loads, then production, each the observation's own
+#: injections ("now": what the forecast searches' first step ahead plays), the t+1
+#: forecast, or the chronic's real next row.
+MIXES = {"now": ("now", "now"), "forecast": ("forecast", "forecast"),
+         "real loads": ("real", "forecast"), "real production": ("forecast", "real"),
+         "real row": ("real", "real")}
+
+
+def loading_errors(starts: int, steps: int = 20) -> dict[str, dict[str, float]]:
+    """Per mix of :data:`MIXES`: the mean and 90th percentile, over do-nothing steps from
+    ``stress_val``'s episodes 0, 5, 10, … (the first ``starts`` of them, 20 at most), of the
+    largest |ρ error| of a line one step ahead."""
+    scenario = get_scenario("stress_val")
+    found: dict[str, list[float]] = {k: [] for k in MIXES}
+    for index in range(0, len(scenario.episodes), 5)[:starts]:
+        env = hierzoo.raw_env(**scenario.env_kwargs() | {"max_steps": steps + 1}, mode="flat",
+                              shield="none")
+        grid2op_private.canonical_opponent(env.grid_env, 0, steps + 1)
+        env.reset(seed=episode_seed(0, index),
+                  options=scenario.reset_options(scenario.episodes[index], steps + 1))
+        grid, port = env.grid_env, FuturePort(env)
+        for _ in range(steps):
+            obs = grid.current_obs
+            sources = {"now": held_forecast(obs, "now"), "real": port.injections(1),
+                       "forecast": held_forecast(obs, "forecast")}
+            predicted = {}
+            for name, (loads, production) in MIXES.items():
+                rows = (*sources[loads][:2], *sources[production][2:])
+                future = forecast_env(obs, 1, rows)
+                predicted[name] = future.step(future.action_space({}))[0].rho.copy()
+                future.close()
+            after, _, done, _ = grid.step(grid.action_space({}))
+            if done:
+                break
+            for name, rho in predicted.items():
+                found[name].append(float(np.abs(rho - after.rho).max()))
+        env.close()
+    return {k: {"mean": round(float(np.mean(v)), 4), "p90": round(float(np.percentile(v, 90)), 4),
+                "steps": len(v)} for k, v in found.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--grid", default="l2rpn_case14_sandbox")
     p.add_argument("--horizon", type=int, default=4, help="steps ahead (the search's: 4)")
     p.add_argument("--json", action="store_true", help="one JSON document instead of a table")
+    p.add_argument("--loading-starts", type=int, default=0, metavar="N",
+                   help="also the one-step loading errors from N stress_val starts (20: ~1 min)")
     args = p.parse_args(argv)
     if args.horizon < 1:
         print("forecast_gap.py: error: --horizon must be >= 1", file=sys.stderr)
         return 2
     warnings.filterwarnings("ignore")
     result = errors(chronic_dirs(args.grid), args.horizon)
+    loading = loading_errors(args.loading_starts) if args.loading_starts > 0 else None
     if args.json:
-        print(json.dumps({"grid": args.grid, "mw_summed_abs_error_by_horizon": result}))
+        print(json.dumps({"grid": args.grid, "mw_summed_abs_error_by_horizon": result}
+                         | ({"stress_val_one_step_max_rho_error": loading} if loading else {})))
         return 0
     print(f"{args.grid}: summed absolute error (MW) against the real row, h steps ahead")
     print(f"{'':12}{'predictor':15}" + "".join(f"h={h:<6}" for h in range(1, args.horizon + 1)))
     for part, by_predictor in result.items():
         for name, values in by_predictor.items():
             print(f"{part:12}{name:15}" + "".join(f"{v:<8.2f}" for v in values))
+    if loading:
+        print(f"\nstress_val, {args.loading_starts} starts: a line's largest |rho error| one "
+              "step ahead, by what the forecast env plays")
+        for name, e in loading.items():
+            print(f"{name:18}mean {e['mean']:.4f}  p90 {e['p90']:.4f}  ({e['steps']} steps)")
     return 0
 
 

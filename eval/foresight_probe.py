@@ -9,7 +9,7 @@
 One line per episode: steps, failure mode, power flows, wall time, and the teacher's own
 counters (searches, rollouts, env copies, divergences between plan and real state), which
 the evaluation's records do not hold. ``--option NAME=VALUE`` sets a
-:class:`hierzoo.agents.foresight.ForesightPlanner` option (a number, or True/False;
+:class:`hierzoo.agents.foresight.ForesightPlanner` option (a number, True/False or a word;
 ``tolerance=0.05`` for ``foresight_forecast``). ``--moves`` prints, per search, its step,
 the max ρ there, whether the sequence found survives and its first move.
 """
@@ -49,7 +49,7 @@ def option(text: str) -> tuple[str, int | float | bool]:
             return name, kind(value)
         except ValueError:
             pass
-    raise argparse.ArgumentTypeError(f"{text!r}: the value must be a number, True or False")
+    return name, value  # a word (first_step=forecast); the planner checks it
 
 
 def describe(action: BaseAction) -> str:
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     cls = TEACHERS[args.teacher]
     try:
         cls(**dict(args.option))
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         p.error(f"--option: {exc}")
     env = hierzoo.raw_env(**scenario.env_kwargs() | {"max_steps": args.max_steps},
                           mode=cls.mode, shield="none")

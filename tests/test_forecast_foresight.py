@@ -15,6 +15,7 @@ from hierzoo.agents.forecast_foresight import (
     ForecastForesight,
     WatchfulForecastForesight,
     forecast_env,
+    held_forecast,
 )
 from hierzoo.agents.policy import load_checkpoint, save_checkpoint
 from hierzoo.agents.privileged import FuturePort, bind_privileged, is_privileged
@@ -86,6 +87,55 @@ def test_a_forecast_env_starts_at_the_observation_and_foresees_the_game_over():
     env.close()
 
 
+def test_the_first_step_ahead_replays_the_observation_or_plays_the_forecast_as_told():
+    """``get_forecast_arrays`` starts with the observation's own injections, and
+    ``get_env_from_external_forecasts`` prepends them once more: by default (``"now"``, what
+    every search measured played) the first step ahead replays them, then the t+1 forecast
+    is held; ``"forecast"`` plays the t+1 forecast from the first step."""
+    env = _env(20, 3)
+    obs = env.grid_env.current_obs
+    now_and_next = obs.get_forecast_arrays()[0]
+    assert np.allclose(now_and_next[0], obs.load_p)
+    assert not np.allclose(now_and_next[1], obs.load_p)
+    for first_step, first_loads in (("now", obs.load_p), ("forecast", now_and_next[1])):
+        future = forecast_env(obs, 4, held_forecast(obs, first_step))
+        loads = [future.step(future.action_space({}))[0].load_p for _ in range(3)]
+        assert np.allclose(loads[0], first_loads, atol=1e-4)
+        assert np.allclose(loads[1], now_and_next[1], atol=1e-4)  # then the forecast, held
+        assert np.allclose(loads[2], now_and_next[1], atol=1e-4)
+        future.close()
+    assert ForecastForesight().first_step == "now"
+    with pytest.raises(ValueError, match="first_step"):
+        ForecastForesight(first_step="tomorrow")
+    env.close()
+
+
+def test_a_forecast_env_that_diverges_leaves_the_default_move_not_an_error(monkeypatch):
+    """stress_val 34 with ``first_step="forecast"`` once met a forecast env whose first power
+    flow diverged, and the exception ended the episode as an error. Now that step plays the
+    default move unchecked, counted in ``forecast_failures``; here every forecast env after
+    the first (which builds the planner's action catalogue) fails, so the planner plays the
+    expert's moves and the episode runs on."""
+    from hierzoo.agents import forecast_foresight
+
+    built = []
+
+    def diverging(*args, real=forecast_foresight.forecast_env, **kwargs):
+        if built:
+            raise grid2op.Exceptions.Grid2OpException("the powerflow diverge at iteration 0")
+        built.append(real(*args, **kwargs))
+        return built[-1]
+
+    monkeypatch.setattr(forecast_foresight, "forecast_env", diverging)
+    planner = ForecastForesight()
+    env = _env(10, DOOMED)
+    record = run_episode(env, planner, WIDE, WIDE.episodes[DOOMED], episode_seed(0, DOOMED),
+                         "foresight_forecast", 10)
+    env.close()
+    assert record["failure_mode"] != "error", record.get("error")
+    assert planner.forecast_failures >= 2  # the steps after the first: no look-ahead
+
+
 def test_a_forecast_nodes_prediction_is_its_next_step():
     """A forecast env's observation forecasts nothing beyond now: ``simulate`` runs on its own
     injections (``time_step=0``), the forecast's next step's too. (Not to the digit: the step
@@ -141,8 +191,7 @@ def test_a_partly_exact_forecast_plays_the_next_real_loads_and_the_forecast_prod
     class Recording(ExactForecastForesight):
         def coming_injections(self, steps):
             rows = super().coming_injections(steps)
-            seen.append((rows, port.injections(steps),
-                         env.grid_env.current_obs.get_forecast_arrays()))
+            seen.append((rows, port.injections(steps), held_forecast(env.grid_env.current_obs)))
             return rows
 
     run_episode(env, Recording(exact_rows=1, exact_production=False), WIDE, WIDE.episodes[3],

@@ -41,9 +41,12 @@ def test_a_ramp_is_foretold_and_noise_is_not(tmp_path):
     assert prod["fitted"][0] > 0.9 * prod["held"][0] > 1.0  # the noise stays
 
 
-def test_the_script_prints_the_bundled_grid_s_table(capsys):
-    assert forecast_gap.main(["--horizon", "2", "--json"]) == 0
+def test_the_script_prints_the_bundled_grid_s_tables(capsys):
+    assert forecast_gap.main(["--horizon", "2", "--json", "--loading-starts", "1"]) == 0
     out = json.loads(capsys.readouterr().out)
+    loading = out["stress_val_one_step_max_rho_error"]
+    assert loading["real row"]["mean"] < 1e-4 < loading["forecast"]["mean"]  # the env's own next step
+    assert loading["forecast"]["steps"] == 20
     table = out["mw_summed_abs_error_by_horizon"]
     assert set(table) == {"loads", "production"}
     assert all(len(v) == 2 and all(x > 0 for x in v) for part in table.values()

@@ -4,9 +4,11 @@
 privilege no deployed planner has. This planner runs the same plan-and-search on what a
 deployed planner may use: its observation and grid2op's forecasts. Each copy is a forecast
 env (``obs.get_env_from_external_forecasts``) that starts from the observed state (line
-status, topology, overflow timers, cooldowns, dispatch) and plays the observation's own
-forecast of the next step, held for the rest of the horizon (persistence: the bundled
-grids forecast one step ahead). Searching it measures how much of the teacher's gain
+status, topology, overflow timers, cooldowns, dispatch) and plays, by default, the
+observation's own injections again as its first step ahead, then the observation's
+forecast of the next step, held for the rest of the horizon (the bundled grids forecast
+one step ahead; ``first_step`` and :func:`held_forecast` say why the first step is the
+observation's). Searching it measures how much of the teacher's gain
 survives without the real future, and it is the search a student may learn to prune.
 
 What changes against the teacher:
@@ -48,6 +50,7 @@ from collections.abc import Callable
 import numpy as np
 from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
+from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import INTENTS, Proposal, kind_of
@@ -59,19 +62,39 @@ from hierzoo.predict.simulation import Prediction, predict
 #: What :attr:`ForecastForesight.flows_by_part` splits the power flows into.
 FLOW_PARTS = ("default", "check", "fallback", "search_followed", "search_unfollowed")
 
+class ForecastUnavailable(RuntimeError):
+    """A forecast env could not be built at this step (its first power flow diverged)."""
+
+
+#: What a forecast env's first step ahead plays (:func:`held_forecast`).
+FIRST_STEPS = ("now", "forecast")
+
 #: A forecast env holds this many horizons of rows: a plan kept for several real steps is
 #: extended a step per step on the env it was built on.
 PLAN_ROWS = 4
 
 
+def held_forecast(obs: BaseObservation, first_step: str = "now") -> tuple[np.ndarray, ...]:
+    """The rows a forecast env plays when no better forecast is given: load p, load q,
+    production p and voltage. ``get_forecast_arrays`` starts with the observation's own
+    injections, then the t+1 forecast; ``first_step="now"`` keeps both, so the first step
+    ahead replays the observation's injections (a persistence step) and the t+1 forecast is
+    held from the second (what every forecast search measured here played: 55 of 100 on
+    stress_val against 52 with ``"forecast"``, which plays the t+1 forecast from the first
+    step; docs/FORESIGHT.md)."""
+    if first_step not in FIRST_STEPS:
+        raise ValueError(f"first_step={first_step!r}: one of {', '.join(FIRST_STEPS)}")
+    rows = obs.get_forecast_arrays()[:4]
+    return tuple(a[1:] if first_step == "forecast" and len(a) > 1 else a for a in rows)
+
+
 def forecast_env(obs: BaseObservation, steps: int,
                  injections: tuple[np.ndarray, ...] | None = None) -> BaseEnv:
     """A grid2op env at ``obs``'s state that plays ``steps`` steps of a forecast (the caller
-    closes it): ``injections`` (load p, load q, production p, voltage rows), else the
-    observation's own forecast rows, the last one held to ``steps``."""
+    closes it): ``injections`` (load p, load q, production p, voltage rows from the next
+    step on), else :func:`held_forecast`'s rows; the last row is held to ``steps``."""
     if injections is None:
-        load_p, load_q, gen_p, gen_v, _ = obs.get_forecast_arrays()
-        injections = (load_p, load_q, gen_p, gen_v)
+        injections = held_forecast(obs)
 
     def rows(a: np.ndarray) -> np.ndarray:
         a = np.asarray(a)[:steps]
@@ -94,7 +117,7 @@ class ForecastForesight(ForesightPlanner):
                  flows_per_step: float | None = None, flows_at_start: float = 0.0,
                  reuse_within: float | None = None, escalate_above: float | None = None,
                  escalate_top: int | None = None, escalate_per_step: float | None = None,
-                 escalate_at_start: float = 0.0, **options):
+                 escalate_at_start: float = 0.0, first_step: str = "now", **options):
         """``tolerance``: the largest gap between a line's real and followed loading at which
         a searched sequence is kept. ``horizon``: 4 steps (a forecast held flat for 12 warns
         of deaths that do not come, and costs 3x; docs/FORESIGHT.md). ``look_above``: below
@@ -121,9 +144,15 @@ class ForecastForesight(ForesightPlanner):
         default move escalates only while the flows its escalations added in the episode stay
         below ``escalate_at_start + escalate_per_step`` × steps played (None: no budget), so
         one long crisis cannot spend a whole episode's flows on its wider lists.
+        ``first_step``: what the forecast envs' first step ahead plays, ``"now"`` (the
+        observation's injections, then the t+1 forecast held) or ``"forecast"`` (the t+1
+        forecast from the first step; :func:`held_forecast`).
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
+        if first_step not in FIRST_STEPS:
+            raise ValueError(f"first_step={first_step!r}: one of {', '.join(FIRST_STEPS)}")
+        self.first_step = first_step
         if not tolerance >= 0:
             raise ValueError("tolerance must be >= 0")
         self.tolerance, self.look_above = tolerance, look_above
@@ -160,6 +189,8 @@ class ForecastForesight(ForesightPlanner):
         self._decided: BaseAction | None = None
         self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
         self._parts = dict.fromkeys(FLOW_PARTS, 0)
+        self.forecast_failures = 0
+        """Steps whose forecast env could not be built: the default move played, unchecked."""
         self._known: tuple[BaseObservation, BaseAction, Prediction | None] | None = None
         """The last expert move's observation, the move and its one-step prediction
         (``skip_below`` reads it instead of predicting the move again)."""
@@ -202,7 +233,14 @@ class ForecastForesight(ForesightPlanner):
         if not self._following and self._calm(obs):
             self._step_index += 1
             return self._decision()  # calm: the default move, no look-ahead
-        action = self._next_action(obs)
+        try:
+            action = self._next_action(obs)
+        except ForecastUnavailable:  # no look-ahead this step: the default move, as when calm
+            self.forecast_failures += 1
+            self._drop()
+            self._following = False
+            self._step_index += 1
+            return self._decision()
         return action if self._following else self._decision()
 
     def _reusable(self, plan: Rollout) -> bool:
@@ -329,15 +367,18 @@ class ForecastForesight(ForesightPlanner):
             assert self._obs is not None, "act() sets the observation before any copy"
             # rows for a kept plan to extend into, a step per real step
             steps = PLAN_ROWS * self.horizon
-            self._root = forecast_env(self._obs, steps, self.coming_injections(steps))
+            try:
+                self._root = forecast_env(self._obs, steps, self.coming_injections(steps))
+            except Grid2OpException as exc:  # its initial power flow diverged
+                raise ForecastUnavailable(str(exc)[:200]) from exc
             self._root_step = self._step_index
         return self._root.copy()
 
-    def coming_injections(self, steps: int) -> tuple[np.ndarray, ...] | None:
+    def coming_injections(self, steps: int) -> tuple[np.ndarray, ...]:
         """The forecast the copies play from this step: up to ``steps`` rows of load p, load q,
-        production p and voltage, the last row held (None: the observation's own one-step
-        forecast). A hook: :class:`ExactForecastForesight`'s are the chronic's."""
-        return None
+        production p and voltage, the last row held (here the observation's own,
+        :func:`held_forecast`). A hook: :class:`ExactForecastForesight`'s are the chronic's."""
+        return held_forecast(self._obs, self.first_step)
 
     def _close_root(self) -> None:
         if self._root is not None:
@@ -372,7 +413,7 @@ class ExactForecastForesight(ForecastForesight):
         assert self._port is not None, "play it through the episode loop, which binds it"
         load_p, load_q, gen_p, gen_v = self._port.injections(self.exact_rows or steps)
         if not (self.exact_loads and self.exact_production):
-            held = self._obs.get_forecast_arrays()[:4]
+            held = super().coming_injections(steps)
             if not self.exact_loads:
                 load_p, load_q = held[0], held[1]
             if not self.exact_production:
