@@ -62,6 +62,7 @@ from hierzoo.predict.simulation import Prediction, predict
 #: What :attr:`ForecastForesight.flows_by_part` splits the power flows into.
 FLOW_PARTS = ("default", "check", "fallback", "search_followed", "search_unfollowed")
 
+
 class ForecastUnavailable(RuntimeError):
     """A forecast env could not be built at this step (its first power flow diverged)."""
 
@@ -80,7 +81,7 @@ def held_forecast(obs: BaseObservation, first_step: str = "now") -> tuple[np.nda
     injections, then the t+1 forecast; ``first_step="now"`` keeps both, so the first step
     ahead replays the observation's injections (a persistence step) and the t+1 forecast is
     held from the second (what every forecast search measured here played: 55 of 100 on
-    stress_val against 52 with ``"forecast"``, which plays the t+1 forecast from the first
+    stress_val against 53 with ``"forecast"``, which plays the t+1 forecast from the first
     step; docs/FORESIGHT.md)."""
     if first_step not in FIRST_STEPS:
         raise ValueError(f"first_step={first_step!r}: one of {', '.join(FIRST_STEPS)}")
@@ -190,7 +191,8 @@ class ForecastForesight(ForesightPlanner):
         self._fallback: Callable[[BaseObservation], BaseAction | None] | None = None
         self._parts = dict.fromkeys(FLOW_PARTS, 0)
         self.forecast_failures = 0
-        """Steps whose forecast env could not be built: the default move played, unchecked."""
+        """Steps whose forecast env could not be built: the default move played, unchecked
+        (counted over the planner's life, as :attr:`searches` is)."""
         self._known: tuple[BaseObservation, BaseAction, Prediction | None] | None = None
         """The last expert move's observation, the move and its one-step prediction
         (``skip_below`` reads it instead of predicting the move again)."""
@@ -398,8 +400,8 @@ class ExactForecastForesight(ForecastForesight):
         """``exact_rows``: how many of the real coming rows are played, the last one then held
         (None: the whole horizon; 1: only the next step is known). ``exact_loads``,
         ``exact_production``: which injections are the real ones; the others are the
-        observation's one-step forecast, held (voltages follow production). They split the
-        gap between the forecast search and this one into its parts."""
+        search's own rows (:func:`held_forecast` as ``first_step`` says; voltages follow
+        production). They split the gap between the forecast search and this one."""
         super().__init__(**options)
         if exact_rows is not None and exact_rows < 1:
             raise ValueError(f"exact_rows={exact_rows}: at least 1 (None: every row)")
