@@ -113,18 +113,16 @@ def test_the_first_step_ahead_replays_the_observation_or_plays_the_forecast_as_t
 def test_a_forecast_env_that_diverges_leaves_the_default_move_not_an_error(monkeypatch):
     """stress_val 34 with ``first_step="forecast"`` once met a forecast env whose first power
     flow diverged, and the exception ended the episode as an error. Now that step plays the
-    default move unchecked, counted in ``forecast_failures``; here every forecast env after
-    the first (which builds the planner's action catalogue) fails, so the planner plays the
+    default move unchecked, counted in ``forecast_failures``. Here every forecast env of the
+    look-ahead fails from the first step on; only the one-row env on the observation's own
+    injections, which builds the action catalogue then, is made: the planner plays the
     expert's moves and the episode runs on."""
     from hierzoo.agents import forecast_foresight
 
-    built = []
-
-    def diverging(*args, real=forecast_foresight.forecast_env, **kwargs):
-        if built:
+    def diverging(obs, steps, *args, real=forecast_foresight.forecast_env, **kwargs):
+        if steps > 1:
             raise grid2op.Exceptions.Grid2OpException("the powerflow diverge at iteration 0")
-        built.append(real(*args, **kwargs))
-        return built[-1]
+        return real(obs, steps, *args, **kwargs)
 
     monkeypatch.setattr(forecast_foresight, "forecast_env", diverging)
     planner = ForecastForesight()
@@ -133,7 +131,7 @@ def test_a_forecast_env_that_diverges_leaves_the_default_move_not_an_error(monke
                          "foresight_forecast", 10)
     env.close()
     assert record["failure_mode"] != "error", record.get("error")
-    assert planner.forecast_failures >= 2  # the steps after the first: no look-ahead
+    assert planner.forecast_failures == record["steps"] and planner.searches == 0
 
 
 def test_a_forecast_nodes_prediction_is_its_next_step():

@@ -53,7 +53,7 @@ from grid2op.Environment import BaseEnv
 from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 
-from hierzoo.actions.intents import INTENTS, Proposal, kind_of
+from hierzoo.actions.intents import INTENTS, Grounder, Proposal, kind_of
 from hierzoo.agents.foresight import ForesightPlanner, Rollout
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.privileged import FuturePort
@@ -381,6 +381,19 @@ class ForecastForesight(ForesightPlanner):
         production p and voltage, the last row held (here the observation's own,
         :func:`held_forecast`). A hook: :class:`ExactForecastForesight`'s are the chronic's."""
         return held_forecast(self._obs, self.first_step)
+
+    def _grounder_for(self) -> Grounder:
+        """The action catalogue, built once from a forecast env; when this step's cannot be
+        built, from one that plays only the observation's own injections."""
+        try:
+            return super()._grounder_for()
+        except ForecastUnavailable:
+            assert self._obs is not None
+            self._root = forecast_env(self._obs, 1, tuple(a[:1] for a in held_forecast(self._obs)))
+            try:
+                return super()._grounder_for()
+            finally:
+                self._close_root()
 
     def _close_root(self) -> None:
         if self._root is not None:
