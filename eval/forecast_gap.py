@@ -43,7 +43,7 @@ import hierzoo
 from hierzoo.agents.forecast_foresight import forecast_env, held_forecast
 from hierzoo.agents.privileged import FuturePort
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
-from hierzoo.grid.grids import make_grid_env
+from hierzoo.grid.grids import UnknownGridError, make_grid_env
 from hierzoo.predict import grid2op_private
 
 PARTS = {"loads": ("load_p", "load_p_forecasted"), "production": ("prod_p", "prod_p_forecasted")}
@@ -172,7 +172,11 @@ def main(argv: list[str] | None = None) -> int:
         print("forecast_gap.py: error: --horizon must be >= 1", file=sys.stderr)
         return 2
     warnings.filterwarnings("ignore")
-    result = errors(chronic_dirs(args.grid), args.horizon)
+    try:
+        result = errors(chronic_dirs(args.grid), args.horizon)
+    except UnknownGridError as exc:
+        print(f"forecast_gap.py: error: {exc}", file=sys.stderr)
+        return 2
     loading = loading_errors(args.loading_starts) if args.loading_starts > 0 else None
     if args.json:
         print(json.dumps({"grid": args.grid, "mw_summed_abs_error_by_horizon": result}

@@ -52,3 +52,5 @@ def test_the_script_prints_the_bundled_grid_s_tables(capsys):
     assert all(len(v) == 2 and all(x > 0 for x in v) for part in table.values()
                for v in part.values())
     assert forecast_gap.main(["--horizon", "0"]) == 2
+    assert forecast_gap.main(["--grid", "nope"]) == 2
+    assert "unknown grid 'nope'" in capsys.readouterr().err
