@@ -42,9 +42,9 @@ import pandas as pd
 import hierzoo
 from hierzoo.agents.forecast_foresight import forecast_env, held_forecast
 from hierzoo.agents.privileged import FuturePort
+from hierzoo.evaluation.episodes import start_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 from hierzoo.grid.grids import UnknownGridError, make_grid_env
-from hierzoo.predict import grid2op_private
 
 PARTS = {"loads": ("load_p", "load_p_forecasted"), "production": ("prod_p", "prod_p_forecasted")}
 HISTORY = 12  # the longest mean of the past the fitted predictor reads
@@ -136,9 +136,7 @@ def loading_errors(starts: int, steps: int = 20) -> dict[str, dict[str, float]]:
     for index in range(0, len(scenario.episodes), 5)[:starts]:
         env = hierzoo.raw_env(**scenario.env_kwargs() | {"max_steps": steps + 1}, mode="flat",
                               shield="none")
-        grid2op_private.canonical_opponent(env.grid_env, 0, steps + 1)
-        env.reset(seed=episode_seed(0, index),
-                  options=scenario.reset_options(scenario.episodes[index], steps + 1))
+        start_episode(env, scenario, scenario.episodes[index], episode_seed(0, index), steps + 1)
         grid, port = env.grid_env, FuturePort(env)
         for _ in range(steps):
             obs = grid.current_obs

@@ -53,7 +53,7 @@ from grid2op.Environment import BaseEnv
 from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 
-from hierzoo.actions.intents import INTENTS, Grounder, Proposal, kind_of
+from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.foresight import ForesightPlanner, Rollout
 from hierzoo.agents.planners import PlannerContext
 from hierzoo.agents.privileged import FuturePort
@@ -75,6 +75,13 @@ FIRST_STEPS = ("now", "forecast")
 PLAN_ROWS = 4
 
 
+def checked_first_step(first_step: str) -> str:
+    """``first_step`` if it is one of :data:`FIRST_STEPS` (else a one-line error)."""
+    if first_step not in FIRST_STEPS:
+        raise ValueError(f"first_step={first_step!r}: one of {', '.join(FIRST_STEPS)}")
+    return first_step
+
+
 def held_forecast(obs: BaseObservation, first_step: str = "now") -> tuple[np.ndarray, ...]:
     """The rows a forecast env plays when no better forecast is given: load p, load q,
     production p and voltage. ``get_forecast_arrays`` starts with the observation's own
@@ -83,10 +90,9 @@ def held_forecast(obs: BaseObservation, first_step: str = "now") -> tuple[np.nda
     held from the second (what every forecast search measured here played: 55 of 100 on
     stress_val against 53 with ``"forecast"``, which plays the t+1 forecast from the first
     step; docs/FORESIGHT.md)."""
-    if first_step not in FIRST_STEPS:
-        raise ValueError(f"first_step={first_step!r}: one of {', '.join(FIRST_STEPS)}")
     rows = obs.get_forecast_arrays()[:4]
-    return tuple(a[1:] if first_step == "forecast" and len(a) > 1 else a for a in rows)
+    drop_now = checked_first_step(first_step) == "forecast"
+    return tuple(a[1:] if drop_now and len(a) > 1 else a for a in rows)
 
 
 def forecast_env(obs: BaseObservation, steps: int,
@@ -151,9 +157,7 @@ class ForecastForesight(ForesightPlanner):
         ``options``: those of :class:`~hierzoo.agents.foresight.ForesightPlanner` (width,
         beam, ...)."""
         super().__init__(horizon=horizon, **options)
-        if first_step not in FIRST_STEPS:
-            raise ValueError(f"first_step={first_step!r}: one of {', '.join(FIRST_STEPS)}")
-        self.first_step = first_step
+        self.first_step = checked_first_step(first_step)
         if not tolerance >= 0:
             raise ValueError("tolerance must be >= 0")
         self.tolerance, self.look_above = tolerance, look_above
@@ -382,18 +386,12 @@ class ForecastForesight(ForesightPlanner):
         :func:`held_forecast`). A hook: :class:`ExactForecastForesight`'s are the chronic's."""
         return held_forecast(self._obs, self.first_step)
 
-    def _grounder_for(self) -> Grounder:
-        """The action catalogue, built once from a forecast env; when this step's cannot be
-        built, from one that plays only the observation's own injections."""
-        try:
-            return super()._grounder_for()
-        except ForecastUnavailable:
-            assert self._obs is not None
-            self._root = forecast_env(self._obs, 1, tuple(a[:1] for a in held_forecast(self._obs)))
-            try:
-                return super()._grounder_for()
-            finally:
-                self._close_root()
+    def _catalogue_env(self) -> BaseEnv:
+        """A one-step env on the observation's own injections: this step's forecast env may
+        not build (its first power flow may diverge), the observed state always does."""
+        assert self._obs is not None
+        self.copies += 1
+        return forecast_env(self._obs, 1, tuple(a[:1] for a in held_forecast(self._obs)))
 
     def _close_root(self) -> None:
         if self._root is not None:

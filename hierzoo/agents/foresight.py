@@ -361,11 +361,16 @@ class ForesightPlanner(Planner):
     # ----- candidates and the continuation policy ----------------------------------------------
     def _grounder_for(self) -> Grounder:
         if self._grounder is None:
-            env = self._copy(None)
+            env = self._catalogue_env()
             self._grounder = Grounder(env.action_space, build_catalog(env), budget=16,
                                       screen=LineScreen(env, fallback=True))
             env.close()
         return self._grounder
+
+    def _catalogue_env(self) -> BaseEnv:
+        """An env of the grid to build the action catalogue from, once (the caller closes
+        it): the catalogue and the line screen read only the grid, not its state."""
+        return self._copy(None)
 
     def _continuation(self, obs: BaseObservation, expert: ExpertPlanner | None = None) -> BaseAction:
         """The expert's one-step rule at ``obs`` (a copy's), its power flows counted

@@ -79,6 +79,15 @@ def _empty(t0: float) -> dict[str, Any]:
                 wall_s=round(time.perf_counter() - t0, 4))
 
 
+def start_episode(env: Any, scenario: Scenario, ep: EpisodeSpec, seed: int, max_steps: int
+                  ) -> Any:
+    """Reset the raw AEC env at ``ep``'s start with ``seed``, its opponent made canonical
+    for ``seed`` first (what :func:`run_episode` plays from; a script that steps the env
+    itself starts here to see the same states)."""
+    grid2op_private.canonical_opponent(env.grid_env, seed, max_steps)
+    return env.reset(seed=seed, options=scenario.reset_options(ep, max_steps))
+
+
 def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec, seed: int,
                 controller: str, max_steps: int, tracer: Any = None) -> dict[str, Any]:
     """Play one episode of ``scenario`` in the raw AEC env; the shield follows its mask.
@@ -87,7 +96,6 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
     A planner that raises ends its episode with ``failure_mode="error"`` and the error in
     the record, not the run."""
     t0 = time.perf_counter()
-    grid2op_private.canonical_opponent(env.grid_env, seed, max_steps)
     planner.reset(seed)
     bind_privileged(planner, env)  # the real future, for a teacher that declares it only
     record: dict[str, Any] = {
@@ -97,7 +105,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         "planners": len(env.planners),
     }
     try:
-        env.reset(seed=seed, options=scenario.reset_options(ep, max_steps))
+        start_episode(env, scenario, ep, seed, max_steps)
     except InfeasibleOutageError:
         record.update(_empty(t0), failure_mode="infeasible")
         return record
