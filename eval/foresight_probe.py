@@ -9,7 +9,7 @@
 One line per episode: steps, failure mode, power flows, wall time, and the teacher's own
 counters (searches, rollouts, env copies, divergences between plan and real state), which
 the evaluation's records do not hold. ``--option NAME=VALUE`` sets a
-:class:`hierzoo.agents.foresight.ForesightPlanner` option (a number, True/False or a word;
+:class:`hierzoo.agents.foresight.ForesightPlanner` option (a number, true/false in any case, or a word;
 ``tolerance=0.05`` for ``foresight_forecast``). ``--moves`` prints, per search, its step,
 the max ρ there, whether the sequence found survives and its first move.
 """
@@ -42,8 +42,8 @@ def option(text: str) -> tuple[str, int | float | bool]:
     if name not in OPTIONS or not value:
         raise argparse.ArgumentTypeError(f"{text!r}: use NAME=VALUE with NAME among "
                                          f"{', '.join(sorted(OPTIONS))}")
-    if value in ("True", "False"):
-        return name, value == "True"
+    if value.lower() in ("true", "false"):  # optimised=true is a bool, not a truthy word
+        return name, value.lower() == "true"
     for kind in (int, float):
         try:
             return name, kind(value)

@@ -174,3 +174,6 @@ def test_the_probe_prints_each_searched_move_in_words(capsys):
     assert probe.describe(space({})) == "do nothing"
     assert probe.describe(space({"set_line_status": [(7, -1)]})) == "line 7 switched"
     assert probe.describe(space({"redispatch": [(1, 10.0)]})) == "gen 1 +10 MW"
+    assert probe.option("optimised=true") == ("optimised", True)  # any case: a bool
+    assert probe.option("optimised=False") == ("optimised", False)
+    assert probe.option("first_step=forecast") == ("first_step", "forecast")
