@@ -177,3 +177,5 @@ def test_the_probe_prints_each_searched_move_in_words(capsys):
     assert probe.option("optimised=true") == ("optimised", True)  # any case: a bool
     assert probe.option("optimised=False") == ("optimised", False)
     assert probe.option("first_step=forecast") == ("first_step", "forecast")
+    with pytest.raises(ValueError, match="optimised must be True or False"):
+        ForesightPlanner(optimised="yes")

@@ -133,6 +133,9 @@ class ForesightPlanner(Planner):
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         if retry_growth < 1:
             raise ValueError(f"retry_growth must be >= 1, got {retry_growth}")
+        for flag, value in (("optimised", optimised), ("replan", replan)):
+            if not isinstance(value, bool):  # a word such as 'yes' would be truthy
+                raise ValueError(f"{flag} must be True or False, got {value!r}")
         self.retry_growth = retry_growth
         self.replan = replan
         if enough is not None and enough < 1:
