@@ -3,7 +3,7 @@
 # N steps only, on stress_wide and stress_val (session 37). It needs forecast_until.patch
 # applied (git apply docs/foresight/probes/forecast_until.patch); the patch is not on main.
 cd "$(dirname "$0")/../../.." && mkdir -p runs/s37
-PY=.venv/bin/python
+PY=${PYTHON:-.venv/bin/python}  # the README's venv, or PYTHON=...
 run() { name=$1; scen=$2; patch=$3
   [ -f runs/s37/${name}_$scen.json ] && return
   $PY docs/foresight/probes/with_search_keys.py checkpoints/hier.pt runs/s37/$name.pt "$patch" >/dev/null

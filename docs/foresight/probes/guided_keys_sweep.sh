@@ -1,7 +1,7 @@
 #!/bin/bash
 # guided_keys_sweep.sh: hier.pt's guided-search keys on stress_val, one factor at a time (session 37)
 cd "$(dirname "$0")/../../.." && mkdir -p runs/s37
-PY=.venv/bin/python
+PY=${PYTHON:-.venv/bin/python}  # the README's venv, or PYTHON=...
 run() { name=$1; patch=$2
   [ -f runs/s37/$name.json ] && return
   $PY docs/foresight/probes/with_search_keys.py checkpoints/hier.pt runs/s37/$name.pt "$patch" >/dev/null
