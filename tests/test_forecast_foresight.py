@@ -279,6 +279,14 @@ def test_a_bad_forecast_search_key_is_one_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="forecast_search options.*depth") as err:
         resolve_controller("hier+safer", path)
     assert "\n" not in str(err.value)
+    # a word where a flag is asked for ('false' would be truthy), in the key or in the search's
+    for search in ({"optimised": "false"}, {"forecast_search": {"optimised": "no"}}):
+        save_checkpoint(path, {"model": net.state_dict(), "config": net.config(),
+                               "mode": "hierarchical", "search": search})
+        with pytest.raises(CheckpointError, match="optimised must be True or False"):
+            resolve_controller("hier+safer", path)
+    with pytest.raises(ValueError, match="exact_loads must be True or False"):
+        ExactForecastForesight(exact_loads="false")
 
 
 def test_skip_below_and_a_spent_budget_look_ahead_only_where_needed():

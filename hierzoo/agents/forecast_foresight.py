@@ -55,7 +55,7 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.foresight import ForesightPlanner, Rollout
-from hierzoo.agents.planners import PlannerContext
+from hierzoo.agents.planners import PlannerContext, checked_flags
 from hierzoo.agents.privileged import FuturePort
 from hierzoo.predict.simulation import Prediction, predict
 
@@ -414,6 +414,7 @@ class ExactForecastForesight(ForecastForesight):
         search's own rows (:func:`held_forecast` as ``first_step`` says; voltages follow
         production). They split the gap between the forecast search and this one."""
         super().__init__(**options)
+        checked_flags(exact_loads=exact_loads, exact_production=exact_production)
         if exact_rows is not None and exact_rows < 1:
             raise ValueError(f"exact_rows={exact_rows}: at least 1 (None: every row)")
         self.exact_rows = exact_rows

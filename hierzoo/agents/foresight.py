@@ -56,7 +56,7 @@ from hierzoo.agents.candidate_rows import (
 )
 from hierzoo.agents.expert import ExpertPlanner
 from hierzoo.agents.optim import optimal_redispatch
-from hierzoo.agents.planners import Planner, PlannerContext
+from hierzoo.agents.planners import Planner, PlannerContext, checked_flags
 from hierzoo.agents.privileged import FuturePort
 from hierzoo.predict.screening import LineScreen
 from hierzoo.predict.simulation import Prediction, predict, simulate_step, summarise
@@ -133,9 +133,7 @@ class ForesightPlanner(Planner):
             raise ValueError("horizon, width, beam and max_rollouts must be >= 1, combined >= 0")
         if retry_growth < 1:
             raise ValueError(f"retry_growth must be >= 1, got {retry_growth}")
-        for flag, value in (("optimised", optimised), ("replan", replan)):
-            if not isinstance(value, bool):  # a word such as 'yes' would be truthy
-                raise ValueError(f"{flag} must be True or False, got {value!r}")
+        checked_flags(optimised=optimised, replan=replan)
         self.retry_growth = retry_growth
         self.replan = replan
         if enough is not None and enough < 1:

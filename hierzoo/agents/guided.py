@@ -44,7 +44,7 @@ from hierzoo.agents.candidate_rows import ranker_path
 from hierzoo.agents.forecast_foresight import ForecastForesight
 from hierzoo.agents.move_student import DEPLOY_KEYS, MoveStudent
 from hierzoo.agents.optim import OptimPlanner
-from hierzoo.agents.planners import PlannerContext
+from hierzoo.agents.planners import PlannerContext, checked_flags
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
 from hierzoo.agents.teacher import DISCONNECT_PENALTY
 from hierzoo.predict.simulation import Prediction
@@ -109,6 +109,7 @@ class GuidedPlanner(PolicyPlanner):
         the states it was taught on)."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
+        checked_flags(optimised=optimised, policy_when_doomed=policy_when_doomed)
         if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
             raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
         penalties = {"disconnect_line": DISCONNECT_PENALTY} if penalties is None else dict(penalties)

@@ -21,6 +21,14 @@ from hierzoo.actions.layout import FlatLayout
 from hierzoo.predict.simulation import Prediction
 
 
+def checked_flags(**flags: object) -> None:
+    """A one-line error for any option here that is not True or False: a word read from a
+    command line or a hand-edited checkpoint ('false', 'no') would be truthy."""
+    for name, value in flags.items():
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
 class PlannerContext:
     """Read-only context of one planner at one step: the observation and its queries."""
 
