@@ -67,7 +67,7 @@ from hierzoo.cycle import SHIELD_ACTIONS, Decision, DecisionCycle
 from hierzoo.env_options import check_env_options
 from hierzoo.grid.failures import FAILURE_MODES, classify
 from hierzoo.grid.grids import make_grid_env
-from hierzoo.grid.reset_options import check_reset_options, check_seed, reset_grid
+from hierzoo.grid.reset_options import ResetOptionError, check_reset_options, check_seed, reset_grid
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict
 
 SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
@@ -138,11 +138,16 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self._grid_env: Environment = grid_env or make_grid_env(
             grid, seed=seed, locked_outages=locked_outages, **grid_options
         )
-        self.cycle = DecisionCycle(
-            self._grid_env, mode=mode, shield=shield, planners=planners, zones=zones,
-            budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
-            shield_options=shield_options, strict=strict, deadline=shield_deadline,
-        )
+        try:
+            self.cycle = DecisionCycle(
+                self._grid_env, mode=mode, shield=shield, planners=planners, zones=zones,
+                budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
+                shield_options=shield_options, strict=strict, deadline=shield_deadline,
+            )
+        except BaseException:  # e.g. a shield option its constructor refuses: no env leaks
+            if self._owns_grid_env:
+                self._grid_env.close()
+            raise
         self.possible_agents = [*self.cycle.planners, "shield_0"]
         self.planners = self.cycle.planners
         planner_obs = gym.spaces.Dict({
@@ -174,9 +179,10 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         step and locked for the episode (needs ``locked_outages=True``). The seed and options
         are checked first (:mod:`hierzoo.grid.reset_options`): a bad one is a one-line
         ``ResetOptionError`` naming it and its valid range."""
+        options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
         if seed is not None:
             self._grid_env.seed(check_seed(seed))  # ResetOptionError if bad
-        options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
+        self.cycle.override = None  # a teacher's action of an episode that ended in error
         outage = options.pop("outage_lines", None)
         known = type(self._grid_env).KEYS_RESET_OPTIONS
         unknown = sorted(k for k in options if k not in known)
@@ -185,8 +191,11 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
                           "hierzoo adds 'outage_lines'", stacklevel=2)
             options = {k: v for k, v in options.items() if k in known}
         if outage is not None:
-            from hierzoo.grid.outages import reset_with_outage
+            from hierzoo.grid.outages import has_locked_outages, reset_with_outage
 
+            if not has_locked_outages(self._grid_env):
+                raise ResetOptionError('reset option "outage_lines" needs an env built with '
+                                       "hierzoo.env(..., locked_outages=True)")
             self._obs = reset_with_outage(self._grid_env, list(outage), options)
         else:
             self._obs = reset_grid(self._grid_env, options)  # ResetOptionError if it fails

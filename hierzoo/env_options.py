@@ -90,11 +90,23 @@ def check_env_options(options: Mapping[str, Any]) -> None:
     ``options`` is the constructor's ``locals()``: its named options, and in
     ``grid_options`` whatever goes on to :func:`hierzoo.make_grid_env` and ``grid2op.make``.
     """
+    from hierzoo.cycle import MODES, ZONES
+    from hierzoo.shields import SHIELDS, Shield
+
     _int("planners", options["planners"], 1)
     _int("max_steps", options["max_steps"], 1, none_ok=True)
-    if not _is_int(options["budget"]):  # its range is the grounder's to tell
-        raise EnvOptionError(f"budget must be an integer (simulations per step), "
+    if not _is_int(options["budget"]) or options["budget"] < 1:
+        raise EnvOptionError(f"budget must be an integer >= 1 (simulations per step), "
                              f"got {_short(options['budget'])}")
+    if options["mode"] not in MODES:
+        raise EnvOptionError(f"unknown mode {_short(options['mode'])}: use one of {', '.join(MODES)}")
+    if options["zones"] not in ZONES:
+        raise EnvOptionError(f"zones must be one of {', '.join(ZONES)}, got {_short(options['zones'])}")
+    shield = options["shield"]
+    if not (shield is None or isinstance(shield, Shield) or (isinstance(shield, str) and shield in SHIELDS)
+            or (isinstance(shield, type) and issubclass(shield, Shield))):
+        raise EnvOptionError(f"unknown shield {_short(shield)}: use one of {', '.join(SHIELDS)} "
+                             "or pass a Shield instance")
     _int("topologies_per_sub", options["topologies_per_sub"], 0)
     seed = options["seed"]
     if seed is not None and (not _is_int(seed) or not 0 <= seed <= MAX_SEED):

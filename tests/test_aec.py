@@ -7,11 +7,14 @@ import pytest
 from conftest import CASE14, ICAPS, run_cycles
 
 import hierzoo
+import hierzoo.aec
 from hierzoo.actions.intents import INTENTS, Proposal
 from hierzoo.aec import INFO_KEYS, MaskedActionError
 from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner, ReconnectPlanner
 from hierzoo.cycle import combine
+from hierzoo.env_options import EnvOptionError
 from hierzoo.grid.grids import UnknownGridError
+from hierzoo.grid.reset_options import ResetOptionError
 
 
 def test_one_cycle_is_one_grid_step_and_infos_are_numeric(case14_env):
@@ -107,12 +110,49 @@ def test_two_planners_are_combined_within_the_grid_limits():
         ({"planners": 0}, ValueError, "planners must be an integer >= 1"),
         ({"mode": "deep"}, ValueError, "unknown mode"),
         ({"max_steps": 0}, ValueError, "max_steps"),
-        ({"budget": 0}, ValueError, "budget must be >= 1"),
+        ({"budget": 0}, ValueError, "budget must be an integer >= 1"),
+        ({"zones": "x"}, ValueError, "zones must be one of auto, shared"),
     ],
 )
 def test_bad_configuration_is_a_clear_error(kwargs, error, match):
     with pytest.raises(error, match=match):
         hierzoo.env(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"shield": "magic"}, {"mode": "deep"}, {"zones": "x"},
+                                    {"budget": 0}])
+def test_bad_configuration_is_refused_before_a_grid_is_built(monkeypatch, kwargs):
+    """These four were once checked only after the grid was built, which then stayed open."""
+    def no_grid(*args, **options):
+        raise AssertionError("a grid was built")
+
+    monkeypatch.setattr(hierzoo.aec, "make_grid_env", no_grid)
+    with pytest.raises(EnvOptionError):
+        hierzoo.env(**kwargs)
+
+
+def test_a_grid_built_for_an_env_that_fails_is_closed(monkeypatch):
+    closed = []
+
+    class Grid:
+        def close(self):
+            closed.append(True)
+
+    def refuses(*args, **options):
+        raise ValueError("the cycle refuses")
+
+    monkeypatch.setattr(hierzoo.aec, "make_grid_env", lambda *a, **k: Grid())
+    monkeypatch.setattr(hierzoo.aec, "DecisionCycle", refuses)
+    with pytest.raises(ValueError, match="the cycle refuses"):
+        hierzoo.raw_env()
+    assert closed == [True]
+
+
+def test_outage_lines_on_an_env_without_locked_outages_names_the_option():
+    env = hierzoo.raw_env(grid=CASE14)
+    with pytest.raises(ResetOptionError, match=r"locked_outages=True"):
+        env.reset(seed=0, options={"outage_lines": [3]})
+    env.close()
 
 
 @pytest.mark.parametrize("action", [99, -1, 1.5, "x"])

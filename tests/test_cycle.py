@@ -96,16 +96,16 @@ def runner_actions() -> dict[str, list[dict]]:
     return dict(zip(CYCLE_SHIELDS, agent.actions, strict=True))
 
 
-def _aec_actions(shield: str) -> tuple[list[dict], int]:
+def _aec_actions(shield: str | None, controller: str = "random") -> tuple[list[dict], int]:
     scen = get_scenario("nominal")
-    spec = resolve_controller("random")
-    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": STEPS, "mode": spec.mode,
-                                                 "shield": _shield(shield)})
+    spec = resolve_controller(controller)
+    options = spec.env_kwargs() | ({} if shield is None else {"shield": _shield(shield)})
+    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": STEPS} | options)
     actions: list[dict] = []
     env.cycle.executable = _recording(env.cycle.executable, actions)  # what raw_env steps
     planner, vetoes = spec.make_planner(), 0
     for i in EPISODES:
-        record = run_episode(env, planner, scen, scen.episodes[i], episode_seed(0, i), "random",
+        record = run_episode(env, planner, scen, scen.episodes[i], episode_seed(0, i), spec.name,
                              STEPS)
         vetoes += record["vetoes"]
     env.close()
@@ -125,6 +125,29 @@ def test_runner_and_aec_execute_the_same_action_at_every_step(shield, runner_act
         assert a == b, f"step {step} differs"  # ...the same way
     if shield != "none":
         assert vetoes > 0  # the comparison covers vetoes, not only accepted proposals
+
+
+def test_a_zonal_controller_plays_as_its_planners_through_the_runner():
+    """``NAME@N`` through grid2op's agent interface runs N zonal planners, as the AEC env
+    does (the agent once built a one-planner cycle and played another controller)."""
+    scen, spec = get_scenario("nominal"), resolve_controller("random+simulate@2")
+    env = make_grid_env(scen.grid)
+    agent = HierzooAgent(env, spec)
+    assert agent.cycle.planners == ["planner_0", "planner_1"]
+    runner: list[dict] = []
+    agent.act = _recording(agent.act, runner)
+    ep = scen.episodes[EPISODES[0]]
+    opts = {k: v for k, v in scen.reset_options(ep, STEPS).items()
+            if k not in ("time serie id", "max step")}
+    seed = episode_seed(0, EPISODES[0])
+    Runner(**env.get_params_for_runner(), agentClass=None, agentInstance=agent).run(
+        1, episode_id=[ep.chronic_index], max_iter=STEPS, env_seeds=[seed],
+        agent_seeds=[seed], reset_options=[opts])
+    env.close()
+    aec, _ = _aec_actions(None, "random+simulate@2")
+    assert len(runner) == len(aec) > 10  # (random moves end the episode at step 24)
+    assert runner == aec
+    assert any(a != {} for a in aec)  # the planners acted: the comparison is not of no-ops
 
 
 # ----- a shield that fails, fails safe -------------------------------------------------------

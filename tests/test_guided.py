@@ -62,6 +62,8 @@ def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
                                              ({"penalties": {"split": 1.0}}, "split"),
                                              ({"depth": 2}, "depth"), ("fast", "fast"),
                                              ({"forecast_default": "oracle"}, "forecast_default"),
+                                             ({"rho_danger": "0.9"}, "rho_danger must be a finite"),
+                                             ({"watch_above": math.nan}, "watch_above must be"),
                                              ({"student": {"path": "s.pt"}}, "student options"),
                                              ({"student": {"file": "s.pt", "when": "never"}}, "when"),
                                              ({"student": {"file": "none/s.pt"}}, "none/s.pt"),

@@ -67,6 +67,10 @@ def test_the_student_simulates_its_first_few_and_plays_a_move_it_may(tmp_path):
     save_ranker(tmp_path / "narrow.pt", CandidateRanker(hidden=8))  # the expert's rows
     with pytest.raises(CheckpointError, match="another width"):
         resolve_controller("move_student", tmp_path / "narrow.pt")
+    save_ranker(tmp_path / "edited.pt", CandidateRanker(hidden=8, row_dim=MOVE_ROW_DIM),
+                deploy={"top_k": "3"})  # a hand-edited key: refused by name, not at a step
+    with pytest.raises(CheckpointError, match="top_k, width and max_disconnections must be integers"):
+        resolve_controller("move_student", tmp_path / "edited.pt")
 
 
 def test_a_student_of_the_searched_pool_chooses_among_the_teachers_first_moves(tmp_path):

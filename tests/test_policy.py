@@ -56,6 +56,20 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
         load_policy(path)
 
 
+@pytest.mark.parametrize("keys, problem", [({"second_choice": "false"}, "second_choice must be True or False"),
+                                           ({"act_above": "0.9"}, "act_above must be a finite number")])
+def test_a_hand_edited_deployment_key_is_one_clear_error(tmp_path, keys, problem):
+    """A word where a flag or a number belongs was once taken: 'false' as true, '0.9' failing
+    at every step."""
+    net = RowPolicy(hidden=16)
+    path = tmp_path / "p.pt"
+    save_checkpoint(path, {"model": net.state_dict(), "config": net.config(),
+                           "mode": "hierarchical", **keys})
+    with pytest.raises(CheckpointError, match=problem) as err:
+        PolicyPlanner.from_checkpoint(path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
 def test_act_above_masks_do_nothing_only_in_danger_and_rides_in_the_checkpoint(tmp_path):
     import numpy as np
 

@@ -48,7 +48,6 @@ from hierzoo.agents.forecast_foresight import ForecastForesight, WatchfulForecas
 from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.agents.guided import GuidedPlanner
-from hierzoo.agents.move_rows import MOVE_ROW_DIM
 from hierzoo.agents.move_student import MoveStudent
 from hierzoo.agents.optim import OptimPlanner
 from hierzoo.agents.planners import DoNothingPlanner, Planner, RandomPlanner, ReconnectPlanner
@@ -155,7 +154,7 @@ class ControllerSpec:
 
 
 def _unknown(name: str, why: str) -> UnknownControllerError:
-    planners = ", ".join([*SCRIPTED, *LEARNED])
+    planners = ", ".join([*SCRIPTED, *LEARNED, *STUDENTS])
     shields = ", ".join([*SHIELDS, *SHIELD_ALIASES])
     return UnknownControllerError(f"unknown controller {name!r} ({why}): use PLANNER or "
                                   f"PLANNER+SHIELD, planners {planners}; shields {shields}")
@@ -210,7 +209,7 @@ def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
         if checkpoint is None:
             raise UnknownControllerError(f"controller {name!r} needs --checkpoint STUDENT, a "
                                          "student.pt of train/imitate_moves.py (none is shipped)")
-        load_ranker(checkpoint, row_dim=MOVE_ROW_DIM)  # one clear error, before any worker
+        MoveStudent.from_checkpoint(checkpoint)  # one clear error, before any worker
         return ControllerSpec(name, planner, shield, MoveStudent.mode, str(Path(checkpoint).resolve()))
     if planner in SCRIPTED:
         if checkpoint is not None and planner == "expert_ranked":

@@ -31,7 +31,8 @@ from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.candidate_rows import CandidateRanker, load_ranker
 from hierzoo.agents.foresight import first_moves
 from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows
-from hierzoo.agents.planners import Planner, PlannerContext
+from hierzoo.agents.planners import Planner, PlannerContext, checked_numbers
+from hierzoo.agents.policy import CheckpointError
 
 #: The kinds of move listed in danger, as the teacher's candidates.
 LISTED = ("disconnect_line", "reconnect_line", "topology", "revert_topology", "redispatch")
@@ -64,6 +65,10 @@ class MoveStudent(Planner):
         every candidate simulated, do nothing and the ``width - 1`` predicted least loaded
         kept, and the student chooses among them, as it was taught: a power flow a
         candidate)."""
+        if any(isinstance(v, bool) or not isinstance(v, int) for v in (top_k, width, max_disconnections)):
+            raise ValueError(f"top_k, width and max_disconnections must be integers, got "
+                             f"{top_k!r}, {width!r}, {max_disconnections!r}")
+        checked_numbers(rho_danger=rho_danger)
         if pool not in ("listed", "searched"):
             raise ValueError(f"pool must be 'listed' or 'searched', got {pool!r}")
         if width < 2:
@@ -86,7 +91,10 @@ class MoveStudent(Planner):
         student = load_ranker(path, row_dim=MOVE_ROW_DIM)
         deploy = torch.load(path, map_location="cpu", weights_only=True).get("deploy", {})
         known = {k: v for k, v in deploy.items() if k in DEPLOY_KEYS} if isinstance(deploy, dict) else {}
-        return cls(student, **known | options)
+        try:
+            return cls(student, **known | options)
+        except (TypeError, ValueError) as exc:  # a hand-edited deploy key
+            raise CheckpointError(f"student {path}: {exc}") from None
 
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "the student lists moves: it needs the planner context"

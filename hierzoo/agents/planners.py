@@ -9,6 +9,8 @@ planner sees the environment.
 
 from __future__ import annotations
 
+import math
+import numbers
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -27,6 +29,18 @@ def checked_flags(**flags: object) -> None:
     for name, value in flags.items():
         if not isinstance(value, bool):
             raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
+def checked_numbers(none_ok: bool = False, **values: object) -> None:
+    """A one-line error for any option here that is not a finite number (or None, when
+    ``none_ok``): a hand-edited checkpoint's ``"0.9"`` would otherwise fail at every step."""
+    for name, value in values.items():
+        if value is None and none_ok:
+            continue
+        if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+                or not math.isfinite(value)):
+            also = " or None" if none_ok else ""
+            raise ValueError(f"{name} must be a finite number{also}, got {value!r}")
 
 
 class PlannerContext:

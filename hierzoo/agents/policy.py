@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from hierzoo.actions.features import ROW_DIM
-from hierzoo.agents.planners import Planner, PlannerContext
+from hierzoo.agents.planners import Planner, PlannerContext, checked_flags, checked_numbers
 from hierzoo.atomic import atomic_write
 
 CHECKPOINT_FORMAT = "hierzoo-policy-v1"
@@ -240,8 +240,14 @@ class PolicyPlanner(Planner):
     def from_policy(cls, net: RowPolicy, data: dict[str, Any], path: str | os.PathLike,
                     greedy: bool = True) -> PolicyPlanner:
         """The planner of a loaded checkpoint (``data``; ``path`` names it in errors)."""
-        return cls(net, data.get("mode", "hierarchical"), greedy, act_above=data.get("act_above"),
-                   second_choice=bool(data.get("second_choice", False)))
+        act_above, second_choice = data.get("act_above"), data.get("second_choice", False)
+        try:
+            checked_numbers(True, act_above=act_above)
+            checked_flags(second_choice=second_choice)
+        except ValueError as exc:
+            raise CheckpointError(f"checkpoint {path}: {exc}") from None
+        return cls(net, data.get("mode", "hierarchical"), greedy, act_above=act_above,
+                   second_choice=second_choice)
 
     def reset(self, seed: int | None = None) -> None:
         if seed is not None:

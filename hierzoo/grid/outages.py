@@ -157,6 +157,11 @@ def locked_outage_make_kwargs() -> dict[str, Any]:
     }
 
 
+def has_locked_outages(env: BaseEnv) -> bool:
+    """Was ``env`` built to lock outages (``make_grid_env(..., locked_outages=True)``)?"""
+    return isinstance(grid2op_private.opponent(env), LockedOutageOpponent)
+
+
 def _opponent(env: BaseEnv) -> LockedOutageOpponent:
     opponent = grid2op_private.opponent(env)
     if not isinstance(opponent, LockedOutageOpponent):
