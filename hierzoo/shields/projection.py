@@ -13,7 +13,9 @@ to do nothing).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from itertools import groupby, islice
+from operator import itemgetter
 
 import numpy as np
 from grid2op.Action import BaseAction
@@ -43,8 +45,20 @@ def changes(action: BaseAction) -> dict[tuple[str, int], float]:
 
 def distance(a: BaseAction, b: BaseAction) -> int:
     """‖a − b‖₀: how many control settings differ between two actions."""
-    ca, cb = changes(a), changes(b)
+    return _differing(changes(a), changes(b))
+
+
+def _differing(ca: dict[tuple[str, int], float], cb: dict[tuple[str, int], float]) -> int:
     return sum(ca.get(k) != cb.get(k) for k in ca.keys() | cb.keys())
+
+
+def nearest(candidates: Iterable[Candidate], action: BaseAction) -> list[tuple[int, Candidate]]:
+    """The candidates that differ from ``action``, with their :func:`distance` to it, nearest
+    first (ties in the candidates' order). Each distance is computed once: on the 36-substation
+    grid, computing it in the filter, the sort and the grouping cost more than a power flow."""
+    target = changes(action)
+    scored = ((_differing(changes(c.action), target), c) for c in candidates)
+    return sorted(((d, c) for d, c in scored if d), key=itemgetter(0))
 
 
 class ProjectionShield(Shield):
@@ -74,13 +88,12 @@ class ProjectionShield(Shield):
         pred, sims = self.predict(obs, proposal)
         if self.is_safe(obs, pred):
             return Verdict(proposal.action, False, False, pred.max_rho, pred.max_rho, sims)
-        ranked = sorted((c for c in self.neighbourhood(obs) if distance(c.action, proposal.action)),
-                        key=lambda c: distance(c.action, proposal.action))
+        ranked = nearest(self.neighbourhood(obs), proposal.action)
         # A proposal whose simulation failed is never kept: do nothing is the floor.
         best = (proposal.action, pred) if pred.ok else (self.fallback(), pred)
         budget = self.max_simulations
-        for _dist, group in groupby(ranked, key=lambda c: distance(c.action, proposal.action)):
-            cands = list(islice(group, budget))
+        for _dist, group in groupby(ranked, key=itemgetter(0)):
+            cands = [c for _, c in islice(group, budget)]
             preds, flows = self.grounder.predict_many(obs, cands)
             sims += flows
             budget -= len(cands)

@@ -24,7 +24,7 @@ from grid2op.Observation import BaseObservation
 from hierzoo.actions.intents import Candidate, Proposal
 from hierzoo.predict.simulation import Prediction
 from hierzoo.shields.base import Shield, Verdict, is_do_nothing
-from hierzoo.shields.projection import NEIGHBOURHOOD, distance
+from hierzoo.shields.projection import NEIGHBOURHOOD, nearest
 
 
 @dataclass(frozen=True)
@@ -73,9 +73,8 @@ class SearchShield(Shield):
         out = [] if is_do_nothing(proposal.action) else [Candidate("do_nothing", -1, g.do_nothing())]
         if self.search:
             pools = [islice(g.candidates(obs, kind), self.pool) for kind in NEIGHBOURHOOD]
-            near = [c for p in pools for c in p if distance(c.action, proposal.action)]
-            near.sort(key=lambda c: distance(c.action, proposal.action))
-            out += near[: self.search]
+            near = nearest((c for p in pools for c in p), proposal.action)
+            out += [c for _, c in near[: self.search]]
         return out
 
     def check(self, obs: BaseObservation, proposal: Proposal) -> Verdict:
