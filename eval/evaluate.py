@@ -55,6 +55,7 @@ from hierzoo.evaluation.scenarios import (
     grid_layout,
 )
 from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
+from hierzoo.workers import RayError
 
 
 # ----- command line -----------------------------------------------------------------------
@@ -137,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   disable=args.quiet, file=sys.stderr) as bar:
             played = play(tasks, args.workers, journal_path(args.out), run, args.resume,
                           args.ray, bar, args.task_timeout or None)
-    except JournalError as exc:
+    except (JournalError, RayError) as exc:
         print(f"evaluate.py: error: {exc}", file=sys.stderr)
         return 2
     records = sorted(played.records, key=lambda r: r["episode"])

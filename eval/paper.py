@@ -63,6 +63,7 @@ from hierzoo.evaluation.outputs import check_writable, git_version, versions
 from hierzoo.evaluation.runner import Played, play, run_identity
 from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
 from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
+from hierzoo.workers import RayError
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
 BASELINES = ("donothing", "reconnect", "expert", "random+shield")
@@ -554,7 +555,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         t0 = time.perf_counter()
         played = run_all(tasks, args.workers, args.out / "paper.journal.jsonl", run,
                          args.resume, args.ray, args.task_timeout or None)
-    except (ValueError, CheckpointError, OSError) as exc:  # JournalError is a ValueError
+    except (ValueError, CheckpointError, OSError, RayError) as exc:  # JournalError is a ValueError
         print(f"paper.py: error: {exc}", file=sys.stderr)
         return 2
     records, wall = played.records, time.perf_counter() - t0

@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hierzoo.atomic import atomic_write_text
+
 REPO = Path(__file__).resolve().parents[1]
 
 INVARIANTS = """\
@@ -242,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
                  log, commit,
                  json.loads(args.soak_pool_long.read_text()) if args.soak_pool_long else None,
                  args.note)
-    args.out.write_text(text)
+    atomic_write_text(args.out, text)
     print(f"wrote {args.out}")
     return 0
 

@@ -49,7 +49,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TraceError as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2
-    except (OSError, ValueError, KeyError) as exc:
+    except ValueError as exc:  # a file that is not a results file names itself
+        print(f"report.py: error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, KeyError) as exc:
         print(f"report.py: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {md}", file=sys.stderr)

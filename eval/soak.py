@@ -33,6 +33,8 @@ warnings.filterwarnings("ignore")
 
 import numpy as np  # noqa: E402
 
+from hierzoo.atomic import atomic_write_text  # noqa: E402
+
 
 def usage(pid: int | str = "self") -> dict[str, float]:
     """Resident memory (MB), open descriptors and OS threads of process ``pid``."""
@@ -187,8 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     print("growth:", json.dumps(results["growth"]))
     print("ok: flat" if not results["problems"] else "FAIL: " + "; ".join(results["problems"]))
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(results, indent=1))
+        atomic_write_text(args.out, json.dumps(results, indent=1))
     return 1 if results["problems"] else 0
 
 

@@ -34,3 +34,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[Any]], None],
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """``Path(path).write_text(text)`` that an interruption cannot truncate (:func:`atomic_write`)."""
+    atomic_write(path, lambda fh: fh.write(text))

@@ -216,12 +216,16 @@ class ProcessEngine:
 
 
 # ----- engine 2: Ray actors -------------------------------------------------------------------
+class RayError(RuntimeError):
+    """``--ray`` cannot be honoured: Ray is not installed, or no cluster at that address."""
+
+
 def connect(address: str, num_cpus: int) -> Any:
     """Ray, initialised once per process: ``local`` starts a ``num_cpus`` cluster here."""
     try:
         import ray
     except ImportError:
-        raise RuntimeError("--ray needs Ray: pip install -e '.[ray]'") from None
+        raise RayError("--ray needs Ray: pip install -e '.[ray]'") from None
     if not ray.is_initialized():
         kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False,
                                       logging_level="error")
@@ -234,7 +238,13 @@ def connect(address: str, num_cpus: int) -> Any:
             ray.init(num_cpus=num_cpus, runtime_env={"env_vars": {"PYTHONPATH": path}},
                      _system_config={"worker_niceness": WORKER_NICENESS}, **kwargs)
         else:
-            ray.init(address=address, **kwargs)
+            try:
+                ray.init(address=address, **kwargs)
+            except (ValueError, ConnectionError) as exc:
+                first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+                raise RayError(f"--ray {address!r}: no Ray cluster there ({first}): give "
+                               "'local' (a cluster of this machine), 'auto' or host:port of "
+                               "a running head node") from None
     return ray
 
 

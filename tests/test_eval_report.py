@@ -43,12 +43,16 @@ def test_report_from_result_files(tmp_path):
     assert stats.summarize(doc["records"]) == doc["summary"]
 
 
-def test_report_bad_file_is_one_line(tmp_path, capsys):
+@pytest.mark.parametrize("text", ["{not json", "[1, 2]", '{"records": []}',
+                                  '{"scenario": "stress", "controller": "x", "records": []}'])
+def test_report_bad_file_is_one_line(tmp_path, capsys, text):
+    """JSON that is no results file was a TypeError traceback, or "KeyError: 'scenario'"."""
     bad = tmp_path / "bad.json"
-    bad.write_text("{not json")
+    bad.write_text(text)
     assert report.main([str(bad), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("report.py: error:")
+    assert str(bad) in err
 
 
 def test_learning_curves_from_run_directories(tmp_path, capsys):

@@ -265,3 +265,17 @@ def test_validation_logs_learning_curves_and_leaves_the_run_alone(tmp_path, refe
     with (reference / "progress.csv").open() as f:
         assert all(r["charts/val_survival"] == "" for r in csv.DictReader(f))
     assert_same_run(reference / "checkpoint.pt", validated / "checkpoint.pt")
+
+
+@pytest.mark.parametrize(("flags", "problem"), [
+    (["--num-minibatches", "0"], "--num-minibatches must be >= 1"),  # was: ZeroDivisionError
+    (["--grid", "bogus"], "--grid 'bogus' is not bundled"),  # was: a worker's traceback
+    (["--shield", "bogus"], "--shield must be auto or one of none"),  # was: a worker's traceback
+    (["--save-every", "0"], "--save-every must be >= 1"),  # was: update % 0 after an update
+    (["--outage-frac", "1.5"], "--outage-frac in [0, 1]"),
+])
+def test_bad_flags_are_refused_before_any_worker_starts(flags, problem, capsys):
+    with pytest.raises(SystemExit) as stop:
+        ppo.parse_args(flags)
+    assert stop.value.code == 2
+    assert problem in capsys.readouterr().err

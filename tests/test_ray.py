@@ -27,6 +27,23 @@ def cluster():
     assert not ray.is_initialized()
 
 
+def test_a_bad_ray_address_is_one_line_naming_the_way_out(tmp_path):
+    """(A subprocess: in a test process Ray may already be initialised by the cluster.)"""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "eval" / "evaluate.py"
+    done = subprocess.run([sys.executable, str(script), "--controller", "expert", "--scenario",
+                           "stress", "--episodes", "1", "--out", str(tmp_path / "r.json"),
+                           "--quiet", "--ray", "bogus"], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1].startswith(
+        "evaluate.py: error: --ray 'bogus': no Ray cluster there")
+    assert "Traceback" not in done.stderr and "'local'" in done.stderr
+
+
 def _tasks(n: int):
     spec = resolve_controller("expert")
     return [(spec, "stress", i, episode_seed(3, i), 4) for i in range(n)]

@@ -237,6 +237,30 @@ def test_imitation_refuses_a_negative_task_timeout(capsys):
     assert "--task-timeout must be >= 0 seconds" in capsys.readouterr().err
 
 
+def test_imitation_resumes_no_other_file_and_says_so_in_one_line(tmp_path, capsys):
+    """A corrupt checkpoint and one of train/ppo.py were tracebacks (a TypeError for ppo's
+    arguments)."""
+    from hierzoo.agents.policy import RowPolicy, save_checkpoint
+
+    imitate = _load("imitate")
+    corrupt, ppo, edited = tmp_path / "corrupt", tmp_path / "ppo", tmp_path / "edited"
+    corrupt.mkdir()
+    (corrupt / "checkpoint.pt").write_bytes(b"not a torch file")
+    net = RowPolicy(hidden=8)
+    policy = {"model": net.state_dict(), "config": net.config(), "mode": "hierarchical"}
+    save_checkpoint(ppo / "checkpoint.pt", policy | {"args": {"num_envs": 2}, "update": 3,
+                                                     "optimizer": {}})
+    save_checkpoint(edited / "checkpoint.pt", policy | {"args": {"num_envs": 2}, "round": 0,
+                                                        "optimizer": {}})
+    for run, problem in ((corrupt, "is corrupt or not a torch file"),
+                         (ppo, "is not a checkpoint of imitate.py"),
+                         (edited, "does not take (num_envs): resume it with the script")):
+        capsys.readouterr()
+        assert imitate.main(["--resume", str(run)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and problem in err[0]
+
+
 def test_imitation_binds_the_foresight_labeller_to_the_real_future(tmp_path):
     """``--teacher foresight_intents`` (privileged) gets its copies of the env from the
     imitation loop, as evaluation's episode loop gives them: without them it refuses to act."""

@@ -21,7 +21,7 @@ warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from dataclasses import asdict, dataclass  # noqa: E402
+from dataclasses import asdict, dataclass, fields  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -32,10 +32,12 @@ from torch import nn  # noqa: E402
 from hierzoo.agents.controllers import SCRIPTED  # noqa: E402
 from hierzoo.agents.policy import (  # noqa: E402
     RUN_CHECKPOINT,
+    CheckpointError,
     RowPolicy,
     load_checkpoint,
     save_checkpoint,
 )
+from hierzoo.atomic import atomic_write_text  # noqa: E402
 from hierzoo.evaluation.training_episodes import CASE14, SPLIT  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.imitation import (  # noqa: E402
@@ -184,6 +186,25 @@ def saved_args(out: Path) -> dict[str, Any]:
                          "args.json: nothing to resume; start it with --out") from None
 
 
+def resumed(args: Args, out: Path) -> tuple[dict[str, Any] | None, Args]:
+    """The checkpoint of the run in ``out`` to resume (None: it saved no round yet) and its
+    arguments, with this run's ``--stop-after`` and ``--task-timeout``; ``(None, args)`` for
+    a new run. A file of another script is a :class:`CheckpointError` naming it."""
+    if not args.resume:
+        return None, args
+    saved = load_checkpoint(out / CHECKPOINT) if (out / CHECKPOINT).is_file() else None
+    if saved is not None and not {"args", "round", "optimizer"} <= set(saved):
+        raise CheckpointError(f"{out / CHECKPOINT} is not a checkpoint of imitate.py (no args, "
+                              "round or optimizer): resume it with the script that wrote it")
+    stored = saved["args"] if saved else saved_args(out)
+    unknown = sorted(set(stored) - {f.name for f in fields(Args)})
+    if unknown:
+        raise CheckpointError(f"{out} was made with arguments imitate.py does not take "
+                              f"({', '.join(unknown)}): resume it with the script that wrote it")
+    return saved, Args(**{**stored, "resume": args.resume, "stop_after": args.stop_after,
+                          "task_timeout": args.task_timeout})
+
+
 def parse_args(argv: list[str] | None = None) -> Args:
     return cli.parse_args(Args, argv, __doc__.splitlines()[0], problem)[0]
 
@@ -218,10 +239,11 @@ def main(argv: list[str] | None = None) -> int:
 
     # Seeding, the student and its optimiser (a resumed run: the killed one's, after its
     # last saved round, with its data; killed in round 0, its arguments and episodes).
-    saved = load_checkpoint(out / CHECKPOINT) if args.resume and (out / CHECKPOINT).is_file() else None
-    if args.resume:
-        args = Args(**{**(saved["args"] if saved else saved_args(out)), "resume": args.resume,
-                       "stop_after": args.stop_after, "task_timeout": args.task_timeout})
+    try:
+        saved, args = resumed(args, out)
+    except CheckpointError as exc:
+        print(f"imitate.py: error: {exc}", file=sys.stderr)
+        return 2
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)
     gen = torch.Generator().manual_seed(args.seed)
@@ -234,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         start = saved["round"] + 1
         gen.set_state(saved["gen"])
         torch.set_rng_state(saved["torch_rng"])
-    (out / "args.json").write_text(json.dumps(asdict(args), indent=1) + "\n")
+    atomic_write_text(out / "args.json", json.dumps(asdict(args), indent=1) + "\n")
 
     # Episode workers: supervised processes (one that dies or hangs is replaced and its
     # episode played again); one worker without a deadline plays in this process.

@@ -27,7 +27,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from hierzoo.atomic import atomic_write  # noqa: E402
+from hierzoo.atomic import atomic_write, atomic_write_text  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.move_data import label_episode  # noqa: E402
 from hierzoo.training.rank_data import pool_episodes  # noqa: E402
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
               "give another --out, or the same arguments to resume it", file=sys.stderr)
         return 2
     (out / "episodes").mkdir(parents=True, exist_ok=True)
-    saved.write_text(json.dumps(asdict(args), indent=1) + "\n")
+    atomic_write_text(saved, json.dumps(asdict(args), indent=1) + "\n")
     shifts = tuple(int(s) for s in args.shifts.split(","))
     n = len(pool_episodes(shifts).episodes)
     n = min(n, args.episodes) if args.episodes else n

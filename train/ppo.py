@@ -43,7 +43,9 @@ from hierzoo.evaluation.training_episodes import (  # noqa: E402
     SPLIT,
     training_pool,
 )
+from hierzoo.grid.grids import available_grids  # noqa: E402
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
+from hierzoo.shields import SHIELDS  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.checkpoints import (  # noqa: E402
     code_version,
@@ -56,6 +58,7 @@ from hierzoo.training.checkpoints import (  # noqa: E402
 from hierzoo.training.collector import Rollouts  # noqa: E402
 from hierzoo.training.logging import Logger  # noqa: E402
 from hierzoo.training.validation import Validator  # noqa: E402
+from hierzoo.workers import RayError  # noqa: E402
 
 CHECKPOINT = RUN_CHECKPOINT
 #: Flags that may differ between a run and its resumption; every other one must match.
@@ -164,6 +167,17 @@ def problem(args: Args) -> str:
         return f"--planners must be >= 1, not {args.planners}"
     if args.task_timeout < 0:
         return f"--task-timeout must be >= 0 seconds (0: no limit), not {args.task_timeout}"
+    if args.grid not in available_grids():
+        return f"--grid {args.grid!r} is not bundled: use one of {', '.join(available_grids())}"
+    if args.shield != "auto" and args.shield not in SHIELDS:
+        return f"--shield must be auto or one of {', '.join(SHIELDS)}, not {args.shield!r}"
+    small = [f"--{name.replace('_', '-')}" for name in
+             ("num_minibatches", "save_every", "budget", "hidden", "max_steps", "update_epochs")
+             if getattr(args, name) < 1]
+    if small:
+        return f"{', '.join(small)} must be >= 1"
+    if args.eval_every < 0 or args.eval_episodes < 1 or not 0 <= args.outage_frac <= 1:
+        return "--eval-every must be >= 0, --eval-episodes >= 1 and --outage-frac in [0, 1]"
     if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
         return "--num-minibatches must divide num_envs * num_steps * planners"
     return ""
@@ -468,6 +482,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
                 break
         bar.close()
         logger.close()
+        validate.close()
         total = elapsed + time.time() - t0
         print(f"{global_step} steps, {update} updates, {total / 60:.1f} min in total "
               f"({(global_step - step0) / max(time.time() - t0, 1e-9):.0f} steps/s this run); "
@@ -482,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
     args, given = parse_args(argv)
     try:
         train(args, given)
-    except CheckpointError as exc:
+    except (CheckpointError, RayError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -31,25 +31,10 @@ ASSETS = Path(__file__).with_name("html_report.js")
 
 
 def _read_results(paths: Sequence[Path]) -> list[tuple[str, str, list[dict[str, Any]], Path | None]]:
-    """(scenario, controller, records, trace directory) of every results file: those of
-    ``eval/evaluate.py`` (one controller on one scenario) and ``eval/paper.py``'s paper.json."""
-    runs = []
-    for p in map(Path, paths):
-        try:
-            doc = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{p}: not a results JSON of eval/evaluate.py ({exc})") from None
-        records = doc.get("records") if isinstance(doc, dict) else None
-        if isinstance(records, list) and "scenario" in doc and "controller" in doc:
-            runs.append((doc["scenario"]["name"], doc["controller"]["name"], records,
-                         traces_of(p, doc)))
-        elif isinstance(records, dict):  # paper.json: scenario -> controller -> records
-            runs += [(scen, ctrl, recs, traces_of(p, doc))
-                     for scen, ctrls in records.items() for ctrl, recs in ctrls.items()]
-        else:
-            raise ValueError(f"{p}: not a results JSON of eval/evaluate.py or eval/paper.py "
-                             "(no records)")
-    return runs
+    """(scenario, controller, records, trace directory) of every results file
+    (:func:`~hierzoo.evaluation.report.read_results`)."""
+    return [(scen, ctrl, records, traces_of(p, doc))
+            for scen, ctrl, records, doc, p in report.read_results(paths)]
 
 
 def _summary_table(groups: dict[str, dict[str, list[dict[str, Any]]]]) -> str:

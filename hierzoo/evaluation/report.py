@@ -20,6 +20,8 @@ from typing import IO, Any
 
 from scipy import stats
 
+from hierzoo.atomic import atomic_write_text
+
 METRICS = ("steps", "reward", "initial_rho", "max_rho", "mean_margin", "min_margin", "vetoes",
            "replaced", "illegal", "simulations", "wall_s", "merge_skipped")
 
@@ -293,17 +295,46 @@ def plot_learning_curves(runs: dict[str, Path], out: Path) -> list[Path]:
     return pngs
 
 
+Run = tuple[str, str, list[dict[str, Any]], dict[str, Any], Path]
+"""One controller's records on one scenario: (scenario, controller, records, document, file)."""
+
+
+def read_results(paths: Sequence[Path]) -> list[Run]:
+    """Every run in the results files of ``eval/evaluate.py`` (one controller on one
+    scenario) and ``eval/paper.py`` (its paper.json); any other file is a one-line
+    ``ValueError`` naming it."""
+    runs: list[Run] = []
+    for p in map(Path, paths):
+        try:
+            doc = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{p}: not a results JSON of eval/evaluate.py ({exc})") from None
+        records = doc.get("records") if isinstance(doc, dict) else None
+        if (isinstance(records, list) and isinstance(doc.get("scenario"), dict)
+                and isinstance(doc.get("controller"), dict) and "name" in doc["scenario"]
+                and "name" in doc["controller"]):
+            runs.append((doc["scenario"]["name"], doc["controller"]["name"], records, doc, p))
+        elif isinstance(records, dict):  # paper.json: scenario -> controller -> records
+            runs += [(scen, ctrl, recs, doc, p)
+                     for scen, ctrls in records.items() for ctrl, recs in ctrls.items()]
+        else:
+            raise ValueError(f"{p}: not a results JSON of eval/evaluate.py or eval/paper.py "
+                             "(no scenario, controller and records): give the --out file of "
+                             "one of them")
+    return runs
+
+
 def build_report(paths: Sequence[Path], out: Path) -> Path:
     """Read result files, write ``report.md`` and the plots into ``out``; returns the MD."""
-    docs = [json.loads(Path(p).read_text()) for p in paths]
+    runs = read_results(paths)
     out.mkdir(parents=True, exist_ok=True)
     by_scenario: dict[str, dict[str, list[dict[str, Any]]]] = {}
     max_steps: dict[str, int] = {}
-    for d in docs:
-        scen = d["scenario"]["name"]
-        by_scenario.setdefault(scen, {}).setdefault(d["controller"]["name"], []).extend(
-            d["records"])
-        max_steps[scen] = max(max_steps.get(scen, 0), d["scenario"]["max_steps"])
+    for scen, ctrl, records, doc, _ in runs:
+        by_scenario.setdefault(scen, {}).setdefault(ctrl, []).extend(records)
+        declared = doc["scenario"].get("max_steps") if isinstance(doc.get("scenario"), dict) else None
+        longest = max((r.get("steps", 0) for r in records), default=0)
+        max_steps[scen] = max(max_steps.get(scen, 0), declared or longest)
     text = "# Evaluation report\n\n" + SUMMARY_HEADER
     for scen in sorted(by_scenario):
         for ctrl in sorted(by_scenario[scen]):
@@ -313,7 +344,7 @@ def build_report(paths: Sequence[Path], out: Path) -> Path:
         for png in plot_scenario(scen, by_scenario[scen], max_steps[scen], out):
             text += f"![{png.stem}]({png.name})\n"
     md = out / "report.md"
-    md.write_text(text)
+    atomic_write_text(md, text)
     return md
 
 

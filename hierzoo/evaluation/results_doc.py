@@ -12,6 +12,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from hierzoo.atomic import atomic_write_text
 from hierzoo.evaluation.losses import SCENARIO as LOSSES_SCENARIO
 from hierzoo.evaluation.losses import Teacher, losses_markdown
 from hierzoo.evaluation.reading import reading
@@ -46,7 +47,7 @@ def update_readme(readme: Path, doc: dict[str, Any]) -> None:
         raise ValueError(f"{readme} has no {START} … {END} block to update")
     head, rest = text.split(START, 1)
     _, tail = rest.split(END, 1)
-    readme.write_text(head + START + "\n" + headline_markdown(doc) + END + tail)
+    atomic_write_text(readme, head + START + "\n" + headline_markdown(doc) + END + tail)
 
 
 def _run_text(doc: dict[str, Any]) -> str:

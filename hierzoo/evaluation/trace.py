@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from hierzoo.actions.intents import INTENTS, kind_of
-from hierzoo.atomic import atomic_write
+from hierzoo.atomic import atomic_write_text
 from hierzoo.cycle import SHIELD_ACTIONS, Decision
 
 SCHEMA = "hierzoo-trace"
@@ -186,7 +186,7 @@ class EpisodeTracer:
                "record": {k: v for k, v in record.items() if k != "wall_s"}}
         self.lines.append(json.dumps(end))
         text = "\n".join(self.lines) + "\n"
-        atomic_write(self.path, lambda fh: fh.write(text))
+        atomic_write_text(self.path, text)
         if self._episode is not None:
             self._episode.finish(self.env.grid_env, record)
         return self.path

@@ -37,3 +37,9 @@ class Validator:
         return {f"charts/val_{name}": float(np.mean([r[key] for r in records]))
                 for name, key in (("survival", "survived"), ("length", "steps"),
                                   ("return", "reward"), ("vetoes", "vetoes"))}
+
+    def close(self) -> None:
+        """Close the validation env (built at the first call)."""
+        if self.env is not None:
+            self.env.close()
+            self.env = None
