@@ -153,7 +153,7 @@ def test_bad_checkpoints_are_one_line_errors(tmp_path, capsys, reference):
     res = cli("--resume", str(run))
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error:") and "corrupt" in lines[0], lines
+    assert len(lines) == 1 and lines[0].startswith("ppo.py: error:") and "corrupt" in lines[0], lines
 
 
 def test_episodes_avoid_the_evaluation():
@@ -279,3 +279,17 @@ def test_bad_flags_are_refused_before_any_worker_starts(flags, problem, capsys):
         ppo.parse_args(flags)
     assert stop.value.code == 2
     assert problem in capsys.readouterr().err
+
+
+def test_a_new_run_never_overwrites_another_run(tmp_path, capsys, reference):
+    """A new run into a directory of another once replaced its checkpoint.pt silently."""
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    before = (run / "checkpoint.pt").read_bytes()
+    capsys.readouterr()
+    assert ppo.main([*TINY, "--out", str(run)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--out {run} already holds a run" in err[0] and "--resume" in err[0]
+    assert (run / "checkpoint.pt").read_bytes() == before
+    assert ppo.main([*TINY, "--out", "/proc/no_such_dir/run"]) == 2
+    assert "cannot write --out /proc/no_such_dir/run" in capsys.readouterr().err

@@ -113,12 +113,13 @@ def test_imitation_resumes_to_the_same_weights(tmp_path, capsys):
     # round's saved episode is read back, the other played, and the weights are the same
     early = tmp_path / "early"
     two = [*tiny[:2], "--teacher-episodes", "2", *tiny[4:]]
-    assert imitate.main([*two, "--out", str(full), "--stop-after", "0"]) == 0
+    whole = tmp_path / "whole"
+    assert imitate.main([*two, "--out", str(whole), "--stop-after", "0"]) == 0
     assert imitate.main([*two, "--out", str(early), "--stop-after", "0"]) == 0
     for name in ("checkpoint.pt", "round0/episode1.npz"):
         (early / name).unlink()
     assert imitate.main(["--resume", str(early), "--stop-after", "0"]) == 0
-    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(early / "checkpoint.pt")
+    a, b = load_checkpoint(whole / "checkpoint.pt"), load_checkpoint(early / "checkpoint.pt")
     assert all(torch.equal(v, b["model"][k]) for k, v in a["model"].items())
     (early / "checkpoint.pt").unlink()
     (early / "round0" / "episode0.npz").write_bytes(b"not an archive")  # a torn disk

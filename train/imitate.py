@@ -40,6 +40,7 @@ from hierzoo.agents.policy import (  # noqa: E402
 from hierzoo.atomic import atomic_write_text  # noqa: E402
 from hierzoo.evaluation.training_episodes import CASE14, SPLIT  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
+from hierzoo.training.checkpoints import new_run_dir  # noqa: E402
 from hierzoo.training.imitation import (  # noqa: E402
     EpisodeFileError,
     play_episode,
@@ -235,7 +236,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     start = 0
     out = Path(args.resume or args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        new_run_dir(out, bool(args.resume), (CHECKPOINT, "args.json"))
+    except CheckpointError as exc:
+        print(f"imitate.py: error: {exc}", file=sys.stderr)
+        return 2
 
     # Seeding, the student and its optimiser (a resumed run: the killed one's, after its
     # last saved round, with its data; killed in round 0, its arguments and episodes).

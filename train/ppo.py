@@ -51,6 +51,7 @@ from hierzoo.training.checkpoints import (  # noqa: E402
     code_version,
     load_initial_weights,
     load_training_checkpoint,
+    new_run_dir,
     rng_states,
     sampling_generators,
     set_rng_states,
@@ -233,8 +234,7 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     if args.resume:
         resumed, args = load_training_checkpoint(Path(args.resume), args, given, RESUMABLE,
                                                   "train/ppo.py")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = new_run_dir(Path(args.out), resumed is not None, (CHECKPOINT,))
     shield = shield_of(args)
     env_batch = args.num_envs * args.num_steps  # grid steps per update
     batch_size = env_batch * args.planners  # samples per update: one per planner and step
@@ -498,7 +498,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         train(args, given)
     except (CheckpointError, RayError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"ppo.py: error: {exc}", file=sys.stderr)
         return 2
     return 0
 

@@ -24,6 +24,7 @@ warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+import zipfile  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -119,13 +120,23 @@ def measure(ranker: CandidateRanker, states: list, ks: tuple[int, ...] = (1, 2, 
 def main(argv: list[str] | None = None) -> int:
     args, _ = cli.parse_args(Args, argv, __doc__.splitlines()[0])
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"rank_expert.py: error: cannot write --out {out}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     # 1. label: the expert's own predictions at its danger steps on the training pool
     try:
         earlier = [read_labels(Path(p)) for p in args.labels.split(",") if p]
-    except (OSError, KeyError, ValueError) as exc:
-        print(f"rank_expert.py: error: --labels {args.labels}: {exc}", file=sys.stderr)
+    except OSError as exc:
+        print(f"rank_expert.py: error: --labels {args.labels}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except (KeyError, ValueError, zipfile.BadZipFile, EOFError):  # numpy's words invite pickle
+        print(f"rank_expert.py: error: --labels {args.labels}: not a states.npz of "
+              "train/rank_expert.py (arrays sizes, rows, rho, episode); give that file",
+              file=sys.stderr)
         return 2
     states, n_episodes = collect(args) if args.play else ([], 0)
     # an earlier file's episodes are numbered after this run's (its own split stays whole)

@@ -92,8 +92,10 @@ class GuidedPlanner(PolicyPlanner):
         survives).
         ``optimised``: in danger, the relieving move of ``optim`` (redispatch, curtailment
         and storage sized by a DC program, :mod:`hierzoo.agents.optim`) is one more
-        candidate, played as the ``redispatch`` intent when predicted lower than the best
-        intent by ``min_gain``; below optim's ``rho_safe`` its recovery (back toward the
+        candidate, played as the ``redispatch`` intent when predicted below the best
+        intent's prediction plus penalty (below doing nothing by ``min_gain`` when no intent
+        beats it; the margin is the intents' alone, measured both ways on stress_val: the
+        same 52 episodes, docs/FORESIGHT.md); below optim's ``rho_safe`` its recovery (back toward the
         reference dispatch) is played when there is something to undo. A whole-grid
         operator: a zonal planner (``planners=N``) plays without it.
         ``policy_when_doomed``: with ``forecast_default`` expert, a step whose look-ahead finds
@@ -103,8 +105,9 @@ class GuidedPlanner(PolicyPlanner):
         (:class:`~hierzoo.agents.move_student.MoveStudent`): ``file`` (a name in
         ``checkpoints/`` or a path), ``top_k`` (its moves simulated at most), ``when``:
         ``first`` (its first safe move plays, the intents' search only when it has none) or
-        ``fallback`` (consulted only when the intents' best, do nothing included, is predicted
-        at or above max ρ 1 or unsafe) or ``doomed`` (with ``forecast_search``: its move is
+        ``fallback`` (consulted only when the intents' best is predicted, penalty included,
+        at or above max ρ 1 − ``min_gain``, or doing nothing, when no intent beats it, at or
+        above 1 or unsafe) or ``doomed`` (with ``forecast_search``: its move is
         the one tried where the default move's plan on forecasts dies, before any search:
         the states it was taught on)."""
         if mode != "hierarchical":
@@ -293,8 +296,8 @@ class GuidedPlanner(PolicyPlanner):
 
     def _or_optimised(self, best: int, score: float, context: PlannerContext,
                       mask: torch.Tensor) -> int:
-        """``best`` (priced ``score``), or optim's relieving move offered as the
-        ``redispatch`` intent when it is predicted lower by ``min_gain``."""
+        """``best`` (``score`` from :meth:`_best_of`), or optim's relieving move offered as
+        the ``redispatch`` intent when its prediction plus ``min_gain`` is below ``score``."""
         found = self._relieving_move(context, bool(mask[0, REDISPATCH]))
         if found is None or not found[1].max_rho + self.min_gain < score:
             return best
@@ -314,7 +317,8 @@ class GuidedPlanner(PolicyPlanner):
                  top_k: int) -> tuple[int, float]:
         """The least loaded of the policy's ``top_k`` legal acting intents, by prediction
         plus penalty, or do nothing (0) when none beats doing nothing by ``min_gain``; and
-        its priced score."""
+        the bar another candidate must pass: the winner's prediction plus penalty plus
+        ``min_gain`` (do nothing's prediction when no intent won)."""
         legal = [int(k) for k in np.argsort(-logits, kind="stable")
                  if k and mask[0, k] and math.isfinite(self.penalty[k])]
         noop, flows = context.predict_do_nothing()

@@ -37,6 +37,24 @@ def code_version() -> str:
     return git_version(short=False) or "unknown"
 
 
+def new_run_dir(out: Path, resuming: bool, marks: Collection[str] = ("checkpoint.pt",)) -> Path:
+    """``out``, created and checked writable, for a run. A new run (not ``resuming``) refuses
+    a directory holding another run's ``marks`` (files it would overwrite): one
+    :class:`~hierzoo.agents.policy.CheckpointError` naming the way out, before any work."""
+    held = [m for m in marks if (out / m).is_file()]
+    if held and not resuming:
+        raise CheckpointError(f"--out {out} already holds a run ({', '.join(held)}): --resume "
+                              f"{out} to continue it, or give another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-probe"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise CheckpointError(f"cannot write --out {out}: {exc.strerror or exc}") from None
+    return out
+
+
 def load_training_checkpoint(path: Path, args: A, given: Collection[str],
                              resumable: Collection[str], trainer: str) -> tuple[dict, A]:
     """The checkpoint to resume and the run's arguments, those of the killed run with the
