@@ -1,4 +1,4 @@
-"""Reproduce the paper's section VI: all six tables and its missing figures, in one command.
+"""Reproduce the paper's section VI (Tables I-VI) and its missing figures in one command, and the tables beyond it.
 
     python eval/paper.py [--quick] [--workers 2] --out DIR [--results-md docs/RESULTS.md]
         [--teacher docs/foresight/stress_wide.json]
@@ -545,8 +545,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
         teacher = teacher_option(args, planned_episodes(LOSSES_SCENARIO, sorted(
             {(t.episode, t.seed, t.max_steps) for t in tasks if t.scenario == LOSSES_SCENARIO})))
-        args.out.mkdir(parents=True, exist_ok=True)
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"cannot write --out {args.out}: {exc.strerror or exc}") from None
         check_writable(args.out / "paper.json")
+        if args.readme and not args.readme.is_file():
+            raise ValueError(f"--readme {args.readme}: no such file (give the README.md to update)")
         if args.readme and "<!-- headline:start -->" not in args.readme.read_text():
             raise ValueError(f"--readme {args.readme} has no <!-- headline:start --> block")
         run = run_identity({c: spec.describe() for c, spec in sorted(specs.items())},

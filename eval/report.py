@@ -32,6 +32,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.results and not args.curves:
         p.error("give results JSON files, or --curves RUN_DIR ...")
+    if args.html is not None and args.html.is_dir():
+        p.error(f"--html {args.html} is a directory: give a file name like report.html")
+    missing = [str(d) for d in args.traces if not d.is_dir()]
+    if missing:
+        p.error(f"--traces {' '.join(missing)}: no such directory (eval/evaluate.py --trace DIR "
+                "writes one)")
+    missing = [str(r) for r in args.curves if not (r / "progress.csv" if r.is_dir() else r).is_file()]
+    if missing:
+        p.error(f"--curves {' '.join(missing)}: neither a run directory with a progress.csv "
+                "nor a progress.csv (train/ppo.py and train/imitate.py write them)")
     try:
         if args.curves:
             args.out.mkdir(parents=True, exist_ok=True)

@@ -5,6 +5,7 @@ except under ``CI=true`` (``.ci/run`` installs both), where that is a failure.""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import tempfile
@@ -104,6 +105,36 @@ def test_chromium_draws_the_page_and_the_slider_moves_the_grid(page, tmp_path):
     image = Image.open(shot).convert("RGB")
     colours = image.getcolors(maxcolors=1 << 20)
     assert image.size == (1280, 900) and len(colours) > 50  # drawn, not blank
+
+
+def test_a_lost_episode_opens_where_it_was_lost(tmp_path):
+    """The grid once opened at step 0 whatever happened: the failure had to be found by hand."""
+    sync_playwright, reason = _browser()
+    if sync_playwright is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true needs the browser test: {reason}")
+        pytest.skip(reason)
+    path, html = tmp_path / "random.json", tmp_path / "lost.html"
+    assert evaluate(["--controller", "random", "--scenario", "stress", "--episodes", "1",
+                     "--max-steps", "30", "--trace", str(tmp_path / "T"), "--out", str(path),
+                     "--quiet"]) == 0
+    record = json.loads(path.read_text())["records"][0]
+    assert record["failure_mode"] != "time_limit"  # random moves, no shield: lost at once
+    assert report([str(path), "--html", str(html)]) == 0
+    with sync_playwright() as pw, tempfile.TemporaryDirectory() as profile:
+        browser = pw.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, headless=True, args=FLAGS)
+        try:
+            tab = browser.new_page()
+            tab.goto(html.as_uri())
+            tab.locator("section.episode .grid .gtitle").first.wait_for()
+            step = tab.evaluate("document.querySelector('section.episode').dataset.step")
+            hint = tab.locator("section.episode .hint").first.text_content()
+            title = tab.locator("section.episode .grid .gtitle").first.text_content()
+        finally:
+            browser.close()
+    assert 0 < int(step) <= record["steps"], (step, record["steps"])
+    assert "lost the grid" in hint and f"step {step}" in title
 
 
 def test_a_grid_without_a_layout_is_drawn_by_a_seeded_spring_layout():

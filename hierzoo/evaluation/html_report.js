@@ -82,7 +82,9 @@
     const maxRho = Math.max(...rho.filter((r, l) => status[l] === 1));
     const title = `${run.controller} — step ${t}` + (over ? " (game over)" :
                   `, max ρ ${maxRho.toFixed(3)}`) + (step > run.steps ? ` (ended at ${run.steps})` : "");
-    return {data, layout: {title: {text: title}, height: 420, margin: {l: 10, r: 10, t: 40, b: 10},
+    // title on the left: plotly's toolbar sits on the right and covered a centred title
+    return {data, layout: {title: {text: title, x: 0.01, xanchor: "left"}, height: 420,
+            margin: {l: 10, r: 10, t: 40, b: 10},
             xaxis: {visible: false}, yaxis: {visible: false, scaleanchor: "x"}, hovermode: "closest"}};
   }
 
@@ -93,10 +95,17 @@
     const longest = Math.max(...ep.runs.map((r) => r.steps));
     const ends = ep.runs.map((r) => `${r.controller}: ${r.failure_mode} after ${r.steps} steps` +
       (r.first_trip ? `, first trip line ${r.first_trip.line} (${r.first_trip.name}) at step ${r.first_trip.step}` : ""));
+    // a lost episode opens where it was lost (the first trip of the run that ended first, else
+    // its last step), not at step 0, so the reason is on screen without sliding
+    const lost = ep.runs.filter((r) => r.failure_mode !== "time_limit")
+      .sort((a, b) => a.steps - b.steps);
+    const first = lost.length ? lost[0] : null;
+    const start = first ? Math.max(0, first.first_trip ? first.first_trip.step : first.steps - 1) : 0;
+    const why = first ? ` (opened where ${first.controller} lost the grid; slide to replay)` : "";
     sec.innerHTML = `<h3>${esc(ep.scenario)} episode ${esc(ep.episode)} (${esc(ep.grid)}, ${ep.outage_line === null ? "no locked outage" : "outage line " + esc(ep.outage_line)})</h3>
       <p>${esc(ends.join("; "))}</p><div class="timeline"></div>
-      <label>step <input type="range" class="slider" min="0" max="${Number(longest)}" value="0">
-      <span class="step-label">0</span></label><div class="cols"></div>`;
+      <label>step <input type="range" class="slider" min="0" max="${Number(longest)}" value="${start}">
+      <span class="step-label">${start}</span><span class="hint">${esc(why)}</span></label><div class="cols"></div>`;
     root.appendChild(sec);
     const cols = sec.querySelector(".cols");
     const panes = ep.runs.map((run) => {
@@ -121,6 +130,6 @@
       Plotly.relayout(line, {"shapes[0].x0": step, "shapes[0].x1": step});
     }
     slider.addEventListener("input", () => show(Number(slider.value)));
-    show(0);
+    show(start);
   });
 })();
