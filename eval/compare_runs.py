@@ -25,6 +25,8 @@ from hierzoo.evaluation import journal as jr
 CLOCK_FIELDS = ("wall_s", "retries", "timeouts")
 #: Table columns that hold times (wall ms a step, seconds), not results.
 TIME_COLUMN = re.compile(r"\bms\b|wall|\bs\b|time", re.IGNORECASE)
+#: Differences printed (the count says how many there are).
+SHOWN = 20
 
 
 def records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
@@ -52,19 +54,22 @@ def table_rows(path: Path) -> dict[tuple[str, ...], list[tuple[str, ...]]]:
     return out
 
 
-def compare(old: Path, new: Path) -> tuple[int, list[str]]:
-    """How many episodes (or rows) were compared, and what differs."""
+def compare(old: Path, new: Path) -> tuple[int, list[str], int]:
+    """How many episodes (or rows) both hold, what differs among them, and (tables only)
+    how many rows of ``old`` ``new`` lacks (each is a difference too)."""
     if old.suffix == new.suffix == ".md":
         a, b = table_rows(old), table_rows(new)
-        return (sum(map(len, a.values())),
-                [f"row {k[-2]} | {k[-1]}: {v} in {old}, {b.get(k)} in {new}"
-                 for k, v in a.items() if b.get(k) != v])
+        both = [k for k in a if k in b]
+        missing = sum(len(v) for k, v in a.items() if k not in b)
+        return (sum(len(a[k]) for k in both),
+                [f"row {k[-2]} | {k[-1]}: {a[k]} in {old}, {b[k]} in {new}"
+                 for k in both if b[k] != a[k]], missing)
     a, b = records(old), records(new)
     common = sorted(set(a) & set(b))
     return len(common), [f"{k}: " + ", ".join(f"{f} {a[k].get(f)!r} -> {b[k].get(f)!r}"
                                               for f in sorted({*a[k], *b[k]})
                                               if a[k].get(f) != b[k].get(f))
-                         for k in common if a[k] != b[k]]
+                         for k in common if a[k] != b[k]], 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,15 +78,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("new", type=Path, help="the later run's records (or RESULTS.md)")
     args = p.parse_args(argv)
     try:
-        n, diffs = compare(args.old, args.new)
+        n, diffs, missing = compare(args.old, args.new)
     except (OSError, ValueError, KeyError) as exc:
         print(f"compare_runs.py: error: {exc}", file=sys.stderr)
         return 2
-    what = "table rows" if args.old.suffix == ".md" else "episodes in both runs"
-    print(f"{n} {what}; {len(diffs)} differ")
-    for line in diffs[:20]:
+    what = "table rows in both" if args.old.suffix == ".md" else "episodes in both runs"
+    print(f"{n} {what}; {len(diffs)} differ"
+          + (f"; {missing} rows of {args.old} are not in {args.new} (a run of fewer tables?)"
+             if missing else ""))
+    for line in diffs[:SHOWN]:
         print("  " + line)
-    return 0 if n and not diffs else 1
+    if len(diffs) > SHOWN:
+        print(f"  ... and {len(diffs) - SHOWN} more")
+    return 0 if n and not diffs and not missing else 1
 
 
 if __name__ == "__main__":

@@ -20,19 +20,23 @@ package's data, :mod:`hierzoo.data`), which the ``stress`` scenario and training
 
 from __future__ import annotations
 
-import argparse
-import json
-from collections import Counter
-from pathlib import Path
-from typing import Any
+import warnings
 
-import grid2op
-import lightsim2grid
-import numpy as np
-from tqdm import tqdm
+warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 
-from hierzoo.data import STRESS_CASES, STRESS_WIDE, data_dir
-from hierzoo.evaluation.stress_selection import (
+import argparse  # noqa: E402
+import json  # noqa: E402
+from collections import Counter  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import grid2op  # noqa: E402
+import lightsim2grid  # noqa: E402
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from hierzoo.data import STRESS_CASES, STRESS_WIDE, data_dir  # noqa: E402
+from hierzoo.evaluation.stress_selection import (  # noqa: E402
     SELECTION_RULE,
     choose_eval_cases,
     chronic_names,
@@ -41,8 +45,12 @@ from hierzoo.evaluation.stress_selection import (
     run_do_nothing,
     write_json_atomically,
 )
-from hierzoo.grid.grids import make_grid_env
-from hierzoo.grid.outages import InfeasibleOutageError, OutageCascadeError, reset_with_outage
+from hierzoo.grid.grids import make_grid_env  # noqa: E402
+from hierzoo.grid.outages import (  # noqa: E402
+    InfeasibleOutageError,
+    OutageCascadeError,
+    reset_with_outage,
+)
 
 GRID = "l2rpn_case14_sandbox"
 STARTS = (48, 144, 240, 336)

@@ -19,9 +19,9 @@ from __future__ import annotations
 import argparse
 import inspect
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
-from grid2op.Action import BaseAction
 
 import hierzoo
 from hierzoo.agents.forecast_foresight import ExactForecastForesight, ForecastForesight
@@ -29,6 +29,9 @@ from hierzoo.agents.foresight import ForesightPlanner
 from hierzoo.agents.foresight_labels import IntentForesight
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
+
+if TYPE_CHECKING:
+    from grid2op.Action import BaseAction
 
 TEACHERS = {"foresight": ForesightPlanner, "foresight_intents": IntentForesight,
             "foresight_forecast": ForecastForesight,

@@ -17,6 +17,11 @@ from hierzoo.actions.intents import INTENTS
 from hierzoo.agents.planners import RandomPlanner
 
 
+def rho(value: float) -> str:
+    """A max ρ for the log; hierzoo's NOT_PREDICTED (-1: nothing was simulated) as a dash."""
+    return f"{value:6.3f}" if value >= 0 else "     -"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grid", default="l2rpn_case14_sandbox")
@@ -42,7 +47,7 @@ def main() -> None:
             i = env.infos["shield_0"]
             verdict = ("accept", "veto", "replace")[action]
             print(f"step {int(i['step']):3d}  proposed {intent:16s} {verdict:7s}  "
-                  f"predicted max rho {i['proposal_rho']:6.3f} -> executed {i['executed_rho']:6.3f}"
+                  f"predicted max rho {rho(i['proposal_rho'])} -> executed {rho(i['executed_rho'])}"
                   f"  now {i['max_rho']:.3f}  sims {int(i['simulations']):2d}")
         else:
             action = planner.act(obs, env.unwrapped.planner_context(agent))

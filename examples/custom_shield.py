@@ -4,6 +4,8 @@ and never disconnect a line that carries little flow (it would not relieve anyth
     python examples/custom_shield.py
 """
 
+import argparse
+
 import numpy as np
 
 import hierzoo
@@ -27,6 +29,7 @@ class CautiousShield(Shield):
         return Verdict(self.fallback(), True, False, pred.max_rho, fallback.max_rho, sims + 1)
 
 
+argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # --help, no options
 env = hierzoo.env(grid="l2rpn_case14_sandbox", mode="flat", shield=CautiousShield(), max_steps=20)
 env.reset(seed=0)
 rng = np.random.default_rng(0)

@@ -60,3 +60,20 @@ def test_a_file_without_records_is_a_one_line_error(tmp_path, capsys):
     assert compare_runs.main([str(bad), str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "holds no records" in err[0]
+
+
+def test_rows_a_run_did_not_play_are_told_apart_from_rows_that_differ(tmp_path, capsys):
+    """A run of fewer tables once read as 158 differing rows, and a long list was cut silently."""
+    head = "| scenario | row | survival |\n|---|---|---|\n"
+    full, part, many = (tmp_path / f"{n}.md" for n in ("full", "part", "many"))
+    full.write_text(head + "| stress | `expert` | 16/20 |\n| stress | `donothing` | 8/20 |\n")
+    part.write_text(head + "| stress | `expert` | 16/20 |\n")
+    assert compare_runs.main([str(full), str(part)]) == 1
+    out = capsys.readouterr().out
+    assert "1 table rows in both; 0 differ; 1 rows of" in out and "not in" in out
+    rows = [f"| stress | `c{i}` | {i}/20 |\n" for i in range(25)]
+    full.write_text(head + "".join(rows))
+    many.write_text(head + "".join(r.replace("/20", "/21") for r in rows))
+    assert compare_runs.main([str(full), str(many)]) == 1
+    out = capsys.readouterr().out
+    assert "25 table rows in both; 25 differ" in out and "... and 5 more" in out

@@ -168,7 +168,9 @@ def save(out: Path, net: RowPolicy, optimizer: Any, args: Args, rnd: int,
 def problem(args: Args) -> str:
     """What is wrong with a combination of flags ("" when nothing is)."""
     if getattr(SCRIPTED.get(args.teacher), "mode", None) != "hierarchical":
-        return f"--teacher must be a scripted planner that plays intents, not {args.teacher!r}"
+        teachers = sorted(k for k, v in SCRIPTED.items() if getattr(v, "mode", None) == "hierarchical")
+        return (f"--teacher must be a scripted planner that plays intents ({', '.join(teachers)}), "
+                f"not {args.teacher!r}")
     if min(args.teacher_episodes, args.epochs, args.batch_size, args.workers) < 1:
         return "--teacher-episodes, --epochs, --batch-size and --workers must be >= 1"
     if args.task_timeout < 0:
@@ -295,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
                    round(sum(e["teacher_simulations"] for e in episodes) / steps, 2),
                    *(round(stats[k], 4) for k in ("accuracy", "danger_accuracy", "value_mse")),
                    round(time.time() - t0, 1)]
+            row = [x.item() if isinstance(x, np.generic) else x for x in row]  # plain numbers
             logger.log(dict(zip(COLUMNS, row, strict=True)))
             print("round", dict(zip(COLUMNS, row, strict=True)), flush=True)
             if rnd == args.stop_after:

@@ -285,6 +285,9 @@ def run_tasks(tasks: Sequence[Task], workers: int, bar: Any = None,
         if on_record is not None:
             on_record(rec)
         if bar is not None:
+            if hasattr(bar, "set_postfix_str"):  # which row is playing (a run of many rows)
+                bar.set_postfix_str(f"{rec.get('controller')} on {rec.get('scenario')}",
+                                    refresh=False)
             bar.update()
     return records
 
