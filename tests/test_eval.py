@@ -104,6 +104,21 @@ def test_results_files_fields_and_summary(tmp_path):
                                                           "res.json", "res.md"]
 
 
+def test_another_runs_results_are_never_overwritten(tmp_path, capsys):
+    """Another controller into the same --out once replaced its results silently; the same
+    run again (after a commit, say) still replaces its own."""
+    out = tmp_path / "res.json"
+    run = ["--scenario", "stress", "--episodes", "1", "--max-steps", "5", "--out", str(out)]
+    assert _run(["--controller", "expert", *run]) == 0
+    kept = out.read_text()
+    capsys.readouterr()
+    assert _run(["--controller", "donothing", *run]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "journals another run (it differs in controllers)" in err[0]
+    assert out.read_text() == kept
+    assert _run(["--controller", "expert", *run]) == 0
+
+
 @pytest.mark.slow
 def test_same_seed_same_records_with_one_or_two_workers(tmp_path):
     args = ["--controller", "random+shield", "--scenario", "nominal", "--episodes", "3",

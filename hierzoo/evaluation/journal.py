@@ -57,6 +57,20 @@ def read(path: Path, run: dict[str, Any]) -> dict[tuple[str, str, int], dict[str
     return records
 
 
+def other_run(path: Path, run: dict[str, Any]) -> list[str]:
+    """What the run journalled at ``path`` plays differently from ``run`` (its controllers,
+    scenarios, seed, ...; the code aside: a rerun after a commit replaces its own results);
+    empty when there is no journal there, or not a readable one."""
+    try:
+        head = json.loads(path.read_text().split("\n", 1)[0])
+    except (OSError, ValueError):
+        return []
+    theirs = head.get("run") if isinstance(head, dict) and head.get("journal") == MAGIC else None
+    if not isinstance(theirs, dict):
+        return []
+    return sorted(k for k in {*run, *theirs} if k != "code" and run.get(k) != theirs.get(k))
+
+
 class Journal:
     """Appends records to ``path`` (created with ``run`` as its first line, or continued)."""
 

@@ -46,6 +46,10 @@ def play(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
     on ``workers`` local processes or, with ``ray`` (an address, or ``local``), Ray actors;
     a worker that misses ``task_timeout`` seconds on an episode is killed and replaced."""
     tasks = [Task(*t) for t in tasks]
+    if not resume and (differs := jr.other_run(journal, run)):
+        raise jr.JournalError(f"{journal} journals another run (it differs in "
+                              f"{', '.join(differs)}): give another --out, or delete that "
+                              "run's files to replace them")
     done = jr.read(journal, run) if resume else {}
     todo = [t for t in tasks if (t.spec.name, t.scenario, t.episode) not in done]
     have = [done[k] for t in tasks if (k := (t.spec.name, t.scenario, t.episode)) in done]
