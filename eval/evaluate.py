@@ -43,9 +43,8 @@ from hierzoo.agents.policy import CheckpointError
 from hierzoo.evaluation import report
 from hierzoo.evaluation.episodes import RECORD_FIELDS, flow_fields
 from hierzoo.evaluation.journal import JournalError, journal_path
-from hierzoo.evaluation.journal import read as read_journal
 from hierzoo.evaluation.outputs import EvaluationError, check_writable, versions, write_results
-from hierzoo.evaluation.runner import play, run_identity
+from hierzoo.evaluation.runner import check_journal, play, run_identity
 from hierzoo.evaluation.scenarios import (
     GRID_PREFIX,
     Scenario,
@@ -55,7 +54,7 @@ from hierzoo.evaluation.scenarios import (
     grid_layout,
 )
 from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
-from hierzoo.workers import RayError
+from hierzoo.workers import RayError, connect
 
 
 # ----- command line -----------------------------------------------------------------------
@@ -132,8 +131,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     run = run_identity({spec.name: spec.describe()}, [scenario.name], args.seed, steps,
                        episodes=n)
     try:
-        if args.resume:  # refuse another run's journal before any bar is drawn
-            read_journal(journal_path(args.out), run)
+        # refuse another run's journal, and a Ray cluster that is not there, before any bar
+        check_journal(journal_path(args.out), run, args.resume)
+        if args.ray:
+            connect(args.ray, args.workers)
         with tqdm(total=n, desc=f"{spec.name} on {scenario.name}", unit="ep",
                   disable=args.quiet, file=sys.stderr) as bar:
             played = play(tasks, args.workers, journal_path(args.out), run, args.resume,

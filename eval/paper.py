@@ -60,10 +60,10 @@ from hierzoo.evaluation.losses import (
     planned_episodes,
 )
 from hierzoo.evaluation.outputs import check_writable, git_version, versions
-from hierzoo.evaluation.runner import Played, play, run_identity
+from hierzoo.evaluation.runner import Played, check_journal, play, run_identity
 from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
 from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
-from hierzoo.workers import RayError
+from hierzoo.workers import RayError, connect
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
 BASELINES = ("donothing", "reconnect", "expert", "random+shield")
@@ -290,6 +290,9 @@ def run_all(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
             resume: bool = False, ray: str | None = None,
             task_timeout: float | None = None) -> Played:
     """Play ``tasks``, the longest first so that every worker stays busy to the end."""
+    check_journal(journal, run, resume)  # one line before the bar: another run's, or not ours
+    if ray:
+        connect(ray, workers)
     with tqdm(total=len(tasks), desc="paper", unit="ep", file=sys.stderr) as bar:
         return play(sorted(tasks, key=_cost, reverse=True), workers, journal, run, resume,
                     ray, bar, task_timeout)

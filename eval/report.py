@@ -17,6 +17,21 @@ from hierzoo.evaluation.report import build_report, plot_learning_curves
 from hierzoo.evaluation.trace import TraceError
 
 
+def _problem(args: argparse.Namespace) -> str:
+    """What is wrong with the paths given ("" when nothing is), before anything is read."""
+    if args.html is not None and args.html.is_dir():
+        return f"--html {args.html} is a directory: give a file name like report.html"
+    missing = [str(d) for d in args.traces if not d.is_dir()]
+    if missing:
+        return (f"--traces {' '.join(missing)}: no such directory (eval/evaluate.py --trace DIR "
+                "writes one)")
+    missing = [str(r) for r in args.curves if not (r / "progress.csv" if r.is_dir() else r).is_file()]
+    if missing:
+        return (f"--curves {' '.join(missing)}: neither a run directory with a progress.csv "
+                "nor a progress.csv (train/ppo.py and train/imitate.py write them)")
+    return ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="report.py", description=__doc__.splitlines()[0])
     p.add_argument("results", nargs="*", type=Path, help="results JSON files of evaluate.py")
@@ -32,16 +47,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.results and not args.curves:
         p.error("give results JSON files, or --curves RUN_DIR ...")
-    if args.html is not None and args.html.is_dir():
-        p.error(f"--html {args.html} is a directory: give a file name like report.html")
-    missing = [str(d) for d in args.traces if not d.is_dir()]
-    if missing:
-        p.error(f"--traces {' '.join(missing)}: no such directory (eval/evaluate.py --trace DIR "
-                "writes one)")
-    missing = [str(r) for r in args.curves if not (r / "progress.csv" if r.is_dir() else r).is_file()]
-    if missing:
-        p.error(f"--curves {' '.join(missing)}: neither a run directory with a progress.csv "
-                "nor a progress.csv (train/ppo.py and train/imitate.py write them)")
+    problem = _problem(args)
+    if problem:
+        print(f"report.py: error: {problem}", file=sys.stderr)
+        return 2
     try:
         if args.curves:
             args.out.mkdir(parents=True, exist_ok=True)

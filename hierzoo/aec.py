@@ -67,6 +67,7 @@ from hierzoo.cycle import SHIELD_ACTIONS, Decision, DecisionCycle
 from hierzoo.env_options import check_env_options
 from hierzoo.grid.failures import FAILURE_MODES, classify
 from hierzoo.grid.grids import make_grid_env
+from hierzoo.grid.outages import has_locked_outages
 from hierzoo.grid.reset_options import ResetOptionError, check_reset_options, check_seed, reset_grid
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict
 
@@ -180,6 +181,9 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         are checked first (:mod:`hierzoo.grid.reset_options`): a bad one is a one-line
         ``ResetOptionError`` naming it and its valid range."""
         options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
+        if options.get("outage_lines") is not None and not has_locked_outages(self._grid_env):
+            raise ResetOptionError('reset option "outage_lines" needs an env built with '
+                                   "hierzoo.env(..., locked_outages=True)")
         if seed is not None:
             self._grid_env.seed(check_seed(seed))  # ResetOptionError if bad
         self.cycle.override = None  # a teacher's action of an episode that ended in error
@@ -191,11 +195,8 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
                           "hierzoo adds 'outage_lines'", stacklevel=2)
             options = {k: v for k, v in options.items() if k in known}
         if outage is not None:
-            from hierzoo.grid.outages import has_locked_outages, reset_with_outage
+            from hierzoo.grid.outages import reset_with_outage
 
-            if not has_locked_outages(self._grid_env):
-                raise ResetOptionError('reset option "outage_lines" needs an env built with '
-                                       "hierzoo.env(..., locked_outages=True)")
             self._obs = reset_with_outage(self._grid_env, list(outage), options)
         else:
             self._obs = reset_grid(self._grid_env, options)  # ResetOptionError if it fails

@@ -303,8 +303,8 @@ class RayEngine:
                 and time.time() < deadline:
             time.sleep(0.2)
         if free < num_cpus:  # the actors would wait for CPUs forever
-            raise RuntimeError(f"--ray {address}: {num_cpus} actors need as many free CPUs, "
-                               f"the cluster has {free:g}")
+            raise RayError(f"--ray {address}: {num_cpus} actors need as many free CPUs, "
+                           f"the cluster has {free:g}")
 
     def start(self, task: Callable, initializer: Callable | None, initargs: tuple) -> _Actor:
         return _Actor(self.remote.remote(task, initializer, initargs))

@@ -112,11 +112,20 @@ def test_another_runs_results_are_never_overwritten(tmp_path, capsys):
     assert _run(["--controller", "expert", *run]) == 0
     kept = out.read_text()
     capsys.readouterr()
-    assert _run(["--controller", "donothing", *run]) == 2
+    assert evaluate.main(["--controller", "donothing", *run]) == 2  # with its bar: not drawn
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "journals another run (it differs in controllers)" in err[0]
     assert out.read_text() == kept
     assert _run(["--controller", "expert", *run]) == 0
+    # the same learned controller after its checkpoint changed (more training): replaced too
+    policy, out2 = tmp_path / "p.pt", tmp_path / "learned.json"
+    learned = ["--controller", "hier+shield", "--checkpoint", str(policy), *run[:-1], str(out2)]
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        net = RowPolicy(hidden=8)
+        save_checkpoint(policy, {"model": net.state_dict(), "config": net.config(),
+                                 "mode": "hierarchical"})
+        assert _run(learned) == 0
 
 
 @pytest.mark.slow

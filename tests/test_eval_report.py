@@ -44,7 +44,9 @@ def test_report_from_result_files(tmp_path):
 
 
 @pytest.mark.parametrize("text", ["{not json", "[1, 2]", '{"records": []}',
-                                  '{"scenario": "stress", "controller": "x", "records": []}'])
+                                  '{"scenario": "stress", "controller": "x", "records": []}',
+                                  '{"records": {"stress": [1, 2]}}',
+                                  '{"records": {"stress": {"expert": [{"steps": 3}]}}}'])
 def test_report_bad_file_is_one_line(tmp_path, capsys, text):
     """JSON that is no results file was a TypeError traceback, or "KeyError: 'scenario'"."""
     bad = tmp_path / "bad.json"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -69,7 +70,7 @@ def test_the_student_simulates_its_first_few_and_plays_a_move_it_may(tmp_path):
         resolve_controller("move_student", tmp_path / "narrow.pt")
     save_ranker(tmp_path / "edited.pt", CandidateRanker(hidden=8, row_dim=MOVE_ROW_DIM),
                 deploy={"top_k": "3"})  # a hand-edited key: refused by name, not at a step
-    with pytest.raises(CheckpointError, match="top_k, width and max_disconnections must be integers"):
+    with pytest.raises(CheckpointError, match="top_k must be an integer, got '3'"):
         resolve_controller("move_student", tmp_path / "edited.pt")
 
 
@@ -122,3 +123,7 @@ def test_the_script_learns_from_the_teachers_labels(tmp_path):
     assert MoveStudent.from_checkpoint(out / "student.pt").student.members == 2
     assert MoveStudent.from_checkpoint(out / "student.pt").pool == "searched"  # as it was taught
     assert imitate_moves.main(["--labels", str(tmp_path / "none"), "--out", str(out)]) == 2
+    torn = tmp_path / "torn"  # a torn episode file was a zipfile.BadZipFile traceback
+    shutil.copytree(labels, torn)
+    next((torn / "episodes").glob("*.npz")).write_bytes(b"PK\x03\x04 torn")
+    assert imitate_moves.main(["--labels", str(torn), "--out", str(out)]) == 2

@@ -268,11 +268,12 @@ def test_validation_logs_learning_curves_and_leaves_the_run_alone(tmp_path, refe
 
 
 @pytest.mark.parametrize(("flags", "problem"), [
-    (["--num-minibatches", "0"], "--num-minibatches must be >= 1"),  # was: ZeroDivisionError
+    (["--num-minibatches", "0"], "--num-minibatches must be >= 1, not 0"),  # was: ZeroDivisionError
     (["--grid", "bogus"], "--grid 'bogus' is not bundled"),  # was: a worker's traceback
     (["--shield", "bogus"], "--shield must be auto or one of none"),  # was: a worker's traceback
     (["--save-every", "0"], "--save-every must be >= 1"),  # was: update % 0 after an update
-    (["--outage-frac", "1.5"], "--outage-frac in [0, 1]"),
+    (["--outage-frac", "1.5"], "--outage-frac must be in [0, 1], not 1.5"),
+    (["--eval-episodes", "-1"], "--eval-episodes must be >= 1, not -1"),  # was: empty val_* columns
 ])
 def test_bad_flags_are_refused_before_any_worker_starts(flags, problem, capsys):
     with pytest.raises(SystemExit) as stop:

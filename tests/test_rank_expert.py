@@ -84,7 +84,7 @@ def test_the_ranked_expert_simulates_only_its_first_few_and_equals_the_expert_un
         ExpertPlanner(rank_top=0)
 
 
-def test_the_script_labels_the_pool_trains_and_saves_a_ranker_that_loads(tmp_path):
+def test_the_script_labels_the_pool_trains_and_saves_a_ranker_that_loads(tmp_path, capsys):
     out = tmp_path / "run"
     assert rank_expert.main(["--out", str(out), "--episodes", "4", "--epochs", "3",
                              "--eval-every", "1", "--workers", "1", "--shifts", "12"]) == 0
@@ -102,6 +102,14 @@ def test_the_script_labels_the_pool_trains_and_saves_a_ranker_that_loads(tmp_pat
     assert json.loads((again / "metrics.json").read_text())["held_out"] == metrics["held_out"]
     assert rank_expert.main(["--out", str(again), "--labels", str(tmp_path / "none.npz"),
                              "--no-play"]) == 2
+    capsys.readouterr()
+    text = tmp_path / "text.npz"  # numpy's own message invited allow_pickle=True
+    text.write_text("not an archive")
+    assert rank_expert.main(["--out", str(again), "--labels", f"{out / 'states.npz'},{text}",
+                             "--no-play"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"rank_expert.py: error: --labels {text} is not a states.npz of "
+                   "train/rank_expert.py (not a numpy archive of plain arrays): give that file"]
 
 
 def test_a_bad_ranker_file_is_one_clear_error(tmp_path):

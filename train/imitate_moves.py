@@ -40,8 +40,11 @@ from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker  # noqa: 
 from hierzoo.agents.foresight_moves import episode_files, move_json, states_with_moves  # noqa: E402
 from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows  # noqa: E402
 from hierzoo.agents.move_student import listed_moves  # noqa: E402
+from hierzoo.agents.policy import CheckpointError  # noqa: E402
 from hierzoo.atomic import atomic_write  # noqa: E402
+from hierzoo.npz import NpzError, read_npz  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
+from hierzoo.training.checkpoints import new_run_dir  # noqa: E402
 from hierzoo.training.listwise import soft_label, split_by_episode, train_epoch, write_curve  # noqa: E402
 from hierzoo.training.rank_data import pool_episodes  # noqa: E402
 
@@ -106,12 +109,19 @@ def read_states(runs: list[Path], negatives: bool = False, min_lookahead: int = 
     states = []
     for k, run in enumerate(runs):
         files = episode_files(run)
-        shifts = tuple(int(s) for s in json.loads((run / "args.json").read_text())["shifts"].split(","))
+        try:
+            shifts = tuple(int(s) for s in json.loads((run / "args.json").read_text())["shifts"].split(","))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            raise NpzError(f"--labels {run}: no readable args.json with shifts: not a run "
+                           "directory of train/label_moves.py") from None
         env = hierzoo.raw_env(**pool_episodes(shifts).env_kwargs(), mode="hierarchical", shield="none")
         env.reset(seed=0)
         for path in tqdm(files, desc=f"label files of {run}"):
-            with np.load(path, allow_pickle=False) as d:
+            d = read_npz(path, "an episode of train/label_moves.py")
+            try:
                 states += _states_with_moves(env, d, k * 10000 + int(path.stem), negatives, min_lookahead)
+            except KeyError as exc:
+                raise NpzError(f"{path} is not an episode of train/label_moves.py (no {exc})") from None
         env.close()
     return states
 
@@ -156,14 +166,19 @@ def measure(student: CandidateRanker, states: list[LabelledState]) -> dict[str, 
 def main(argv: list[str] | None = None) -> int:
     args, _ = cli.parse_args(Args, argv, __doc__.splitlines()[0])
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     # 1. the labels: rows of the moves rolled out at each searched state, and their futures
     try:
         states = read_states([Path(p) for p in args.labels.split(",")], args.negatives,
                              args.min_lookahead)
-    except (OSError, KeyError, ValueError) as exc:
-        print(f"imitate_moves.py: error: --labels {args.labels}: {exc}", file=sys.stderr)
+        new_run_dir(out, False, ())  # writable (no --resume here: a run again replaces its files)
+    except OSError as exc:
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"imitate_moves.py: error: --labels {args.labels}: {exc.strerror or exc}{where}",
+              file=sys.stderr)
+        return 2
+    except (NpzError, CheckpointError) as exc:
+        print(f"imitate_moves.py: error: {exc}", file=sys.stderr)
         return 2
     if len(states) < 2:
         print(f"imitate_moves.py: error: {args.labels} holds {len(states)} searched state with a "

@@ -68,12 +68,24 @@ def main(argv: list[str] | None = None) -> int:
     args, _ = cli.parse_args(Args, argv, __doc__.splitlines()[0])
     out = Path(args.out)
     saved = out / "args.json"
-    if saved.is_file() and json.loads(saved.read_text()) | {"workers": args.workers} != asdict(args):
+    try:
+        theirs = json.loads(saved.read_text()) if saved.is_file() else None
+    except (OSError, ValueError):
+        print(f"label_moves.py: error: {saved} is unreadable: give another --out, or delete it "
+              "to start that run again", file=sys.stderr)
+        return 2
+    if theirs is not None and (not isinstance(theirs, dict)
+                               or theirs | {"workers": args.workers} != asdict(args)):
         print(f"label_moves.py: error: {out} holds a run with other arguments ({saved}): "
               "give another --out, or the same arguments to resume it", file=sys.stderr)
         return 2
-    (out / "episodes").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(saved, json.dumps(asdict(args), indent=1) + "\n")
+    try:
+        (out / "episodes").mkdir(parents=True, exist_ok=True)
+        atomic_write_text(saved, json.dumps(asdict(args), indent=1) + "\n")
+    except OSError as exc:
+        print(f"label_moves.py: error: cannot write --out {out}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
     shifts = tuple(int(s) for s in args.shifts.split(","))
     n = len(pool_episodes(shifts).episodes)
     n = min(n, args.episodes) if args.episodes else n

@@ -36,6 +36,7 @@ from hierzoo.agents.policy import (  # noqa: E402
     CheckpointError,
     RolloutActor,
     RowPolicy,
+    checkpoint_file,
     sample_action,
     save_checkpoint,
 )
@@ -176,9 +177,13 @@ def problem(args: Args) -> str:
              ("num_minibatches", "save_every", "budget", "hidden", "max_steps", "update_epochs")
              if getattr(args, name) < 1]
     if small:
-        return f"{', '.join(small)} must be >= 1"
-    if args.eval_every < 0 or args.eval_episodes < 1 or not 0 <= args.outage_frac <= 1:
-        return "--eval-every must be >= 0, --eval-episodes >= 1 and --outage-frac in [0, 1]"
+        return f"{small[0]} must be >= 1, not {getattr(args, small[0][2:].replace('-', '_'))}"
+    if args.eval_every < 0:
+        return f"--eval-every must be >= 0 (0: never), not {args.eval_every}"
+    if args.eval_episodes < 1:
+        return f"--eval-episodes must be >= 1, not {args.eval_episodes}"
+    if not 0 <= args.outage_frac <= 1:
+        return f"--outage-frac must be in [0, 1], not {args.outage_frac}"
     if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
         return "--num-minibatches must divide num_envs * num_steps * planners"
     return ""
@@ -234,7 +239,9 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     if args.resume:
         resumed, args = load_training_checkpoint(Path(args.resume), args, given, RESUMABLE,
                                                   "train/ppo.py")
-    out = new_run_dir(Path(args.out), resumed is not None, (CHECKPOINT,))
+    # a resume writes into its own run's directory, or into one holding no run (--out)
+    own = resumed is not None and Path(args.out).resolve() == checkpoint_file(Path(args.resume)).parent.resolve()
+    out = new_run_dir(Path(args.out), own, (CHECKPOINT,))
     shield = shield_of(args)
     env_batch = args.num_envs * args.num_steps  # grid steps per update
     batch_size = env_batch * args.planners  # samples per update: one per planner and step

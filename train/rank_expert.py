@@ -24,7 +24,6 @@ warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import zipfile  # noqa: E402
 from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -33,8 +32,11 @@ import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker  # noqa: E402
+from hierzoo.agents.policy import CheckpointError  # noqa: E402
 from hierzoo.atomic import atomic_write  # noqa: E402
+from hierzoo.npz import NpzError, read_npz  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
+from hierzoo.training.checkpoints import new_run_dir  # noqa: E402
 from hierzoo.training.listwise import soft_label, split_by_episode, train_epoch, write_curve  # noqa: E402
 from hierzoo.training.rank_data import collect_episode, pool_episodes  # noqa: E402
 from hierzoo.workers import WorkerPool  # noqa: E402
@@ -95,10 +97,10 @@ def collect(args: Args) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
 
 def read_labels(path: Path) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
     """The danger states of a states.npz (plain arrays, read without pickle)."""
-    with np.load(path, allow_pickle=False) as d:
-        ends = np.cumsum(d["sizes"])
-        rows, rho = np.split(d["rows"], ends[:-1]), np.split(d["rho"], ends[:-1])
-        episodes = d["episode"]
+    d = read_npz(path, "a states.npz of train/rank_expert.py", ("sizes", "rows", "rho", "episode"))
+    ends = np.cumsum(d["sizes"])
+    rows, rho = np.split(d["rows"], ends[:-1]), np.split(d["rho"], ends[:-1])
+    episodes = d["episode"]
     return [(int(e), r, h) for e, r, h in zip(episodes, rows, rho, strict=True)], len(set(episodes.tolist()))
 
 
@@ -120,23 +122,22 @@ def measure(ranker: CandidateRanker, states: list, ks: tuple[int, ...] = (1, 2, 
 def main(argv: list[str] | None = None) -> int:
     args, _ = cli.parse_args(Args, argv, __doc__.splitlines()[0])
     out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"rank_expert.py: error: cannot write --out {out}: {exc.strerror or exc}",
-              file=sys.stderr)
-        return 2
     t0 = time.perf_counter()
     # 1. label: the expert's own predictions at its danger steps on the training pool
+    earlier = []
+    for p in (p for p in args.labels.split(",") if p):
+        try:
+            earlier.append(read_labels(Path(p)))
+        except OSError as exc:
+            print(f"rank_expert.py: error: --labels {p}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
+        except NpzError as exc:
+            print(f"rank_expert.py: error: --labels {exc}: give that file", file=sys.stderr)
+            return 2
     try:
-        earlier = [read_labels(Path(p)) for p in args.labels.split(",") if p]
-    except OSError as exc:
-        print(f"rank_expert.py: error: --labels {args.labels}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    except (KeyError, ValueError, zipfile.BadZipFile, EOFError):  # numpy's words invite pickle
-        print(f"rank_expert.py: error: --labels {args.labels}: not a states.npz of "
-              "train/rank_expert.py (arrays sizes, rows, rho, episode); give that file",
-              file=sys.stderr)
+        new_run_dir(out, False, ())  # writable (no --resume here: a run again replaces its files)
+    except CheckpointError as exc:
+        print(f"rank_expert.py: error: {exc}", file=sys.stderr)
         return 2
     states, n_episodes = collect(args) if args.play else ([], 0)
     # an earlier file's episodes are numbered after this run's (its own split stays whole)

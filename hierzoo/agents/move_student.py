@@ -21,6 +21,7 @@ mask forbids is skipped.
 
 from __future__ import annotations
 
+import numbers
 import os
 
 import numpy as np
@@ -65,9 +66,10 @@ class MoveStudent(Planner):
         every candidate simulated, do nothing and the ``width - 1`` predicted least loaded
         kept, and the student chooses among them, as it was taught: a power flow a
         candidate)."""
-        if any(isinstance(v, bool) or not isinstance(v, int) for v in (top_k, width, max_disconnections)):
-            raise ValueError(f"top_k, width and max_disconnections must be integers, got "
-                             f"{top_k!r}, {width!r}, {max_disconnections!r}")
+        for name, value in (("top_k", top_k), ("width", width),
+                            ("max_disconnections", max_disconnections)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ValueError(f"{name} must be an integer, got {value!r}")
         checked_numbers(rho_danger=rho_danger)
         if pool not in ("listed", "searched"):
             raise ValueError(f"pool must be 'listed' or 'searched', got {pool!r}")

@@ -41,10 +41,12 @@ def read(path: Path, run: dict[str, Any]) -> dict[tuple[str, str, int], dict[str
     if not isinstance(head, dict) or head.get("journal") != MAGIC:
         raise JournalError(f"{path} is not a hierzoo journal: remove it or pick another --out")
     if head.get("run") != run:
-        diff = sorted(k for k in {*run, *head.get("run", {})}
-                      if run.get(k) != head.get("run", {}).get(k))
+        theirs = head.get("run") if isinstance(head.get("run"), dict) else {}
+        diff = _differing(run, theirs)
+        way = ("without --resume, to play it again on them" if not _played_differently(run, theirs)
+               else "or give another --out")
         raise JournalError(f"{path} belongs to another run (differs in {', '.join(diff)}): "
-                           "rerun with the same options and code, or without --resume")
+                           f"resume it with the same options, code and checkpoints, {way}")
     records: dict[tuple[str, str, int], dict[str, Any]] = {}
     for number, line in enumerate(lines[1:], start=2):
         try:
@@ -57,18 +59,42 @@ def read(path: Path, run: dict[str, Any]) -> dict[tuple[str, str, int], dict[str
     return records
 
 
+#: What a run may change and still replace its own results: the code (a rerun after a
+#: commit) and its checkpoints' files (a run evaluated again after more training).
+REPLAYABLE = ("code",)
+CHECKPOINT_KEYS = ("checkpoint", "checkpoint_sha256")
+
+
+def _differing(run: dict[str, Any], theirs: dict[str, Any]) -> list[str]:
+    return sorted(k for k in {*run, *theirs} if run.get(k) != theirs.get(k))
+
+
+def _played(run: dict[str, Any]) -> dict[str, Any]:
+    """``run`` without what a rerun of the same run may change (:data:`REPLAYABLE`, and each
+    controller's checkpoint file and digest)."""
+    out = {k: v for k, v in run.items() if k not in REPLAYABLE}
+    if isinstance(out.get("controllers"), dict):
+        out["controllers"] = {name: ({k: v for k, v in spec.items() if k not in CHECKPOINT_KEYS}
+                                     if isinstance(spec, dict) else spec)
+                              for name, spec in out["controllers"].items()}
+    return out
+
+
+def _played_differently(run: dict[str, Any], theirs: dict[str, Any]) -> list[str]:
+    return _differing(_played(run), _played(theirs))
+
+
 def other_run(path: Path, run: dict[str, Any]) -> list[str]:
     """What the run journalled at ``path`` plays differently from ``run`` (its controllers,
-    scenarios, seed, ...; the code aside: a rerun after a commit replaces its own results);
-    empty when there is no journal there, or not a readable one."""
+    scenarios, seed, ...; not the code or a controller's checkpoint file, so a rerun after a
+    commit or after more training replaces its own results); empty when there is no journal
+    there, or not a readable one."""
     try:
         head = json.loads(path.read_text().split("\n", 1)[0])
     except (OSError, ValueError):
         return []
     theirs = head.get("run") if isinstance(head, dict) and head.get("journal") == MAGIC else None
-    if not isinstance(theirs, dict):
-        return []
-    return sorted(k for k in {*run, *theirs} if k != "code" and run.get(k) != theirs.get(k))
+    return _played_differently(run, theirs) if isinstance(theirs, dict) else []
 
 
 class Journal:

@@ -313,15 +313,24 @@ def read_results(paths: Sequence[Path]) -> list[Run]:
         if (isinstance(records, list) and isinstance(doc.get("scenario"), dict)
                 and isinstance(doc.get("controller"), dict) and "name" in doc["scenario"]
                 and "name" in doc["controller"]):
-            runs.append((doc["scenario"]["name"], doc["controller"]["name"], records, doc, p))
-        elif isinstance(records, dict):  # paper.json: scenario -> controller -> records
-            runs += [(scen, ctrl, recs, doc, p)
+            found = [(doc["scenario"]["name"], doc["controller"]["name"], records, doc, p)]
+        elif isinstance(records, dict) and all(isinstance(c, dict) for c in records.values()):
+            found = [(scen, ctrl, recs, doc, p)  # paper.json: scenario -> controller -> records
                      for scen, ctrls in records.items() for ctrl, recs in ctrls.items()]
         else:
+            found = []
+        if not found or not all(_are_records(r[2]) for r in found):
             raise ValueError(f"{p}: not a results JSON of eval/evaluate.py or eval/paper.py "
-                             "(no scenario, controller and records): give the --out file of "
-                             "one of them")
+                             "(no scenario, controller and records of episodes): give the "
+                             "--out file of one of them")
+        runs += found
     return runs
+
+
+def _are_records(records: Any) -> bool:
+    """A list of episode records (each with its episode, survival and steps)?"""
+    return isinstance(records, list) and all(
+        isinstance(r, dict) and {"episode", "survived", "steps"} <= set(r) for r in records)
 
 
 def build_report(paths: Sequence[Path], out: Path) -> Path:

@@ -39,6 +39,18 @@ def run_identity(controllers: dict[str, Any], scenarios: list[str], seed: int,
             "max_steps": max_steps, "code": git_version(short=False), **extra}
 
 
+def check_journal(journal: Path, run: dict[str, Any], resume: bool) -> None:
+    """A one-line :class:`~hierzoo.evaluation.journal.JournalError` when the journal at
+    ``journal`` is not ``run``'s to resume (``resume``), or is another run's to replace (the
+    CLIs call it before drawing a progress bar; :func:`play` again)."""
+    if resume:
+        jr.read(journal, run)
+    elif differs := jr.other_run(journal, run):
+        raise jr.JournalError(f"{journal} journals another run (it differs in "
+                              f"{', '.join(differs)}): give another --out, or delete that "
+                              "run's files to replace them")
+
+
 def play(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
          resume: bool = False, ray: str | None = None, bar: Any = None,
          task_timeout: float | None = None) -> Played:
@@ -46,10 +58,7 @@ def play(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
     on ``workers`` local processes or, with ``ray`` (an address, or ``local``), Ray actors;
     a worker that misses ``task_timeout`` seconds on an episode is killed and replaced."""
     tasks = [Task(*t) for t in tasks]
-    if not resume and (differs := jr.other_run(journal, run)):
-        raise jr.JournalError(f"{journal} journals another run (it differs in "
-                              f"{', '.join(differs)}): give another --out, or delete that "
-                              "run's files to replace them")
+    check_journal(journal, run, resume)
     done = jr.read(journal, run) if resume else {}
     todo = [t for t in tasks if (t.spec.name, t.scenario, t.episode) not in done]
     have = [done[k] for t in tasks if (k := (t.spec.name, t.scenario, t.episode)) in done]

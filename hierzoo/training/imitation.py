@@ -24,6 +24,7 @@ from hierzoo.agents.privileged import bind_privileged
 from hierzoo.agents.teacher import teacher_target
 from hierzoo.atomic import atomic_write
 from hierzoo.evaluation.training_episodes import CASE14, training_pool
+from hierzoo.npz import NpzError, read_npz
 from hierzoo.training.collector import EpisodeRunner
 from hierzoo.workers import WorkerPool
 
@@ -153,11 +154,11 @@ class EpisodeFileError(ValueError):
 def load_episode(path: Path) -> dict[str, Any]:
     """An episode written by :func:`save_episode` (data only: no pickled object is read)."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            episode: dict[str, Any] = {k: data[k] for k in data.files}
-    except (OSError, ValueError, KeyError) as exc:
+        episode: dict[str, Any] = read_npz(path, "a saved imitation episode",
+                                           ("game_over", "length", "teacher_simulations", "options"))
+    except (OSError, NpzError) as exc:
         raise EpisodeFileError(f"{path} is no saved imitation episode ({exc}); delete it to play the "
-                         "episode again") from None
+                               "episode again") from None
     for k in ("game_over", "length", "teacher_simulations"):
         episode[k] = episode[k].item()
     episode["options"] = json.loads(str(episode["options"]))
