@@ -46,6 +46,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import socket
 import sys
 import time
 import traceback
@@ -238,6 +239,7 @@ def connect(address: str, num_cpus: int) -> Any:
             ray.init(num_cpus=num_cpus, runtime_env={"env_vars": {"PYTHONPATH": path}},
                      _system_config={"worker_niceness": WORKER_NICENESS}, **kwargs)
         else:
+            _reachable(address)
             try:
                 ray.init(address=address, **kwargs)
             except (ValueError, ConnectionError) as exc:
@@ -246,6 +248,21 @@ def connect(address: str, num_cpus: int) -> Any:
                                "'local' (a cluster of this machine), 'auto' or host:port of "
                                "a running head node") from None
     return ray
+
+
+def _reachable(address: str, timeout: float = 5.0) -> None:
+    """A :class:`RayError` at once when nothing listens at a ``host:port`` address (Ray
+    itself retries for minutes before it says so); other forms (``auto``) are Ray's to
+    resolve."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise RayError(f"--ray {address!r}: nothing listens there ({exc.strerror or exc}): "
+                       "start the head node (ray start --head) or give 'local' for a cluster "
+                       "of this machine") from None
 
 
 def ray_cpus(address: str, num_cpus: int) -> int:

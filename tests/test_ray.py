@@ -27,7 +27,11 @@ def cluster():
     assert not ray.is_initialized()
 
 
-def test_a_bad_ray_address_is_one_line_naming_the_way_out(tmp_path):
+@pytest.mark.parametrize(("address", "problem"), [
+    ("bogus", "no Ray cluster there"),
+    ("127.0.0.1:1", "nothing listens there"),  # was: minutes of Ray's own retries
+])
+def test_a_bad_ray_address_is_one_line_naming_the_way_out(tmp_path, address, problem):
     """(A subprocess: in a test process Ray may already be initialised by the cluster.)"""
     import subprocess
     import sys
@@ -36,12 +40,11 @@ def test_a_bad_ray_address_is_one_line_naming_the_way_out(tmp_path):
     script = Path(__file__).resolve().parent.parent / "eval" / "evaluate.py"
     done = subprocess.run([sys.executable, str(script), "--controller", "expert", "--scenario",
                            "stress", "--episodes", "1", "--out", str(tmp_path / "r.json"),
-                           "--quiet", "--ray", "bogus"], capture_output=True, text=True,
-                          timeout=300)
+                           "--ray", address], capture_output=True, text=True, timeout=300)
     assert done.returncode == 2
-    assert done.stderr.strip().splitlines()[-1].startswith(
-        "evaluate.py: error: --ray 'bogus': no Ray cluster there")
-    assert "Traceback" not in done.stderr and "'local'" in done.stderr
+    lines = done.stderr.strip().splitlines()  # one line, before any progress bar
+    assert len(lines) == 1 and lines[0].startswith(f"evaluate.py: error: --ray {address!r}: {problem}")
+    assert "'local'" in lines[0]
 
 
 def _tasks(n: int):
