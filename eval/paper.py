@@ -548,6 +548,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
         teacher = teacher_option(args, planned_episodes(LOSSES_SCENARIO, sorted(
             {(t.episode, t.seed, t.max_steps) for t in tasks if t.scenario == LOSSES_SCENARIO})))
+        if args.ray:  # a cluster that is not there: one line, and no --out left behind
+            connect(args.ray, args.workers)
         try:
             args.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

@@ -60,7 +60,7 @@ from hierzoo.training.checkpoints import (  # noqa: E402
 from hierzoo.training.collector import Rollouts  # noqa: E402
 from hierzoo.training.logging import Logger  # noqa: E402
 from hierzoo.training.validation import Validator  # noqa: E402
-from hierzoo.workers import RayError  # noqa: E402
+from hierzoo.workers import RayError, connect  # noqa: E402
 
 CHECKPOINT = RUN_CHECKPOINT
 #: Flags that may differ between a run and its resumption; every other one must match.
@@ -239,6 +239,8 @@ def train(args: Args, given: set[str] | None = None) -> Path:
     if args.resume:
         resumed, args = load_training_checkpoint(Path(args.resume), args, given, RESUMABLE,
                                                   "train/ppo.py")
+    if args.ray:  # a cluster that is not there: one line, and no --out left behind
+        connect(args.ray, args.num_envs)
     # a resume writes into its own run's directory, or into one holding no run (--out)
     own = resumed is not None and Path(args.out).resolve() == checkpoint_file(Path(args.resume)).parent.resolve()
     out = new_run_dir(Path(args.out), own, (CHECKPOINT,))
