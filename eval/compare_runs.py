@@ -37,10 +37,14 @@ def records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
 
 
 def table_rows(path: Path) -> dict[tuple[str, ...], list[tuple[str, ...]]]:
-    """Every Markdown table row, keyed by its header and first two cells, time columns out."""
+    """Every Markdown table row, keyed by the heading above its table (several tables share
+    a header), its header and its first two cells, time columns out."""
     out: dict[tuple[str, ...], list[tuple[str, ...]]] = {}
     header: list[str] | None = None
+    heading = ""
     for line in path.read_text().splitlines():
+        if line.startswith("#"):
+            heading = line.lstrip("#").strip()
         if not line.startswith("|"):
             header = None
             continue
@@ -49,7 +53,7 @@ def table_rows(path: Path) -> dict[tuple[str, ...], list[tuple[str, ...]]]:
             header = cells
         elif not set("".join(cells)) <= set("-: "):
             keep = [i for i, h in enumerate(header) if not TIME_COLUMN.search(h)]
-            key = (*header, *cells[:2])
+            key = (heading, *header, *cells[:2])
             out.setdefault(key, []).append(tuple(cells[i] for i in keep if i < len(cells)))
     return out
 

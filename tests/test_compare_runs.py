@@ -77,3 +77,15 @@ def test_rows_a_run_did_not_play_are_told_apart_from_rows_that_differ(tmp_path, 
     assert compare_runs.main([str(full), str(many)]) == 1
     out = capsys.readouterr().out
     assert "25 table rows in both; 25 differ" in out and "... and 5 more" in out
+
+
+def test_tables_that_share_a_header_are_told_apart_by_their_heading(tmp_path, capsys):
+    """Tables VIII, IX and XI share a header: a run of VIII and IX once read as 16 differing
+    rows of all three."""
+    head = "| scenario | row | survival |\n|---|---|---|\n"
+    table = {t: f"### Table {t}\n\n{head}| s | `expert` | {n}/20 |\n" for t, n in (("A", 16), ("B", 20))}
+    full, part = tmp_path / "full.md", tmp_path / "part.md"
+    full.write_text(table["A"] + "\n" + table["B"])
+    part.write_text(table["B"])
+    assert compare_runs.main([str(full), str(part)]) == 1
+    assert "1 table rows in both; 0 differ; 1 rows of" in capsys.readouterr().out
