@@ -291,8 +291,6 @@ def run_all(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
             task_timeout: float | None = None) -> Played:
     """Play ``tasks``, the longest first so that every worker stays busy to the end."""
     check_journal(journal, run, resume)  # one line before the bar: another run's, or not ours
-    if ray:
-        connect(ray, workers)
     with tqdm(total=len(tasks), desc="paper", unit="ep", file=sys.stderr) as bar:
         return play(sorted(tasks, key=_cost, reverse=True), workers, journal, run, resume,
                     ray, bar, task_timeout)

@@ -67,8 +67,7 @@ from hierzoo.cycle import SHIELD_ACTIONS, Decision, DecisionCycle
 from hierzoo.env_options import check_env_options
 from hierzoo.grid.failures import FAILURE_MODES, classify
 from hierzoo.grid.grids import make_grid_env
-from hierzoo.grid.outages import has_locked_outages
-from hierzoo.grid.reset_options import ResetOptionError, check_reset_options, check_seed, reset_grid
+from hierzoo.grid.reset_options import check_reset_options, check_seed, reset_grid
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict
 
 SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
@@ -181,9 +180,6 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         are checked first (:mod:`hierzoo.grid.reset_options`): a bad one is a one-line
         ``ResetOptionError`` naming it and its valid range."""
         options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
-        if options.get("outage_lines") is not None and not has_locked_outages(self._grid_env):
-            raise ResetOptionError('reset option "outage_lines" needs an env built with '
-                                   "hierzoo.env(..., locked_outages=True)")
         if seed is not None:
             self._grid_env.seed(check_seed(seed))  # ResetOptionError if bad
         self.cycle.override = None  # a teacher's action of an episode that ended in error

@@ -39,3 +39,12 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[Any]], None],
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """``Path(path).write_text(text)`` that an interruption cannot truncate (:func:`atomic_write`)."""
     atomic_write(path, lambda fh: fh.write(text))
+
+
+def check_writable_dir(directory: str | os.PathLike) -> None:
+    """Create ``directory`` if needed and prove a file can be written there, before any work
+    (an ``OSError`` otherwise: read-only, not a directory, no permission)."""
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".", suffix=".probe")
+    os.close(fd)
+    os.unlink(tmp)

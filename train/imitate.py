@@ -21,7 +21,7 @@ warnings.filterwarnings("ignore", message="Numba cannot be loaded")
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from dataclasses import asdict, dataclass, fields  # noqa: E402
+from dataclasses import asdict, dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -40,7 +40,7 @@ from hierzoo.agents.policy import (  # noqa: E402
 from hierzoo.atomic import atomic_write_text  # noqa: E402
 from hierzoo.evaluation.training_episodes import CASE14, SPLIT  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
-from hierzoo.training.checkpoints import new_run_dir  # noqa: E402
+from hierzoo.training.checkpoints import check_known_args, new_run_dir  # noqa: E402
 from hierzoo.training.imitation import (  # noqa: E402
     EpisodeFileError,
     play_episode,
@@ -200,10 +200,7 @@ def resumed(args: Args, out: Path) -> tuple[dict[str, Any] | None, Args]:
         raise CheckpointError(f"{out / CHECKPOINT} is not a checkpoint of imitate.py (no args, "
                               "round or optimizer): resume it with the script that wrote it")
     stored = saved["args"] if saved else saved_args(out)
-    unknown = sorted(set(stored) - {f.name for f in fields(Args)})
-    if unknown:
-        raise CheckpointError(f"{out} was made with arguments imitate.py does not take "
-                              f"({', '.join(unknown)}): resume it with the script that wrote it")
+    check_known_args(stored, Args, str(out), "imitate.py")
     return saved, Args(**{**stored, "resume": args.resume, "stop_after": args.stop_after,
                           "task_timeout": args.task_timeout})
 

@@ -173,11 +173,9 @@ def problem(args: Args) -> str:
         return f"--grid {args.grid!r} is not bundled: use one of {', '.join(available_grids())}"
     if args.shield != "auto" and args.shield not in SHIELDS:
         return f"--shield must be auto or one of {', '.join(SHIELDS)}, not {args.shield!r}"
-    small = [f"--{name.replace('_', '-')}" for name in
-             ("num_minibatches", "save_every", "budget", "hidden", "max_steps", "update_epochs")
-             if getattr(args, name) < 1]
-    if small:
-        return f"{small[0]} must be >= 1, not {getattr(args, small[0][2:].replace('-', '_'))}"
+    for name in ("num_minibatches", "save_every", "budget", "hidden", "max_steps", "update_epochs"):
+        if getattr(args, name) < 1:
+            return f"--{name.replace('_', '-')} must be >= 1, not {getattr(args, name)}"
     if args.eval_every < 0:
         return f"--eval-every must be >= 0 (0: never), not {args.eval_every}"
     if args.eval_episodes < 1:

@@ -56,7 +56,8 @@ class HierzooAgent(BaseAgent):
                              f"{self.spec.shield!r}: drop it from the name or from shield=")
         self.cycle = DecisionCycle(
             env, mode=self.spec.mode, shield=self.spec.shield if shield is None else shield,
-            planners=self.spec.planners, zones="auto", budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
+            planners=self.spec.planners, zones="auto", budget=budget,
+            topologies_per_sub=topologies_per_sub, batched=batched,
             shield_options=shield_options, strict=strict)
         self.mode = self.spec.mode
         self.shield = self.cycle.shield

@@ -44,7 +44,7 @@ from hierzoo.agents.candidate_rows import ranker_path
 from hierzoo.agents.forecast_foresight import ForecastForesight
 from hierzoo.agents.move_student import DEPLOY_KEYS, MoveStudent
 from hierzoo.agents.optim import OptimPlanner
-from hierzoo.agents.planners import PlannerContext, checked_flags, checked_numbers
+from hierzoo.agents.planners import PlannerContext, checked_flags, checked_integers, checked_numbers
 from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, load_policy
 from hierzoo.agents.teacher import DISCONNECT_PENALTY
 from hierzoo.predict.simulation import Prediction
@@ -114,10 +114,9 @@ class GuidedPlanner(PolicyPlanner):
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         checked_flags(optimised=optimised, policy_when_doomed=policy_when_doomed)
         checked_numbers(rho_danger=rho_danger, min_gain=min_gain, watch_reset=watch_reset)
-        checked_numbers(True, stop_below=stop_below, reconnect_below=reconnect_below,
+        checked_numbers(none_ok=True, stop_below=stop_below, reconnect_below=reconnect_below,
                         watch_above=watch_above)
-        if isinstance(top_k, bool) or not isinstance(top_k, int) or top_k < 1:
-            raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
+        checked_integers(1, top_k=top_k)
         penalties = {"disconnect_line": DISCONNECT_PENALTY} if penalties is None else dict(penalties)
         unknown = sorted(set(penalties) - set(INTENTS[1:]))
         if unknown:

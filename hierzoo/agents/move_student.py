@@ -21,7 +21,6 @@ mask forbids is skipped.
 
 from __future__ import annotations
 
-import numbers
 import os
 
 import numpy as np
@@ -32,7 +31,7 @@ from hierzoo.actions.intents import INTENTS, Proposal, kind_of
 from hierzoo.agents.candidate_rows import CandidateRanker, load_ranker
 from hierzoo.agents.foresight import first_moves
 from hierzoo.agents.move_rows import MOVE_ROW_DIM, move_rows
-from hierzoo.agents.planners import Planner, PlannerContext, checked_numbers
+from hierzoo.agents.planners import Planner, PlannerContext, checked_integers, checked_numbers
 from hierzoo.agents.policy import CheckpointError
 
 #: The kinds of move listed in danger, as the teacher's candidates.
@@ -66,10 +65,7 @@ class MoveStudent(Planner):
         every candidate simulated, do nothing and the ``width - 1`` predicted least loaded
         kept, and the student chooses among them, as it was taught: a power flow a
         candidate)."""
-        for name, value in (("top_k", top_k), ("width", width),
-                            ("max_disconnections", max_disconnections)):
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-                raise ValueError(f"{name} must be an integer, got {value!r}")
+        checked_integers(top_k=top_k, width=width, max_disconnections=max_disconnections)
         checked_numbers(rho_danger=rho_danger)
         if pool not in ("listed", "searched"):
             raise ValueError(f"pool must be 'listed' or 'searched', got {pool!r}")

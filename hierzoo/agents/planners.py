@@ -43,6 +43,16 @@ def checked_numbers(none_ok: bool = False, **values: object) -> None:
             raise ValueError(f"{name} must be a finite number{also}, got {value!r}")
 
 
+def checked_integers(minimum: int | None = None, **values: object) -> None:
+    """A one-line error for any option here that is not an integer (at least ``minimum``,
+    when given): a hand-edited checkpoint's ``"3"`` would otherwise fail at every step."""
+    for name, value in values.items():
+        if (isinstance(value, bool) or not isinstance(value, numbers.Integral)
+                or (minimum is not None and value < minimum)):
+            also = "" if minimum is None else f" >= {minimum}"
+            raise ValueError(f"{name} must be an integer{also}, got {value!r}")
+
+
 class PlannerContext:
     """Read-only context of one planner at one step: the observation and its queries."""
 

@@ -242,7 +242,7 @@ class PolicyPlanner(Planner):
         """The planner of a loaded checkpoint (``data``; ``path`` names it in errors)."""
         act_above, second_choice = data.get("act_above"), data.get("second_choice", False)
         try:
-            checked_numbers(True, act_above=act_above)
+            checked_numbers(none_ok=True, act_above=act_above)
             checked_flags(second_choice=second_choice)
         except ValueError as exc:
             raise CheckpointError(f"checkpoint {path}: {exc}") from None

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-import tempfile
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
 import hierzoo
-from hierzoo.atomic import atomic_write
+from hierzoo.atomic import atomic_write, check_writable_dir
 from hierzoo.evaluation import report
 
 #: The folder the package is imported from: a checkout's root, or site-packages.
@@ -54,10 +52,7 @@ def check_writable(out: Path) -> None:
     if out.is_dir():
         raise EvaluationError(f"--out {out} is a directory: give a file name like results.json")
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".probe")
-        os.close(fd)
-        os.unlink(tmp)
+        check_writable_dir(out.parent)
     except OSError as exc:
         raise EvaluationError(f"cannot write --out {out}: {exc.strerror or exc}") from None
 

@@ -58,8 +58,9 @@ def play(tasks: list[Task], workers: int, journal: Path, run: dict[str, Any],
     on ``workers`` local processes or, with ``ray`` (an address, or ``local``), Ray actors;
     a worker that misses ``task_timeout`` seconds on an episode is killed and replaced."""
     tasks = [Task(*t) for t in tasks]
-    check_journal(journal, run, resume)
-    done = jr.read(journal, run) if resume else {}
+    if not resume:
+        check_journal(journal, run, resume)  # another run's journal is not replaced
+    done = jr.read(journal, run) if resume else {}  # (checks a resumed one is this run's)
     todo = [t for t in tasks if (t.spec.name, t.scenario, t.episode) not in done]
     have = [done[k] for t in tasks if (k := (t.spec.name, t.scenario, t.episode)) in done]
     if resume:

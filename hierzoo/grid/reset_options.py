@@ -35,6 +35,8 @@ from grid2op.Environment import BaseEnv
 from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 
+from hierzoo.grid.outages import has_locked_outages
+
 
 class ResetOptionError(ValueError):
     """A ``reset`` option of the wrong type or outside its valid range (one-line message)."""
@@ -89,6 +91,9 @@ def _chronic_id(grid_env: BaseEnv, value: Any) -> int | None:
 
 
 def _outage_lines(grid_env: BaseEnv, value: Any) -> list[int]:
+    if not has_locked_outages(grid_env):
+        raise ResetOptionError('reset option "outage_lines" needs an env built with '
+                               "hierzoo.env(..., locked_outages=True)")
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
         raise ResetOptionError(f'reset option "outage_lines" must be a list of line ids, '
                                f"got {_short(value)}")

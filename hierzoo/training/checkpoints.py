@@ -25,6 +25,7 @@ from hierzoo.agents.policy import (
     checkpoint_file,
     load_checkpoint,
 )
+from hierzoo.atomic import check_writable_dir
 from hierzoo.evaluation.outputs import git_version
 
 A = TypeVar("A")
@@ -46,13 +47,19 @@ def new_run_dir(out: Path, resuming: bool, marks: Collection[str] = ("checkpoint
         raise CheckpointError(f"--out {out} already holds a run ({', '.join(held)}): --resume "
                               f"{out} to continue it, or give another --out")
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-probe"
-        probe.touch()
-        probe.unlink()
+        check_writable_dir(out)
     except OSError as exc:
         raise CheckpointError(f"cannot write --out {out}: {exc.strerror or exc}") from None
     return out
+
+
+def check_known_args(saved: dict[str, Any], cls: type, where: str, trainer: str) -> None:
+    """A :class:`~hierzoo.agents.policy.CheckpointError` when a run's saved arguments name
+    fields the dataclass ``cls`` lacks: ``where`` was made by another script than ``trainer``."""
+    unknown = sorted(set(saved) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise CheckpointError(f"{where} was made with arguments {trainer} does not take "
+                              f"({', '.join(unknown)}): resume it with the script that wrote it")
 
 
 def load_training_checkpoint(path: Path, args: A, given: Collection[str],
@@ -68,10 +75,7 @@ def load_training_checkpoint(path: Path, args: A, given: Collection[str],
         raise CheckpointError(f"checkpoint {path} is a policy, not a training checkpoint "
                               f"(no {', '.join(missing)}): it cannot be resumed")
     saved, cls = data["args"], type(args)
-    known = {f.name for f in dataclasses.fields(cls)}
-    if set(saved) - known:
-        raise CheckpointError(f"checkpoint {path} has unknown arguments "
-                              f"{sorted(set(saved) - known)}: made by another {trainer}")
+    check_known_args(saved, cls, f"checkpoint {path}", trainer)
     for name in sorted(set(given) - set(resumable)):
         if getattr(args, name) != saved.get(name):
             flag = "--" + name.replace("_", "-")
