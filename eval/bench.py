@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 
 import hierzoo
-from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner
 from hierzoo.atomic import atomic_write
 from hierzoo.cycle import play_cycle
 from hierzoo.evaluation.outputs import versions
 from hierzoo.grid.grids import make_grid_env
+from hierzoo.planners.scripted import DoNothingPlanner, RandomPlanner
 from hierzoo.predict.screening import LineScreen
 from hierzoo.predict.simulation import predict
 
@@ -142,7 +142,7 @@ def aec_steps(grid: str, n: int, shield: str, mode: str, planner: str, batched: 
 
 def planner_named(name: str) -> Any:
     """A controller's planner by name (``hier``, ``flat``: the shipped checkpoints)."""
-    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.controllers import resolve_controller
 
     return resolve_controller(name).make_planner()
 
@@ -160,8 +160,8 @@ def zonal_pair(planner: str, mode: str, quick: bool, repeats: int) -> dict[str, 
     replaying the same ``idf`` episode (l2rpn_idf_2023 with its opponent, episode 0: the
     attacks start at step 43, so a whole episode is timed, not a calm start) with the
     simulate shield. Alternated; the first pair is the warm-up."""
+    from hierzoo import _grid2op
     from hierzoo.evaluation.scenarios import get_scenario
-    from hierzoo.predict import grid2op_private
 
     scenario = get_scenario("idf")
     steps = 20 if quick else scenario.max_steps
@@ -173,7 +173,7 @@ def zonal_pair(planner: str, mode: str, quick: bool, repeats: int) -> dict[str, 
         spent = time_grid2op(env.unwrapped.grid_env)
 
         def run() -> float:
-            grid2op_private.canonical_opponent(env.unwrapped.grid_env, 0, steps)
+            _grid2op.canonical_opponent(env.unwrapped.grid_env, 0, steps)
             env.reset(seed=0, options=scenario.reset_options(scenario.episodes[0], steps))
             planner_obj.reset(0)
             spent[0], done, t = 0.0, 0, time.process_time()
@@ -242,7 +242,7 @@ def eval_throughput(quick: bool, repeats: int, cold: bool) -> dict[str, float]:
     process after its first and in paper.py's single pool: the steady-state throughput.
     Cold: each run starts its processes and envs from nothing (a lone evaluate.py command).
     """
-    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.controllers import resolve_controller
     from hierzoo.evaluation import episodes as ev
     from hierzoo.evaluation.scenarios import get_scenario
 
@@ -326,7 +326,7 @@ def training_throughput(mode: str, quick: bool, repeats: int) -> dict[str, float
             "overall_a_ms": 1e3 * statistics.median(to), "repeats": repeats}
 
 
-def imitation_seconds_per_state(quick: bool, teacher: str = "teacher_dp",
+def imitation_seconds_per_state(quick: bool, teacher: str = "teacher",
                                 workers: int = 2) -> float:
     """One small ``train/imitate.py`` run of the shipped recipe (``teacher``, act_above 0.95):
     wall seconds per labelled state, teacher episodes, DAgger and fitting included."""
@@ -336,18 +336,6 @@ def imitation_seconds_per_state(quick: bool, teacher: str = "teacher_dp",
     rows = training_progress("imitate", "--teacher", teacher, "--act-above", "0.95",
                              "--workers", str(workers), *episodes)
     return sum(float(r["wall_s"]) for r in rows) / int(rows[-1]["states"])
-
-
-def labelling_cost(quick: bool, repeats: int) -> dict[str, float]:
-    """Seconds per labelled state of imitation with the foresight labeller (A:
-    ``foresight_intents``, rollouts on copies of the real future) and with the shipped
-    recipe's one-step teacher (B: ``teacher_dp``), alternately, one worker each."""
-    ta, tb = [], []
-    for _ in range(repeats):
-        ta.append(imitation_seconds_per_state(quick, "foresight_intents", workers=1))
-        tb.append(imitation_seconds_per_state(quick, "teacher_dp", workers=1))
-    a, b = statistics.median(ta), statistics.median(tb)
-    return {"ratio": a / b, "a_ms": 1e3 * a, "b_ms": 1e3 * b, "repeats": repeats}
 
 
 def imitation_throughput(quick: bool, repeats: int) -> dict[str, float]:
@@ -366,7 +354,7 @@ def traced_vs_untraced(quick: bool, repeats: int) -> dict[str, float]:
     """CPU seconds per step of one stress episode of hier+safer traced (A: the trace and
     grid2op's EpisodeData written) against the same episode untraced (B): what
     ``eval/evaluate.py --trace`` adds to a step (its replay plays each episode once more)."""
-    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.controllers import resolve_controller
     from hierzoo.evaluation.episodes import run_episode
     from hierzoo.evaluation.scenarios import episode_seed, get_scenario
     from hierzoo.evaluation.trace import EpisodeTracer
@@ -397,7 +385,7 @@ def ray_vs_pool(quick: bool, repeats: int) -> dict[str, float]:
     """``ratio`` = pool seconds per episode / Ray's (>= 1: Ray as fast); ``a_ms`` the pool's
     ms per episode, ``b_ms`` Ray's, ``overhead_ms`` Ray's round trip per call that plays
     nothing minus the pool's."""
-    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.controllers import resolve_controller
     from hierzoo.evaluation import episodes as ev
     from hierzoo.evaluation.scenarios import episode_seed
 
@@ -515,10 +503,6 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
                lambda mode=mode: training_throughput(mode, quick, 1 if quick else 2))
     record("training_imitation_labelled_states_per_s_vs_bare", "(the teacher's search)",
            lambda: imitation_throughput(quick, 1 if quick else 2))
-    if not quick:  # process starts would be all a quick run measures (tests/test_teacher.py
-        # plays the labeller through imitate.py)
-        record("training_labelling_foresight_vs_teacher_dp_per_state", "(the student's teacher)",
-               lambda: labelling_cost(quick, 1))
     record("aec_hier_safer_vs_expert_per_step", "(the shipped planner beside the expert)",
            lambda: alternate(aec_steps(CASE14, n, "safer", "hierarchical", "hier"),
                              aec_steps(CASE14, n, "none", "flat", "expert"), repeats))

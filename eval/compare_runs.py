@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hierzoo.controllers import canonical_name
 from hierzoo.evaluation import journal as jr
 
 #: Fields two plays of one seeded episode may differ in.
@@ -31,9 +32,14 @@ SHOWN = 20
 
 def records(path: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
     """The records of a journal, paper.json or evaluate.py JSON, by episode key, clock
-    fields out."""
-    return {key: {k: v for k, v in r.items() if k not in CLOCK_FIELDS}
-            for key, r in jr.read_records(path).items()}
+    fields out, controllers by their canonical names (``hier+shield`` of an older run is
+    ``hier+simulate``)."""
+    out = {}
+    for (controller, *rest), r in jr.read_records(path).items():
+        name = canonical_name(controller)
+        out[(name, *rest)] = {k: (name if k == "controller" else v) for k, v in r.items()
+                              if k not in CLOCK_FIELDS}
+    return out
 
 
 def table_rows(path: Path) -> dict[tuple[str, ...], list[tuple[str, ...]]]:

@@ -11,8 +11,7 @@ zone each, proposals merged within the grid's limits; a learned policy shares it
 Episodes run in worker processes (``--workers``) and are merged in episode order; each is
 seeded from ``--seed`` (:func:`hierzoo.evaluation.scenarios.episode_seed`), so the same
 seed gives the same records (``wall_s`` aside) with any worker count. The record fields
-are :data:`hierzoo.evaluation.episodes.RECORD_FIELDS`, and the ``flows_<part>`` split of
-``simulations`` for a planner that runs a forecast search (``eval/flow_split.py`` reads it). The three outputs are written
+are :data:`hierzoo.evaluation.episodes.RECORD_FIELDS`. The three outputs are written
 atomically (temporary file, then rename): a failed or interrupted run never leaves an
 earlier results file half-written. Bad inputs are one line on stderr and exit code 2.
 
@@ -38,10 +37,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from hierzoo.agents.controllers import ControllerSpec, UnknownControllerError, resolve_controller
-from hierzoo.agents.policy import CheckpointError
+from hierzoo.controllers import ControllerSpec, UnknownControllerError, listing, resolve_controller
 from hierzoo.evaluation import report
-from hierzoo.evaluation.episodes import RECORD_FIELDS, flow_fields
+from hierzoo.evaluation.episodes import RECORD_FIELDS
 from hierzoo.evaluation.journal import JournalError, journal_path
 from hierzoo.evaluation.outputs import EvaluationError, check_writable, versions, write_results
 from hierzoo.evaluation.runner import check_journal, play, run_identity
@@ -54,6 +52,7 @@ from hierzoo.evaluation.scenarios import (
     grid_layout,
 )
 from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
+from hierzoo.planners.policy import CheckpointError
 from hierzoo.workers import RayError, connect
 
 
@@ -65,8 +64,11 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="evaluate.py", description=__doc__.splitlines()[0])
-    p.add_argument("--controller", required=True, help="e.g. donothing, expert, random+shield")
-    where = p.add_mutually_exclusive_group(required=True)
+    p.add_argument("--list", action="store_true",
+                   help="print every controller (planners, shields) with what it is, and exit")
+    p.add_argument("--controller", help="PLANNER or PLANNER+SHIELD, e.g. expert, hier+safer "
+                   "(--list shows them all)")
+    where = p.add_mutually_exclusive_group()
     where.add_argument("--scenario", help="nominal, stress, stress_wide, stress_val (validation), unseen, icaps or idf")
     where.add_argument("--grid", help="any bundled grid2op grid (scenario grid:NAME)")
     p.add_argument("--planners", type=int,
@@ -77,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", help="policy checkpoint (.pt file or training run "
                    "directory) for the learned controllers")
     p.add_argument("--max-steps", type=int, help="episode cap (default: the scenario's 200)")
-    p.add_argument("--out", required=True, type=Path, help="results JSON (CSV, MD beside)")
+    p.add_argument("--out", type=Path, help="results JSON (CSV, MD beside)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", action="store_true",
                    help="keep the episodes in the journal beside --out, play the rest")
@@ -118,7 +120,16 @@ def _checked_inputs(args: argparse.Namespace) -> tuple[ControllerSpec, Scenario,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.list:
+        print(listing(), end="")
+        return 0
+    missing = [flag for flag, value in (("--controller", args.controller), ("--out", args.out),
+                                        ("--scenario or --grid", args.scenario or args.grid))
+               if not value]
+    if missing:
+        parser.error(f"the following arguments are required: {', '.join(missing)}")
     warnings.filterwarnings("ignore")
     try:
         spec, scenario, n = _checked_inputs(args)
@@ -158,7 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "timeouts": played.timeouts,
         "wall_s": round(time.perf_counter() - t0, 2),
         "summary": report.summarize(records),
-        "records": [{k: r[k] for k in RECORD_FIELDS} | flow_fields(r) for r in records],
+        "records": [{k: r[k] for k in RECORD_FIELDS} for r in records],
     }
     if args.trace is not None:
         try:

@@ -18,8 +18,8 @@ import warnings
 
 import numpy as np
 
+from hierzoo._grid2op import forecasts
 from hierzoo.grid.grids import make_grid_env
-from hierzoo.predict.grid2op_private import forecasts
 
 
 def measure(grid: str, steps: int) -> dict[str, float]:

@@ -1,7 +1,6 @@
 """Reproduce the paper's section VI (Tables I-VI) and its missing figures in one command, and the tables beyond it.
 
     python eval/paper.py [--quick] [--workers 2] --out DIR [--results-md docs/RESULTS.md]
-        [--teacher docs/foresight/stress_wide.json]
 
 Table VII goes beyond the paper: the stronger shields (``safer``, ``projection``) under the
 same locked outages; Tables VIII and IX the shields beyond one step (``lookahead``, ``n1``)
@@ -20,9 +19,7 @@ the paper left out
 processes, one episode per task (longest first, so two cores stay busy). Writes
 ``DIR/paper.json`` (every record and summary, seeds, versions, wall time),
 ``DIR/tables.md`` and ``DIR/*.png`` (survival curves and max ρ per scenario); with
-``--results-md`` also the generated ``docs/RESULTS.md``, whose account of the lost
-``stress_wide`` episodes reads ``--teacher``'s committed results beside the run's (the
-``foresight`` teacher: too costly to play here). ``--quick`` plays one short
+``--results-md`` also the generated ``docs/RESULTS.md``. ``--quick`` plays one short
 episode per run, for the test suite: its numbers mean nothing.
 
 Every finished episode is appended to ``DIR/paper.journal.jsonl``; after a kill the same
@@ -46,27 +43,25 @@ from typing import Any
 
 from tqdm import tqdm
 
-from hierzoo.agents.controllers import LEARNED, ControllerSpec, resolve_controller
-from hierzoo.agents.policy import CheckpointError
 from hierzoo.atomic import atomic_write
+from hierzoo.controllers import (
+    REGISTRY,
+    ControllerSpec,
+    canonical_name,
+    resolve_controller,
+    split_planners,
+)
 from hierzoo.evaluation import report
 from hierzoo.evaluation.episodes import RECORD_FIELDS, Task
-from hierzoo.evaluation.losses import SCENARIO as LOSSES_SCENARIO
-from hierzoo.evaluation.losses import (
-    Teacher,
-    TeacherError,
-    check_same_episodes,
-    load_teacher,
-    planned_episodes,
-)
 from hierzoo.evaluation.outputs import check_writable, git_version, versions
 from hierzoo.evaluation.runner import Played, check_journal, play, run_identity
 from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
 from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
+from hierzoo.planners.policy import CheckpointError
 from hierzoo.workers import RayError, connect
 
 #: Run on every scenario beside the tables' rows (the paper had none of them but random).
-BASELINES = ("donothing", "reconnect", "expert", "random+shield")
+BASELINES = ("donothing", "reconnect", "expert", "random+simulate")
 COLUMNS = {"steps": ("Avg. Steps", 1), "max_rho": ("Avg. Max ρ", 2), "reward": ("Avg. Reward", 1),
            "vetoes": ("Avg. Vetoes", 2)}
 
@@ -90,6 +85,11 @@ class Table:
     """Run and show :data:`BASELINES` beside the rows (a 100-episode table does without)."""
     versus: tuple[str, ...] = ()
     """Controllers the first row is paired with in the reading (the operators to beat)."""
+
+    def __post_init__(self) -> None:  # an alias would play one controller twice
+        aliased = [c for _l, c, _p in self.rows if canonical_name(c) != c]
+        if aliased:
+            raise ValueError(f"Table {self.number}: name {aliased} by canonical names")
 
 
 #: The shields of the tables beyond one step, with their row labels.
@@ -115,7 +115,7 @@ def beyond_one_step(number: str, scenario: str, caption: str,
 ZONES_SCENARIO = "idf"
 ZONE_PLANNERS = (1, 2, 4)
 ZONE_CONTROLLERS = (("expert", "Expert per zone"),
-                    ("hier+shield", "Hierarchical + shield, shared weights"),
+                    ("hier+simulate", "Hierarchical + shield, shared weights"),
                     ("hier+safer", "Hierarchical + safer (the shipped pairing), shared weights"))
 ZONES_CAPTION = ("Beyond the paper: several zonal planners on l2rpn_idf_2023 (118 substations, "
                  "its multi-area opponent, 20 episodes, zero-shot)")
@@ -147,9 +147,9 @@ def versus_operators(number: str, scenario: str, episodes: str, stress: bool) ->
     under stress, the search teacher it imitates (the bound of imitation) and the expert
     behind the paper's shield (what that veto costs a controller that is not learned)."""
     rows = (("Hierarchical, guided search + safer (shipped)", "hier+safer", ()),
-            ("Hierarchical + shield (the paper's veto)", "hier+shield", ()),
-            *((("Search teacher it imitates (teacher_dp)", "teacher_dp", ()),
-               ("Expert + shield (the paper's veto)", "expert+shield", ())) if stress else ()),
+            ("Hierarchical + shield (the paper's veto)", "hier+simulate", ()),
+            *((("Search teacher it imitates (teacher)", "teacher", ()),
+               ("Expert + shield (the paper's veto)", "expert+simulate", ())) if stress else ()),
             ("Expert operator", "expert", ()),
             *((OPTIM_ROW,) if scenario in OPTIM_SCENARIOS else ()),
             ("Do-nothing + projection (no planner)", "donothing+projection", ()))
@@ -162,27 +162,27 @@ TABLES: tuple[Table, ...] = (
     Table("I", "Nominal performance on Case14 (30 episodes)", "nominal",
           ("steps", "max_rho", "reward"),
           (("Flat RL", "flat", (164.3, 0.92, 1820.4)),
-           ("Shielded RL", "flat+shield", (187.6, 0.89, 2411.7)),
-           ("Random Safe", "random+shield", (102.1, 0.96, 611.2)))),
+           ("Shielded RL", "flat+simulate", (187.6, 0.89, 2411.7)),
+           ("Random Safe", "random+simulate", (102.1, 0.96, 611.2)))),
     Table("II", "Stress test under locked forced line outages (Case14, 20 episodes)", "stress",
           ("steps", "max_rho", "vetoes"),
           (("Flat RL", "flat", (50.35, 1.21, 0.0)),
-           ("Shielded RL", "flat+shield", (158.0, 1.14, 23.6)),
-           ("Hierarchical + Shield (Proposed)", "hier+shield", (200.0, 0.85, 0.25)))),
+           ("Shielded RL", "flat+simulate", (158.0, 1.14, 23.6)),
+           ("Hierarchical + Shield (Proposed)", "hier+simulate", (200.0, 0.85, 0.25)))),
     Table("III", "Hierarchical shield vs CBF filter (stress, 20 episodes)", "stress",
           ("steps", "max_rho", "vetoes"),
-          (("Hierarchical + Shield", "hier+shield", (200.0, 0.85, 0.25)),
+          (("Hierarchical + Shield", "hier+simulate", (200.0, 0.85, 0.25)),
            ("Hierarchical + CBF", "hier+cbf", (200.0, 0.83, 0.0)))),
     Table("IV", "Zero-shot on the unseen Case14 variant (20 episodes)", "unseen",
           ("reward", "steps", "max_rho", "vetoes"),
-          (("Hierarchical + Shield", "hier+shield", (3166.7, 190.2, 0.84, 0.1)),)),
+          (("Hierarchical + Shield", "hier+simulate", (3166.7, 190.2, 0.84, 0.1)),)),
     Table("V", "Zero-shot on the ICAPS 2021 grid, opponent active (20 episodes)", "icaps",
           ("reward", "steps", "max_rho", "vetoes"),
-          (("Hierarchical + Shield", "hier+shield", (10618.8, 200.0, 0.87, 10.0)),)),
+          (("Hierarchical + Shield", "hier+simulate", (10618.8, 200.0, 0.87, 10.0)),)),
     Table("VI", "Ablation on the ICAPS 2021 grid (20 episodes)", "icaps",
           ("steps", "max_rho", "vetoes"),
           (("Flat", "flat", (200.0, 0.88, 0.0)),
-           ("CBF Only (random + shield)", "random+shield", (200.0, 0.91, 18.8)),
+           ("CBF Only (random + shield)", "random+simulate", (200.0, 0.91, 18.8)),
            ("Hierarchy Only", "hier", (200.0, 0.98, 0.0)),
            ("Hierarchy + CBF", "hier+cbf", (200.0, 0.87, 12.4)))),
     Table("VII", "Beyond the paper: stronger shields under locked outages (stress, 20 episodes)",
@@ -396,10 +396,11 @@ def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]],
 
 
 def _checkpoint(controller: str, folder: Path | None) -> Path | None:
-    planner = controller.split("+")[0]
-    if folder is None or planner not in LEARNED:
+    """``--checkpoints``' file for a learned controller (the shipped file's name there)."""
+    entry = REGISTRY.get(split_planners(controller)[0].split("+")[0])
+    if folder is None or entry is None or not entry.learned:
         return None
-    return folder / f"{planner}.pt"
+    return folder / entry.checkpoint
 
 
 def summarize_all(results: dict[str, dict[str, list[dict[str, Any]]]]
@@ -420,25 +421,8 @@ def draw_figures(results: dict[str, dict[str, list[dict[str, Any]]]], out: Path,
     return figures
 
 
-def teacher_option(args: argparse.Namespace, episodes: list[dict[str, Any]]) -> Teacher | None:
-    """``--teacher``'s results, refused unless they are of the run's own stress_wide
-    ``episodes`` (their identity: case, seed, length), before anything is played or written."""
-    if args.teacher is None:
-        return None
-    if not args.results_md:
-        raise TeacherError("--teacher is read into RESULTS.md: give --results-md too")
-    if not episodes:
-        raise TeacherError(f"--teacher: this run plays no {LOSSES_SCENARIO} (Tables XI, XIII): "
-                           "choose those tables or drop --teacher")
-    teacher = load_teacher(args.teacher)
-    check_same_episodes(teacher, episodes)
-    return teacher
-
-
-def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Sequence[Table],
-                    teacher: Teacher | None = None) -> None:
-    """tables.md, paper.json and, when asked, RESULTS.md (with ``teacher``'s committed
-    stress_wide results beside the run's) and the README headline."""
+def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Sequence[Table]) -> None:
+    """tables.md, paper.json and, when asked, RESULTS.md and the README headline."""
     tables = tables_markdown(doc["summaries"], chosen)
     atomic_write(args.out / "tables.md", lambda fh: fh.write(tables))
     atomic_write(args.out / "paper.json", lambda fh: json.dump(doc, fh, indent=1,
@@ -447,8 +431,7 @@ def write_documents(args: argparse.Namespace, doc: dict[str, Any], chosen: Seque
         from hierzoo.evaluation.results_doc import results_markdown
 
         text = results_markdown(doc, tables_markdown(doc["summaries"], chosen, wall=True),
-                                figure_dir=args.out, doc_path=args.results_md,
-                                teacher=teacher)
+                                figure_dir=args.out, doc_path=args.results_md)
         args.results_md.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(args.results_md, lambda fh: fh.write(text))
     if args.readme:
@@ -469,15 +452,10 @@ def rewrite(args: argparse.Namespace) -> int:
                 for t in doc["tables"]):
             raise ValueError(f"{path} holds other tables than this code's: play them again "
                              "(without --rewrite)")
-        played = doc["records"].get(LOSSES_SCENARIO, {})
-        teacher = teacher_option(args, next(iter(played.values()), []))
         doc["summaries"] = summarize_all(doc["records"])
         doc["rewritten_at"] = git_version()
         doc["figures"] = draw_figures(doc["records"], args.out, chosen)
-        write_documents(args, doc, chosen, teacher)
-    except TeacherError as exc:
-        print(f"paper.py: error: {exc}", file=sys.stderr)
-        return 2
+        write_documents(args, doc, chosen)
     except (OSError, ValueError, KeyError, TypeError) as exc:  # JSONDecodeError is a ValueError
         print(f"paper.py: error: --rewrite: {path}: {type(exc).__name__}: {exc}"
               .splitlines()[0], file=sys.stderr)
@@ -495,10 +473,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--results-md", type=Path, help="also write the generated RESULTS.md here")
     p.add_argument("--readme", type=Path, help="also refresh this README's headline block")
-    p.add_argument("--teacher", type=Path, metavar="JSON",
-                   help="a controller's committed eval/evaluate.py results on stress_wide "
-                        "(docs/foresight/stress_wide.json), read into --results-md's account "
-                        "of the lost stress_wide episodes: what it saves beyond the union")
     p.add_argument("--checkpoints", type=Path, help="folder with flat.pt and hier.pt "
                    "(default: the shipped checkpoints/)")
     p.add_argument("--grid", help="play Table X (zonal planners) on this bundled grid "
@@ -515,7 +489,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--trace", type=Path, metavar="DIR",
                    help="trace the episodes of the --trace-rows rows into DIR (see evaluate.py)")
     p.add_argument("--trace-rows", default="", metavar="CTRL@SCEN,...",
-                   help="the rows to trace, e.g. hier+safer@stress,expert+shield@stress")
+                   help="the rows to trace, e.g. hier+safer@stress,expert+simulate@stress")
     p.add_argument("--rewrite", action="store_true",
                    help="play nothing: draw the figures and write tables.md, --results-md and "
                         "--readme again from DIR/paper.json's records (after a change to how "
@@ -544,8 +518,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         specs = {c: resolve_controller(c, _checkpoint(c, args.checkpoints))
                  for ctrls in plan.values() for c in ctrls}
         tasks = plan_tasks(specs, plan, args.quick, args.seed)
-        teacher = teacher_option(args, planned_episodes(LOSSES_SCENARIO, sorted(
-            {(t.episode, t.seed, t.max_steps) for t in tasks if t.scenario == LOSSES_SCENARIO})))
         if args.ray:  # a cluster that is not there: one line, and no --out left behind
             connect(args.ray, args.workers)
         try:
@@ -592,7 +564,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "records": {s: {c: [{k: r[k] for k in RECORD_FIELDS} for r in recs]
                         for c, recs in ctrls.items()} for s, ctrls in results.items()},
     }
-    write_documents(args, doc, chosen, teacher)
+    write_documents(args, doc, chosen)
     print(f"paper.py: {sum(len(v) for c in results.values() for v in c.values())} episodes in "
           f"{wall:.0f} s; wrote {args.out}/tables.md, paper.json, {len(figures)} figures",
           file=sys.stderr)

@@ -192,7 +192,7 @@ pool episodes of 5 steps) with a 20 MB bound and no descriptor or thread growth.
 
 ## Checkpoints are data, not code
 
-`hierzoo.agents.policy.load_checkpoint` reads every checkpoint (policies, `--checkpoint`, training
+`hierzoo.planners.policy.load_checkpoint` reads every checkpoint (policies, `--checkpoint`, training
 `--resume`) with `torch.load(weights_only=True)`: a file holding anything but tensors and
 plain types is refused with a one-line `CheckpointError` naming what it would have
 imported, and nothing of it runs. `save_checkpoint` reads its own bytes back the same way

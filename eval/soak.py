@@ -9,7 +9,7 @@ Two parts, each measured after a warm-up and at the end (resident memory from
 - **env**: one ``hierzoo.env`` (case14, hierarchical, simulate shield, batched) played by a
   seeded random planner over the mask, reset at varied chronics and starts, one reset in
   five with a locked line outage, until the AEC step and reset counts are reached;
-- **pool**: ``hierzoo.evaluation.episodes.run_tasks`` on 2 worker processes (``hier+shield`` on the
+- **pool**: ``hierzoo.evaluation.episodes.run_tasks`` on 2 worker processes (``hier+simulate`` on the
   stress scenario, short episodes), the parent and both workers measured.
 
 Growth is end minus warm-up; the run fails (exit 1) if memory grows by more than
@@ -100,9 +100,9 @@ def soak_env(aec_steps: int, resets: int, warmup_frac: float = 0.1, seed: int = 
 
 
 def soak_pool(episodes: int, max_steps: int, workers: int = 2, chunk: int = 50,
-              controller: str = "hier+shield", scenario: str = "stress") -> dict[str, Any]:
+              controller: str = "hier+simulate", scenario: str = "stress") -> dict[str, Any]:
     """``episodes`` short episodes through ``run_tasks`` on ``workers`` processes."""
-    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.controllers import resolve_controller
     from hierzoo.evaluation import episodes as ev
     from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 

@@ -14,7 +14,7 @@ import numpy as np
 
 import hierzoo
 from hierzoo.actions.intents import INTENTS
-from hierzoo.agents.planners import RandomPlanner
+from hierzoo.planners.scripted import RandomPlanner
 
 
 def rho(value: float) -> str:

@@ -62,12 +62,12 @@ from pettingzoo.utils.env_logger import EnvLogger
 
 from hierzoo.actions import features as F
 from hierzoo.actions.intents import Grounder, Proposal, kind_of
-from hierzoo.agents.planners import PlannerContext
 from hierzoo.cycle import SHIELD_ACTIONS, Decision, DecisionCycle
 from hierzoo.env_options import check_env_options
 from hierzoo.grid.failures import FAILURE_MODES, classify
 from hierzoo.grid.grids import make_grid_env
 from hierzoo.grid.reset_options import check_reset_options, check_seed, reset_grid
+from hierzoo.planner import PlannerContext
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict
 
 SHIELD_DIM = F.GLOBAL_DIM + len(F.KINDS) + 4
@@ -182,7 +182,6 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         options = check_reset_options(self._grid_env, options)  # ResetOptionError if bad
         if seed is not None:
             self._grid_env.seed(check_seed(seed))  # ResetOptionError if bad
-        self.cycle.override = None  # a teacher's action of an episode that ended in error
         outage = options.pop("outage_lines", None)
         known = type(self._grid_env).KEYS_RESET_OPTIONS
         unknown = sorted(k for k in options if k not in known)

@@ -5,7 +5,7 @@
 
 :class:`DecisionCycle` owns these steps for one grid. The PettingZoo environment
 (:class:`hierzoo.aec.raw_env`) calls them between its agents' turns, grid2op's Runner calls
-them through :class:`hierzoo.agents.grid2op_agent.HierzooAgent`, and nothing else decides
+them through :class:`hierzoo.grid2op_agent.HierzooAgent`, and nothing else decides
 what a grid executes. :func:`play_cycle` drives one whole AEC cycle of an env (every
 planner acts, then the shield follows its mask): the loop of the evaluation, the training
 rollouts, the bench and the tests.
@@ -32,11 +32,11 @@ from grid2op.Action import BaseAction
 from grid2op.Environment import BaseEnv
 from grid2op.Observation import BaseObservation
 
+from hierzoo import _grid2op
 from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import INTENTS, Grounder, Proposal, kind_of
-from hierzoo.agents.planners import Planner, PlannerContext
 from hierzoo.grid.zones import split_zones
-from hierzoo.predict import grid2op_private
+from hierzoo.planner import Planner, PlannerContext
 from hierzoo.predict.screening import LineScreen
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
 
@@ -140,8 +140,6 @@ class DecisionCycle:
             self.zones = np.zeros(cls.n_sub, dtype=int)
             self.grounders = dict.fromkeys(self.planners, self.grounder)
         self.use_shield(shield, **(shield_options or {}))
-        self.override: BaseAction | None = None
-        """A concrete action a privileged teacher set for this step (:mod:`hierzoo.agents.privileged`)."""
         self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
 
     def use_shield(self, shield: str | Shield | None, **options: Any) -> None:
@@ -168,11 +166,7 @@ class DecisionCycle:
 
     # ----- from choices to the executed action ------------------------------------------------
     def propose(self, obs: BaseObservation, choices: Mapping[str, int]) -> Proposal:
-        """Ground every planner's choice in its zone and merge them within the grid's limits
-        (a privileged teacher's :attr:`override`, when set, replaces them for this step)."""
-        if self.override is not None:
-            action, self.override = self.override, None
-            return Proposal(action, kind_of(action))
+        """Ground every planner's choice in its zone and merge them within the grid's limits."""
         proposals = []
         for agent in self.planners:
             g, choice = self.grounders[agent], int(choices[agent])
@@ -209,7 +203,7 @@ class DecisionCycle:
     @staticmethod
     def executable(decision: Decision) -> BaseAction:
         """The decision's action, ready for ``env.step`` (grid2op judges it afresh)."""
-        return grid2op_private.forget_ambiguity_check(decision.action)
+        return _grid2op.forget_ambiguity_check(decision.action)
 
     # ----- the shield contract ----------------------------------------------------------------
     def _broken(self, obs: BaseObservation, proposal: Proposal, verdict: Any) -> str:

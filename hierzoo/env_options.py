@@ -11,16 +11,13 @@ arguments. :func:`check_env_options` runs first in :class:`hierzoo.raw_env` and 
 from __future__ import annotations
 
 import inspect
-import math
-import numbers
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
 from grid2op.MakeEnv.Make import ERR_MSG_KWARGS
 from grid2op.Reward import BaseReward
 
-from hierzoo.grid.reset_options import MAX_SEED
+from hierzoo.checks import checked_flags, checked_integers, checked_seed, is_int, is_number, short
 
 #: Options hierzoo sets itself on grid2op.make: passing them would clash.
 _RESERVED = ("dataset", "test", "backend")
@@ -32,26 +29,12 @@ class EnvOptionError(ValueError):
     """An ``hierzoo.env`` option of the wrong type, outside its range, or unknown."""
 
 
-def _short(value: Any) -> str:
-    text = " ".join(repr(value).split())
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
-
-
 def _int(name: str, value: Any, low: int, none_ok: bool = False) -> None:
-    if value is None and none_ok:
-        return
-    if not _is_int(value) or value < low:
-        also = " or None" if none_ok else ""
-        raise EnvOptionError(f"{name} must be an integer >= {low}{also}, got {_short(value)}")
+    checked_integers(low, none_ok, EnvOptionError, **{name: value})
 
 
 def _flag(name: str, value: Any) -> None:
-    if not isinstance(value, (bool, np.bool_)):
-        raise EnvOptionError(f"{name} must be True or False, got {_short(value)}")
+    checked_flags(EnvOptionError, **{name: value})
 
 
 def _shield_options(shield: Any, options: Any) -> None:
@@ -61,7 +44,7 @@ def _shield_options(shield: Any, options: Any) -> None:
     if options is None:
         return
     if not isinstance(options, Mapping):
-        raise EnvOptionError(f"shield_options must be a dict, got {_short(options)}")
+        raise EnvOptionError(f"shield_options must be a dict, got {short(options)}")
     cls = SHIELDS.get(shield) if isinstance(shield, str) else None
     if cls is None:  # a Shield instance or class: its own constructor is the judge
         return
@@ -70,18 +53,16 @@ def _shield_options(shield: Any, options: Any) -> None:
               if own and n != "self"}
     for key, value in options.items():
         if key not in params:
-            raise EnvOptionError(f"shield {shield!r} has no option {_short(key)}: it takes "
+            raise EnvOptionError(f"shield {shield!r} has no option {short(key)}: it takes "
                                  f"{', '.join(params) or 'none'}")
         default = params[key].default
         if isinstance(default, bool):
             _flag(f"shield_options[{key!r}]", value)
-        elif isinstance(default, int) and not _is_int(value):
-            raise EnvOptionError(f"shield_options[{key!r}] must be an integer, got {_short(value)}")
-        elif isinstance(default, float) and not (
-                isinstance(value, numbers.Real) and not isinstance(value, bool)
-                and math.isfinite(value)):
+        elif isinstance(default, int) and not is_int(value):
+            raise EnvOptionError(f"shield_options[{key!r}] must be an integer, got {short(value)}")
+        elif isinstance(default, float) and not is_number(value):
             raise EnvOptionError(f"shield_options[{key!r}] must be a finite number, "
-                                 f"got {_short(value)}")
+                                 f"got {short(value)}")
 
 
 def check_env_options(options: Mapping[str, Any]) -> None:
@@ -95,32 +76,27 @@ def check_env_options(options: Mapping[str, Any]) -> None:
 
     _int("planners", options["planners"], 1)
     _int("max_steps", options["max_steps"], 1, none_ok=True)
-    if not _is_int(options["budget"]) or options["budget"] < 1:
+    if not is_int(options["budget"]) or options["budget"] < 1:
         raise EnvOptionError(f"budget must be an integer >= 1 (simulations per step), "
-                             f"got {_short(options['budget'])}")
+                             f"got {short(options['budget'])}")
     if options["mode"] not in MODES:
-        raise EnvOptionError(f"unknown mode {_short(options['mode'])}: use one of {', '.join(MODES)}")
+        raise EnvOptionError(f"unknown mode {short(options['mode'])}: use one of {', '.join(MODES)}")
     if options["zones"] not in ZONES:
-        raise EnvOptionError(f"zones must be one of {', '.join(ZONES)}, got {_short(options['zones'])}")
+        raise EnvOptionError(f"zones must be one of {', '.join(ZONES)}, got {short(options['zones'])}")
     shield = options["shield"]
     if not (shield is None or isinstance(shield, Shield) or (isinstance(shield, str) and shield in SHIELDS)
             or (isinstance(shield, type) and issubclass(shield, Shield))):
-        raise EnvOptionError(f"unknown shield {_short(shield)}: use one of {', '.join(SHIELDS)} "
+        raise EnvOptionError(f"unknown shield {short(shield)}: use one of {', '.join(SHIELDS)} "
                              "or pass a Shield instance")
     _int("topologies_per_sub", options["topologies_per_sub"], 0)
-    seed = options["seed"]
-    if seed is not None and (not _is_int(seed) or not 0 <= seed <= MAX_SEED):
-        raise EnvOptionError(f"seed must be an integer in [0, 2**31 - 1] or None, "
-                             f"got {_short(seed)}")
+    checked_seed(options["seed"], EnvOptionError)
     _flag("locked_outages", options["locked_outages"])
     _flag("batched", options["batched"])
     _flag("strict", options["strict"])
     deadline = options["shield_deadline"]
-    if deadline is not None and not (isinstance(deadline, numbers.Real)
-                                     and not isinstance(deadline, bool) and deadline > 0
-                                     and math.isfinite(deadline)):
+    if deadline is not None and not (is_number(deadline) and deadline > 0):
         raise EnvOptionError(f"shield_deadline must be a positive number of seconds or None, "
-                             f"got {_short(deadline)}")
+                             f"got {short(deadline)}")
     _shield_options(options["shield"], options["shield_options"])
     grid_options = options.get("grid_options") or {}
     for key, value in grid_options.items():
@@ -135,4 +111,4 @@ def check_env_options(options: Mapping[str, Any]) -> None:
         if key == "reward_class" and value is not None and not (
                 isinstance(value, type) and issubclass(value, BaseReward)):
             raise EnvOptionError(f"reward_class must be a grid2op BaseReward subclass, "
-                                 f"got {_short(value)}")
+                                 f"got {short(value)}")

@@ -11,8 +11,8 @@ from types import ModuleType
 import pytest
 
 import hierzoo
-from hierzoo.agents.planners import Planner
 from hierzoo.cycle import play_cycle
+from hierzoo.planner import Planner
 
 warnings.filterwarnings("ignore")
 

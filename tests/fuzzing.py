@@ -19,9 +19,9 @@ import numpy as np
 from hypothesis import HealthCheck, settings
 
 import hierzoo
+from hierzoo import _grid2op
 from hierzoo.aec import INFO_KEYS
 from hierzoo.cycle import play_cycle
-from hierzoo.predict import grid2op_private
 
 CASE14 = "l2rpn_case14_sandbox"
 ICAPS = "l2rpn_icaps_2021"
@@ -134,7 +134,7 @@ def runs_after_reset(env: Any, seed: int = 0) -> None:
 # ----- the shield invariant -------------------------------------------------------------------
 def resimulate(obs: Any, action: Any) -> float:
     """Max ρ of ``action`` by grid2op's own ``obs.simulate``; inf when it fails in any way."""
-    action = grid2op_private.forget_ambiguity_check(action.copy())
+    action = _grid2op.forget_ambiguity_check(action.copy())
     try:
         sim, _r, done, info = obs.simulate(action)
     except Exception:  # noqa: BLE001 - a failed simulation is unsafe

@@ -10,11 +10,11 @@ import hierzoo
 import hierzoo.aec
 from hierzoo.actions.intents import INTENTS, Proposal
 from hierzoo.aec import INFO_KEYS, MaskedActionError
-from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner, ReconnectPlanner
 from hierzoo.cycle import combine
 from hierzoo.env_options import EnvOptionError
 from hierzoo.grid.grids import UnknownGridError
 from hierzoo.grid.reset_options import ResetOptionError
+from hierzoo.planners.scripted import DoNothingPlanner, RandomPlanner, ReconnectPlanner
 
 
 def test_one_cycle_is_one_grid_step_and_infos_are_numeric(case14_env):

@@ -8,8 +8,8 @@ from conftest import CASE14, ICAPS
 
 import hierzoo
 from hierzoo.actions.intents import INTENTS
-from hierzoo.agents.expert import ExpertPlanner
-from hierzoo.agents.planners import RandomPlanner
+from hierzoo.planners.expert import ExpertPlanner
+from hierzoo.planners.scripted import RandomPlanner
 from hierzoo.predict.simulation import RHO_TOL
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import grid2op
 import pytest
 
-from hierzoo.predict import grid2op_private
+from hierzoo import _grid2op
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,22 +30,23 @@ def private_accesses(path: Path) -> list[int]:
 
 
 def test_another_grid2op_version_is_a_one_line_error(monkeypatch):
-    monkeypatch.delenv(grid2op_private.OPT_OUT, raising=False)
+    monkeypatch.delenv(_grid2op.OPT_OUT, raising=False)
     monkeypatch.setattr(grid2op, "__version__", "9.9.9")
-    with pytest.raises(grid2op_private.UnsupportedVersionError) as err:
-        grid2op_private.check_versions()
+    with pytest.raises(_grid2op.UnsupportedVersionError) as err:
+        _grid2op.check_versions()
     message = str(err.value)
     assert "\n" not in message and "9.9.9" in message and "1.12.6" in message
-    assert grid2op_private.OPT_OUT in message
-    monkeypatch.setenv(grid2op_private.OPT_OUT, "1")
-    grid2op_private.check_versions()  # the opt-out lets it through
+    assert _grid2op.OPT_OUT in message
+    monkeypatch.setenv(_grid2op.OPT_OUT, "1")
+    _grid2op.check_versions()  # the opt-out lets it through
 
 
 def test_private_names_live_in_one_folder():
     offenders = []
     for folder in ("hierzoo", "eval", "train", "examples", "tests"):
         for path in (ROOT / folder).rglob("*.py"):
-            if path.parent == ROOT / "hierzoo" / "predict" or path.name == Path(__file__).name:
+            if (path == ROOT / "hierzoo" / "_grid2op.py" or path.parent == ROOT / "hierzoo" / "predict"
+                    or path.name == Path(__file__).name):
                 continue
             offenders += [f"{path.relative_to(ROOT)}:{n}" for n in private_accesses(path)]
     assert not offenders
@@ -93,3 +94,55 @@ def test_one_module_starts_worker_processes():
             if mp or "ray.remote" in path.read_text():
                 offenders.append(name)
     assert not offenders
+
+
+#: The package's floors, bottom first: a module imports only from its own floor or below,
+#: so no import runs back up (the protocols sit under the cycle, the planners over it).
+FLOORS = (
+    ("_grid2op", "checks", "atomic", "data", "npz", "workers"),
+    ("grid", "predict"),
+    ("actions",),
+    ("shields", "planner"),
+    ("cycle",),
+    ("env_options", "aec"),
+    ("planners",),
+    ("controllers",),
+    ("grid2op_agent",),
+    ("evaluation",),
+    ("training",),
+)
+
+
+def _floor(module: str) -> int | None:
+    """The floor of a ``hierzoo.*`` module name (None outside the package, or the root)."""
+    parts = module.split(".")
+    if parts[0] != "hierzoo" or len(parts) == 1:
+        return None
+    return next(i for i, names in enumerate(FLOORS) if parts[1] in names)
+
+
+def test_no_import_runs_back_up_a_floor():
+    offenders = []
+    for path in (ROOT / "hierzoo").rglob("*.py"):
+        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        own = _floor(module.removesuffix(".__init__"))
+        if own is None:  # the root __init__ is the public face, above everything
+            continue
+        for name in imported_modules(path):
+            floor = _floor(name)
+            if floor is not None and floor > own:
+                offenders.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not offenders
+
+
+def test_import_hierzoo_loads_no_learner_solver_or_cluster():
+    """torch, cvxpy and ray load when a planner, optim or a cluster needs them, not before
+    (plotly comes with grid2op itself, through pandapower)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, hierzoo, hierzoo.controllers; "
+            "print(sorted(m for m in ('torch', 'cvxpy', 'ray') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT).stdout.strip()
+    assert out == "[]"

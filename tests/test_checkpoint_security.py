@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from hierzoo.agents.policy import (
+from hierzoo.planners.policy import (
     CHECKPOINT_FORMAT,
     CheckpointError,
     RowPolicy,
@@ -82,7 +82,7 @@ def test_numpy_payload_is_refused_at_save_and_at_load(tmp_path):
         load_checkpoint(tmp_path / "b.pt")
 
 
-@pytest.mark.parametrize("name", ["hier", "hier_ppo", "flat", "hier_forecast_lean", "hier_forecast_bounded"])
+@pytest.mark.parametrize("name", ["hier", "hier_ppo", "flat"])
 def test_shipped_checkpoints_load_weights_only(name):
     path = REPO / "checkpoints" / f"{name}.pt"
     data = torch.load(path, map_location="cpu", weights_only=True)

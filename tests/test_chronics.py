@@ -7,8 +7,8 @@ import pytest
 from conftest import CASE14, ICAPS
 from grid2op.Chronics import Multifolder, MultifolderWithCache
 
+from hierzoo import _grid2op
 from hierzoo.grid.grids import make_grid_env
-from hierzoo.predict import grid2op_private
 
 
 @pytest.mark.parametrize("grid", [CASE14, ICAPS])
@@ -18,7 +18,7 @@ def test_cached_chronics_play_the_same_episodes(grid):
     assert type(plain.chronics_handler.real_data) is Multifolder
     assert isinstance(cached.chronics_handler.real_data, MultifolderWithCache)
     n = len(plain.chronics_handler.real_data.subpaths)
-    assert len(grid2op_private.cached_chronics(cached.chronics_handler.real_data)) == n  # every chronic held
+    assert len(_grid2op.cached_chronics(cached.chronics_handler.real_data)) == n  # every chronic held
     last = int(plain.chronics_handler.max_timestep())
     resets = [None, None, None, {"time serie id": n - 1, "init ts": 7},
               {"time serie id": 0, "init ts": 1}, {"time serie id": 0, "init ts": last - 3}]

@@ -12,13 +12,13 @@ from grid2op.Parameters import Parameters
 from grid2op.Runner import Runner
 
 import hierzoo
-from hierzoo.agents.controllers import resolve_controller
-from hierzoo.agents.grid2op_agent import HierzooAgent
-from hierzoo.agents.planners import RandomPlanner
+from hierzoo.controllers import resolve_controller
 from hierzoo.cycle import DecisionCycle, ShieldFailure
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 from hierzoo.grid.grids import make_grid_env
+from hierzoo.grid2op_agent import HierzooAgent
+from hierzoo.planners.scripted import RandomPlanner
 from hierzoo.shields import SHIELDS, Shield, Verdict, is_do_nothing
 
 EPISODES, STEPS = [0], 30

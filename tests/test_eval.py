@@ -15,10 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 import hierzoo  # noqa: E402
 from eval import evaluate  # noqa: E402
-from hierzoo.agents.controllers import resolve_controller  # noqa: E402
-from hierzoo.agents.planners import DoNothingPlanner, Planner  # noqa: E402
-from hierzoo.agents.policy import CheckpointError, RowPolicy, save_checkpoint  # noqa: E402
 from hierzoo.atomic import atomic_write  # noqa: E402
+from hierzoo.controllers import resolve_controller  # noqa: E402
 from hierzoo.evaluation.episodes import RECORD_FIELDS, run_episode  # noqa: E402
 from hierzoo.evaluation.scenarios import (  # noqa: E402
     CHRONICS,
@@ -31,6 +29,9 @@ from hierzoo.evaluation.scenarios import (  # noqa: E402
     training_start_allowed,
 )
 from hierzoo.grid.failures import classify  # noqa: E402
+from hierzoo.planner import Planner  # noqa: E402
+from hierzoo.planners.policy import CheckpointError, RowPolicy, save_checkpoint  # noqa: E402
+from hierzoo.planners.scripted import DoNothingPlanner  # noqa: E402
 
 ISSUE_FIELDS = ["controller", "scenario", "grid", "episode", "seed", "chronic", "start",
                 "outage_line", "steps", "max_steps", "reward", "max_rho", "mean_margin",

@@ -9,11 +9,11 @@ from grid2op.Agent import BaseAgent
 from grid2op.Runner import Runner
 
 import hierzoo  # noqa: E402
-from hierzoo.agents.controllers import resolve_controller  # noqa: E402
-from hierzoo.agents.grid2op_agent import HierzooAgent, l2rpn_score  # noqa: E402
+from hierzoo.controllers import resolve_controller  # noqa: E402
 from hierzoo.evaluation.episodes import run_episode  # noqa: E402
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario  # noqa: E402
 from hierzoo.grid.grids import make_grid_env  # noqa: E402
+from hierzoo.grid2op_agent import HierzooAgent, l2rpn_score  # noqa: E402
 
 
 def _runner(scenario: str, controller: str, episodes: list[int], max_steps: int) -> list[int]:
@@ -48,7 +48,7 @@ def _hierzoo(scenario: str, controller: str, episodes: list[int], max_steps: int
     ("nominal", "random+shield", [0, 1], 40),
     ("nominal", "expert", [0, 1], 60),
     # icaps' opponent attacks here; only starts 0 are compared: with "init ts", grid2op's
-    # own reset lets the previous episode shape the opponent (hierzoo.predict.grid2op_private.canonical_opponent)
+    # own reset lets the previous episode shape the opponent (hierzoo._grid2op.canonical_opponent)
     ("icaps", "reconnect", [0, 1], 100),
 ])
 def test_runner_and_hierzoo_loop_agree_on_survival(scenario, controller, episodes, max_steps):

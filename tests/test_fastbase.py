@@ -10,11 +10,11 @@ import pytest
 from conftest import CASE14, ICAPS
 from test_screening import random_ish_action
 
+from hierzoo._grid2op import ambiguity_checked
 from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import Grounder
 from hierzoo.grid.grids import make_grid_env
 from hierzoo.predict.fastbase import fast_base_ineligible
-from hierzoo.predict.grid2op_private import ambiguity_checked
 from hierzoo.predict.screening import LineScreen
 from hierzoo.predict.simulation import predict
 

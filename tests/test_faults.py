@@ -14,7 +14,7 @@ from pathlib import Path
 from conftest import without_wall
 
 from eval import evaluate as cli
-from hierzoo.agents.controllers import resolve_controller
+from hierzoo.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
 from hierzoo.evaluation import journal as jr
 from hierzoo.evaluation.scenarios import episode_seed

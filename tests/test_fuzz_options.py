@@ -206,8 +206,8 @@ def test_reset_regressions(opts, bad):
 def test_every_evaluation_seed_is_one_grid2op_takes():
     """Found with the seed check: ``eval/evaluate.py --seed 3000000`` was accepted (bound
     4,000,000, "below 2**32") and crashed in grid2op's "Seed is too big" (its bound is 2**31 - 1)."""
+    from hierzoo.checks import MAX_SEED
     from hierzoo.evaluation.scenarios import MAX_BASE_SEED, SEED_STRIDE, episode_seed
-    from hierzoo.grid.reset_options import MAX_SEED
 
     assert episode_seed(MAX_BASE_SEED - 1, SEED_STRIDE - 1) <= MAX_SEED
     with pytest.raises(ValueError, match="seed must be in"):

@@ -9,14 +9,14 @@ import numpy as np
 import pandapower
 from conftest import ICAPS
 
+from hierzoo import _grid2op
 from hierzoo.grid.grids import make_grid_env
-from hierzoo.predict import grid2op_private
 
 
 def test_a_grid_file_parsed_once_hands_out_copies_of_one_parse():
     path = os.path.join(os.path.dirname(grid2op.__file__), "data", ICAPS, "grid.json")
     parse = pandapower.from_json
-    with grid2op_private.grid_files_parsed_once():
+    with _grid2op.grid_files_parsed_once():
         assert pandapower.from_json is not parse
         first = pandapower.from_json(path)
         first.line.loc[0, "r_ohm_per_km"] = -1.0  # a backend changes its own net
@@ -27,7 +27,7 @@ def test_a_grid_file_parsed_once_hands_out_copies_of_one_parse():
 
 
 def test_an_env_built_from_the_parsed_grid_plays_as_one_built_from_the_file():
-    grid2op_private.forget_parsed_grids()
+    _grid2op.forget_parsed_grids()
     fresh = make_grid_env(ICAPS, seed=3)  # parses the file
     copied = make_grid_env(ICAPS, seed=3)  # a copy of that parse
     a, b = fresh.reset(seed=3), copied.reset(seed=3)

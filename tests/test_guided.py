@@ -10,12 +10,10 @@ import torch
 
 import hierzoo
 from hierzoo.actions.intents import INTENTS
-from hierzoo.agents.candidate_rows import CandidateRanker, save_ranker
-from hierzoo.agents.controllers import load_planner, resolve_controller
-from hierzoo.agents.guided import GuidedPlanner
-from hierzoo.agents.move_rows import MOVE_ROW_DIM
-from hierzoo.agents.policy import CheckpointError, PolicyPlanner, RowPolicy, save_checkpoint
+from hierzoo.controllers import load_planner, resolve_controller
 from hierzoo.evaluation.scenarios import get_scenario
+from hierzoo.planners.guided import GuidedPlanner
+from hierzoo.planners.policy import CheckpointError, PolicyPlanner, RowPolicy, save_checkpoint
 from hierzoo.shields import NOT_PREDICTED
 
 
@@ -54,21 +52,17 @@ def test_a_search_key_deploys_the_guided_planner_with_its_options(tmp_path):
     assert resolve_controller("hier+safer", path).make_planner().top_k == 2
     plain = _checkpoint(tmp_path / "plain.pt")
     assert type(load_planner(plain)) is PolicyPlanner
-    assert load_planner(plain, search=True).top_k == 3  # the guided controller's default
     assert type(PolicyPlanner.from_checkpoint(path)) is PolicyPlanner  # the class it is asked
 
 
 @pytest.mark.parametrize("search, problem", [({"top_k": 0}, "top_k must be"),
                                              ({"penalties": {"split": 1.0}}, "split"),
                                              ({"depth": 2}, "depth"), ("fast", "fast"),
-                                             ({"forecast_default": "oracle"}, "forecast_default"),
+                                             ({"forecast_search": {}}, "forecast_search"),
+                                             ({"optimised": "yes"}, "optimised must be"),
+                                             ({"top_k": 2.0}, "top_k must be an integer"),
                                              ({"rho_danger": "0.9"}, "rho_danger must be a finite"),
-                                             ({"watch_above": math.nan}, "watch_above must be"),
-                                             ({"student": {"path": "s.pt"}}, "student options"),
-                                             ({"student": {"file": "s.pt", "when": "never"}}, "when"),
-                                             ({"student": {"file": "none/s.pt"}}, "none/s.pt"),
-                                             ({"student": {"file": "expert_ranker_v1.pt",
-                                                           "when": "doomed"}}, "another width")])
+                                             ({"watch_above": math.nan}, "watch_above must be")])
 def test_a_bad_search_key_is_one_clear_error(tmp_path, search, problem):
     path = _checkpoint(tmp_path / "bad.pt", search=search)
     with pytest.raises(CheckpointError, match=problem) as err:
@@ -99,31 +93,6 @@ def test_the_search_is_bounded_and_only_in_danger(tmp_path, stop_below):
             assert decision.verdict.simulations == 0
             assert decision.verdict.proposal_rho != NOT_PREDICTED
     assert in_danger > 0
-
-
-@pytest.mark.parametrize("when", ["first", "fallback"])
-def test_a_student_key_consults_the_student_of_moves_in_danger_only(tmp_path, when):
-    torch.manual_seed(0)
-    save_ranker(tmp_path / "student.pt", CandidateRanker(hidden=8, row_dim=MOVE_ROW_DIM))
-    path = _checkpoint(tmp_path / "p.pt", search={"top_k": 3, "student": {
-        "file": str(tmp_path / "student.pt"), "top_k": 2, "when": when}})
-    spec = resolve_controller("hier+safer", path)
-    planner = spec.make_planner()
-    assert planner.student is not None and planner.student.top_k == 2
-    consulted = 0
-    for obs, _, _, spent, _, budget in _play(planner, spec):
-        before = consulted
-        consulted = planner.student.simulations
-        if obs.rho.max() <= planner.rho_danger:
-            assert spent == 0 and consulted == before  # out of danger: no search, no student
-            continue
-        assert consulted - before <= 2 and spent <= 2 + 3 * (budget + 1) + 1
-    assert consulted > 0 or when == "fallback"
-    assert planner.simulations >= consulted  # the student's flows are the planner's
-    doomed = _checkpoint(tmp_path / "d.pt", search={"student": {
-        "file": str(tmp_path / "student.pt"), "when": "doomed"}})
-    with pytest.raises(CheckpointError, match="needs forecast_search"):
-        resolve_controller("hier+safer", doomed)
 
 
 def test_simulate_accepts_do_nothing_without_a_power_flow(tmp_path):
@@ -211,7 +180,7 @@ def test_the_optimised_key_plays_optims_move_when_it_relieves_most(tmp_path):
     nothing (its own move, so priced, gains too little)."""
     import numpy as np
 
-    from hierzoo.agents.optim import OptimPlanner
+    from hierzoo.planners.optim import OptimPlanner
 
     scen = get_scenario("stress")
     redispatch = INTENTS.index("redispatch")

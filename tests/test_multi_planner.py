@@ -14,17 +14,17 @@ from conftest import CASE14, without_wall
 from conftest import connected as _connected
 
 import hierzoo
-from hierzoo.agents.controllers import (
+from hierzoo.controllers import (
     CHECKPOINT_DIR,
     UnknownControllerError,
     resolve_controller,
 )
-from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner
-from hierzoo.agents.policy import CheckpointError, check_planners, load_checkpoint
 from hierzoo.cycle import play_cycle
 from hierzoo.evaluation.episodes import run_episode, run_task
 from hierzoo.evaluation.scenarios import get_scenario, grid_scenario
 from hierzoo.grid.zones import split_zones
+from hierzoo.planners.policy import CheckpointError, check_planners, load_checkpoint
+from hierzoo.planners.scripted import DoNothingPlanner, RandomPlanner
 
 REPO = Path(__file__).resolve().parents[1]
 IDF = "l2rpn_idf_2023"
@@ -177,8 +177,8 @@ def test_paper_table_x_rows_and_a_bad_grid(tmp_path, capsys):
     from eval import paper
 
     plan = paper.runs()
-    assert plan["idf"] == ["donothing", "expert", "expert@2", "expert@4", "hier+shield",
-                           "hier+shield@2", "hier+shield@4", "hier+safer", "hier+safer@2",
+    assert plan["idf"] == ["donothing", "expert", "expert@2", "expert@4", "hier+simulate",
+                           "hier+simulate@2", "hier+simulate@4", "hier+safer", "hier+safer@2",
                            "hier+safer@4", "optim"]
     other = paper.select_tables("all", paper.zones_table("rte_case118_example"))
     assert paper.runs(other)["grid:rte_case118_example"] == plan["idf"]

@@ -8,9 +8,9 @@ import pytest
 
 import hierzoo
 from hierzoo.actions.intents import INTENTS
-from hierzoo.agents import optim
-from hierzoo.agents.controllers import resolve_controller
+from hierzoo.controllers import resolve_controller
 from hierzoo.evaluation.scenarios import get_scenario
+from hierzoo.planners import optim
 from hierzoo.predict.dc_opf import DispatchProblem, solve_dispatch
 from hierzoo.predict.simulation import predict
 

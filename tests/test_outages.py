@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from grid2op.Opponent import OpponentSpace
 
+from hierzoo import _grid2op
 from hierzoo.grid.grids import make_grid_env
 from hierzoo.grid.outages import (
     InfeasibleOutageError,
@@ -13,7 +14,6 @@ from hierzoo.grid.outages import (
     OutageCascadeError,
     reset_with_outage,
 )
-from hierzoo.predict import grid2op_private
 
 GRID = "l2rpn_case14_sandbox"
 
@@ -48,7 +48,7 @@ def _do_nothing(env, obs) -> tuple[int, float]:
 
 
 def test_opponent_installed(env):
-    assert isinstance(grid2op_private.opponent(env), LockedOutageOpponent)
+    assert isinstance(_grid2op.opponent(env), LockedOutageOpponent)
 
 
 @pytest.mark.parametrize("init_ts,line", [(None, 5), (48, 3), (144, 3)])
@@ -104,7 +104,7 @@ def test_other_lines_out_and_plain_reset(env):
     assert _out(obs) == [4, 10]
     obs = reset_with_outage(env, [], {"time serie id": 2, "init ts": 240})
     assert _out(obs) == []
-    assert grid2op_private.opponent(env).lines == []
+    assert _grid2op.opponent(env).lines == []
 
 
 # (chronic, init ts, line) -> do-nothing steps, as measured with a plain "init state" outage

@@ -11,7 +11,7 @@ import pytest
 import tomllib
 
 from hierzoo import data
-from hierzoo.agents.controllers import CHECKPOINT_DIR, resolve_controller
+from hierzoo.controllers import CHECKPOINT_DIR, resolve_controller
 from hierzoo.evaluation.scenarios import get_scenario, stress_data
 from hierzoo.evaluation.training_episodes import training_pool
 

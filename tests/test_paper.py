@@ -15,7 +15,7 @@ import torch
 from conftest import without_wall
 
 from eval import bench, paper
-from hierzoo.agents.policy import RowPolicy, save_checkpoint
+from hierzoo.planners.policy import RowPolicy, save_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -46,16 +46,16 @@ def quick_run(tmp_path_factory):
 def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     out, md, readme, _ = quick_run
     head = readme.read_text()
-    assert "old" not in head and "`hier+shield`" in head and head.endswith("rest\n")
+    assert "old" not in head and "`hier+simulate`" in head and head.endswith("rest\n")
     tables = (out / "tables.md").read_text()
     for number in ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "XI"):
         assert f"### Table {number}:" in tables
     doc = json.loads((out / "paper.json").read_text())
     assert set(doc["summaries"]) == {"nominal", "stress", "unseen", "icaps", "idf", "stress_wide"}
     assert "*donothing* (baseline)" not in tables.split("### Table XI:")[1]  # XI has none
-    assert "### Table X:" in tables and "`hier+shield@4`" in tables and "`expert@2`" in tables
-    assert {r["planners"] for r in doc["records"]["idf"]["hier+shield@4"]} == {4}
-    assert {"hier+shield", "expert", "donothing"} <= set(doc["summaries"]["stress"])
+    assert "### Table X:" in tables and "`hier+simulate@4`" in tables and "`expert@2`" in tables
+    assert {r["planners"] for r in doc["records"]["idf"]["hier+simulate@4"]} == {4}
+    assert {"hier+simulate", "expert", "donothing"} <= set(doc["summaries"]["stress"])
     for scen in doc["summaries"]:
         assert (out / f"survival_{scen}.png").stat().st_size > 1000
         assert (md.parent / "figures" / f"survival_{scen}.png").exists()

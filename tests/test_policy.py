@@ -7,7 +7,7 @@ import torch
 from conftest import CASE14, ICAPS
 
 import hierzoo
-from hierzoo.agents.policy import (
+from hierzoo.planners.policy import (
     CheckpointError,
     PolicyPlanner,
     RowPolicy,
@@ -56,8 +56,8 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
         load_policy(path)
 
 
-@pytest.mark.parametrize("keys, problem", [({"second_choice": "false"}, "second_choice must be True or False"),
-                                           ({"act_above": "0.9"}, "act_above must be a finite number")])
+@pytest.mark.parametrize("keys, problem", [({"act_above": "0.9"}, "act_above must be a finite number"),
+                                           ({"act_above": True}, "act_above must be a finite number")])
 def test_a_hand_edited_deployment_key_is_one_clear_error(tmp_path, keys, problem):
     """A word where a flag or a number belongs was once taken: 'false' as true, '0.9' failing
     at every step."""
@@ -73,7 +73,7 @@ def test_a_hand_edited_deployment_key_is_one_clear_error(tmp_path, keys, problem
 def test_act_above_masks_do_nothing_only_in_danger_and_rides_in_the_checkpoint(tmp_path):
     import numpy as np
 
-    from hierzoo.agents.policy import act_mask
+    from hierzoo.planners.policy import act_mask
 
     rows = np.zeros((3, 22), np.float32)
     view = {"observation": rows, "action_mask": np.array([1, 1, 0], np.int8)}
@@ -102,45 +102,3 @@ def test_act_above_masks_do_nothing_only_in_danger_and_rides_in_the_checkpoint(t
     assert PolicyPlanner.from_checkpoint(path).act_above is None  # older checkpoints: off
 
 
-def test_second_choice_grounds_the_runner_up_only_when_the_first_is_unsafe():
-    import numpy as np
-
-    from hierzoo.actions.intents import INTENTS, Proposal
-    from hierzoo.predict.simulation import Prediction
-
-    class Context:  # grounds each intent to a fixed prediction, 5 power flows each
-        def __init__(self, rho):
-            self.rho, self.grounded = rho, []
-
-        def ground(self, kind):
-            self.grounded.append(kind)
-            r = self.rho[kind]
-            return Proposal(None, "do_nothing" if r is None else kind,
-                            prediction=None if r is None else Prediction(r, True), simulations=5)
-
-    net = RowPolicy(hidden=8)
-    with torch.no_grad():  # logits rise with the element block's first feature
-        for layer in (net.encoder[0], net.encoder[2], net.actor[0], net.actor[2]):
-            layer.weight.zero_()
-            layer.bias.zero_()
-        net.encoder[0].weight[0, 14] = 1.0
-        net.encoder[2].weight[0, 0] = 1.0
-        net.actor[0].weight[0, 0] = 1.0
-        net.actor[2].weight[0, 0] = 1.0
-    rows = np.zeros((6, 22), np.float32)
-    rows[:, 0] = 1.2  # in danger
-    rows[:, 14] = [0, 0, 0, 3, 2, 1]  # first choice topology, then redispatch
-    view = {"observation": rows, "action_mask": np.array([1, 1, 0, 1, 1, 0], np.int8)}
-    planner = PolicyPlanner(net, "hierarchical", act_above=0.95, second_choice=True)
-    unsafe = {"topology": 1.3, "redispatch": 1.1}
-    ctx = Context(unsafe)
-    assert planner.act(view, ctx) == INTENTS.index("redispatch")
-    assert ctx.grounded == ["topology", "redispatch"] and planner.simulations == 10
-    ctx = Context({"topology": 0.97, "redispatch": 0.5})  # the first is safe: no second look
-    assert planner.act(view, ctx) == INTENTS.index("topology") and ctx.grounded == ["topology"]
-    ctx = Context({"topology": 1.3, "redispatch": None})  # nothing safe to ground: keep the first
-    assert planner.act(view, ctx) == INTENTS.index("topology")
-    rows[:, 0] = 0.9  # out of danger: no grounding at all
-    ctx = Context(unsafe)
-    assert planner.act(view, ctx) == INTENTS.index("topology") and ctx.grounded == []
-    assert PolicyPlanner(net, "hierarchical", act_above=0.95).act(view, ctx) == 3

@@ -17,8 +17,8 @@ import torch
 from conftest import CASE14, ICAPS, load_script, run_cycles
 
 import hierzoo
-from hierzoo.agents.policy import CheckpointError, PolicyPlanner, load_checkpoint
-from hierzoo.predict import grid2op_private
+from hierzoo import _grid2op
+from hierzoo.planners.policy import CheckpointError, PolicyPlanner, load_checkpoint
 from hierzoo.training.collector import EpisodeRunner, EpisodeSampler
 from hierzoo.workers import KILL_ENV
 
@@ -182,7 +182,8 @@ def test_episodes_avoid_the_evaluation():
 def test_row_policy_and_rollout_actor_compute_the_definition():
     """RowPolicy's forward (the context's share computed once) and the rollout's numpy copy
     both compute the definition: logit = actor([h_row, mean(h_legal), max(h_legal)])."""
-    from hierzoo.agents.policy import RolloutActor, RowPolicy
+    from hierzoo.planners.policy import RowPolicy
+    from hierzoo.training.collector import RolloutActor
 
     torch.manual_seed(0)
     net = RowPolicy(hidden=16)
@@ -222,7 +223,7 @@ def test_cached_chronics_keep_the_training_episodes():
 
     plain, fast = runner(False), runner(True)
     assert all("fast_forward" in vars(d) for d in
-               grid2op_private.cached_chronics(fast.env.unwrapped.grid_env.chronics_handler.real_data))
+               _grid2op.cached_chronics(fast.env.unwrapped.grid_env.chronics_handler.real_data))
     rng, ends = np.random.default_rng(0), 0
     a, b = (*plain.new_episode(), 0.0, False, False), (*fast.new_episode(), 0.0, False, False)
     for _ in range(120):

@@ -7,7 +7,7 @@ import pytest
 import torch
 from conftest import TINY_RAY_PPO
 
-from hierzoo.agents.controllers import resolve_controller
+from hierzoo.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
 from hierzoo.evaluation.scenarios import episode_seed
 from hierzoo.workers import KILL_ENV, WORKER_NICENESS, connect, shutdown_ray
@@ -104,7 +104,7 @@ def test_ppo_with_ray_actors_is_the_local_workers_run(cluster, tmp_path, monkeyp
     the 4th step of the second update) and is replaced, ends on the local workers' weights.
     No unbroken Ray run is played: its first update is this run's, and the second, replayed
     after the loss, must end where the local run ends."""
-    from hierzoo.agents.policy import load_checkpoint
+    from hierzoo.planners.policy import load_checkpoint
     from train import ppo  # by name: Ray actors import the runner from train.ppo
 
     ev.release_actors()  # their two CPUs are the rollout actors'

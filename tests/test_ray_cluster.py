@@ -11,7 +11,7 @@ import pytest
 import torch
 from conftest import TINY_RAY_PPO
 
-from hierzoo.agents.controllers import resolve_controller
+from hierzoo.controllers import resolve_controller
 from hierzoo.evaluation import episodes as ev
 from hierzoo.evaluation.scenarios import episode_seed
 from hierzoo.workers import HANG_ENV, WorkerPool, connect, shutdown_ray
@@ -88,7 +88,7 @@ def test_a_lost_node_changes_no_record_and_no_weight(cluster, tmp_path, monkeypa
     monkeypatch.delenv(HANG_ENV)
     assert _strip(records) == _strip(alone)
 
-    from hierzoo.agents.policy import load_checkpoint
+    from hierzoo.planners.policy import load_checkpoint
     from hierzoo.training.collector import Rollouts
     from train import ppo
 

@@ -18,8 +18,8 @@ def _records(n: int, survived: bool, steps: int = 200, max_rho: float = 0.9,
 RECORDS = {
     "stress": {
         "flat": _records(8, False, steps=45, max_rho=1.20),
-        "flat+shield": _records(8, False, steps=45, max_rho=1.15, vetoes=20),  # no longer
-        "hier+shield": _records(8, True, max_rho=0.85),
+        "flat+simulate": _records(8, False, steps=45, max_rho=1.15, vetoes=20),  # no longer
+        "hier+simulate": _records(8, True, max_rho=0.85),
         "donothing+simulate": _records(8, False, steps=90),
         "donothing+projection": _records(8, True, wall_s=2.0),
     },
@@ -38,8 +38,8 @@ def _table(number, scenario, rows, against=""):
 TABLES = [  # out of order on purpose: the reading sorts by table number
     _table("IX", "icaps", [("donothing+simulate", ()), ("donothing+projection", ())],
            against="simulate"),
-    _table("II", "stress", [("flat", (50.35, 1.21, 0.0)), ("flat+shield", (158.0, 1.14, 23.6)),
-                            ("hier+shield", (200.0, 0.85, 0.25))]),
+    _table("II", "stress", [("flat", (50.35, 1.21, 0.0)), ("flat+simulate", (158.0, 1.14, 23.6)),
+                            ("hier+simulate", (200.0, 0.85, 0.25))]),
     _table("VIII", "stress", [("donothing+simulate", ()), ("donothing+projection", ())],
            against="simulate"),
 ]

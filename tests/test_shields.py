@@ -8,7 +8,8 @@ from conftest import CASE14, run_cycles
 
 import hierzoo
 from hierzoo.actions.intents import Proposal
-from hierzoo.agents.planners import Planner, RandomPlanner
+from hierzoo.planner import Planner
+from hierzoo.planners.scripted import RandomPlanner
 from hierzoo.predict import simulation
 from hierzoo.predict.screening import LineScreen
 from hierzoo.predict.simulation import predict

@@ -11,11 +11,11 @@ import pytest
 from conftest import CASE14, ICAPS, run_cycles
 
 import hierzoo
+from hierzoo import _grid2op
 from hierzoo.actions.intents import Grounder, Proposal
-from hierzoo.agents.controllers import resolve_controller
-from hierzoo.agents.planners import DoNothingPlanner, RandomPlanner
+from hierzoo.controllers import resolve_controller
 from hierzoo.cycle import play_cycle
-from hierzoo.predict import grid2op_private
+from hierzoo.planners.scripted import DoNothingPlanner, RandomPlanner
 from hierzoo.predict.simulation import predict
 from hierzoo.shields import LookaheadShield, N1Shield, SimulateShield, make_shield
 from hierzoo.shields.projection import distance
@@ -51,7 +51,7 @@ def reference_n1(obs, action, lines):
     """Max ρ after ``action`` plus each outage, by grid2op's simulate, protections and
     the rules' limits off (an outage is an event, not an action)."""
     space = obs.action_helper
-    params = copy.deepcopy(grid2op_private.simulation_parameters(obs))
+    params = copy.deepcopy(_grid2op.simulation_parameters(obs))
     relaxed = copy.deepcopy(params)
     relaxed.NO_OVERFLOW_DISCONNECTION = True
     relaxed.MAX_LINE_STATUS_CHANGED = relaxed.MAX_SUB_CHANGED = 999
@@ -127,13 +127,13 @@ def test_n1_agrees_with_simulate_on_every_candidate(grid, steps):
 # ----- lookahead ----------------------------------------------------------------------------
 def ramped(obs, factors):
     """``obs`` given forecasts for more steps: t+1's injections scaled by ``factors``."""
-    stamp, inj = grid2op_private.forecasts(obs)[1]
+    stamp, inj = _grid2op.forecasts(obs)[1]
     extra = []
     for k, f in enumerate(factors, start=2):
         scaled = {key: (np.asarray(v) * f if key != "prod_v" else np.asarray(v))
                   for key, v in inj["injection"].items()}
         extra.append((stamp + datetime.timedelta(minutes=5 * (k - 1)), {"injection": scaled}))
-    grid2op_private.set_forecasts(obs, list(grid2op_private.forecasts(obs)) + extra)
+    _grid2op.set_forecasts(obs, list(_grid2op.forecasts(obs)) + extra)
     return obs
 
 
@@ -151,13 +151,13 @@ def test_lookahead_rejects_an_overload_that_appears_after_the_first_step():
     obs = raw.grid_observation
     one_step = bound(SimulateShield(), grounder)
     noop = grounder.do_nothing()
-    forecasts = list(grid2op_private.forecasts(obs))
+    forecasts = list(_grid2op.forecasts(obs))
     found = None
     for cand in grounder.candidates(obs, "disconnect_line"):
         if not 0.85 < predict(obs, cand.action).max_rho <= 0.98:
             continue
         for factor in np.arange(1.01, 1.2, 0.01):  # loads and productions ramp up after t+1
-            grid2op_private.set_forecasts(obs, forecasts)
+            _grid2op.set_forecasts(obs, forecasts)
             ramped(obs, [factor, factor])
             rho = chained(obs, cand.action, 3)
             if rho[0] <= 0.98 < max(rho[1:]) and max(chained(obs, noop, 3)) <= 0.98:

@@ -61,9 +61,9 @@ def test_wide_cases_are_endangering_under_do_nothing():
 @pytest.mark.parametrize("index", [0, 69, 70, 99])  # first and last single, first and last double
 def test_do_nothing_reproduces_the_committed_scan(index):
     import hierzoo
-    from hierzoo.agents.planners import DoNothingPlanner
     from hierzoo.evaluation.episodes import run_episode
     from hierzoo.evaluation.scenarios import episode_seed
+    from hierzoo.planners.scripted import DoNothingPlanner
 
     scen = get_scenario("stress_wide")
     ep = scen.episodes[index]

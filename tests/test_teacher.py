@@ -9,10 +9,10 @@ from conftest import load_script
 
 import hierzoo
 from hierzoo.actions.intents import INTENTS
-from hierzoo.agents.controllers import resolve_controller
-from hierzoo.agents.guided import GuidedPlanner
-from hierzoo.agents.policy import CheckpointError, load_checkpoint
+from hierzoo.controllers import resolve_controller
 from hierzoo.evaluation.scenarios import get_scenario
+from hierzoo.planners.guided import GuidedPlanner
+from hierzoo.planners.policy import CheckpointError, load_checkpoint
 
 
 def _load(name: str) -> object:
@@ -128,7 +128,7 @@ def test_imitation_resumes_to_the_same_weights(tmp_path, capsys):
 
 
 def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
-    from hierzoo.agents.teacher import teacher_target
+    from hierzoo.planners.teacher import teacher_target
 
     imitate = _load("imitate")
 
@@ -162,37 +162,15 @@ def test_imitation_with_act_above_labels_acting_intents_in_danger(tmp_path):
     assert resolve_controller("hier+safer", out / "checkpoint.pt").make_planner().act_above == 0.95
 
 
-def test_acting_teacher_takes_its_best_acting_intent_in_danger():
-    spec = resolve_controller("teacher_act+safer")
-    assert spec.mode == "hierarchical"
-    teacher = spec.make_planner()
-    scen = get_scenario("stress")
-    env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 6}, **spec.env_kwargs())
-    env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 6))  # rho 1.26
-    checked = 0
-    while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
-        ob, ctx = env.observe("planner_0"), env.planner_context("planner_0")
-        action = teacher.act(ob, ctx)
-        scores = teacher.intent_scores(ctx, ob["action_mask"].astype(bool))  # cached groundings
-        acting = {k: v for k, v in scores.items() if k}
-        if env.grid_observation.rho.max() > teacher.rho_danger and acting:
-            assert action == min(acting, key=lambda k: (acting[k], k))
-            checked += 1
-        env.step(action)
-        env.step(int(env.observe("shield_0")["action_mask"].argmax()))
-    env.close()
-    assert checked > 0
-
-
-def test_cautious_teacher_adds_its_penalty_to_disconnections_only():
-    from hierzoo.agents.teacher import DISCONNECT, SearchTeacher
+def test_the_teacher_adds_its_penalty_to_disconnections_only():
+    from hierzoo.planners.teacher import DISCONNECT, SearchTeacher
 
     scen = get_scenario("stress")
     env = hierzoo.raw_env(**scen.env_kwargs() | {"max_steps": 5}, mode="hierarchical")
     env.reset(seed=0, options=scen.reset_options(scen.episodes[4], 5))  # rho 1.26
     ctx, mask = env.planner_context("planner_0"), env.observe("planner_0")["action_mask"]
-    plain = SearchTeacher().intent_scores(ctx, mask.astype(bool))
-    cautious = resolve_controller("teacher_dp").make_planner()
+    plain = SearchTeacher(disconnect_penalty=0.0).intent_scores(ctx, mask.astype(bool))
+    cautious = resolve_controller("teacher_dp").make_planner()  # the old name, an alias
     scores = cautious.intent_scores(ctx, mask.astype(bool))
     assert DISCONNECT in plain and set(scores) == set(plain)
     for k, v in plain.items():
@@ -241,7 +219,7 @@ def test_imitation_refuses_a_negative_task_timeout(capsys):
 def test_imitation_resumes_no_other_file_and_says_so_in_one_line(tmp_path, capsys):
     """A corrupt checkpoint and one of train/ppo.py were tracebacks (a TypeError for ppo's
     arguments)."""
-    from hierzoo.agents.policy import RowPolicy, save_checkpoint
+    from hierzoo.planners.policy import RowPolicy, save_checkpoint
 
     imitate = _load("imitate")
     corrupt, ppo, edited = tmp_path / "corrupt", tmp_path / "ppo", tmp_path / "edited"
@@ -260,17 +238,3 @@ def test_imitation_resumes_no_other_file_and_says_so_in_one_line(tmp_path, capsy
         assert imitate.main(["--resume", str(run)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and problem in err[0]
-
-
-def test_imitation_binds_the_foresight_labeller_to_the_real_future(tmp_path):
-    """``--teacher foresight_intents`` (privileged) gets its copies of the env from the
-    imitation loop, as evaluation's episode loop gives them: without them it refuses to act."""
-    imitate = _load("imitate")
-    out = tmp_path / "fi"
-    assert imitate.main(["--teacher", "foresight_intents", "--workers", "1", "--teacher-episodes",
-                         "1", "--dagger-rounds", "0", "--max-steps", "6", "--epochs", "1",
-                         "--label-temperature", "0.05", "--out", str(out)]) == 0
-    episode = np.load(out / "round0" / "episode0.npz")
-    assert int(episode["teacher_simulations"]) >= int(episode["length"]) >= 1  # a copy step each
-    assert np.allclose(episode["targets"].sum(1)[episode["targets"].sum(1) > 0], 1.0)
-    assert load_checkpoint(out / "checkpoint.pt")["args"]["teacher"] == "foresight_intents"

@@ -10,7 +10,7 @@ import pytest
 from grid2op.Episode import EpisodeData
 
 import hierzoo
-from hierzoo.agents.controllers import resolve_controller
+from hierzoo.controllers import resolve_controller
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 from hierzoo.evaluation.trace import SUFFIX, EpisodeTracer, TraceError, load_trace

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from hierzoo.agents.policy import CheckpointError, RowPolicy, save_checkpoint
+from hierzoo.planners.policy import CheckpointError, RowPolicy, save_checkpoint
 from hierzoo.training import cli
 from hierzoo.training.checkpoints import (
     load_initial_weights,

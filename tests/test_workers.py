@@ -126,7 +126,7 @@ def test_evaluate_cli_with_a_hung_worker_gives_the_unhung_records(tmp_path):
     """``HIERZOO_TEST_HANG=2 eval/evaluate.py ... --task-timeout``: episode 2's first worker
     hangs, is killed at the deadline, the episode is played again; the records are those of
     a run with no hang (wall_s aside)."""
-    from hierzoo.agents.controllers import resolve_controller
+    from hierzoo.controllers import resolve_controller
     from hierzoo.evaluation import episodes as ev
     from hierzoo.evaluation.scenarios import episode_seed
 

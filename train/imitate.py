@@ -2,12 +2,12 @@
 
     python train/imitate.py --out runs/imitate --seed 1   # teacher episodes + 3 DAgger rounds
     python train/imitate.py --resume runs/imitate          # continue after the last saved round
-    python eval/evaluate.py --controller hier+shield --checkpoint runs/imitate --scenario stress
+    python eval/evaluate.py --controller hier+simulate --checkpoint runs/imitate --scenario stress
     python train/ppo.py --init-from runs/imitate --out runs/ft   # PPO fine-tuning
 
-Round 0: the teacher (``hierzoo.agents.teacher.SearchTeacher`` by default) plays training
+Round 0: the teacher (``hierzoo.planners.teacher.SearchTeacher`` by default) plays training
 episodes and labels every state; behaviour cloning fits the student
-(:class:`hierzoo.agents.policy.RowPolicy`, hierarchical) and its critic; DAgger rounds let
+(:class:`hierzoo.planners.policy.RowPolicy`, hierarchical) and its critic; DAgger rounds let
 the student play behind the deployed shield and the teacher label what it visits. The
 steps and choices are in docs/TRAINING.md.
 """
@@ -29,16 +29,17 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
-from hierzoo.agents.controllers import SCRIPTED  # noqa: E402
-from hierzoo.agents.policy import (  # noqa: E402
+from hierzoo.atomic import atomic_write_text  # noqa: E402
+from hierzoo.controllers import PLANNER_ALIASES, REGISTRY  # noqa: E402
+from hierzoo.evaluation.training_episodes import CASE14, SPLIT  # noqa: E402
+from hierzoo.planners.guided import search_problem  # noqa: E402
+from hierzoo.planners.policy import (  # noqa: E402
     RUN_CHECKPOINT,
     CheckpointError,
     RowPolicy,
     load_checkpoint,
     save_checkpoint,
 )
-from hierzoo.atomic import atomic_write_text  # noqa: E402
-from hierzoo.evaluation.training_episodes import CASE14, SPLIT  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.checkpoints import check_known_args, new_run_dir  # noqa: E402
 from hierzoo.training.imitation import (  # noqa: E402
@@ -58,7 +59,7 @@ CHECKPOINT = RUN_CHECKPOINT
 @dataclass
 class Args:
     teacher: str = "teacher"
-    """scripted planner that labels the states (a SCRIPTED controller that plays intents)"""
+    """scripted planner that labels the states (a registered one that plays intents)"""
     out: str = "runs/imitate"
     """run directory: checkpoint.pt, roundR/episodeI.npz, progress.csv"""
     resume: str = ""
@@ -167,8 +168,8 @@ def save(out: Path, net: RowPolicy, optimizer: Any, args: Args, rnd: int,
 # ----- command line: one flag per Args field, help from the field's docstring ------------------
 def problem(args: Args) -> str:
     """What is wrong with a combination of flags ("" when nothing is)."""
-    if getattr(SCRIPTED.get(args.teacher), "mode", None) != "hierarchical":
-        teachers = sorted(k for k, v in SCRIPTED.items() if getattr(v, "mode", None) == "hierarchical")
+    teachers = [e.name for e in REGISTRY.values() if e.mode == "hierarchical" and not e.learned]
+    if PLANNER_ALIASES.get(args.teacher, args.teacher) not in teachers:
         return (f"--teacher must be a scripted planner that plays intents ({', '.join(teachers)}), "
                 f"not {args.teacher!r}")
     if min(args.teacher_episodes, args.epochs, args.batch_size, args.workers) < 1:
@@ -209,19 +210,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return cli.parse_args(Args, argv, __doc__.splitlines()[0], problem)[0]
 
 
-def search_problem(text: str) -> str:
-    """Why ``text`` is no JSON object of GuidedPlanner options ("" when it is one)."""
-    from hierzoo.agents.guided import GuidedPlanner, search_options
-
-    try:
-        GuidedPlanner(RowPolicy(), **search_options(json.loads(text)))
-    except json.JSONDecodeError as exc:
-        return f"not JSON ({exc.msg}): give an object such as '{{\"top_k\": 3}}'"
-    except (ValueError, TypeError) as exc:
-        return str(exc)
-    return ""
-
-
 #: progress.csv's columns (one row per round) and the TensorBoard tags of some of them.
 COLUMNS = ("round", "episodes", "states", "survival", "mean_length", "acted_frac",
            "teacher_sims_per_step", "accuracy", "danger_accuracy", "value_mse", "wall_s")
@@ -235,15 +223,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     start = 0
     out = Path(args.resume or args.out)
-    try:
-        new_run_dir(out, bool(args.resume), (CHECKPOINT, "args.json"))
-    except CheckpointError as exc:
-        print(f"imitate.py: error: {exc}", file=sys.stderr)
-        return 2
-
     # Seeding, the student and its optimiser (a resumed run: the killed one's, after its
     # last saved round, with its data; killed in round 0, its arguments and episodes).
     try:
+        new_run_dir(out, bool(args.resume), (CHECKPOINT, "args.json"))
         saved, args = resumed(args, out)
     except CheckpointError as exc:
         print(f"imitate.py: error: {exc}", file=sys.stderr)

@@ -6,7 +6,7 @@
     python train/ppo.py --planners 4 --out runs/zones4   # 4 zonal planners, shared weights
     tensorboard --logdir runs                         # charts/* and losses/*
 
-PPO (clipped surrogate, GAE, entropy bonus) on :class:`hierzoo.agents.policy.RowPolicy`, with
+PPO (clipped surrogate, GAE, entropy bonus) on :class:`hierzoo.planners.policy.RowPolicy`, with
 rollouts from ``--num-envs`` AEC environments in worker processes. The choices (shield,
 reward, action cost, episodes, several planners, resuming) are in docs/TRAINING.md.
 """
@@ -30,25 +30,24 @@ from grid2op.Reward import BaseReward, L2RPNReward  # noqa: E402
 from torch import nn, optim  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from hierzoo.agents.policy import (  # noqa: E402
-    DEPLOYMENT_KEYS,
-    RUN_CHECKPOINT,
-    CheckpointError,
-    RolloutActor,
-    RowPolicy,
-    checkpoint_file,
-    sample_action,
-    save_checkpoint,
-)
 from hierzoo.evaluation.training_episodes import (  # noqa: E402
     SPLIT,
     training_pool,
 )
 from hierzoo.grid.grids import available_grids  # noqa: E402
 from hierzoo.grid.rewards import MarginReward  # noqa: E402
+from hierzoo.planners.policy import (  # noqa: E402
+    DEPLOYMENT_KEYS,
+    RUN_CHECKPOINT,
+    CheckpointError,
+    RowPolicy,
+    checkpoint_file,
+    save_checkpoint,
+)
 from hierzoo.shields import SHIELDS  # noqa: E402
 from hierzoo.training import cli  # noqa: E402
 from hierzoo.training.checkpoints import (  # noqa: E402
+    check_replay,
     code_version,
     load_initial_weights,
     load_training_checkpoint,
@@ -57,7 +56,7 @@ from hierzoo.training.checkpoints import (  # noqa: E402
     sampling_generators,
     set_rng_states,
 )
-from hierzoo.training.collector import Rollouts  # noqa: E402
+from hierzoo.training.collector import RolloutActor, Rollouts, sample_action  # noqa: E402
 from hierzoo.training.logging import Logger  # noqa: E402
 from hierzoo.training.validation import Validator  # noqa: E402
 from hierzoo.workers import RayError, connect  # noqa: E402
@@ -163,23 +162,18 @@ def problem(args: Args) -> str:
         return f"--mode must be flat or hierarchical, not {args.mode!r}"
     if args.reward not in REWARDS:
         return f"--reward must be one of {', '.join(REWARDS)}, not {args.reward!r}"
-    if args.num_envs < 1 or args.num_steps < 1 or args.total_steps < 1:
-        return "--num-envs, --num-steps and --total-steps must be >= 1"
-    if args.planners < 1:
-        return f"--planners must be >= 1, not {args.planners}"
     if args.task_timeout < 0:
         return f"--task-timeout must be >= 0 seconds (0: no limit), not {args.task_timeout}"
     if args.grid not in available_grids():
         return f"--grid {args.grid!r} is not bundled: use one of {', '.join(available_grids())}"
     if args.shield != "auto" and args.shield not in SHIELDS:
         return f"--shield must be auto or one of {', '.join(SHIELDS)}, not {args.shield!r}"
-    for name in ("num_minibatches", "save_every", "budget", "hidden", "max_steps", "update_epochs"):
+    for name in ("num_envs", "num_steps", "total_steps", "planners", "num_minibatches",
+                 "save_every", "budget", "hidden", "max_steps", "update_epochs", "eval_episodes"):
         if getattr(args, name) < 1:
             return f"--{name.replace('_', '-')} must be >= 1, not {getattr(args, name)}"
     if args.eval_every < 0:
         return f"--eval-every must be >= 0 (0: never), not {args.eval_every}"
-    if args.eval_episodes < 1:
-        return f"--eval-episodes must be >= 1, not {args.eval_episodes}"
     if not 0 <= args.outage_frac <= 1:
         return f"--outage-frac must be in [0, 1], not {args.outage_frac}"
     if (args.num_envs * args.num_steps * args.planners) % args.num_minibatches:
@@ -203,19 +197,6 @@ def stack(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, tor
     rows = torch.as_tensor(np.concatenate([p[0] for p in pairs]))
     masks = torch.as_tensor(np.concatenate([p[1] for p in pairs]))
     return rows, masks
-
-
-def check_replay(resumed: dict, next_obs: torch.Tensor, next_mask: torch.Tensor, where: str,
-                 version: str) -> None:
-    """The resumed workers must stand where the killed run's stood (a CheckpointError if not)."""
-    saved_obs, saved_mask = resumed["next_obs"], resumed["next_mask"]
-    if not (torch.equal(next_obs, saved_obs.reshape(next_obs.shape))
-            and torch.equal(next_mask, saved_mask.reshape(next_mask.shape))):
-        raise CheckpointError(f"checkpoint in {where} does not replay: the workers' "
-                              "episodes end elsewhere (grid data or hierzoo changed)")
-    if resumed.get("code_version") != version:
-        print(f"note: checkpoint made by code {resumed.get('code_version')}, this is {version}",
-              file=sys.stderr)
 
 
 #: The logged scalars, in progress.csv's column order.

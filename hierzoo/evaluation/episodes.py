@@ -19,11 +19,6 @@ over the grid's per-step limits on lines and substations changed); ``retries`` a
 ``timeouts`` the times the episode was played again because its worker died or missed the
 ``--task-timeout`` deadline (:class:`hierzoo.workers.WorkerPool`; a replay is seeded alike, so
 every other field is the first try's).
-
-A planner that splits its power flows by what they paid for (a ``flows_by_part`` dict, as a
-forecast search's, :mod:`hierzoo.agents.forecast_foresight`) adds one ``flows_<part>`` field
-a part (:func:`flow_fields`), and ``flows_env`` for the rest of ``simulations``: the shield's
-and the groundings the env pays for.
 """
 
 from __future__ import annotations
@@ -38,13 +33,12 @@ from typing import Any, NamedTuple
 from tqdm import tqdm
 
 import hierzoo
-from hierzoo.agents.controllers import ControllerSpec
-from hierzoo.agents.planners import Planner
-from hierzoo.agents.privileged import bind_privileged
+from hierzoo import _grid2op
+from hierzoo.controllers import ControllerSpec
 from hierzoo.cycle import play_cycle
 from hierzoo.evaluation.scenarios import EpisodeSpec, Scenario, episode_seed, get_scenario
 from hierzoo.grid.outages import InfeasibleOutageError
-from hierzoo.predict import grid2op_private
+from hierzoo.planner import Planner
 from hierzoo.workers import WorkerPool, ray_cpus
 
 RECORD_FIELDS: tuple[str, ...] = (
@@ -55,20 +49,6 @@ RECORD_FIELDS: tuple[str, ...] = (
     "case_id", "initial_rho", "replaced", "illegal", "survived", "shield_failures", "error",
     "planners", "merge_skipped", "retries", "timeouts",
 )
-
-
-#: The prefix of the optional fields that split ``simulations`` (:func:`flow_fields`).
-FLOWS_PREFIX = "flows_"
-
-
-def flow_fields(record: dict[str, Any]) -> dict[str, int]:
-    """The record's ``flows_<part>`` fields, if its planner split its flows (else empty)."""
-    return {k: v for k, v in record.items() if k.startswith(FLOWS_PREFIX)}
-
-
-def _flow_parts(planner: Planner) -> dict[str, int] | None:
-    parts = getattr(planner, "flows_by_part", None)
-    return None if parts is None else dict(parts)
 
 
 def _empty(t0: float) -> dict[str, Any]:
@@ -84,7 +64,7 @@ def start_episode(env: Any, scenario: Scenario, ep: EpisodeSpec, seed: int, max_
     """Reset the raw AEC env at ``ep``'s start with ``seed``, its opponent made canonical
     for ``seed`` first (what :func:`run_episode` plays from; a script that steps the env
     itself starts here to see the same states)."""
-    grid2op_private.canonical_opponent(env.grid_env, seed, max_steps)
+    _grid2op.canonical_opponent(env.grid_env, seed, max_steps)
     return env.reset(seed=seed, options=scenario.reset_options(ep, max_steps))
 
 
@@ -97,7 +77,6 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
     the record, not the run."""
     t0 = time.perf_counter()
     planner.reset(seed)
-    bind_privileged(planner, env)  # the real future, for a teacher that declares it only
     record: dict[str, Any] = {
         "controller": controller, "scenario": scenario.name, "grid": scenario.grid,
         "episode": ep.index, "seed": seed, "chronic": ep.chronic, "start": ep.start,
@@ -112,7 +91,7 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
     rhos = [float(env.grid_observation.rho.max())]
     if tracer is not None:
         tracer.start(env, planner, record)
-    sims0, parts0 = planner.simulations, _flow_parts(planner)
+    sims0 = planner.simulations
     reward, vetoes, replaced, illegal, sims, failures, skipped = 0.0, 0, 0, 0, 0, 0, 0
     while True:
         try:
@@ -143,10 +122,6 @@ def run_episode(env: Any, planner: Planner, scenario: Scenario, ep: EpisodeSpec,
         failure_mode=env.failure_mode, survived=env.failure_mode == "time_limit",
         shield_failures=failures, error="", merge_skipped=skipped, wall_s=round(time.perf_counter() - t0, 4),
     )
-    parts = _flow_parts(planner)
-    if parts is not None and parts0 is not None:
-        record.update({FLOWS_PREFIX + k: v - parts0.get(k, 0) for k, v in parts.items()})
-        record[FLOWS_PREFIX + "env"] = sims
     return record
 
 

@@ -19,14 +19,14 @@ import numpy as np
 from grid2op.dtypes import dt_bool, dt_float
 from grid2op.Episode import EpisodeData
 
-from hierzoo.predict import grid2op_private
+from hierzoo import _grid2op
 
 
 class EpisodeWriter:
     """One episode's ``EpisodeData``, stored step by step and written by :meth:`finish`."""
 
     def __init__(self, env: Any, obs: Any, agent_dir: Path, name: str):
-        helper, attack_space = grid2op_private.episode_spaces(env)
+        helper, attack_space = _grid2op.episode_spaces(env)
         Path(agent_dir).mkdir(parents=True, exist_ok=True)
         steps = int(env.chronics_handler.max_timestep())
         steps = steps if steps > 0 else int(env.max_episode_duration())
@@ -60,7 +60,7 @@ class EpisodeWriter:
         self.steps += 1
         self.reward += float(reward)
         now = time.perf_counter()
-        env_modification, attack = grid2op_private.episode_step_parts(self.env)
+        env_modification, attack = _grid2op.episode_step_parts(self.env)
         self.episode.incr_store(True, self.steps, now - self.t_step, float(reward),
                                 env_modification, action, obs, attack, info)
         self.t_step = now

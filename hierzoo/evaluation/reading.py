@@ -105,7 +105,7 @@ def paper_claims(summaries: Summaries, tables: list[dict], records: Records) -> 
                   f" steps); here {_survived(s)}, {_mean(s['steps'], 1)} steps.")
 
     st, ic = summaries.get("stress", {}), summaries.get("icaps", {})
-    compare("I", "nominal", "flat+shield", "flat", "max_rho", -1,
+    compare("I", "nominal", "flat+simulate", "flat", "max_rho", -1,
             "the shield lowers flat RL's peak loading on nominal", 3)
     if have("II", "stress", "flat"):
         s, value = st["flat"], _paper_value(tables, "II", "flat", "steps") or 0.0
@@ -113,11 +113,11 @@ def paper_claims(summaries: Summaries, tables: list[dict], records: Records) -> 
             s["steps"]["mean"] - (s["steps"]["ci95"] or 0.0) <= value)
         claim("II", early, f"flat RL fails early under stress (paper {value:g} steps); here "
               f"{_mean(s['steps'], 1)} steps, {_survived(s)} survive.")
-    compare("II", "stress", "flat+shield", "flat", "steps", 1,
+    compare("II", "stress", "flat+simulate", "flat", "steps", 1,
             "the shield lengthens flat RL's episodes under stress", 1, " steps")
-    full("II", "stress", "hier+shield", "hierarchical + shield survives every stress episode, "
+    full("II", "stress", "hier+simulate", "hierarchical + shield survives every stress episode, "
          "its outage locked throughout")
-    compare("II", "stress", "hier+shield", "flat+shield", "max_rho", -1,
+    compare("II", "stress", "hier+simulate", "flat+simulate", "max_rho", -1,
             "hierarchical + shield keeps a lower peak loading than shielded flat RL under "
             "stress", 3)
     full("III", "stress", "hier+cbf", "hierarchical + CBF survives every stress episode")
@@ -125,15 +125,15 @@ def paper_claims(summaries: Summaries, tables: list[dict], records: Records) -> 
         v = st["hier+cbf"]["vetoes"]
         claim("III", v["mean"] == 0, "the CBF filter needs no veto under stress (paper "
               f"{paper('III', 'hier+cbf', 'vetoes')}); here {_mean(v, 2)} vetoes an episode.")
-    if have("IV", "unseen", "hier+shield"):
-        s = summaries["unseen"]["hier+shield"]
-        value = _paper_value(tables, "IV", "hier+shield", "steps") or 0.0
+    if have("IV", "unseen", "hier+simulate"):
+        s = summaries["unseen"]["hier+simulate"]
+        value = _paper_value(tables, "IV", "hier+simulate", "steps") or 0.0
         near = s["steps"]["mean"] is not None and (
             s["steps"]["mean"] + (s["steps"]["ci95"] or 0.0) >= value)
         claim("IV", near, "hierarchical + shield keeps near-full episodes zero-shot on the "
               f"unseen variant (paper {value:g} steps); here {_mean(s['steps'], 1)} steps, "
               f"{_survived(s)} survive.")
-    full("V", "icaps", "hier+shield", "hierarchical + shield survives every ICAPS episode "
+    full("V", "icaps", "hier+simulate", "hierarchical + shield survives every ICAPS episode "
          "zero-shot, opponent on")
     ablation = [r["controller"] for t in tables if t["number"] == "VI" for r in t["rows"]]
     if "hier+cbf" in ablation and have("VI", "icaps", *ablation):
@@ -144,11 +144,11 @@ def paper_claims(summaries: Summaries, tables: list[dict], records: Records) -> 
                   "hierarchy + CBF has the lowest peak loading of the ICAPS ablation (paper "
                   f"{paper('VI', 'hier+cbf', 'max_rho')}); here "
                   + ", ".join(f"`{c}` {_mean(ic[c]['max_rho'], 3)}" for c in ablation) + "."))
-    if have("II", "stress", "hier+shield", "random+shield"):
-        p = paired_survival(records["stress"]["hier+shield"], records["stress"]["random+shield"])
+    if have("II", "stress", "hier+simulate", "random+simulate"):
+        p = paired_survival(records["stress"]["hier+simulate"], records["stress"]["random+simulate"])
         claim(None, excludes_zero(p) and p["diff"] > 0, (
             "hierarchy with the shield beats safety alone (random + shield) under stress; here "
-            f"{_survived(st['hier+shield'])} against {_survived(st['random+shield'])}, "
+            f"{_survived(st['hier+simulate'])} against {_survived(st['random+simulate'])}, "
             + ("the same episodes." if p["gained"] == p["lost"] == 0
                else f"{_points(p)} on the same episodes.")))
     return [c for _order, c in sorted(found, key=lambda f: f[0])]

@@ -59,7 +59,7 @@ def policy_choices(planner: Any, view: dict[str, np.ndarray], mode: str) -> list
         return []
     import torch
 
-    from hierzoo.agents.policy import act_mask
+    from hierzoo.planners.policy import act_mask
 
     with torch.no_grad():
         mask = act_mask(view, getattr(planner, "act_above", None)).unsqueeze(0)

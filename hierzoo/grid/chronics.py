@@ -3,7 +3,7 @@
 grid2op's ``Multifolder`` reads a chronic's CSV files again at every reset (14 ms of a
 case14 reset, 23 ms on icaps); the grids bundled with grid2op hold two or three chronics of
 a few hundred steps, so keeping them all in a ``MultifolderWithCache`` costs a few MB. A
-reset at ``"init ts"`` then also skips rows by moving an index (:func:`hierzoo.predict.grid2op_private.skip_rows`) instead
+reset at ``"init ts"`` then also skips rows by moving an index (:func:`hierzoo._grid2op.skip_rows`) instead
 of building and dropping every skipped step. The episodes are the same (tested).
 
 Only grids whose chronics are plain files qualify (:func:`cacheable`): grid2op's cache
@@ -25,7 +25,7 @@ from grid2op.Chronics import (
 )
 from grid2op.Environment import BaseEnv
 
-from hierzoo.predict import grid2op_private
+from hierzoo import _grid2op
 
 #: Data classes that only read their files (nothing drawn from a seed).
 PLAIN_FILES = (GridStateFromFile, GridStateFromFileWithForecasts)
@@ -62,8 +62,8 @@ def cache_chronics(env: BaseEnv) -> bool:
         return False
     data.set_filter(lambda _path: True)
     env.chronics_handler.reset()
-    for chronic in grid2op_private.cached_chronics(data):
+    for chronic in _grid2op.cached_chronics(data):
         if isinstance(chronic, GridStateFromFile) and chronic.chunk_size is None:
-            grid2op_private.jump_on_fast_forward(chronic)
+            _grid2op.jump_on_fast_forward(chronic)
     return True
 

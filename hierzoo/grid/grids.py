@@ -16,9 +16,9 @@ from grid2op.Environment import Environment
 from grid2op.Reward import BaseReward
 from lightsim2grid import LightSimBackend
 
+from hierzoo import _grid2op
 from hierzoo.grid.chronics import cache_chronics, cacheable
 from hierzoo.grid.rewards import MarginReward
-from hierzoo.predict import grid2op_private
 
 #: The reward every hierzoo grid uses unless told otherwise. grid2op's own defaults
 #: differ per grid (RedispReward on case14, AlarmReward in [-1, 1] on icaps); the margin
@@ -67,7 +67,7 @@ def make_grid_env(
     if cached_chronics and cacheable(grid):
         kwargs["chronics_class"] = MultifolderWithCache
     kwargs.update(make_kwargs)
-    with warnings.catch_warnings(), grid2op_private.grid_files_parsed_once():
+    with warnings.catch_warnings(), _grid2op.grid_files_parsed_once():
         warnings.simplefilter("ignore")
         env = grid2op.make(grid, test=True, backend=LightSimBackend(), **kwargs)
     cache_chronics(env)  # before seeding: rebuilding the cache drops the chronics' seeds

@@ -26,7 +26,7 @@ from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 from grid2op.Opponent import BaseActionBudget, BaseOpponent, OpponentSpace
 
-from hierzoo.predict import grid2op_private
+from hierzoo import _grid2op
 
 #: Upper bound on an attack's duration (steps). It only has to exceed any episode length:
 #: the attack itself lasts exactly the episode's remaining steps.
@@ -159,11 +159,11 @@ def locked_outage_make_kwargs() -> dict[str, Any]:
 
 def has_locked_outages(env: BaseEnv) -> bool:
     """Was ``env`` built to lock outages (``make_grid_env(..., locked_outages=True)``)?"""
-    return isinstance(grid2op_private.opponent(env), LockedOutageOpponent)
+    return isinstance(_grid2op.opponent(env), LockedOutageOpponent)
 
 
 def _opponent(env: BaseEnv) -> LockedOutageOpponent:
-    opponent = grid2op_private.opponent(env)
+    opponent = _grid2op.opponent(env)
     if not isinstance(opponent, LockedOutageOpponent):
         raise TypeError(
             "this env has no locked-outage opponent: build it with "
@@ -201,7 +201,7 @@ def reset_with_outage(
     if "init state" in opts:
         raise ValueError('reset_with_outage sets "init state" itself; do not pass it')
     opponent.disarm()
-    grid2op_private.reset_opponent(env)  # belt and braces: no attack survives a reset
+    _grid2op.reset_opponent(env)  # belt and braces: no attack survives a reset
     if lines:
         opts["init state"] = {"set_line_status": [(line, -1) for line in lines]}
     try:
@@ -226,4 +226,4 @@ def reset_with_outage(
         )
     remaining = int(np.clip(obs.max_step - obs.current_step, 1, MAX_ATTACK_DURATION))
     opponent.arm(lines, remaining)
-    return grid2op_private.lock_line_cooldowns(env, lines, remaining)
+    return _grid2op.lock_line_cooldowns(env, lines, remaining)

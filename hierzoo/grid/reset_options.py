@@ -35,24 +35,12 @@ from grid2op.Environment import BaseEnv
 from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 
+from hierzoo.checks import checked_seed, is_int, short
 from hierzoo.grid.outages import has_locked_outages
 
 
 class ResetOptionError(ValueError):
     """A ``reset`` option of the wrong type or outside its valid range (one-line message)."""
-
-
-#: grid2op refuses larger seeds ("Seed is too big"), numpy negative ones.
-MAX_SEED = 2**31 - 1
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
-
-
-def _short(value: Any) -> str:
-    text = " ".join(repr(value).split())
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def chronic_names(grid_env: BaseEnv) -> list[str]:
@@ -77,13 +65,13 @@ def _chronic_id(grid_env: BaseEnv, value: Any) -> int | None:
     names = chronic_names(grid_env)
     if isinstance(value, str):
         if value not in names:
-            raise ResetOptionError(f'reset option "time serie id" {_short(value)} names no '
+            raise ResetOptionError(f'reset option "time serie id" {short(value)} names no '
                                    f"chronic of this grid: use 0..{len(names) - 1} or one of "
                                    f"{', '.join(names[:5])}{'...' if len(names) > 5 else ''}")
         return names.index(value)
-    if not _is_int(value):
+    if not is_int(value):
         raise ResetOptionError(f'reset option "time serie id" must be an integer or a chronic '
-                               f"name, got {_short(value)}")
+                               f"name, got {short(value)}")
     if names and not 0 <= int(value) < len(names):
         raise ResetOptionError(f'reset option "time serie id" {int(value)} is out of range: '
                                f"this grid has chronics 0..{len(names) - 1}")
@@ -96,11 +84,11 @@ def _outage_lines(grid_env: BaseEnv, value: Any) -> list[int]:
                                "hierzoo.env(..., locked_outages=True)")
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
         raise ResetOptionError(f'reset option "outage_lines" must be a list of line ids, '
-                               f"got {_short(value)}")
+                               f"got {short(value)}")
     lines = list(np.asarray(value).ravel()) if isinstance(value, np.ndarray) else list(value)
-    bad = [x for x in lines if not _is_int(x) or not 0 <= int(x) < grid_env.n_line]
+    bad = [x for x in lines if not is_int(x) or not 0 <= int(x) < grid_env.n_line]
     if bad:
-        raise ResetOptionError(f'reset option "outage_lines" holds {_short(bad)}: line ids are '
+        raise ResetOptionError(f'reset option "outage_lines" holds {short(bad)}: line ids are '
                                f"integers in 0..{grid_env.n_line - 1}")
     ids = [int(x) for x in lines]
     repeated = sorted({x for x in ids if ids.count(x) > 1})
@@ -117,7 +105,7 @@ def _thermal_limit(grid_env: BaseEnv, value: Any) -> None:
         values = list(value.values())
         if unknown:
             raise ResetOptionError(f'reset option "thermal limit" names unknown lines '
-                                   f"{_short(unknown)}")
+                                   f"{short(unknown)}")
     else:
         try:
             values = [float(x) for x in np.asarray(value, dtype=object).ravel()]
@@ -125,21 +113,16 @@ def _thermal_limit(grid_env: BaseEnv, value: Any) -> None:
             values = None
         if values is None or len(values) != grid_env.n_line or np.ndim(value) != 1:
             raise ResetOptionError(f'reset option "thermal limit" must hold {grid_env.n_line} '
-                                   f"numbers (one per line), got {_short(value)}")
+                                   f"numbers (one per line), got {short(value)}")
     if not all(isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
                and v > 0 for v in values):
         raise ResetOptionError('reset option "thermal limit" needs finite positive limits, '
-                               f"got {_short(values)}")
+                               f"got {short(values)}")
 
 
 def check_seed(seed: Any) -> int | None:
     """``seed`` as a plain int (``None`` stays ``None``); :class:`ResetOptionError` if bad."""
-    if seed is None:
-        return None
-    if not _is_int(seed) or not 0 <= seed <= MAX_SEED:
-        raise ResetOptionError(f"seed must be an integer in [0, 2**31 - 1] or None, "
-                               f"got {_short(seed)}")
-    return int(seed)
+    return checked_seed(seed, ResetOptionError)
 
 
 def check_reset_options(grid_env: BaseEnv, options: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -147,11 +130,11 @@ def check_reset_options(grid_env: BaseEnv, options: Mapping[str, Any] | None) ->
     if options is None:
         return {}
     if not isinstance(options, Mapping):
-        raise ResetOptionError(f"reset options must be a dict, got {_short(options)}")
+        raise ResetOptionError(f"reset options must be a dict, got {short(options)}")
     out = dict(options)
     bad_keys = [k for k in out if not isinstance(k, str)]
     if bad_keys:
-        raise ResetOptionError(f"reset option names are strings, got {_short(bad_keys)}")
+        raise ResetOptionError(f"reset option names are strings, got {short(bad_keys)}")
     chronic = None
     if "time serie id" in out:
         chronic = _chronic_id(grid_env, out["time serie id"])
@@ -159,29 +142,29 @@ def check_reset_options(grid_env: BaseEnv, options: Mapping[str, Any] | None) ->
     if "init ts" in out:
         ts = out["init ts"]
         top = last_start(grid_env, chronic)
-        if not _is_int(ts) or ts < 1 or (top is not None and ts > top):
+        if not is_int(ts) or ts < 1 or (top is not None and ts > top):
             valid = f"1..{top}" if top is not None else ">= 1"
             raise ResetOptionError(f'reset option "init ts" must be an integer in {valid} '
-                                   f"(the chronic's length), got {_short(ts)}")
+                                   f"(the chronic's length), got {short(ts)}")
         out["init ts"] = int(ts)
     if "max step" in out:
         steps = out["max step"]
-        if not _is_int(steps) or steps < 1:
+        if not is_int(steps) or steps < 1:
             raise ResetOptionError(f'reset option "max step" must be an integer >= 1 (leave it '
-                                   f"out for the whole chronic), got {_short(steps)}")
+                                   f"out for the whole chronic), got {short(steps)}")
         out["max step"] = int(steps)
     if out.get("outage_lines") is not None:
         out["outage_lines"] = _outage_lines(grid_env, out["outage_lines"])
     if "init state" in out and not isinstance(out["init state"], (Mapping, BaseAction)):
         raise ResetOptionError('reset option "init state" must be a dict or a grid2op action, '
-                               f"got {_short(out['init state'])}")
+                               f"got {short(out['init state'])}")
     if "init datetime" in out:
         stamp = out["init datetime"]
         try:
             datetime.strptime(stamp, "%Y-%m-%d %H:%M")
         except (TypeError, ValueError):
             raise ResetOptionError('reset option "init datetime" must be a string '
-                                   f'"YYYY-MM-DD HH:MM", got {_short(stamp)}') from None
+                                   f'"YYYY-MM-DD HH:MM", got {short(stamp)}') from None
     if "thermal limit" in out:
         _thermal_limit(grid_env, out["thermal limit"])
     return out
@@ -197,5 +180,5 @@ def reset_grid(grid_env: BaseEnv, options: dict[str, Any]) -> BaseObservation:
         return grid_env.reset(options=options or None)
     except (Grid2OpException, StopIteration) as exc:
         detail = " ".join(str(exc).split())[:160] or type(exc).__name__
-        raise ResetOptionError(f"grid2op cannot reset with options {_short(options)}: "
+        raise ResetOptionError(f"grid2op cannot reset with options {short(options)}: "
                                f"{detail}") from exc

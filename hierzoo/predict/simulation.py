@@ -47,8 +47,8 @@ def simulate_step(obs: BaseObservation, action: BaseAction) -> tuple[Any, float,
     (forecast injections of t+1 into the observation's own simulation env, then its
     ``simulate``) and returns that env's observation, valid until the next simulation.
     Observations without a simulation env go through ``obs.simulate`` (and its errors). An
-    observation that forecasts nothing beyond now (a forecast env's, which
-    :mod:`hierzoo.agents.forecast_foresight` searches) is simulated on its own injections
+    observation that forecasts nothing beyond now (one of ``obs.get_forecast_env()``'s
+    envs) is simulated on its own injections
     (``time_step=0``): the forecast it was built from holds them.
     """
     sim_env = getattr(obs, "_obs_env", None)

@@ -36,7 +36,7 @@ from __future__ import annotations
 from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
-from hierzoo.predict.grid2op_private import hold_forecast
+from hierzoo._grid2op import hold_forecast
 from hierzoo.predict.simulation import summarise
 from hierzoo.shields.search import Judgement, SearchShield
 
@@ -84,7 +84,7 @@ class LookaheadShield(SearchShield):
 
 
 class LookaheadProjectionShield(LookaheadShield):
-    """``lookahead_projection``: the rollout test over do nothing and 16 nearest neighbours of
+    """The rollout test over do nothing and 16 nearest neighbours of
     the proposal (the projection shield's neighbourhood), not do nothing alone."""
 
     name = "lookahead_projection"

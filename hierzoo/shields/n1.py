@@ -83,7 +83,7 @@ class N1Shield(SearchShield):
 
 
 class N1ProjectionShield(N1Shield):
-    """``n1_projection``: the N-1 test over do nothing and 16 nearest neighbours of the
+    """The N-1 test over do nothing and 16 nearest neighbours of the
     proposal (the projection shield's neighbourhood), not do nothing alone."""
 
     name = "n1_projection"

@@ -1,8 +1,8 @@
 """A training run's checkpoint: resuming it, starting from another's weights, RNG states.
 
-The file itself is written by :func:`hierzoo.agents.policy.save_checkpoint` (atomically: a
+The file itself is written by :func:`hierzoo.planners.policy.save_checkpoint` (atomically: a
 temporary file, then a rename) and read back weights-only by
-:func:`hierzoo.agents.policy.load_checkpoint`, so everything here is tensors and plain
+:func:`hierzoo.planners.policy.load_checkpoint`, so everything here is tensors and plain
 types: a numpy generator's key, for one, is stored as a tensor.
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import random
+import sys
 from collections.abc import Collection
 from pathlib import Path
 from typing import Any, TypeVar
@@ -18,15 +19,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from hierzoo.agents.policy import (
+from hierzoo.atomic import check_writable_dir
+from hierzoo.evaluation.outputs import git_version
+from hierzoo.planners.policy import (
     DEPLOYMENT_KEYS,
     CheckpointError,
     check_planners,
     checkpoint_file,
     load_checkpoint,
 )
-from hierzoo.atomic import check_writable_dir
-from hierzoo.evaluation.outputs import git_version
 
 A = TypeVar("A")
 #: What a checkpoint must hold to be resumed (a policy checkpoint holds only the weights).
@@ -41,7 +42,7 @@ def code_version() -> str:
 def new_run_dir(out: Path, resuming: bool, marks: Collection[str] = ("checkpoint.pt",)) -> Path:
     """``out``, created and checked writable, for a run. A new run (not ``resuming``) refuses
     a directory holding another run's ``marks`` (files it would overwrite): one
-    :class:`~hierzoo.agents.policy.CheckpointError` naming the way out, before any work."""
+    :class:`~hierzoo.planners.policy.CheckpointError` naming the way out, before any work."""
     held = [m for m in marks if (out / m).is_file()]
     if held and not resuming:
         raise CheckpointError(f"--out {out} already holds a run ({', '.join(held)}): --resume "
@@ -54,7 +55,7 @@ def new_run_dir(out: Path, resuming: bool, marks: Collection[str] = ("checkpoint
 
 
 def check_known_args(saved: dict[str, Any], cls: type, where: str, trainer: str) -> None:
-    """A :class:`~hierzoo.agents.policy.CheckpointError` when a run's saved arguments name
+    """A :class:`~hierzoo.planners.policy.CheckpointError` when a run's saved arguments name
     fields the dataclass ``cls`` lacks: ``where`` was made by another script than ``trainer``."""
     unknown = sorted(set(saved) - {f.name for f in dataclasses.fields(cls)})
     if unknown:
@@ -93,7 +94,7 @@ def load_initial_weights(net: nn.Module, path: Path, mode: str, hidden: int,
                          planners: int) -> dict[str, Any]:
     """``--init-from``: the weights of a policy checkpoint (e.g. ``train/imitate.py``'s), whose
     mode and width must be this run's; the optimiser and everything else start fresh.
-    Returns its deployment keys (:data:`hierzoo.agents.policy.DEPLOYMENT_KEYS`), which the
+    Returns its deployment keys (:data:`hierzoo.planners.policy.DEPLOYMENT_KEYS`), which the
     run's checkpoints keep, so that a fine-tuned student plays as its imitated weights did."""
     path = checkpoint_file(path)
     data = load_checkpoint(path)
@@ -132,3 +133,17 @@ def set_rng_states(states: dict[str, Any], gen: torch.Generator,
     gen.set_state(states["sampling"])
     for g, state in zip(env_gens, states.get("env_sampling", ()), strict=False):
         g.bit_generator.state = state  # absent in the older synchronised learner's: fresh seeds
+
+
+def check_replay(resumed: dict, next_obs: torch.Tensor, next_mask: torch.Tensor, where: str,
+                 version: str) -> None:
+    """A resumed PPO run's workers must stand where the killed run's stood (their first
+    observation and mask, saved in the checkpoint; a CheckpointError if not)."""
+    saved_obs, saved_mask = resumed["next_obs"], resumed["next_mask"]
+    if not (torch.equal(next_obs, saved_obs.reshape(next_obs.shape))
+            and torch.equal(next_mask, saved_mask.reshape(next_mask.shape))):
+        raise CheckpointError(f"checkpoint in {where} does not replay: the workers' "
+                              "episodes end elsewhere (grid data or hierzoo changed)")
+    if resumed.get("code_version") != version:
+        print(f"note: checkpoint made by code {resumed.get('code_version')}, this is {version}",
+              file=sys.stderr)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from hierzoo.actions.features import KIND_INDEX
 from hierzoo.cycle import play_cycle
 from hierzoo.evaluation.scenarios import CASE14, training_start_allowed
 from hierzoo.workers import WorkerPool
+
+if TYPE_CHECKING:
+    from hierzoo.planners.policy import RowPolicy
 
 DO_NOTHING = float(KIND_INDEX["do_nothing"])
 #: Pool outage episodes start this many steps (at most, at least 1) off the pool case.
@@ -272,3 +275,53 @@ class Rollouts:
 
     def close(self) -> None:
         self.pool.close()
+
+
+# ----- the rollout's numpy forward (train/ppo.py) ---------------------------------------------
+class RolloutActor:
+    """RowPolicy's forward for one env in numpy, for the rollout's batch-of-one inference.
+
+    ``train/ppo.py``'s rollouts use it: on a batch of one, torch's per-op dispatch (about 20
+    small ops) costs more than the arithmetic; this is ~4x cheaper per step, which the
+    workers sharing the learner's cores get back. The weights are copied from the network
+    after every update; the PPO epochs recompute log-probabilities with torch (equal up to
+    float rounding).
+    """
+
+    def __init__(self, net: RowPolicy) -> None:
+        self.hidden = net.hidden
+        self.load(net)
+
+    def load(self, net: RowPolicy) -> None:
+        w = {k: v.detach().numpy().astype(np.float32) for k, v in net.state_dict().items()}
+        first = w["actor.0.weight"]
+        self.enc = [(w["encoder.0.weight"].T.copy(), w["encoder.0.bias"]),
+                    (w["encoder.2.weight"].T.copy(), w["encoder.2.bias"])]
+        self.row_w, self.ctx_w = first[:, :self.hidden].T.copy(), first[:, self.hidden:].T.copy()
+        self.actor_b, self.out_w, self.out_b = w["actor.0.bias"], w["actor.2.weight"][0], \
+            w["actor.2.bias"][0]
+        self.critic = [(w["critic.0.weight"].T.copy(), w["critic.0.bias"]),
+                       (w["critic.2.weight"][0], w["critic.2.bias"][0])]
+
+    def __call__(self, rows: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, float]:
+        """Masked logits [A] and the value of one observation (``rows`` [A, D], ``mask`` [A])."""
+        h = rows
+        for weight, bias in self.enc:
+            h = np.maximum(h @ weight + bias, 0.0)
+        legal = h[mask]
+        context = (np.concatenate([legal.mean(0), legal.max(0)]) if len(legal)
+                   else np.zeros(2 * self.hidden, np.float32))
+        z = np.maximum(h @ self.row_w + (context @ self.ctx_w + self.actor_b), 0.0)
+        logits = np.where(mask, z @ self.out_w + self.out_b, np.float32(-1e9))
+        v = np.maximum(context @ self.critic[0][0] + self.critic[0][1], 0.0)
+        return logits, float(v @ self.critic[1][0] + self.critic[1][1])
+
+
+def sample_action(logits: np.ndarray, rng: np.random.Generator) -> tuple[int, float]:
+    """An action drawn from softmax(logits) and its log-probability."""
+    z = logits.astype(np.float64) - logits.max()
+    logp = z - np.log(np.exp(z).sum())
+    p = np.exp(logp)
+    action = int(np.searchsorted(np.cumsum(p), rng.random() * p.sum(), side="right"))
+    action = min(action, len(logits) - 1)
+    return action, float(logp[action])

@@ -19,12 +19,11 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from hierzoo.agents.policy import RowPolicy, act_mask
-from hierzoo.agents.privileged import bind_privileged
-from hierzoo.agents.teacher import teacher_target
 from hierzoo.atomic import atomic_write
 from hierzoo.evaluation.training_episodes import CASE14, training_pool
 from hierzoo.npz import NpzError, read_npz
+from hierzoo.planners.policy import RowPolicy, act_mask
+from hierzoo.planners.teacher import teacher_target
 from hierzoo.training.collector import EpisodeRunner
 from hierzoo.workers import WorkerPool
 
@@ -57,7 +56,7 @@ def _runner(args: dict[str, Any], shield: str) -> tuple[EpisodeRunner, Any]:
     """This worker's env behind ``shield`` and its teacher (a new one with each env). Kept
     for the process's next episodes, keyed by everything it is built from (a process that
     runs several trainings, as the tests do, gets each one's own)."""
-    from hierzoo.agents.controllers import SCRIPTED
+    from hierzoo.controllers import resolve_controller
 
     key = (shield, *(args[k] for k in ("max_steps", "budget", "action_cost", "teacher")))
     if key not in _WORKER:
@@ -69,7 +68,7 @@ def _runner(args: dict[str, Any], shield: str) -> tuple[EpisodeRunner, Any]:
             {"seed": args["seed"], "index": 0, "grid": CASE14, "max_steps": args["max_steps"],
              "outage_frac": args["outage_frac"], "pool": pool, "held_out": held},
             action_cost=args["action_cost"])
-        _WORKER["teacher"] = SCRIPTED[args["teacher"]]()
+        _WORKER["teacher"] = resolve_controller(args["teacher"]).make_planner()
     return _WORKER[key], _WORKER["teacher"]
 
 
@@ -103,7 +102,6 @@ def play_episode(task: Task) -> dict[str, Any]:
         student.eval()
     runner.new_episode()
     teacher.reset()
-    bind_privileged(teacher, env)  # the real future, for a teacher that declares it only
     rows, masks, labels, targets, acted, rewards, danger = [], [], [], [], [], [], []
     sims0 = teacher.simulations
     while True:

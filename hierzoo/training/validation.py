@@ -6,10 +6,10 @@ from typing import Any
 
 import numpy as np
 
-from hierzoo.agents.policy import PolicyPlanner, RowPolicy
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed
 from hierzoo.evaluation.training_episodes import validation_scenario
+from hierzoo.planners.policy import PolicyPlanner, RowPolicy
 
 
 class Validator:

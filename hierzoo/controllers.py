@@ -1,0 +1,276 @@
+"""Controllers by name: one table of planners, a shield after them, and how many run.
+
+A controller is ``PLANNER``, ``PLANNER+SHIELD`` or either with ``@N`` (``expert@4``: N
+zonal planners, one connected zone each, proposals merged within the grid's limits; a
+learned planner shares its weights over the zones). The planners are the rows of
+:data:`REGISTRY` (``python eval/evaluate.py --list`` prints them), the shields those of
+:data:`hierzoo.shields.SHIELDS`; no shield means ``none``. An alias (:data:`SHIELD_ALIASES`:
+``shield`` for ``simulate``, the paper's word) is made canonical first, so
+``hier+shield`` and ``hier+simulate`` are one controller, run once.
+
+Your own planner joins the table with :func:`register_planner`::
+
+    from hierzoo.controllers import register_planner
+    register_planner("cautious", CautiousPlanner, doc="my operator's rule", mode="flat")
+    # then: resolve_controller("cautious+safer"), or evaluate.py's --controller
+
+A :class:`ControllerSpec` is small and picklable: evaluation workers rebuild the planner
+from it, so a learned checkpoint is validated once up front and loaded once per worker.
+Nothing here imports torch or cvxpy until a planner that needs them is made.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from hierzoo.data import CHECKPOINTS, data_dir
+from hierzoo.planner import Planner
+from hierzoo.shields import SHIELDS
+
+#: The shipped planners' folder (a checkout's top-level ``checkpoints`` links here).
+CHECKPOINT_DIR = data_dir() / CHECKPOINTS
+#: Names that mean another (canonical) one: shields, then planners.
+SHIELD_ALIASES: dict[str, str] = {"shield": "simulate"}
+PLANNER_ALIASES: dict[str, str] = {"teacher_dp": "teacher"}
+MODES = ("flat", "hierarchical")
+
+
+class UnknownControllerError(ValueError):
+    """A controller name that names no planner or no shield."""
+
+
+@dataclass(frozen=True)
+class PlannerEntry:
+    """One row of the registry: a planner's name, what it is, and how to make it."""
+
+    name: str
+    doc: str
+    """What it is, in one line."""
+    mode: str
+    """The action layout it plays in: ``flat`` (concrete actions) or ``hierarchical`` (intents)."""
+    factory: Callable[..., Planner]
+    """``factory()`` makes it; with a checkpoint, ``factory(path)``."""
+    checkpoint: str | None = None
+    """The shipped checkpoint it loads by default (a file of ``checkpoints/``); None: it takes
+    no checkpoint."""
+
+    @property
+    def learned(self) -> bool:
+        return self.checkpoint is not None
+
+
+REGISTRY: dict[str, PlannerEntry] = {}
+
+
+def register_planner(name: str, factory: Callable[..., Planner], *, doc: str,
+                     mode: str = "flat", checkpoint: str | None = None,
+                     replace_existing: bool = False) -> PlannerEntry:
+    """Add a planner to the table, so every script and :func:`resolve_controller` know it.
+
+    ``factory()`` returns a new :class:`~hierzoo.planner.Planner` (a class will do); with
+    ``checkpoint`` (the file it loads by default, in ``checkpoints/`` or a path) it is
+    called as ``factory(path)``, ``path`` being that file or the user's ``--checkpoint``.
+    ``factory`` must be importable by name (a module-level function or class) for worker
+    processes to rebuild it. Registering a taken name raises unless ``replace_existing``."""
+    if not name or not name.replace("_", "").isalnum() or name in PLANNER_ALIASES:
+        raise ValueError(f"planner name {name!r}: use letters, digits and '_' (not an alias)")
+    if name in REGISTRY and not replace_existing:
+        raise ValueError(f"planner {name!r} is registered already (replace_existing=True "
+                         "replaces it)")
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if not callable(factory):
+        raise ValueError(f"factory of planner {name!r} must be callable, got {factory!r}")
+    entry = PlannerEntry(name, " ".join(doc.split()), mode, factory, checkpoint)
+    REGISTRY[name] = entry
+    return entry
+
+
+def available() -> list[PlannerEntry]:
+    """Every registered planner, in the table's order."""
+    return list(REGISTRY.values())
+
+
+def listing() -> str:
+    """The registry as a Markdown table, then the shields (``evaluate.py --list``)."""
+    rows = ["| planner | layout | checkpoint | what it is |", "|---|---|---|---|"]
+    rows += [f"| `{e.name}` | {e.mode} | {e.checkpoint or '-'} | {e.doc} |" for e in available()]
+    shields = [f"| `{name}` | {' '.join((cls.__doc__ or '').split('.')[0].split())} |"
+               for name, cls in SHIELDS.items()]
+    aliases = ", ".join(f"`{a}` = `{c}`" for a, c in {**SHIELD_ALIASES, **PLANNER_ALIASES}.items())
+    return "\n".join([*rows, "", "| shield | what it does |", "|---|---|", *shields, "",
+                      f"A controller is PLANNER, PLANNER+SHIELD, either with @N (N zonal "
+                      f"planners). Aliases: {aliases}."]) + "\n"
+
+
+# ----- the shipped planners (imported only when made) --------------------------------------
+def _make(where: str, *args: Any) -> Planner:
+    """``module:Class(*args)``, the module imported now: a picklable factory's body."""
+    module, _, name = where.partition(":")
+    return getattr(importlib.import_module(module), name)(*args)
+
+
+def lazy(where: str) -> Callable[..., Planner]:
+    """A factory of ``module:Class`` that imports the module only when it makes a planner
+    (so listing or resolving names loads no torch, no cvxpy), and pickles by name."""
+    return functools.partial(_make, where)
+
+
+def load_planner(checkpoint: str | Path) -> Planner:
+    """The planner a checkpoint deploys: the policy-guided bounded search
+    (:class:`~hierzoo.planners.guided.GuidedPlanner`) when it holds a ``search`` key (the
+    shipped ``hier.pt``), else the network alone (:class:`~hierzoo.planners.policy.PolicyPlanner`)."""
+    from hierzoo.planners.guided import GuidedPlanner
+    from hierzoo.planners.policy import PolicyPlanner, load_policy
+
+    net, data = load_policy(checkpoint)  # read once
+    planner = GuidedPlanner if "search" in data else PolicyPlanner
+    return planner.from_policy(net, data, checkpoint)
+
+
+for _row in (
+    ("donothing", lazy("hierzoo.planners.scripted:DoNothingPlanner"), "flat", None, "never acts: the reference every table starts from"),
+    ("reconnect", lazy("hierzoo.planners.scripted:ReconnectPlanner"), "flat", None, "reconnects a line whenever one can be "
+     "(grid2op's RecoPowerlineAgent)"),
+    ("random", lazy("hierzoo.planners.scripted:RandomPlanner"), "flat", None, "uniform over the legal actions (the paper's random "
+     "planner)"),
+    ("expert", lazy("hierzoo.planners.expert:ExpertPlanner"), "flat", None, "the scripted operator: in danger, simulates about 26 "
+     "reconnections, splits and disconnections and keeps the least loaded"),
+    ("optim", lazy("hierzoo.planners.optim:OptimPlanner"), "hierarchical", None, "redispatch, curtailment and storage sized by a "
+     "convex DC program (after l2rpn-baselines' OptimCVXPY)"),
+    ("teacher", lazy("hierzoo.planners.teacher:SearchTeacher"), "hierarchical", None, "grounds every intent in danger, keeps the "
+     "least loaded (a disconnection pays 0.05): the search hier.pt imitates"),
+    ("flat", load_planner, "flat", "flat.pt", "flat PPO over concrete actions (the paper's "
+     "Flat RL)"),
+    ("hier", load_planner, "hierarchical", "hier.pt", "the shipped planner: an imitated "
+     "intent policy ranks, a bounded search decides in danger, optim's move among its candidates"),
+    ("hier_ppo", load_planner, "hierarchical", "hier_ppo.pt", "hierarchical PPO over intents, "
+     "the network alone (the paper's recipe)"),
+):
+    register_planner(_row[0], _row[1], mode=_row[2], checkpoint=_row[3], doc=_row[4])
+
+
+# ----- names -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Everything needed to rebuild one controller in any process."""
+
+    name: str
+    planner: str
+    shield: str
+    mode: str
+    checkpoint: str | None = None
+    planners: int = 1
+    """Zonal planner agents the controller runs as (one connected zone each)."""
+    factory: Callable[..., Planner] | None = None
+    """The registry's factory (carried, so a worker needs no registration of its own)."""
+
+    def make_planner(self) -> Planner:
+        factory = self.factory or REGISTRY[self.planner].factory
+        return factory() if self.checkpoint is None else factory(self.checkpoint)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Options of :class:`hierzoo.raw_env` this controller needs."""
+        if self.planners == 1:
+            return {"mode": self.mode, "shield": self.shield}
+        return {"mode": self.mode, "shield": self.shield, "planners": self.planners,
+                "zones": "auto"}
+
+    def describe(self) -> dict[str, Any]:
+        """What a results file records about the controller."""
+        out: dict[str, Any] = {"name": self.name, "planner": self.planner,
+                               "shield": self.shield, "mode": self.mode}
+        if self.planners != 1:
+            out["planners"] = self.planners
+        if self.checkpoint is not None:
+            digest = hashlib.sha256(Path(self.checkpoint).read_bytes()).hexdigest()
+            out.update(checkpoint=self.checkpoint, checkpoint_sha256=digest)
+        return out
+
+
+def _unknown(name: str, why: str) -> UnknownControllerError:
+    return UnknownControllerError(
+        f"unknown controller {name!r} ({why}): use PLANNER or PLANNER+SHIELD, planners "
+        f"{', '.join(REGISTRY)}; shields {', '.join(SHIELDS)} (python eval/evaluate.py --list)")
+
+
+def split_planners(name: str, planners: int | None = None) -> tuple[str, int]:
+    """``NAME@N`` → (``NAME``, N); a plain name takes ``planners`` (default 1)."""
+    base, at, count = name.partition("@")
+    if not at:
+        n = 1 if planners is None else planners
+    elif not count.isdigit():
+        raise _unknown(name, f"'@{count}' is not a number of planners")
+    elif planners is not None and int(count) != planners:
+        raise UnknownControllerError(f"controller {name!r} says {count} planners, --planners "
+                                     f"says {planners}: give one of them")
+    else:
+        n = int(count)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise UnknownControllerError(f"--planners must be an integer >= 1, got {n!r}")
+    return base, n
+
+
+def canonical_name(name: str) -> str:
+    """``name`` with its aliases replaced (``hier+shield@2`` → ``hier+simulate@2``), unchecked:
+    how runs and records are keyed, so that one controller is never played twice."""
+    base, at, count = name.partition("@")
+    planner, plus, shield = base.partition("+")
+    planner, shield = PLANNER_ALIASES.get(planner, planner), SHIELD_ALIASES.get(shield, shield)
+    return (planner if shield == "none" else planner + plus + shield) + at + count
+
+
+def resolve_controller(name: str, checkpoint: str | Path | None = None,
+                       planners: int | None = None) -> ControllerSpec:
+    """Parse and validate a controller name; a learned one's checkpoint is checked here.
+
+    ``planners`` (or a ``NAME@N`` name) runs it as that many zonal planners; the spec is
+    then named ``NAME@N``. Raises :class:`UnknownControllerError` for a bad name and
+    :class:`~hierzoo.planners.policy.CheckpointError` for a missing, corrupt or mismatched
+    checkpoint (or one that cannot run as ``planners`` planners).
+    """
+    base, n = split_planners(canonical_name(name), planners)
+    spec = _resolve(base, checkpoint)
+    if n == 1:
+        return spec
+    if spec.checkpoint is not None:
+        from hierzoo.planners.policy import check_planners, load_checkpoint
+
+        check_planners(load_checkpoint(spec.checkpoint), n, spec.checkpoint)
+    return replace(spec, name=f"{base}@{n}", planners=n)
+
+
+def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
+    parts = name.split("+")
+    if len(parts) > 2 or not all(parts):
+        raise _unknown(name, "expected one '+' at most")
+    planner, shield = parts[0], parts[1] if len(parts) == 2 else "none"
+    if planner not in REGISTRY:
+        raise _unknown(name, f"no planner {planner!r}")
+    if shield not in SHIELDS:
+        raise _unknown(name, f"no shield {shield!r}")
+    entry = REGISTRY[planner]
+    if not entry.learned:
+        if checkpoint is not None:
+            raise UnknownControllerError(f"controller {name!r} is scripted: it takes no "
+                                         "checkpoint (the learned ones: "
+                                         f"{', '.join(e.name for e in available() if e.learned)})")
+        return ControllerSpec(name, planner, shield, entry.mode, factory=entry.factory)
+    from hierzoo.planners.policy import CheckpointError, checkpoint_file, load_checkpoint
+
+    path = (checkpoint_file(checkpoint) if checkpoint is not None
+            else CHECKPOINT_DIR / entry.checkpoint)
+    if entry.factory is load_planner:  # a policy checkpoint: its layout must be the entry's
+        mode = load_checkpoint(path).get("mode", entry.mode)
+        if mode != entry.mode:
+            raise CheckpointError(f"checkpoint {path} holds a {mode} policy, controller "
+                                  f"{name!r} needs a {entry.mode} one")
+    entry.factory(path)  # the weights must fit the network too: one clear error, up front
+    return ControllerSpec(name, planner, shield, entry.mode, str(Path(path).resolve()),
+                          factory=entry.factory)
