@@ -36,7 +36,7 @@ INVARIANTS = """\
 FOUND = """\
 | found (as a new user would meet it) | before | now | regression test |
 |---|---|---|---|
-| `reset(options={"init ts": 10**6})` | bare `StopIteration`, no message | `ResetOptionError: reset option "init ts" must be an integer in 1..574 (the chronic's length), got 1000000` | `test_reset_regressions` |
+| `reset(options={"init ts": 10**6})` | bare `StopIteration`, no message | `ResetOptionError: reset option "init ts" must be an integer in 1..574 (the shortest chronic has 576 rows), got 1000000` | `test_reset_regressions` |
 | `"init ts": 575` on case14 | grid2op's "environment is not initialized" error | `ResetOptionError` with the valid range | `test_reset_regressions` |
 | `"time serie id": -5` / `99` | silently chronic 1 / chronic 0 (wrapped around) | `ResetOptionError: ... -5 is out of range: this grid has chronics 0..2` | `test_reset_regressions` |
 | `"max step": -1` | silently no cap | `ResetOptionError: ... must be an integer >= 1 (leave it out for the whole chronic)` | `test_reset_regressions` |

@@ -7,8 +7,11 @@ import pytest
 from conftest import CASE14, ICAPS
 from grid2op.Chronics import Multifolder, MultifolderWithCache
 
+import hierzoo
 from hierzoo import _grid2op
+from hierzoo.cycle import play_cycle
 from hierzoo.grid.grids import make_grid_env
+from hierzoo.grid.reset_options import ResetOptionError, last_start
 
 
 @pytest.mark.parametrize("grid", [CASE14, ICAPS])
@@ -56,3 +59,39 @@ def test_grids_with_generated_or_mixed_chronics_keep_grid2ops_own(grid):
     env = make_grid_env(grid, seed=0)
     assert not isinstance(env.chronics_handler.real_data, MultifolderWithCache)
     env.reset()
+
+
+IDF = "l2rpn_idf_2023"
+
+
+@pytest.mark.parametrize("grid", [IDF, CASE14])
+def test_a_start_is_checked_against_its_chronic_whatever_was_played_before(grid):
+    """Issue 43: idf's chronics are read from files, and the check took the handler's
+    ``max_timestep()``, after a reset with "max step" the last episode's end (17 + 200):
+    "init ts" 353 was refused after an episode at 17, accepted as the env's first. Every
+    episode here is one env's; each start's first steps are the same whatever came before."""
+    env = hierzoo.raw_env(grid=grid, max_steps=200, locked_outages=True, shield="none")
+    handler = env.grid_env.chronics_handler
+    early, late, rows = 17, 353, 576  # both grids' chronics are 576 rows long
+    plays: dict[tuple[int, int], list] = {}
+    for chronic, start in [(0, late), (0, early), (0, late), (0, early), (1, late),
+                           (1, early), (0, late), (0, rows - 2)]:
+        before = handler.max_timestep()
+        assert last_start(env.grid_env, chronic) == rows - 2
+        assert handler.max_timestep() == before  # the check leaves the handler alone
+        env.reset(seed=1, options={"time serie id": chronic, "init ts": start, "max step": 200,
+                                   "outage_lines": [3]})
+        steps = [env.observe("shield_0")["observation"]]
+        for _ in range(2):
+            if not (env.terminations["shield_0"] or env.truncations["shield_0"]):
+                play_cycle(env, dict.fromkeys(env.planners, 0))
+                steps.append(env.observe("shield_0")["observation"])
+        first = plays.setdefault((chronic, start), steps)
+        assert all(np.array_equal(a, b) for a, b in zip(first, steps, strict=True))
+    for start in (rows - 1, 600):
+        with pytest.raises(ResetOptionError) as err:
+            env.reset(seed=1, options={"time serie id": 0, "init ts": start, "max step": 200,
+                                       "outage_lines": [3]})
+        message = str(err.value)
+        assert "\n" not in message and f"1..{rows - 2} (chronic 0 has {rows} rows)" in message
+    env.close()

@@ -17,6 +17,7 @@ import functools
 import importlib.util
 from pathlib import Path
 
+import pandas as pd
 from grid2op.Chronics import (
     GridStateFromFile,
     GridStateFromFileWithForecasts,
@@ -29,6 +30,29 @@ from hierzoo import _grid2op
 
 #: Data classes that only read their files (nothing drawn from a seed).
 PLAIN_FILES = (GridStateFromFile, GridStateFromFileWithForecasts)
+#: The files grid2op counts a chronic's rows in when it has no maintenance or hazards file,
+#: in its order (grid2op checks that every file holds as many rows).
+ROW_FILES = ("prod_p", "load_p", "prod_v", "load_q")
+ROW_EXTENSIONS = (".csv", ".csv.bz2", ".zip", ".csv.xz")
+
+
+@functools.cache
+def chronic_rows(folder: str) -> int | None:
+    """Rows of the chronic in ``folder``, counted in its files as grid2op counts them
+    (``None`` when it has none of them).
+
+    Not the handler's ``max_timestep()``: that is the loaded episode's end, which after a
+    reset with ``"max step"`` is ``"init ts"`` + ``"max step"``, and on a grid whose chronics
+    are not in memory only the loaded chronic's. Read once per chronic and process
+    (measured 11-21 ms on l2rpn_idf_2023, whose reset takes ~1.3 s, 4-5 ms on case14), and
+    from the files alone: the env's handler, hence its next episode, is not touched.
+    """
+    for name in ROW_FILES:
+        for ext in ROW_EXTENSIONS:
+            path = Path(folder) / f"{name}{ext}"
+            if path.is_file():
+                return int(pd.read_csv(path, sep="@", dtype=str).shape[0])
+    return None
 
 
 @functools.cache

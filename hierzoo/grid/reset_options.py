@@ -36,6 +36,7 @@ from grid2op.Exceptions import Grid2OpException
 from grid2op.Observation import BaseObservation
 
 from hierzoo.checks import checked_seed, is_int, short
+from hierzoo.grid.chronics import chronic_rows
 from hierzoo.grid.outages import has_locked_outages
 
 
@@ -49,16 +50,24 @@ def chronic_names(grid_env: BaseEnv) -> list[str]:
     return [] if paths is None else [os.path.basename(str(p)) for p in paths]
 
 
+def _reset_chronics(grid_env: BaseEnv) -> Any:
+    """The chronics the next reset reads from: a multi-mix grid's reset moves to its next mix."""
+    mixes = getattr(grid_env, "mix_envs", None)
+    if mixes:
+        grid_env = mixes[grid_env.all_names[(grid_env.env_index + 1) % len(mixes)]]
+    return grid_env.chronics_handler.real_data
+
+
 def last_start(grid_env: BaseEnv, chronic: int | None) -> int | None:
     """The largest valid ``"init ts"`` of chronic ``chronic`` (of the shortest chronic when
-    ``None``): its rows less two, since a start on the last row leaves no step to play.
-    ``None`` when the lengths cannot be told."""
-    cached = getattr(grid_env.chronics_handler.real_data, "_cached_data", None)
-    rows = [int(c.n_) for c in cached or () if getattr(c, "n_", None)]
-    if rows:  # chronics held in memory (hierzoo.grid.chronics): exact lengths
-        return (rows[chronic] if chronic is not None and chronic < len(rows) else min(rows)) - 2
-    steps = int(grid_env.chronics_handler.max_timestep())
-    return steps - 1 if steps > 1 else None
+    ``None``, a start that fits whichever the reset loads): its rows less two, since a start
+    on the last row leaves no step to play. The rows are the chronic's own
+    (:func:`~hierzoo.grid.chronics.chronic_rows`), whatever episode was played before.
+    ``None`` when they cannot be told."""
+    paths = getattr(_reset_chronics(grid_env), "subpaths", None)
+    paths = [] if paths is None else [str(p) for p in paths]
+    rows = [chronic_rows(p) for p in (paths if chronic is None else paths[chronic:chronic + 1])]
+    return min(rows) - 2 if rows and None not in rows else None
 
 
 def _chronic_id(grid_env: BaseEnv, value: Any) -> int | None:
@@ -143,9 +152,10 @@ def check_reset_options(grid_env: BaseEnv, options: Mapping[str, Any] | None) ->
         ts = out["init ts"]
         top = last_start(grid_env, chronic)
         if not is_int(ts) or ts < 1 or (top is not None and ts > top):
-            valid = f"1..{top}" if top is not None else ">= 1"
-            raise ResetOptionError(f'reset option "init ts" must be an integer in {valid} '
-                                   f"(the chronic's length), got {short(ts)}")
+            which = "the shortest chronic" if chronic is None else f"chronic {chronic}"
+            valid = ">= 1" if top is None else f"in 1..{top} ({which} has {top + 2} rows)"
+            raise ResetOptionError(f'reset option "init ts" must be an integer {valid}, '
+                                   f"got {short(ts)}")
         out["init ts"] = int(ts)
     if "max step" in out:
         steps = out["max step"]
