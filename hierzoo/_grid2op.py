@@ -235,3 +235,49 @@ def dc_susceptances(obs: Any) -> Any:
                         "env with backend=LightSimBackend()")
     branches = [*grid.get_lines(), *grid.get_trafos()]
     return np.array([float(np.real(b.ydc_11)) for b in branches])
+
+
+def game_rules(env: BaseEnv) -> Any:
+    """The env's rules object (``DefaultRules``, ``RulesByArea``, …): what its step judges
+    every action by (grid2op keeps it behind the private ``_game_rules`` checker)."""
+    return env._game_rules.legal_action
+
+
+def rule_areas(env: BaseEnv) -> list[list[int]] | None:
+    """The substations of each area of a grid played under ``RulesByArea`` (its rules give
+    each area its own per-step limits), in the rules' order; None under other rules."""
+    rules = game_rules(env)
+    areas = getattr(rules, "substations_id_by_area", None)
+    return None if areas is None else [sorted(int(s) for s in subs) for subs in areas.values()]
+
+
+class _ObservedEnv:
+    """What grid2op's rules objects read of an env (line status, cooldowns, parameters, the
+    topology), taken from an observation: so the rules judge an action at the observed state,
+    in the AEC env as in grid2op's Runner, whose env the agent never holds."""
+
+    def __init__(self, obs: Any, parameters: Any):
+        self._parameters = self.parameters = parameters
+        self._times_before_line_status_actionable = obs.time_before_cooldown_line
+        self._times_before_topology_actionable = obs.time_before_cooldown_sub
+        self._line_status = obs.line_status
+        self.backend = types.SimpleNamespace(get_topo_vect=lambda: obs.topo_vect)
+
+    def get_current_line_status(self) -> Any:
+        return self._line_status
+
+
+_OBSERVED: dict[type, type] = {}
+
+
+def legal_by_rules(rules: Any, parameters: Any, obs: Any, action: BaseAction) -> tuple[bool, str]:
+    """Would ``rules`` (:func:`game_rules` of the grid) accept ``action`` at ``obs``'s state
+    (per-step limits, per area where the grid has areas; cooldowns; storage)? The rules
+    object itself judges, not its checker, which waves every action through before the
+    first step. (legal, grid2op's reason on one line)."""
+    cls = type(obs)
+    if cls not in _OBSERVED:  # the rules read the grid's class attributes (storage units)
+        _OBSERVED[cls] = type("ObservedEnv", (_ObservedEnv,), {
+            "n_storage": cls.n_storage, "storage_pos_topo_vect": cls.storage_pos_topo_vect})
+    legal, reason = rules(action, _OBSERVED[cls](obs, parameters))
+    return bool(legal), "" if reason is None else str(reason).splitlines()[0]

@@ -19,15 +19,18 @@ the middle of the cycle, which PettingZoo's ``aec_to_parallel`` does not allow f
 | termination | game over terminates every agent; ``max_steps`` (or the chronic's end) truncates |
 | info (every agent) | numeric, fixed keys :data:`INFO_KEYS` |
 
-With several planners (``zones="auto"``, the default), the grid is split into connected
-zones (:mod:`hierzoo.grid.zones`), one per planner: each planner sees and acts on the lines
-touching its zone, its substations and its generators (``raw_env.zones`` maps substations
-to planners) and grounds its intents with ⌈budget / N⌉ simulations (the step's search
-budget is the grid's, shared by its zones); with ``zones="shared"`` every planner sees the
-whole grid and has the whole budget. Each grounds its
-own intent and the proposals are merged by :func:`hierzoo.cycle.combine`: in planner order, each
-planner's action is added unless it touches a line, substation or generator already acted
-on, or would exceed the grid's limits on lines and substations changed per step.
+With several planners the grid is split into zones (:mod:`hierzoo.grid.zones`), one per
+planner: ``zones="auto"`` (the default) cuts the graph into ``planners`` connected zones,
+``zones="areas"`` takes the grid's own areas from its rules (``RulesByArea`` on
+``l2rpn_idf_2023``: a planner each), and a path reads a JSON partition (substation → zone).
+Each planner sees and acts on the lines touching its zone, its substations and its units
+(``raw_env.zones`` maps substations to planners) and grounds its intents with ⌈budget / N⌉
+simulations; with ``zones="shared"`` every planner sees the whole grid and has the whole
+budget. The proposals are merged by :func:`hierzoo.cycle.combine`: in planner order, each
+is added unless it touches what an earlier one acts on, or the grid's rules object refuses
+the merge with it (per area where the grid has areas). Two options coordinate the zones:
+``judge_merge`` predicts the merge as a whole and sends the best subset when it is worse
+than a part; ``idle_zones`` lets a zone with no danger of its own propose nothing.
 
 Predictions (of the grounding, the shields and the expert) are made on one solved base
 state per step unless ``batched=False`` (:mod:`hierzoo.predict.screening`): line-switch
@@ -102,7 +105,9 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         on_masked: str = "raise",
         locked_outages: bool = False,
         batched: bool = True,
-        zones: str = "auto",
+        zones: str | Path = "auto",
+        judge_merge: bool = False,
+        idle_zones: bool = False,
         shield_options: dict[str, Any] | None = None,
         strict: bool = False,
         shield_deadline: float | None = None,
@@ -141,7 +146,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         try:
             self.cycle = DecisionCycle(
                 self._grid_env, mode=mode, shield=shield, planners=planners, zones=zones,
-                budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
+                judge_merge=judge_merge, idle_zones=idle_zones, budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
                 shield_options=shield_options, strict=strict, deadline=shield_deadline,
             )
         except BaseException:  # e.g. a shield option its constructor refuses: no env leaks

@@ -1,8 +1,10 @@
 """Controllers by name: one table of planners, a shield after them, and how many run.
 
 A controller is ``PLANNER``, ``PLANNER+SHIELD`` or either with ``@N`` (``expert@4``: N
-zonal planners, one connected zone each, proposals merged within the grid's limits; a
-learned planner shares its weights over the zones). The planners are the rows of
+zonal planners, one connected zone each), ``@areas`` (a planner per area of the grid's own
+rules) or ``@FILE.json`` (a planner per zone of a partition file), then optionally the
+coordination words of :data:`COORDINATION` (``hier+safer@areas,judge,idle``). Proposals are
+merged as the grid's rules allow; a learned planner shares its weights over the zones. The planners are the rows of
 :data:`REGISTRY` (``python eval/evaluate.py --list`` prints them), the shields those of
 :data:`hierzoo.shields.SHIELDS`; no shield means ``none``. An alias (:data:`SHIELD_ALIASES`:
 ``shield`` for ``simulate``, the paper's word) is made canonical first, so
@@ -167,9 +169,11 @@ class ControllerSpec:
     mode: str
     checkpoint: str | None = None
     planners: int = 1
-    """Zonal planner agents the controller runs as (one connected zone each)."""
+    """Zonal planner agents the controller runs as (0: one per zone of ``zones``)."""
     factory: Callable[..., Planner] | None = None
     """The registry's factory (carried, so a worker needs no registration of its own)."""
+    zonal: Zonal | None = None
+    """How several planners split the grid and are coordinated (None: one planner)."""
 
     def make_planner(self) -> Planner:
         factory = self.factory or REGISTRY[self.planner].factory
@@ -177,17 +181,15 @@ class ControllerSpec:
 
     def env_kwargs(self) -> dict[str, Any]:
         """Options of :class:`hierzoo.raw_env` this controller needs."""
-        if self.planners == 1:
-            return {"mode": self.mode, "shield": self.shield}
-        return {"mode": self.mode, "shield": self.shield, "planners": self.planners,
-                "zones": "auto"}
+        out: dict[str, Any] = {"mode": self.mode, "shield": self.shield}
+        return out if self.zonal is None else out | self.zonal.env_kwargs()
 
     def describe(self) -> dict[str, Any]:
         """What a results file records about the controller."""
         out: dict[str, Any] = {"name": self.name, "planner": self.planner,
                                "shield": self.shield, "mode": self.mode}
-        if self.planners != 1:
-            out["planners"] = self.planners
+        if self.zonal is not None:
+            out.update(planners=self.planners, **self.zonal.describe())
         if self.checkpoint is not None:
             digest = hashlib.sha256(Path(self.checkpoint).read_bytes()).hexdigest()
             out.update(checkpoint=self.checkpoint, checkpoint_sha256=digest)
@@ -200,30 +202,90 @@ def _unknown(name: str, why: str) -> UnknownControllerError:
         f"{', '.join(REGISTRY)}; shields {', '.join(SHIELDS)} (python eval/evaluate.py --list)")
 
 
-def split_planners(name: str, planners: int | None = None) -> tuple[str, int]:
-    """``NAME@N`` → (``NAME``, N); a plain name takes ``planners`` (default 1)."""
-    base, at, count = name.partition("@")
+#: Coordination of zonal planners, by the words a name may carry (``@areas,judge``).
+COORDINATION = {"judge": "judge_merge", "idle": "idle_zones"}
+#: What ``@...`` turns on when it names no coordination word.
+ZONAL_DEFAULTS: frozenset[str] = frozenset()
+
+
+@dataclass(frozen=True)
+class Zonal:
+    """How several planners run: their zones (``auto`` with ``planners``, ``areas``, or a
+    JSON partition file) and the coordination words of :data:`COORDINATION` in force."""
+
+    zones: str
+    coordination: frozenset[str] = ZONAL_DEFAULTS
+    planners: int = 0
+
+    @property
+    def suffix(self) -> str:
+        """``@N``, ``@areas`` or ``@FILE``, then the words that differ from the defaults."""
+        where = str(self.planners) if self.zones == "auto" else self.zones
+        words = [w if w in self.coordination else f"no{w}" for w in COORDINATION
+                 if (w in self.coordination) != (w in ZONAL_DEFAULTS)]
+        return "@" + ",".join([where, *words])
+
+    def env_kwargs(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"zones": self.zones} | {
+            option: word in self.coordination for word, option in COORDINATION.items()}
+        return out | ({"planners": self.planners} if self.planners else {})
+
+    def describe(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"zones": self.zones, "coordination": sorted(self.coordination)}
+        if self.zones not in ("auto", "areas"):  # a partition file: which one, exactly
+            out["zones_sha256"] = hashlib.sha256(Path(self.zones).read_bytes()).hexdigest()
+        return out
+
+
+def split_planners(name: str, planners: int | None = None) -> tuple[str, Zonal | None]:
+    """``NAME@N`` / ``NAME@areas`` / ``NAME@FILE.json``, each optionally followed by
+    coordination words (``,judge``, ``,noidle``) → (``NAME``, its :class:`Zonal`); a plain
+    name takes ``planners`` (default 1: no zones, None)."""
+    base, at, rest = name.partition("@")
     if not at:
         n = 1 if planners is None else planners
-    elif not count.isdigit():
-        raise _unknown(name, f"'@{count}' is not a number of planners")
-    elif planners is not None and int(count) != planners:
-        raise UnknownControllerError(f"controller {name!r} says {count} planners, --planners "
-                                     f"says {planners}: give one of them")
-    else:
-        n = int(count)
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise UnknownControllerError(f"--planners must be an integer >= 1, got {n!r}")
-    return base, n
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise UnknownControllerError(f"--planners must be an integer >= 1, got {n!r}")
+        return base, None if n == 1 else Zonal("auto", planners=n)
+    where, *words = rest.split(",")
+    on = set(ZONAL_DEFAULTS)
+    for word in words:
+        if word in COORDINATION:
+            on.add(word)
+        elif word.startswith("no") and word[2:] in COORDINATION:
+            on.discard(word[2:])
+        else:
+            raise _unknown(name, f"no coordination {word!r}: use {', '.join(COORDINATION)} or "
+                                 "no+word")
+    if where.isdigit():
+        if planners is not None and int(where) != planners:
+            raise UnknownControllerError(f"controller {name!r} says {where} planners, "
+                                         f"--planners says {planners}: give one of them")
+        if int(where) < 1:
+            raise UnknownControllerError(f"--planners must be an integer >= 1, got {where}")
+        return base, Zonal("auto", frozenset(on), int(where))
+    if planners is not None:
+        raise UnknownControllerError(f"controller {name!r} runs a planner per zone: drop "
+                                     "--planners")
+    if where != "areas" and not (where.endswith(".json") and Path(where).is_file()):
+        raise _unknown(name, f"'@{where}' is neither a number of planners, 'areas' nor a "
+                             "JSON partition file that exists")
+    return base, Zonal(where, frozenset(on))
 
 
 def canonical_name(name: str) -> str:
-    """``name`` with its aliases replaced (``hier+shield@2`` → ``hier+simulate@2``), unchecked:
-    how runs and records are keyed, so that one controller is never played twice."""
-    base, at, count = name.partition("@")
+    """``name`` with its aliases replaced (``hier+shield@2`` → ``hier+simulate@2``) and its
+    coordination words in order, defaults left out: how runs and records are keyed, so that
+    one controller is never played twice."""
+    base, at, rest = name.partition("@")
     planner, plus, shield = base.partition("+")
     planner, shield = PLANNER_ALIASES.get(planner, planner), SHIELD_ALIASES.get(shield, shield)
-    return (planner if shield == "none" else planner + plus + shield) + at + count
+    head = planner if shield == "none" else planner + plus + shield
+    try:
+        zonal = split_planners("x" + at + rest)[1] if at else None
+    except UnknownControllerError:  # unchecked: resolve_controller says what is wrong
+        return head + at + rest
+    return head + (zonal.suffix if zonal is not None else "")
 
 
 def resolve_controller(name: str, checkpoint: str | Path | None = None,
@@ -235,15 +297,15 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None,
     :class:`~hierzoo.planners.policy.CheckpointError` for a missing, corrupt or mismatched
     checkpoint (or one that cannot run as ``planners`` planners).
     """
-    base, n = split_planners(canonical_name(name), planners)
+    base, zonal = split_planners(canonical_name(name), planners)
     spec = _resolve(base, checkpoint)
-    if n == 1:
+    if zonal is None:
         return spec
-    if spec.checkpoint is not None:
+    if spec.checkpoint is not None and zonal.planners:
         from hierzoo.planners.policy import check_planners, load_checkpoint
 
-        check_planners(load_checkpoint(spec.checkpoint), n, spec.checkpoint)
-    return replace(spec, name=f"{base}@{n}", planners=n)
+        check_planners(load_checkpoint(spec.checkpoint), zonal.planners, spec.checkpoint)
+    return replace(spec, name=base + zonal.suffix, planners=zonal.planners, zonal=zonal)
 
 
 def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:

@@ -21,10 +21,13 @@ default: a decision that depends on the wall clock is not reproducible.
 
 from __future__ import annotations
 
+import functools
+import itertools
 import time
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,13 +38,16 @@ from grid2op.Observation import BaseObservation
 from hierzoo import _grid2op
 from hierzoo.actions.catalog import build_catalog
 from hierzoo.actions.intents import INTENTS, Grounder, Proposal, kind_of
-from hierzoo.grid.zones import split_zones
+from hierzoo.grid.zones import NAMED_ZONES, zone_partition
 from hierzoo.planner import Planner, PlannerContext
 from hierzoo.predict.screening import LineScreen
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict, make_shield
 
 MODES = ("hierarchical", "flat")
-ZONES = ("auto", "shared")
+ZONES = NAMED_ZONES
+#: A zone whose lines are all at or below this max ρ, with none to reconnect, is idle
+#: (``idle_zones``): the expert's and the guided planner's danger threshold.
+IDLE_BELOW = 0.95
 #: The shield agent's actions; the index is the decision a verdict stands for.
 SHIELD_ACTIONS = ("accept", "veto", "replace")
 
@@ -72,31 +78,37 @@ class Decision:
         return self.proposal.action if self.code == 0 else self.verdict.action
 
 
-def combine(proposals: list[Proposal], limits: tuple[int, int]) -> Proposal:
-    """Merge planners' proposals in order, skipping conflicts and moves over the limits.
+def combine(proposals: list[Proposal], legal: Callable[[BaseAction], bool]) -> Proposal:
+    """Merge planners' proposals in order, skipping conflicts and what the rules refuse.
 
-    ``limits`` are the grid's (lines, substations) changed per step; the merged proposal's
-    ``skipped`` counts the proposals left out."""
+    A proposal is added unless it touches a line, substation or generator an earlier one
+    acts on, or the merge with it is one the grid's rules refuse (``legal``: grid2op's rules
+    object, per area where the grid has areas); the merged proposal's ``skipped`` counts
+    the proposals left out and its ``parts`` holds those merged."""
     active = [p for p in proposals if p.action.can_affect_something()]
     sims = sum(p.simulations for p in proposals)
     if len(active) <= 1:
         chosen = active[0] if active else proposals[0]
-        return Proposal(chosen.action, chosen.kind, chosen.target, chosen.prediction, sims)
-    max_lines, max_subs = limits
+        return Proposal(chosen.action, chosen.kind, chosen.target, chosen.prediction, sims,
+                        parts=tuple(active))
     merged = active[0].action.copy()
     lines, subs = (x.copy() for x in merged.get_topological_impact())
     gens = merged.redispatch != 0
-    skipped = 0
+    used = [active[0]]
     for p in active[1:]:
         p_lines, p_subs = p.action.get_topological_impact()
         p_gens = p.action.redispatch != 0
-        conflict = np.any(lines & p_lines) or np.any(subs & p_subs) or np.any(gens & p_gens)
-        if conflict or (lines | p_lines).sum() > max_lines or (subs | p_subs).sum() > max_subs:
-            skipped += 1
+        if np.any(lines & p_lines) or np.any(subs & p_subs) or np.any(gens & p_gens):
             continue
-        merged += p.action
+        candidate = merged + p.action
+        if not legal(candidate):
+            continue
+        merged, used = candidate, [*used, p]
         lines, subs, gens = lines | p_lines, subs | p_subs, gens | p_gens
-    return Proposal(merged, kind_of(merged), -1, None, sims, skipped)
+    if len(used) == 1:
+        p = used[0]
+        return Proposal(p.action, p.kind, p.target, p.prediction, sims, len(active) - 1, (p,))
+    return Proposal(merged, kind_of(merged), -1, None, sims, len(active) - len(used), tuple(used))
 
 
 class DecisionCycle:
@@ -104,29 +116,36 @@ class DecisionCycle:
 
     def __init__(self, grid_env: BaseEnv, *, mode: str = "hierarchical",
                  shield: str | Shield | None = "simulate", planners: int = 1,
-                 zones: str = "auto", budget: int = 16, topologies_per_sub: int = 8,
+                 zones: str | Path = "auto", budget: int = 16, topologies_per_sub: int = 8,
                  batched: bool = True, shield_options: dict[str, Any] | None = None,
-                 strict: bool = False, deadline: float | None = None):
+                 strict: bool = False, deadline: float | None = None,
+                 judge_merge: bool = False, idle_zones: bool = False):
+        """``zones``: ``auto`` (graph zones, one a planner), ``shared`` (every planner sees
+        the whole grid), ``areas`` (the grid's own areas, from its rules: one planner
+        each) or a JSON partition file (:func:`hierzoo.grid.zones.read_partition`).
+        ``judge_merge``: the merged proposal of several planners is predicted as a whole,
+        and when it is worse than one of its parts the best subset goes to the shield (the
+        coordinator, :meth:`judged`). ``idle_zones``: a zone with no danger of its own (its
+        lines at or below ρ :data:`IDLE_BELOW`, none to reconnect) proposes nothing: its
+        planner's mask holds only do nothing, and :func:`play_cycle` does not ask it."""
         if not isinstance(planners, int) or isinstance(planners, bool) or planners < 1:
             raise ValueError(f"planners must be an integer >= 1, got {planners!r}")
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}: use one of {', '.join(MODES)}")
-        if zones not in ZONES:
-            raise ValueError(f"zones must be 'auto' or 'shared', got {zones!r}")
         if deadline is not None and not deadline > 0:
             raise ValueError(f"deadline must be a positive number of seconds or None, got {deadline!r}")
         self.mode, self.strict, self.deadline = mode, strict, deadline
-        params = grid_env.parameters
-        self.limits = (int(params.MAX_LINE_STATUS_CHANGED), int(params.MAX_SUB_CHANGED))
+        self.judge_merge, self.idle_zones = judge_merge, idle_zones
+        self._rules, self._parameters = _grid2op.game_rules(grid_env), grid_env.parameters
         self.grounder = Grounder(
             grid_env.action_space, build_catalog(grid_env, topologies_per_sub=topologies_per_sub),
             budget=budget, screen=LineScreen(grid_env, fallback=False) if batched else None,
         )
+        zone_of, planners = zone_partition(grid_env, zones, planners)  # ZoneError if bad
         self.planners = [f"planner_{i}" for i in range(planners)]
-        cls = type(grid_env)
-        if planners > 1 and zones == "auto":
-            self.zones = split_zones(cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid,
-                                     planners)
+        self.zone_option = str(zones)
+        if zone_of is not None:
+            self.zones = zone_of
             # the step's search budget is the grid's, shared by its zones: N planners
             # simulate about as much per step as one (measured: each zone's own 16 made 2
             # planners 4x slower per step on l2rpn_idf_2023, most of it redispatch solves)
@@ -137,7 +156,7 @@ class DecisionCycle:
                 for i, a in enumerate(self.planners)
             }
         else:
-            self.zones = np.zeros(cls.n_sub, dtype=int)
+            self.zones = np.zeros(type(grid_env).n_sub, dtype=int)
             self.grounders = dict.fromkeys(self.planners, self.grounder)
         self.use_shield(shield, **(shield_options or {}))
         self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
@@ -152,14 +171,33 @@ class DecisionCycle:
     def view(self, agent: str, obs: BaseObservation) -> dict[str, np.ndarray]:
         """A planner's observation: one feature row per action, and the action mask."""
         g = self.grounders[agent]
-        if self.mode == "hierarchical":
-            return {"observation": g.intent_rows(obs), "action_mask": g.intent_mask(obs)}
-        return {"observation": g.flat_rows(obs), "action_mask": g.flat_mask(obs)}
+        rows = g.intent_rows(obs) if self.mode == "hierarchical" else g.flat_rows(obs)
+        return {"observation": rows, "action_mask": self.mask(agent, obs)}
 
     def mask(self, agent: str, obs: BaseObservation) -> np.ndarray:
-        """A planner's action mask alone (no feature rows)."""
+        """A planner's action mask alone (no feature rows); an idle zone's allows only do
+        nothing (:meth:`idle`)."""
         g = self.grounders[agent]
-        return (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(obs)
+        mask = (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(obs)
+        if self.idle(agent, obs):
+            mask = np.zeros_like(mask)
+            mask[0] = 1
+        return mask
+
+    def idle(self, agent: str, obs: BaseObservation) -> bool:
+        """Has ``agent``'s zone nothing to do (``idle_zones``, several planners): every line
+        touching it at or below ρ :data:`IDLE_BELOW`, and none of them out and free to come
+        back? Then it proposes nothing and spends no power flow."""
+        if not self.idle_zones or len(self.planners) == 1:
+            return False
+        lines = self.grounders[agent].zone_lines
+        out = ~obs.line_status[lines] & (obs.time_before_cooldown_line[lines] == 0)
+        return bool(obs.rho[lines].max(initial=0.0) <= IDLE_BELOW and not out.any())
+
+    def legal(self, obs: BaseObservation, action: BaseAction) -> bool:
+        """Would the grid's rules object accept ``action`` at ``obs``'s state (per area on
+        a grid with areas)? What a merge and a shield's correction are judged by."""
+        return _grid2op.legal_by_rules(self._rules, self._parameters, obs, action)[0]
 
     def context(self, agent: str, obs: BaseObservation) -> PlannerContext:
         return PlannerContext(obs, self.mode, self.grounders[agent])
@@ -172,7 +210,38 @@ class DecisionCycle:
             g, choice = self.grounders[agent], int(choices[agent])
             proposals.append(g.ground(obs, INTENTS[choice]) if self.mode == "hierarchical"
                              else g.flat_proposal(obs, choice))
-        return combine(proposals, self.limits)
+        merged = combine(proposals, lambda action: self.legal(obs, action))
+        return self.judged(obs, merged) if self.judge_merge and len(merged.parts) > 1 else merged
+
+    def judged(self, obs: BaseObservation, merged: Proposal) -> Proposal:
+        """The coordinator: ``merged`` predicted as a whole; when a part alone (or, with up
+        to 4 parts, a subset) is predicted less loaded, that goes to the shield instead.
+        Every prediction it makes is counted in the proposal's simulations."""
+        flows = 0
+
+        def predicted(p: Proposal) -> Proposal:
+            nonlocal flows
+            if p.prediction is None:
+                flows += 1
+                p = replace(p, prediction=self.grounder.predict(obs, p.action))
+            return p
+
+        parts = [predicted(p) for p in merged.parts]
+        whole = predicted(replace(merged, prediction=None))
+        score = lambda p: (not p.prediction.ok, p.prediction.max_rho)  # noqa: E731
+        if not min(score(p) for p in parts) < score(whole):
+            return replace(whole, simulations=merged.simulations + flows)
+        options = list(parts)
+        if len(parts) <= 4:  # the subsets between one part and the whole, each predicted
+            for size in range(len(parts) - 1, 1, -1):
+                for subset in itertools.combinations(parts, size):
+                    action = functools.reduce(lambda a, b: a + b.action, subset[1:],
+                                              subset[0].action.copy())
+                    options.append(predicted(Proposal(action, kind_of(action), -1,
+                                                      parts=subset)))
+        best = min(options, key=score)
+        dropped = merged.skipped + len(parts) - max(len(best.parts), 1)
+        return replace(best, simulations=merged.simulations + flows, skipped=dropped)
 
     def check(self, obs: BaseObservation, proposal: Proposal,
               choices: Mapping[str, int] | None = None) -> Decision:
@@ -220,14 +289,8 @@ class DecisionCycle:
         ambiguous, exc = action.is_ambiguous()
         if ambiguous:
             return f"returned an ambiguous action ({str(exc).splitlines()[0][:80]})"
-        lines, subs = action.get_topological_impact(obs.line_status)
-        max_lines, max_subs = self.limits
-        if lines.sum() > max_lines or subs.sum() > max_subs:
-            return "returned an action changing more lines or substations than the rules allow"
-        if (obs.time_before_cooldown_line[lines] > 0).any() or (
-                obs.time_before_cooldown_sub[subs] > 0).any():
-            return "returned an illegal action (a line or substation in cooldown)"
-        return ""
+        legal, reason = _grid2op.legal_by_rules(self._rules, self._parameters, obs, action)
+        return "" if legal else f"returned an action the grid's rules refuse ({reason[:100]})"
 
     def _failed(self, proposal: Proposal, problem: str,
                 choices: Mapping[str, int]) -> Decision:
@@ -250,7 +313,8 @@ def play_cycle(env: Any, planners: Planner | Mapping[str, int] | Choose,
     """Play one AEC cycle of a hierzoo env (raw or wrapped); returns the shield's infos.
 
     ``planners``: one :class:`Planner` for every planner agent, the actions to play by agent,
-    or a function ``(agent, view, context) -> action``. The shield follows its mask (which
+    or a function ``(agent, view, context) -> action`` (neither is asked for an idle zone's
+    action, :meth:`DecisionCycle.idle`: it is do nothing). The shield follows its mask (which
     holds exactly the verdict). ``before_grid_step(raw_env, decision)`` runs after the
     verdict and before the grid steps, while the observation is still live.
     """
@@ -258,6 +322,8 @@ def play_cycle(env: Any, planners: Planner | Mapping[str, int] | Choose,
     for agent in raw.planners:
         if isinstance(planners, Mapping):
             action = planners[agent]
+        elif raw.cycle.idle(agent, raw.grid_observation):
+            action = 0  # an idle zone proposes nothing: its planner is not asked
         elif isinstance(planners, Planner):
             action = planners.act(env.observe(agent), raw.planner_context(agent))
         else:

@@ -11,7 +11,9 @@ arguments. :func:`check_env_options` runs first in :class:`hierzoo.raw_env` and 
 from __future__ import annotations
 
 import inspect
+import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from grid2op.MakeEnv.Make import ERR_MSG_KWARGS
@@ -81,8 +83,12 @@ def check_env_options(options: Mapping[str, Any]) -> None:
                              f"got {short(options['budget'])}")
     if options["mode"] not in MODES:
         raise EnvOptionError(f"unknown mode {short(options['mode'])}: use one of {', '.join(MODES)}")
-    if options["zones"] not in ZONES:
-        raise EnvOptionError(f"zones must be one of {', '.join(ZONES)}, got {short(options['zones'])}")
+    zones = options["zones"]
+    if not (zones in ZONES or (isinstance(zones, (str, os.PathLike)) and Path(zones).is_file())):
+        raise EnvOptionError(f"zones must be one of {', '.join(ZONES)} or a JSON file "
+                             f"(substation -> zone), got {short(zones)}")
+    _flag("judge_merge", options["judge_merge"])
+    _flag("idle_zones", options["idle_zones"])
     shield = options["shield"]
     if not (shield is None or isinstance(shield, Shield) or (isinstance(shield, str) and shield in SHIELDS)
             or (isinstance(shield, type) and issubclass(shield, Shield))):

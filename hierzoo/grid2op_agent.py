@@ -54,11 +54,11 @@ class HierzooAgent(BaseAgent):
         if shield is not None and self.spec.shield != "none":
             raise ValueError(f"controller {self.spec.name!r} already names shield "
                              f"{self.spec.shield!r}: drop it from the name or from shield=")
+        zonal = {} if self.spec.zonal is None else self.spec.zonal.env_kwargs()
         self.cycle = DecisionCycle(
             env, mode=self.spec.mode, shield=self.spec.shield if shield is None else shield,
-            planners=self.spec.planners, zones="auto", budget=budget,
-            topologies_per_sub=topologies_per_sub, batched=batched,
-            shield_options=shield_options, strict=strict)
+            **{"planners": 1, **zonal}, budget=budget, topologies_per_sub=topologies_per_sub,
+            batched=batched, shield_options=shield_options, strict=strict)
         self.mode = self.spec.mode
         self.shield = self.cycle.shield
         self.planner = self.spec.make_planner()
@@ -79,6 +79,9 @@ class HierzooAgent(BaseAgent):
         before = self.planner.simulations
         choices = {}
         for agent in cycle.planners:
+            if cycle.idle(agent, observation):  # as play_cycle: an idle zone is not asked
+                choices[agent] = 0
+                continue
             view = cycle.view(agent, observation)
             choice = int(self.planner.act(view, cycle.context(agent, observation)))
             choices[agent] = choice if view["action_mask"][choice] else 0

@@ -85,6 +85,11 @@ class PlannerContext:
         self._grounder.context(self.observation).grounded[intent] = proposal
 
     @property
+    def zone(self) -> np.ndarray:
+        """The planner's substations, a mask (all True with one planner)."""
+        return self._grounder.zone
+
+    @property
     def zone_lines(self) -> np.ndarray:
         """Indices of the lines touching the planner's zone (every line with one planner)."""
         return self._grounder.zone_lines

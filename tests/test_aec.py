@@ -89,17 +89,18 @@ def test_reconnect_planner_reconnects_an_unlocked_outage():
     assert env.unwrapped.grid_observation.line_status[3]
 
 
-def test_two_planners_are_combined_within_the_grid_limits():
+def test_two_planners_are_combined_as_the_grids_rules_allow():
     env = hierzoo.env(grid=CASE14, mode="flat", planners=2, shield="none")
     env.reset(seed=0)
-    g = env.unwrapped.grounder
+    raw = env.unwrapped
+    g, obs = raw.grounder, raw.grid_observation
     a = Proposal(g.line_action(3, -1), "disconnect_line", 3)
     b = Proposal(g.line_action(5, -1), "disconnect_line", 5)
-    merged = combine([a, b], limits=(1, 1))  # case14 allows one line change per step
-    assert merged.action == a.action
-    merged = combine([a, b], limits=(2, 1))
-    assert (merged.action.line_set_status[[3, 5]] == -1).all()
-    assert combine([Proposal(g.do_nothing(), "do_nothing"), b], (1, 1)).action == b.action
+    merged = combine([a, b], lambda act: raw.cycle.legal(obs, act))  # one line a step here
+    assert merged.action == a.action and merged.skipped == 1
+    merged = combine([a, b], lambda act: True)  # rules that allow both
+    assert (merged.action.line_set_status[[3, 5]] == -1).all() and len(merged.parts) == 2
+    assert combine([Proposal(g.do_nothing(), "do_nothing"), b], lambda act: False).action == b.action
 
 
 @pytest.mark.parametrize(
@@ -111,7 +112,7 @@ def test_two_planners_are_combined_within_the_grid_limits():
         ({"mode": "deep"}, ValueError, "unknown mode"),
         ({"max_steps": 0}, ValueError, "max_steps"),
         ({"budget": 0}, ValueError, "budget must be an integer >= 1"),
-        ({"zones": "x"}, ValueError, "zones must be one of auto, shared"),
+        ({"zones": "x"}, ValueError, "zones must be one of auto, shared, areas or a JSON file"),
     ],
 )
 def test_bad_configuration_is_a_clear_error(kwargs, error, match):

@@ -13,7 +13,7 @@ from grid2op.Runner import Runner
 
 import hierzoo
 from hierzoo.controllers import resolve_controller
-from hierzoo.cycle import DecisionCycle, ShieldFailure
+from hierzoo.cycle import DecisionCycle, ShieldFailure, combine
 from hierzoo.evaluation.episodes import run_episode
 from hierzoo.evaluation.scenarios import episode_seed, get_scenario
 from hierzoo.grid.grids import make_grid_env
@@ -284,3 +284,36 @@ def test_a_planner_that_raises_fails_its_episode_not_the_run():
     fine = run_episode(env, RandomPlanner(), scen, scen.episodes[1], episode_seed(0, 1), "ok", 10)
     assert fine["error"] == "" and fine["steps"] > 0  # the env plays on after the error
     env.close()
+
+
+def test_the_coordinator_sends_the_best_subset_when_the_whole_is_worse():
+    """Three zonal proposals whose merge is predicted worse than two of them together: the
+    judged merge sends that pair (every prediction counted); a merge as good as its best part
+    goes as it is, for one prediction."""
+    from hierzoo.actions.intents import Proposal
+    from hierzoo.cycle import DecisionCycle
+    from hierzoo.predict.simulation import Prediction
+
+    raw = hierzoo.raw_env(grid="l2rpn_case14_sandbox", planners=3, shield="none")
+    raw.reset(seed=0)
+    cycle, obs = DecisionCycle(raw.grid_env, planners=3, judge_merge=True), raw.grid_observation
+    lines = [cycle.grounder.line_action(li, -1) for li in (3, 9, 16)]
+    parts = [Proposal(a, "disconnect_line", li, Prediction(rho, True), simulations=1)
+             for a, li, rho in zip(lines, (3, 9, 16), (0.90, 0.93, 0.97), strict=True)]
+    loads = {frozenset([3, 9, 16]): 1.20, frozenset([3, 9]): 0.85, frozenset([3, 16]): 0.99,
+             frozenset([9, 16]): 1.05}
+
+    def predict(obs, action):
+        out = frozenset(np.flatnonzero(action.get_topological_impact(obs.line_status)[0]).tolist())
+        return Prediction(loads[out], True)
+
+    cycle.grounder.predict = predict
+    merged = combine(parts, lambda a: True)
+    assert len(merged.parts) == 3 and merged.simulations == 3
+    best = cycle.judged(obs, merged)
+    assert {p.target for p in best.parts} == {3, 9} and best.prediction.max_rho == 0.85
+    assert best.simulations == 3 + 1 + 3 and best.skipped == 1  # the whole, then 3 pairs
+    loads[frozenset([3, 9, 16])] = 0.88  # the whole beats every part: it goes, one more flow
+    kept = cycle.judged(obs, merged)
+    assert len(kept.parts) == 3 and kept.simulations == 4 and kept.prediction.max_rho == 0.88
+    raw.close()

@@ -14,12 +14,14 @@ from conftest import CASE14, without_wall
 from conftest import connected as _connected
 
 import hierzoo
+from hierzoo import _grid2op
+from hierzoo.actions.intents import Proposal
 from hierzoo.controllers import (
     CHECKPOINT_DIR,
     UnknownControllerError,
     resolve_controller,
 )
-from hierzoo.cycle import play_cycle
+from hierzoo.cycle import combine, play_cycle
 from hierzoo.evaluation.episodes import run_episode, run_task
 from hierzoo.evaluation.scenarios import get_scenario, grid_scenario
 from hierzoo.grid.zones import split_zones
@@ -51,20 +53,21 @@ def test_idf_zones_are_connected_and_cover_the_grid(idf4):
         cls.n_sub, cls.line_or_to_subid, cls.line_ex_to_subid, 4))
 
 
-def test_merged_proposals_stay_within_the_grids_limits(idf4):
-    """Four random zonal planners (flat: line switches, splits) on a grid that allows one
-    line and one substation changed per step: the merge keeps within it, and has to skip."""
+def test_merged_proposals_are_what_the_grids_rules_accept(idf4):
+    """Four random zonal planners (flat: line switches, splits) on idf, whose rules allow one
+    line and one substation changed per area and step: every merge is legal by the env's own
+    rules object at that step, some merges act in two areas at once, and some are skipped."""
     raw = idf4.unwrapped
-    max_lines, max_subs = raw.cycle.limits
-    assert (max_lines, max_subs) == (1, 1)  # idf 2023's rules
-    seen = {"skipped": 0, "cycles": 0, "acted": 0}
+    rules = _grid2op.game_rules(raw.grid_env)
+    areas = [set(a) for a in _grid2op.rule_areas(raw.grid_env)]
+    seen = {"skipped": 0, "cycles": 0, "two_areas": 0}
 
     def check(env, decision):
-        proposal = decision.proposal
-        lines, subs = proposal.action.get_topological_impact(env.grid_observation.line_status)
-        assert lines.sum() <= max_lines and subs.sum() <= max_subs
-        seen["skipped"] += proposal.skipped
-        seen["acted"] += proposal.action.can_affect_something()
+        action = decision.proposal.action
+        assert rules(action, env.grid_env)[0]  # the live env's rules, not hierzoo's counts
+        _, subs = action.get_topological_impact(env.grid_observation.line_status)
+        seen["two_areas"] += sum(bool(set(np.flatnonzero(subs)) & a) for a in areas) > 1
+        seen["skipped"] += decision.proposal.skipped
         seen["cycles"] += 1
 
     for seed in range(12):  # random switching ends most episodes within a few steps
@@ -77,15 +80,36 @@ def test_merged_proposals_stay_within_the_grids_limits(idf4):
             assert info["illegal"] == 0 and info["merge_skipped"] >= 0  # grid2op agrees
             if idf4.terminations["shield_0"] or idf4.truncations["shield_0"]:
                 break
-    assert seen["cycles"] >= 20 and seen["acted"] > 0
-    assert seen["skipped"] > 0  # four planners proposing at once must collide here
+    assert seen["cycles"] >= 20 and seen["skipped"] > 0 and seen["two_areas"] > 0
+
+
+def test_two_areas_change_a_substation_each_in_one_step_and_a_refused_merge_is_never_made():
+    env = hierzoo.raw_env(grid=IDF, mode="flat", zones="areas", shield="none", max_steps=5)
+    env.reset(seed=0)
+    grid, cycle = env.grid_env, env.cycle
+    obs, *_ = grid.step(grid.action_space({}))  # past the first step, which grid2op waves through
+    splits = {}  # the first catalogued split of each area
+    for i, t in enumerate(cycle.grounder.catalog.topologies):
+        splits.setdefault(int(env.zones[t.sub]), cycle.grounder.topology_action(obs, i))
+    first, second = (Proposal(splits[z], "topology") for z in (0, 1))
+    merged = combine([first, second], lambda a: cycle.legal(obs, a))
+    assert merged.skipped == 0 and len(merged.parts) == 2  # one substation in each area
+    assert merged.action.get_topological_impact(obs.line_status)[1].sum() == 2
+    lines = _grid2op.game_rules(grid).lines_id_by_area[0][:2]  # two lines of one area
+    one, two = (Proposal(cycle.grounder.line_action(li, -1), "disconnect_line") for li in lines)
+    refused = combine([one, two], lambda a: cycle.legal(obs, a))
+    assert refused.skipped == 1 and refused.action is one.action
+    assert not _grid2op.game_rules(grid)(one.action + two.action, grid)[0]  # grid2op agrees
+    _, _, _, info = grid.step(merged.action)
+    assert not info["is_illegal"]  # grid2op's own step takes the two-area merge
+    env.close()
 
 
 def test_controller_names_carry_the_planners():
     spec = resolve_controller("expert", planners=4)
     assert (spec.name, spec.planners) == ("expert@4", 4)
     assert spec.env_kwargs() == {"mode": "flat", "shield": "none", "planners": 4,
-                                 "zones": "auto"}
+                                 "zones": "auto", "judge_merge": False, "idle_zones": False}
     assert resolve_controller("hier+shield@2") == resolve_controller("hier+shield", planners=2)
     assert resolve_controller("expert", planners=1).name == "expert"
     for bad, planners in (("expert@x", None), ("expert@2", 3), ("expert", 0)):

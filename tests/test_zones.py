@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import CASE14, ICAPS
@@ -54,3 +56,88 @@ def test_shared_zones_see_the_whole_grid():
     assert env.unwrapped.grounders["planner_0"] is env.unwrapped.grounders["planner_1"]
     with pytest.raises(ValueError, match="zones must be"):
         hierzoo.env(grid=CASE14, zones="regional")
+
+
+IDF = "l2rpn_idf_2023"
+
+
+def test_areas_are_the_grids_own_and_a_grid_without_them_says_so():
+    from hierzoo import _grid2op
+
+    raw = hierzoo.raw_env(grid=IDF, zones="areas", shield="none")
+    areas = _grid2op.rule_areas(raw.grid_env)
+    assert raw.planners == ["planner_0", "planner_1", "planner_2"]
+    assert [sorted(np.flatnonzero(raw.zones == z).tolist()) for z in range(3)] == areas
+    raw.close()
+    with pytest.raises(ValueError, match="rules define no areas .*zones='auto'") as err:
+        hierzoo.raw_env(grid=CASE14, zones="areas")
+    assert "\n" not in str(err.value)
+    with pytest.raises(ValueError, match="makes 3 zones: give planners=3"):
+        hierzoo.raw_env(grid=IDF, zones="areas", planners=2)
+
+
+def _partition(tmp_path, doc, name="zones.json"):
+    path = tmp_path / name
+    path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+    return path
+
+
+def test_a_partition_file_gives_one_planner_per_zone(tmp_path):
+    auto = hierzoo.raw_env(grid=CASE14, planners=2).zones  # two connected zones of case14
+    zones = {str(s): ("west" if z == 0 else "east") for s, z in enumerate(auto.tolist())}
+    raw = hierzoo.raw_env(grid=CASE14, zones=str(_partition(tmp_path, zones)))
+    assert len(raw.planners) == 2 and raw.zones.tolist() == auto.tolist()
+    names = list(type(raw.grid_env).name_sub)  # by name too, under "zones"
+    doc = {"zones": {n: int(z) for n, z in zip(names, auto.tolist(), strict=True)},
+           "connected": True}
+    assert hierzoo.raw_env(grid=CASE14, zones=_partition(tmp_path, doc, "n.json")).zones.tolist() \
+        == raw.zones.tolist()
+
+
+@pytest.mark.parametrize("doc, problem", [
+    ("{not json", "not JSON"),
+    ([1, 2], "expected an object mapping each substation"),
+    ({"0": "a"}, "13 substations have no zone"),
+    ({**{str(s): "a" for s in range(14)}, "sub_99": "b"}, "'sub_99' names no substation"),
+    ({str(s): [s] for s in range(14)}, "zone must be a name or a number"),
+    ({str(s): ("a" if s in (0, 13) else "b") for s in range(14)}, "zone 0 .* unconnected pieces"),
+])
+def test_a_bad_partition_file_is_one_line_naming_it(tmp_path, doc, problem):
+    path = _partition(tmp_path, doc)
+    with pytest.raises(ValueError, match=problem) as err:
+        hierzoo.raw_env(grid=CASE14, zones=str(path))
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+def test_a_partition_in_pieces_is_taken_when_the_file_says_so(tmp_path):
+    doc = {"zones": {str(s): ("a" if s in (0, 13) else "b") for s in range(14)}, "connected": False}
+    assert len(hierzoo.raw_env(grid=CASE14, zones=_partition(tmp_path, doc)).planners) == 2
+
+
+def test_an_idle_zone_proposes_nothing_and_its_planner_is_not_asked():
+    """idf at chronic 0, step 1: one area has a line at ρ 0.98, the others none above 0.95.
+    With idle_zones the quiet areas' masks hold only do nothing and play_cycle asks only the
+    hot area's planner; without it every planner is asked."""
+    from hierzoo.cycle import IDLE_BELOW, play_cycle
+
+    asked = []
+
+    def planner(agent, view, context):
+        asked.append(agent)
+        return 0
+
+    for idle in (True, False):
+        raw = hierzoo.raw_env(grid=IDF, zones="areas", idle_zones=idle, shield="none", mode="flat")
+        raw.reset(seed=0, options={"time serie id": 0, "init ts": 1})
+        obs = raw.grid_observation
+        hot = [a for a in raw.planners if obs.rho[raw.grounders[a].zone_lines].max() > IDLE_BELOW]
+        assert obs.line_status.all() and 0 < len(hot) < len(raw.planners)
+        masks = {a: raw.observe(a)["action_mask"] for a in raw.planners}
+        asked.clear()
+        play_cycle(raw, planner)
+        if idle:
+            assert asked == hot
+            assert all((masks[a].sum() == 1) == (a not in hot) for a in raw.planners)
+        else:
+            assert asked == raw.planners and all(m.sum() > 1 for m in masks.values())
+        raw.close()

@@ -54,7 +54,10 @@ class Proposal:
     simulations: int = 0
     """Simulations spent while grounding."""
     skipped: int = 0
-    """Planners' proposals the merge dropped (a conflict or over the grid's limits)."""
+    """Planners' proposals the merge dropped (a conflict, the grid's rules, or the
+    coordinator's judgement of the whole)."""
+    parts: tuple[Proposal, ...] = ()
+    """The planners' proposals merged into this one (:func:`hierzoo.cycle.combine`)."""
 
 
 def kind_of(action: BaseAction) -> str:

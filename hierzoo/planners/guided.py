@@ -79,8 +79,8 @@ class GuidedPlanner(PolicyPlanner):
         intent's prediction plus penalty (below doing nothing by ``min_gain`` when no intent
         beats it; the margin is the intents' alone, measured both ways on stress_val: the
         same 52 episodes); below optim's ``rho_safe`` its recovery (back toward the
-        reference dispatch) is played when there is something to undo. A whole-grid
-        operator: a zonal planner (``planners=N``) plays without it."""
+        reference dispatch) is played when there is something to undo. A zonal planner
+        moves its own zone's units only (:mod:`hierzoo.planners.optim`)."""
         if mode != "hierarchical":
             raise ValueError("the guided planner ranks intents: it needs a hierarchical policy")
         checked_flags(optimised=optimised)
@@ -137,11 +137,12 @@ class GuidedPlanner(PolicyPlanner):
         return self._choose(logits, mask, context)
 
     def _choose(self, logits: np.ndarray, mask: torch.Tensor, context: PlannerContext) -> int:
-        """The policy's intent, searched in danger and in the watch band."""
-        rho = float(context.observation.rho.max())
+        """The policy's intent, searched in danger and in the watch band (danger judged on
+        the planner's zone: the whole grid with one planner)."""
+        rho = float(context.observation.rho[context.zone_lines].max(initial=0.0))
         if rho > self.rho_danger:
             best, score = self._best_of(logits, mask, context, self.top_k)
-            if self._optim is not None and _whole_grid(context):
+            if self._optim is not None:
                 return self._or_optimised(best, score, context, mask)
             return best
         if self.watch_above is not None:
@@ -153,8 +154,7 @@ class GuidedPlanner(PolicyPlanner):
                     return choice
             elif rho <= self.watch_above - self.watch_reset:
                 self._watched.discard(zone)
-        if (self._optim is not None and rho < self._optim.settings.rho_safe
-                and _whole_grid(context)):
+        if self._optim is not None and rho < self._optim.settings.rho_safe:
             before = self._optim.simulations
             choice = self._optim.recover(context.observation, context, mask[0].numpy())
             self._search_flows += self._optim.simulations - before
@@ -209,11 +209,6 @@ class GuidedPlanner(PolicyPlanner):
             if self.stop_below is not None and priced <= self.stop_below:
                 break
         return best, best_score
-
-
-def _whole_grid(context: PlannerContext) -> bool:
-    """Does this planner's zone cover the whole grid (one planner)?"""
-    return len(context.zone_lines) == len(context.observation.rho)
 
 
 def search_options(options: Any) -> dict[str, Any]:

@@ -35,7 +35,9 @@ lightsim2grid 1.2, numpy 2 and cvxpy 1.9):
   what the optimiser returns;
 - it plays in hierzoo's hierarchical layout: the concrete action is offered as the step's
   grounding of the ``redispatch`` intent (``reconnect_line`` when it reconnects), so any
-  shield can follow it. It is a whole-grid operator: run it with one planner.
+  shield can follow it. As one of several zonal planners it is a regional operator: it
+  judges danger on its zone's lines and moves its zone's units only (the program still
+  sees every line's flow), so zones' moves never touch the same unit.
 
 :func:`optimal_redispatch` exposes the relieving move alone, for searches that want it as a
 candidate.
@@ -114,8 +116,9 @@ def _susceptances(obs: BaseObservation) -> np.ndarray:
 
 
 def _controls(obs: BaseObservation, base: BaseObservation, susceptance: np.ndarray,
-              recover: bool, settings: OptimSettings) -> _Controls:
-    """The program of ``obs``'s next step, moving from ``base`` (its predicted state)."""
+              recover: bool, settings: OptimSettings, zone: np.ndarray | None = None) -> _Controls:
+    """The program of ``obs``'s next step, moving from ``base`` (its predicted state), with
+    the units of the substations ``zone`` (a mask; None: every unit) as its controls."""
     space = obs.action_helper
     model = dc_model(base, susceptance)
     n_sub, pad = obs.n_sub, settings.margin_rounding
@@ -129,6 +132,9 @@ def _controls(obs: BaseObservation, base: BaseObservation, susceptance: np.ndarr
     storages = np.flatnonzero((stor_bus >= 0) & model.in_island[np.maximum(stor_bus, 0)]
                               if obs.n_storage and space.supports_type("set_storage")
                               else np.zeros(0, bool))
+    if zone is not None:  # a regional operator moves its own units only
+        gens, renewables = (g[zone[obs.gen_to_subid[g]]] for g in (gens, renewables))
+        storages = storages[zone[obs.storage_to_subid[storages]]]
     base_p = base.gen_p[renewables].astype(float)
     before = np.maximum(base.gen_p_before_curtail[renewables].astype(float), base_p)
     up = np.maximum(obs.gen_margin_up[gens] - pad, 0.0)
@@ -203,6 +209,12 @@ def optimal_redispatch(obs: BaseObservation, base: BaseObservation | None = None
                                                     settings.margin_sparse)
 
 
+def _zone(context: PlannerContext) -> np.ndarray | None:
+    """The substations a planner's units must lie in (None for the whole grid: one planner)."""
+    zone = context.zone
+    return None if zone.all() else zone
+
+
 def _prices(controls: _Controls, settings: OptimSettings) -> np.ndarray:
     return np.concatenate([np.full(controls.gens.size, settings.penalty_redispatch),
                            np.full(controls.renewables.size, settings.penalty_curtailment),
@@ -227,7 +239,7 @@ class OptimPlanner(Planner):
     def act(self, observation: dict[str, np.ndarray], context: PlannerContext | None = None) -> int:
         assert context is not None, "optim simulates: it needs the planner context"
         obs, s = context.observation, self.settings
-        max_rho = float(obs.rho.max(initial=0.0))
+        max_rho = float(obs.rho[context.zone_lines].max(initial=0.0))  # its zone's danger
         mask = observation["action_mask"]
         if max_rho > s.rho_danger:
             return self.relieve(obs, context, mask)
@@ -248,7 +260,7 @@ class OptimPlanner(Planner):
         solved all the same). Nothing is offered: the caller decides."""
         s = self.settings
         base, pred = self._base(obs, context.do_nothing())
-        controls = _controls(obs, base or obs, _susceptances(obs), False, s)
+        controls = _controls(obs, base or obs, _susceptances(obs), False, s, _zone(context))
         action = self._solve(obs, controls, np.zeros(controls.problem.lower.size),
                              _prices(controls, s), s.relieve_flow_weight)
         if action is None or not allowed:
@@ -263,12 +275,13 @@ class OptimPlanner(Planner):
         free = np.flatnonzero(~obs.line_status & (obs.time_before_cooldown_line == 0))
         reconnect = (obs.action_helper({"set_line_status": [(int(free[0]), 1)]})
                      if free.size and mask[RECONNECT] else None)
-        if reconnect is None and not self._off_reference(obs):
+        zone = _zone(context)
+        if reconnect is None and not self._off_reference(obs, zone):
             return 0
         base, pred = self._base(obs, context.do_nothing() if reconnect is None else reconnect)
         if base is None:
             return 0
-        controls = _controls(obs, base, _susceptances(obs), True, s)
+        controls = _controls(obs, base, _susceptances(obs), True, s, zone)
         target = self._reference_moves(obs, controls)
         action = self._solve(obs, controls, target, np.full(target.size, s.recover_weight),
                              s.recover_flow_weight, into=reconnect)
@@ -282,17 +295,21 @@ class OptimPlanner(Planner):
         return 0
 
     # ----- helpers ---------------------------------------------------------------------------
-    def _off_reference(self, obs: BaseObservation) -> bool:
-        """Whether anything is left to undo: dispatch, curtailment, storage off target."""
+    def _off_reference(self, obs: BaseObservation, zone: np.ndarray | None = None) -> bool:
+        """Whether anything is left to undo: dispatch, curtailment, storage off target (of
+        the units of ``zone``, every unit when None)."""
         sparse = self.settings.margin_sparse
-        if (np.abs(obs.target_dispatch) > sparse).any():
+        gens = np.ones(obs.n_gen, bool) if zone is None else zone[obs.gen_to_subid]
+        if (np.abs(obs.target_dispatch[gens]) > sparse).any():
             return True
-        if ((obs.gen_p_before_curtail - obs.gen_p)[obs.gen_renewable] > sparse).any():
+        if ((obs.gen_p_before_curtail - obs.gen_p)[obs.gen_renewable & gens] > sparse).any():
             return True
         if obs.n_storage and obs.action_helper.supports_type("set_storage"):
+            units = np.ones(obs.n_storage, bool) if zone is None else zone[obs.storage_to_subid]
             target = self.settings.storage_target * obs.storage_Emax
             step_mwh = obs.storage_max_p_absorb * obs.delta_time / 60.0
-            return bool((np.abs(obs.storage_charge - target) > 0.5 * step_mwh + sparse).any())
+            off = np.abs(obs.storage_charge - target) > 0.5 * step_mwh + sparse
+            return bool((off & units).any())
         return False
 
     def _reference_moves(self, obs: BaseObservation, controls: _Controls) -> np.ndarray:
