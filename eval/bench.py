@@ -155,40 +155,54 @@ def aec_pair(a: Callable[[], float], bare: Callable[[], float], repeats: int) ->
     return result
 
 
-def zonal_pair(planner: str, mode: str, quick: bool, repeats: int) -> dict[str, float]:
-    """CPU time per step of one controller as 4 zonal planners (A) and as 1 (B), each
-    replaying the same ``idf`` episode (l2rpn_idf_2023 with its opponent, episode 0: the
-    attacks start at step 43, so a whole episode is timed, not a calm start) with the
-    simulate shield. Alternated; the first pair is the warm-up."""
+def zonal_pair(zonal: str, single: str, quick: bool, repeats: int) -> dict[str, float]:
+    """Wall seconds per AEC step of a zonal controller (A, e.g. ``hier+safer@areas``) and of
+    the same controller as one planner (B), each replaying the same ``idf`` episode (with its
+    opponent, episode 0: the attacks start at step 43, so a whole episode is timed, not a calm
+    start); with each side's power flows per planner and step (its planners' own and their
+    groundings', the coordinator's included) and per step in all. Alternated; the first pair
+    is the warm-up."""
     from hierzoo import _grid2op
+    from hierzoo.controllers import resolve_controller
     from hierzoo.evaluation.scenarios import get_scenario
 
     scenario = get_scenario("idf")
     steps = 20 if quick else scenario.max_steps
-    planner_obj = planner_named(planner)
 
-    def side(planners: int) -> Callable[[], float]:
-        env = hierzoo.env(grid=IDF, shield="simulate", mode=mode, max_steps=steps,
-                          planners=planners)
-        spent = time_grid2op(env.unwrapped.grid_env)
+    def side(name: str) -> Callable[[], float]:
+        spec = resolve_controller(name)
+        planner = spec.make_planner()
+        env = hierzoo.env(grid=IDF, max_steps=steps, **spec.env_kwargs())
+        raw = env.unwrapped
+        spent = time_grid2op(raw.grid_env)
+
+        def count(raw: Any, decision: Any) -> None:
+            run.flows[0] += decision.proposal.simulations + decision.verdict.simulations
 
         def run() -> float:
-            _grid2op.canonical_opponent(env.unwrapped.grid_env, 0, steps)
+            _grid2op.canonical_opponent(raw.grid_env, 0, steps)
             env.reset(seed=0, options=scenario.reset_options(scenario.episodes[0], steps))
-            planner_obj.reset(0)
-            spent[0], done, t = 0.0, 0, time.process_time()
+            planner.reset(0)
+            spent[0], done, before, t = 0.0, 0, planner.simulations, time.perf_counter()
             while not (env.terminations["shield_0"] or env.truncations["shield_0"]):
-                play_cycle(env, planner_obj)
+                play_cycle(env, planner, count)
                 done += 1
+            run.flows[0] += planner.simulations - before
+            run.steps[0] += done
             run.grid_step_s.append(spent[0] / done)
-            return (time.process_time() - t) / done
+            return (time.perf_counter() - t) / done
 
+        run.flows, run.steps, run.planners = [0], [0], len(raw.planners)  # type: ignore[attr-defined]
         run.grid_step_s = []  # type: ignore[attr-defined]
         return run
 
-    a, b = side(4), side(1)
+    a, b = side(zonal), side(single)
     result = alternate(a, b, 1 if quick else max(1, repeats // 3))
     result["grid_step_ms"] = 1e3 * statistics.median(a.grid_step_s[1:])  # type: ignore[attr-defined]
+    for key, run in (("a", a), ("b", b)):
+        n = max(run.steps[0], 1)  # type: ignore[attr-defined]
+        result[f"{key}_flows_per_step"] = run.flows[0] / n  # type: ignore[attr-defined]
+        result[f"{key}_flows_per_planner_step"] = result[f"{key}_flows_per_step"] / run.planners  # type: ignore[attr-defined]
     return result
 
 
@@ -537,10 +551,10 @@ def measure(quick: bool, repeats: int, only: list[str] | None = None) -> dict[st
             record(f"aec_{shield}_vs_simulate_random_hierarchical_{grid}",
                    "(searches 16 neighbours when the proposal fails)",
                    against_simulate(shield, grid))
-    for planner, mode in (("hier", "hierarchical"), ("expert", "flat")):
-        record(f"aec_4_zonal_planners_vs_1_{planner}_{IDF}", "<= 2" if planner == "hier" else
-               "(the expert per zone)",
-               lambda planner=planner, mode=mode: zonal_pair(planner, mode, quick, repeats))
+    for zonal, single in (("hier+safer@areas", "hier+safer"), ("expert@areas", "expert")):
+        record(f"aec_{zonal.replace('+', '_').replace('@', '_')}_vs_1_planner_wall_{IDF}",
+               "<= 1" if single == "hier+safer" else "(the expert per area)",
+               lambda zonal=zonal, single=single: zonal_pair(zonal, single, quick, repeats))
     if only and not out:
         raise NoSuchRatio(f"--only {' '.join(only)} names no ratio: see the names in docs/BENCH.md")
     return out
@@ -576,6 +590,9 @@ def markdown(results: dict[str, Any]) -> str:
                                           if "overall_ratio" in r else "")
         measured += (f" (engine +{r['overhead_ms']:.2f} ms per call)" if "overhead_ms" in r
                      else "")
+        measured += (f" (power flows a step A {r['a_flows_per_step']:.1f}, B "
+                     f"{r['b_flows_per_step']:.1f}; a planner's A {r['a_flows_per_planner_step']:.1f}, "
+                     f"B {r['b_flows_per_planner_step']:.1f})" if "a_flows_per_step" in r else "")
         inside = (f"{r['grid_step_ms']:.3f} | {r['a_ms'] - r['grid_step_ms']:.3f}"
                   if "grid_step_ms" in r else " |")
         lines.append(f"| `{name}` | {measured} | {r['goal']} | {met} | {r['a_ms']:.3f} | "

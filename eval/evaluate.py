@@ -93,6 +93,21 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_zones(grid: str, zones: str) -> None:
+    """An ``@areas`` or ``@FILE`` controller's zones on ``grid``, before any worker starts:
+    a grid without areas, or a file that does not partition it, is one line."""
+    from hierzoo.grid.grids import make_grid_env
+    from hierzoo.grid.zones import ZoneError, zone_partition
+
+    env = make_grid_env(grid)
+    try:
+        zone_partition(env, zones, 1)
+    except ZoneError as exc:
+        raise EvaluationError(str(exc)) from None
+    finally:
+        env.close()
+
+
 def _checked_inputs(args: argparse.Namespace) -> tuple[ControllerSpec, Scenario, int]:
     try:
         scenario = get_scenario(args.scenario or f"{GRID_PREFIX}{args.grid}")
@@ -105,6 +120,8 @@ def _checked_inputs(args: argparse.Namespace) -> tuple[ControllerSpec, Scenario,
     if spec.planners > 1 and spec.planners > (n_sub := grid_layout(scenario.grid)[2]):
         raise EvaluationError(f"--planners {spec.planners}: {scenario.grid} has only {n_sub} "
                               "substations to split into zones")
+    if spec.zonal is not None and spec.zonal.zones != "auto":  # areas or a file: fit this grid?
+        check_zones(scenario.grid, spec.zonal.zones)
     n = len(scenario.episodes) if args.episodes is None else args.episodes
     if not 1 <= n <= len(scenario.episodes):
         raise EvaluationError(f"--episodes must be between 1 and {len(scenario.episodes)} "
@@ -156,7 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     records = sorted(played.records, key=lambda r: r["episode"])
     document = {
         "controller": spec.describe(),
-        "planners": spec.planners,
+        "planners": records[0]["planners"] if records else spec.planners,
         "scenario": {"name": scenario.name, "grid": scenario.grid,
                      "description": scenario.description,
                      "max_steps": args.max_steps or scenario.max_steps, "episodes": n},

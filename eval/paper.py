@@ -57,6 +57,7 @@ from hierzoo.evaluation.outputs import check_writable, git_version, versions
 from hierzoo.evaluation.runner import Played, check_journal, play, run_identity
 from hierzoo.evaluation.scenarios import GRID_PREFIX, episode_seed, get_scenario
 from hierzoo.evaluation.trace import TraceMismatchError, trace_reference, trace_tasks
+from hierzoo.grid.grids import available_grids, make_grid_env
 from hierzoo.planners.policy import CheckpointError
 from hierzoo.workers import RayError, connect
 
@@ -111,12 +112,16 @@ def beyond_one_step(number: str, scenario: str, caption: str,
                  against="simulate", baselines=baselines)
 
 
-#: Table X: zonal planners on the 118-substation grid (scenario, planner counts, rows).
+#: Table X: zonal planners on the 118-substation grid (scenario, zones, rows).
 ZONES_SCENARIO = "idf"
-ZONE_PLANNERS = (1, 2, 4)
+#: How each controller runs: one planner, 2 graph zones, the grid's own areas, 4 graph zones.
+ZONE_SPLITS = ("", "@2", "@areas", "@4")
 ZONE_CONTROLLERS = (("expert", "Expert per zone"),
                     ("hier+simulate", "Hierarchical + shield, shared weights"),
                     ("hier+safer", "Hierarchical + safer (the shipped pairing), shared weights"))
+#: The coordination of the areas, each word alone and both, for the shipped pairing: what
+#: each buys (``hier+safer@areas`` itself is the coordination that ships).
+AREA_COORDINATION = ("judge", "idle", "judge,idle")
 ZONES_CAPTION = ("Beyond the paper: several zonal planners on l2rpn_idf_2023 (118 substations, "
                  "its multi-area opponent, 20 episodes, zero-shot)")
 
@@ -125,13 +130,23 @@ OPTIM_ROW = ("Optimised dispatch, after OptimCVXPY (optim)", "optim", ())
 OPTIM_SCENARIOS = ("stress", "stress_wide", "icaps", ZONES_SCENARIO)
 
 
+def _split_label(split: str) -> str:
+    return {"": "1 planner", "@areas": "a planner per area"}.get(split, f"{split[1:]} planners")
+
+
 def zone_rows() -> tuple[tuple[str, str, tuple[float, ...]], ...]:
-    """Do-nothing as the reference, then each zonal controller with 1, 2 and 4 planners."""
+    """Do-nothing as the reference, then each zonal controller as 1 planner, 2 zones, the
+    grid's areas and 4 zones, the areas' coordination words one by one for the shipped
+    pairing, then the whole-grid operator and the shield alone."""
     rows = [("Do-nothing (reference)", "donothing", ())]
     for ctrl, label in ZONE_CONTROLLERS:
-        rows += [(f"{label}, {n} planner{'s' if n > 1 else ''}",
-                  ctrl if n == 1 else f"{ctrl}@{n}", ()) for n in ZONE_PLANNERS]
-    return (*rows, OPTIM_ROW)  # a whole-grid operator: one planner
+        rows += [(f"{label}, {_split_label(split)}", canonical_name(ctrl + split), ())
+                 for split in ZONE_SPLITS]
+    rows += [(f"Hierarchical + safer, a planner per area, {words.replace(',', ' + ')}",
+              canonical_name(f"hier+safer@areas,{words}"), ())
+             for words in AREA_COORDINATION
+             if canonical_name(f"hier+safer@areas,{words}") != "hier+safer@areas"]
+    return (*rows, OPTIM_ROW, ("Do-nothing + projection (no planner)", "donothing+projection", ()))
 
 
 ZONES_TABLE = Table("X", ZONES_CAPTION, ZONES_SCENARIO, ("steps", "max_rho", "vetoes"),
@@ -210,11 +225,26 @@ TABLES: tuple[Table, ...] = (
 
 
 def zones_table(grid: str | None = None) -> Table:
-    """Table X on ``idf``, or on ``grid:NAME`` for ``--grid NAME``."""
+    """Table X on ``idf``, or on ``grid:NAME`` for ``--grid NAME`` (whose rows ``@areas``
+    are left out when the grid's rules define no areas)."""
     if grid is None:
         return ZONES_TABLE
-    return dataclasses.replace(ZONES_TABLE, scenario=f"{GRID_PREFIX}{grid}", caption=(
+    rows = ZONES_TABLE.rows
+    if grid in available_grids() and not _has_areas(grid):
+        rows = tuple(r for r in rows if "@areas" not in r[1])
+    return dataclasses.replace(ZONES_TABLE, scenario=f"{GRID_PREFIX}{grid}", rows=rows, caption=(
         f"Beyond the paper: several zonal planners on {grid} (its own opponent, zero-shot)"))
+
+
+def _has_areas(grid: str) -> bool:
+    """Do ``grid``'s rules give it areas (``RulesByArea``)? One env built to ask."""
+    from hierzoo import _grid2op
+
+    env = make_grid_env(grid)
+    try:
+        return _grid2op.rule_areas(env) is not None
+    finally:
+        env.close()
 
 
 #: ``--tables paper``: the paper's own section VI.
@@ -375,9 +405,9 @@ def zones_table_markdown(t: Table, summaries: dict[str, dict[str, Any]],
     for label, ctrl, _paper in t.rows:
         s = summaries[ctrl]
         lo, hi = s["survival_ci95"]
-        planners = int(ctrl.partition("@")[2] or 1)
+        planners = ctrl.partition("@")[2].split(",")[0] or "1"  # N, or areas
         fails = ", ".join(f"{k} {v}" for k, v in sorted(s["failure_modes"].items()))
-        cells = [label, f"`{ctrl}`", str(planners), f"{s['survived']}/{s['n']} ({lo:.0%}–{hi:.0%})",
+        cells = [label, f"`{ctrl}`", planners, f"{s['survived']}/{s['n']} ({lo:.0%}–{hi:.0%})",
                  report.mean_ci_text(s["steps"], 1), report.mean_ci_text(s["max_rho"], 3),
                  report.mean_ci_text(s["vetoes"], 1),
                  report.mean_ci_text(s.get("merge_skipped", {"mean": None}), 1),

@@ -188,8 +188,9 @@ class ControllerSpec:
         """What a results file records about the controller."""
         out: dict[str, Any] = {"name": self.name, "planner": self.planner,
                                "shield": self.shield, "mode": self.mode}
-        if self.zonal is not None:
-            out.update(planners=self.planners, **self.zonal.describe())
+        if self.zonal is not None:  # a planner per zone: the records say how many
+            out.update(**({"planners": self.planners} if self.planners else {}),
+                       **self.zonal.describe())
         if self.checkpoint is not None:
             digest = hashlib.sha256(Path(self.checkpoint).read_bytes()).hexdigest()
             out.update(checkpoint=self.checkpoint, checkpoint_sha256=digest)

@@ -201,11 +201,14 @@ def test_paper_table_x_rows_and_a_bad_grid(tmp_path, capsys):
     from eval import paper
 
     plan = paper.runs()
-    assert plan["idf"] == ["donothing", "expert", "expert@2", "expert@4", "hier+simulate",
-                           "hier+simulate@2", "hier+simulate@4", "hier+safer", "hier+safer@2",
-                           "hier+safer@4", "optim"]
+    assert plan["idf"] == ["donothing", "expert", "expert@2", "expert@areas", "expert@4",
+                           "hier+simulate", "hier+simulate@2", "hier+simulate@areas",
+                           "hier+simulate@4", "hier+safer", "hier+safer@2", "hier+safer@areas",
+                           "hier+safer@4", "hier+safer@areas,judge", "hier+safer@areas,idle",
+                           "hier+safer@areas,judge,idle", "optim", "donothing+projection"]
     other = paper.select_tables("all", paper.zones_table("rte_case118_example"))
-    assert paper.runs(other)["grid:rte_case118_example"] == plan["idf"]
+    assert paper.runs(other)["grid:rte_case118_example"] == [  # no areas in its rules
+        c for c in plan["idf"] if "@areas" not in c]
     assert paper.main(["--quick", "--grid", "nowhere", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "nowhere" in err and "l2rpn_idf_2023" in err
@@ -229,3 +232,29 @@ def test_ppo_with_three_planners_resumes_to_the_same_weights(tmp_path):
                for w in stopped["rng"]["workers"] for a in w["actions"])
     assert ppo.main(["--resume", str(cut), "--no-progress"]) == 0
     assert_same_run(full / "checkpoint.pt", cut / "checkpoint.pt")
+
+
+@pytest.mark.parametrize("grid", [IDF, CASE14])
+def test_the_rules_judge_an_observation_as_they_judge_the_live_env(grid):
+    """hierzoo asks the grid's rules object at the observed state (so grid2op's Runner path,
+    whose env the agent never holds, judges alike): on random line switches, with cooldowns
+    made along the way, it agrees with the rules asked of the live env every time."""
+    env = hierzoo.make_grid_env(grid, seed=0)
+    env.reset()
+    rules, params = _grid2op.game_rules(env), env.parameters
+    obs, *_ = env.step(env.action_space({}))
+    rng = np.random.default_rng(0)
+    legal = 0
+    for k in range(120):
+        lines = rng.choice(env.n_line, int(rng.integers(1, 4)), replace=False)
+        act = env.action_space({"set_line_status": [(int(li), int(rng.choice([-1, 1])))
+                                                    for li in lines]})
+        ours = _grid2op.legal_by_rules(rules, params, obs, act)[0]
+        assert ours == bool(rules(act, env)[0]), (k, lines)
+        legal += ours
+        if k % 30 == 0 and ours:  # step into cooldowns
+            obs, _, done, _ = env.step(act)
+            if done:
+                obs = env.reset()
+    assert 0 < legal < 120
+    env.close()

@@ -69,7 +69,7 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     assert [line.split(" (")[0][8:] for line in sentences] == [
         "I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X", "XI", "XII", "XIII", "XIV",
         "XV", "XVI"]  # one sentence per table, in table order
-    assert "- Table X (idf): more zonal planners change" in by_table
+    assert "- Table X (idf): zonal planners change" in by_table
     assert "- Table XII (stress): `hier+safer` survives" in by_table
     assert "`donothing+projection`" in sentences[11]
     assert sentences[10].startswith("- Table XI (stress_wide): ") and "`simulate`" in sentences[10]
@@ -153,7 +153,7 @@ BENCH_KINDS = ["aec_none_donothing_no_observe_vs_bare",
                "training_flat_rollout_steps_per_s_vs_bare",
                "aec_simulate_hier_checkpoint_batched_vs_bare",
                "aec_n1_vs_simulate_random_hierarchical_l2rpn_case14_sandbox",
-               "aec_4_zonal_planners_vs_1_expert_l2rpn_idf_2023"]
+               "aec_expert_areas_vs_1_planner_wall_l2rpn_idf_2023"]
 
 
 @pytest.mark.slow

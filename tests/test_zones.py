@@ -141,3 +141,17 @@ def test_an_idle_zone_proposes_nothing_and_its_planner_is_not_asked():
         else:
             assert asked == raw.planners and all(m.sum() > 1 for m in masks.values())
         raw.close()
+
+
+def test_evaluate_refuses_areas_on_a_grid_without_them_in_one_line(tmp_path, capsys):
+    import sys
+
+    from conftest import REPO
+
+    sys.path.insert(0, str(REPO))
+    from eval import evaluate
+
+    assert evaluate.main(["--controller", "expert@areas", "--scenario", "stress",
+                          "--out", str(tmp_path / "r.json"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "rules define no areas" in err and not (tmp_path / "r.json").exists()

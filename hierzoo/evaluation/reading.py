@@ -237,23 +237,25 @@ def versus_sentence(t: dict, summaries: Summaries, records: Records) -> str:
 
 
 def zones_sentence(t: dict, summaries: Summaries, records: Records) -> str:
-    """Several zonal planners against one, per controller, paired on the same episodes."""
+    """Each zonal form of a controller (``@2``, ``@areas``, ``@areas,judge`` …) against the
+    same controller as one planner, paired on the same episodes."""
     scen, recs = summaries[t["scenario"]], records[t["scenario"]]
-    by: dict[str, dict[int, str]] = {}
+    by: dict[str, dict[str, str]] = {}
     for ctrl in (r["controller"] for r in t["rows"]):
-        base, _, n = ctrl.partition("@")
-        by.setdefault(base, {})[int(n or 1)] = ctrl
+        base, _, zonal = ctrl.partition("@")
+        by.setdefault(base, {})[zonal] = ctrl
     changes, same = [], []
-    for base, counts in by.items():
-        if 1 not in counts or len(counts) < 2:
+    for base, forms in by.items():
+        if "" not in forms or len(forms) < 2:
             continue
-        more = sorted(k for k in counts if k > 1)
-        paired = {k: paired_survival(recs[counts[k]], recs[counts[1]]) for k in more}
-        text = f"`{base}` {_survived(scen[counts[1]])} → " + ", ".join(
-            f"{_survived(scen[counts[k]])} ({k})" for k in more)
+        more = [k for k in forms if k]
+        paired = {k: paired_survival(recs[forms[k]], recs[forms[""]]) for k in more}
+        text = f"`{base}` {_survived(scen[forms['']])} → " + ", ".join(
+            f"{_survived(scen[forms[k]])} (@{k}, {100 * paired[k]['diff']:+.0f} ± "
+            f"{100 * paired[k]['ci95']:.0f} points)" for k in more)
         (changes if any(excludes_zero(p) for p in paired.values()) else same).append(text)
-    verdict = (f"more zonal planners change the survival of {', '.join(changes)} beyond the "
-               "noise" if changes else "more zonal planners change no controller's survival "
+    verdict = (f"zonal planners change the survival of {'; '.join(changes)} beyond the "
+               "noise" if changes else "zonal planners change no controller's survival "
                "beyond the noise")
     listed = f" ({'; '.join(same)})" if same else ""
     ref = f"; do-nothing survives {_survived(scen['donothing'])}" if "donothing" in scen else ""
