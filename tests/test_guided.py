@@ -118,7 +118,9 @@ def _fake_context(rho, grounded_rho, asked, noop_rho=0.92, zone=0, flows=2):
         asked.append(intent)
         return Proposal(object(), intent, 3, Prediction(grounded_rho, True), simulations=flows)
 
-    return SimpleNamespace(observation=SimpleNamespace(rho=np.array([0.3, rho])), ground=ground,
+    loads = np.full(zone + 2, 0.3)
+    loads[zone + 1] = rho  # the zone's hottest line
+    return SimpleNamespace(observation=SimpleNamespace(rho=loads), ground=ground,
                            predict_do_nothing=lambda: (Prediction(noop_rho, True), 1),
                            zone_lines=np.arange(zone, zone + 2))
 

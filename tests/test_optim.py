@@ -117,6 +117,8 @@ class _Context:
 
     def __init__(self, obs):
         self.observation, self.offered = obs, {}
+        self.zone = np.ones(obs.n_sub, bool)  # one planner: the whole grid
+        self.zone_lines = np.arange(obs.n_line)
 
     def do_nothing(self):
         return self.observation.action_helper({})

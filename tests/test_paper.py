@@ -62,7 +62,8 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     text = md.read_text()
     assert "--quick" in text and "## Reading" in text and "Table VI" in text
     assert "wall ms/step" in text and "wall ms/step" not in tables  # tables.md replays
-    assert "## Where the lost `stress_wide` episodes die\n\n18 controllers play the 1" in text
+    # 16: Table XIII's hier+simulate and expert+simulate are Table XI's, played once
+    assert "## Where the lost `stress_wide` episodes die\n\n16 controllers play the 1" in text
     claims, by_table = text.split("## Reading")[1].split("## Tables")[0].split("**Table by table.**")
     assert "**The paper's claims.**" in claims and "Table II: hierarchical + shield" in claims
     sentences = [line for line in by_table.splitlines() if line.startswith("- Table ")]
