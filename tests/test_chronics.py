@@ -64,6 +64,22 @@ def test_grids_with_generated_or_mixed_chronics_keep_grid2ops_own(grid):
 IDF = "l2rpn_idf_2023"
 
 
+def test_a_locked_outage_env_draws_no_maintenance_and_holds_its_chronics():
+    """Locked outages are an episode's only outages: idf's August maintenance, drawn from
+    the seed at each reset, is off (the same files otherwise), so its chronics are cached."""
+    from hierzoo.grid.chronics import cacheable
+
+    assert cacheable(IDF, maintenance=False) and not cacheable(IDF)
+    options = {"time serie id": 1, "init ts": 348, "max step": 200}
+    drawn = make_grid_env(IDF, seed=0).reset(options=options)  # grid2op's own draw
+    env = make_grid_env(IDF, seed=0, locked_outages=True)
+    assert isinstance(env.chronics_handler.real_data, MultifolderWithCache)
+    locked = env.reset(options=options)
+    assert (drawn.time_next_maintenance >= 0).any() and (locked.time_next_maintenance == -1).all()
+    assert np.array_equal(drawn.load_p, locked.load_p)
+    assert drawn.get_time_stamp() == locked.get_time_stamp()
+
+
 @pytest.mark.parametrize("grid", [IDF, CASE14])
 def test_a_start_is_checked_against_its_chronic_whatever_was_played_before(grid):
     """Issue 43: idf's chronics are read from files, and the check took the handler's

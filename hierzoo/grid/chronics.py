@@ -8,7 +8,9 @@ of building and dropping every skipped step. The episodes are the same (tested).
 
 Only grids whose chronics are plain files qualify (:func:`cacheable`): grid2op's cache
 seeds generated data (random maintenance, as on l2rpn_idf_2023) differently, and cannot
-hold a multi-mix grid's chronics (l2rpn_neurips_2020_track2).
+hold a multi-mix grid's chronics (l2rpn_neurips_2020_track2). A grid whose maintenance is
+drawn at random reads plain files once that draw is off (:func:`without_random_maintenance`,
+what a locked-outage env does), and then qualifies too.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import pandas as pd
 from grid2op.Chronics import (
     GridStateFromFile,
     GridStateFromFileWithForecasts,
+    GridStateFromFileWithForecastsWithMaintenance,
     Multifolder,
     MultifolderWithCache,
 )
@@ -30,6 +33,8 @@ from hierzoo import _grid2op
 
 #: Data classes that only read their files (nothing drawn from a seed).
 PLAIN_FILES = (GridStateFromFile, GridStateFromFileWithForecasts)
+#: Data classes that draw maintenance from the episode's seed, and their plain-file base.
+RANDOM_MAINTENANCE = {GridStateFromFileWithForecastsWithMaintenance: GridStateFromFileWithForecasts}
 #: The files grid2op counts a chronic's rows in when it has no maintenance or hazards file,
 #: in its order (grid2op checks that every file holds as many rows).
 ROW_FILES = ("prod_p", "load_p", "prod_v", "load_q")
@@ -56,23 +61,52 @@ def chronic_rows(folder: str) -> int | None:
 
 
 @functools.cache
-def cacheable(grid: str) -> bool:
-    """Whether the bundled ``grid`` reads plain chronic files through a ``Multifolder``
-    (from its ``config.py``; False when that cannot be told)."""
+def _config(grid: str) -> dict | None:
+    """The bundled ``grid``'s ``config.py`` dict (None when it cannot be read)."""
     from grid2op.MakeEnv.Make import TEST_DEV_ENVS  # where make(test=True) finds the grid
 
     path = Path(TEST_DEV_ENVS.get(grid, "")) / "config.py"
     if not path.is_file():
-        return False
+        return None
     try:
         spec = importlib.util.spec_from_file_location(f"_hierzoo_config_{grid}", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
-        config = module.config
+        return module.config
     except Exception:  # noqa: BLE001 - an unreadable config: leave the grid as it is
+        return None
+
+
+def _value_class(config: dict) -> type | None:
+    """The chronic class grid2op builds from ``config`` (``data_feeding_kwargs`` first)."""
+    return (config.get("data_feeding_kwargs") or {}).get("gridvalueClass") \
+        or config.get("grid_value_class")
+
+
+def cacheable(grid: str, maintenance: bool = True) -> bool:
+    """Whether the bundled ``grid`` reads plain chronic files through a ``Multifolder``
+    (from its ``config.py``; False when that cannot be told); with ``maintenance=False``,
+    once its random maintenance is off (:func:`without_random_maintenance`)."""
+    config = _config(grid)
+    if config is None or config.get("chronics_class") is not Multifolder:
         return False
-    return (config.get("chronics_class") is Multifolder
-            and config.get("grid_value_class") in PLAIN_FILES)
+    value = _value_class(config)
+    return value in PLAIN_FILES or (not maintenance and value in RANDOM_MAINTENANCE)
+
+
+def without_random_maintenance(grid: str) -> dict:
+    """``grid2op.make`` kwargs reading ``grid``'s chronics without drawing maintenance
+    (the same files, forecasts and horizons), or ``{}`` if it draws none.
+
+    grid2op draws l2rpn_idf_2023's maintenance (August: up to 3 lines a day, 9:00-17:00)
+    from the env's seed at each reset, so a case's do-nothing run would depend on the
+    episode's index; without the draw a locked outage is an episode's only outage."""
+    config = _config(grid)
+    value = _value_class(config) if config is not None else None
+    if value not in RANDOM_MAINTENANCE:
+        return {}
+    return {"data_feeding_kwargs": {**(config.get("data_feeding_kwargs") or {}),
+                                    "gridvalueClass": RANDOM_MAINTENANCE[value]}}
 
 
 def cache_chronics(env: BaseEnv) -> bool:

@@ -17,7 +17,7 @@ from grid2op.Reward import BaseReward
 from lightsim2grid import LightSimBackend
 
 from hierzoo import _grid2op
-from hierzoo.grid.chronics import cache_chronics, cacheable
+from hierzoo.grid.chronics import cache_chronics, cacheable, without_random_maintenance
 from hierzoo.grid.rewards import MarginReward
 
 #: The reward every hierzoo grid uses unless told otherwise. grid2op's own defaults
@@ -49,7 +49,10 @@ def make_grid_env(
 
     ``locked_outages=True`` installs hierzoo's locked-outage opponent (see
     :mod:`hierzoo.grid.outages`) in place of the grid's own opponent, so that a forced outage
-    asked for at reset cannot be undone by a reconnection. ``cached_chronics`` (the
+    asked for at reset cannot be undone by a reconnection, and turns off maintenance drawn
+    at random (l2rpn_idf_2023's August chronic: :func:`~hierzoo.grid.chronics.without_random_maintenance`),
+    so the locked lines are the episode's only outages and its seed does not choose others.
+    ``cached_chronics`` (the
     default) keeps every chronic in memory when the grid's are plain files and no
     ``chronics_class`` is given, so resets read no file (:mod:`hierzoo.grid.chronics`; same
     episodes).
@@ -64,7 +67,8 @@ def make_grid_env(
         from hierzoo.grid.outages import locked_outage_make_kwargs
 
         kwargs.update(locked_outage_make_kwargs())
-    if cached_chronics and cacheable(grid):
+        kwargs.update(without_random_maintenance(grid))
+    if cached_chronics and cacheable(grid, maintenance=not locked_outages):
         kwargs["chronics_class"] = MultifolderWithCache
     kwargs.update(make_kwargs)
     with warnings.catch_warnings(), _grid2op.grid_files_parsed_once():
