@@ -181,6 +181,17 @@ def lock_line_cooldowns(env: BaseEnv, lines: list[int], steps: int) -> Any:
     return env.get_obs()
 
 
+# ----- rules -------------------------------------------------------------------------------------
+def lines_by_area(env: BaseEnv) -> list[list[int]] | None:
+    """Line ids of each area of a grid played under grid2op's ``RulesByArea``, in area order
+    (a line's area is its origin substation's); None under rules without areas. The rules
+    object is the env's legality checker, and grid2op exposes it only privately."""
+    by_area = getattr(env._game_rules.legal_action, "lines_id_by_area", None)
+    if by_area is None:
+        return None
+    return [sorted(int(line) for line in by_area[key]) for key in sorted(by_area)]
+
+
 # ----- chronics ----------------------------------------------------------------------------------
 def cached_chronics(data: Any) -> list[Any]:
     """The chronics a ``MultifolderWithCache`` holds (grid2op has no public accessor)."""

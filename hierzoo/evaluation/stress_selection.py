@@ -24,23 +24,40 @@ SELECTION_RULE = (
 )
 
 
-def run_do_nothing(env: Any, obs: Any) -> dict[str, Any]:
-    """Do-nothing until done: steps played, game over, initial and episode max rho."""
+def run_do_nothing(env: Any, obs: Any, areas: list[list[int]] | None = None,
+                   hot: float = 0.95) -> dict[str, Any]:
+    """Do-nothing until done: steps played, game over, initial and episode max rho; with
+    ``areas`` (line ids per area), also the steps with a line above ``hot`` in one area or
+    more (``do_nothing_hot_steps``) and in two or more at once (``do_nothing_two_area_steps``),
+    the first observation included and a game-over observation (no flows) excluded."""
     horizon = int(obs.max_step - obs.current_step)
     initial = float(obs.rho.max())
     max_rho, steps, done, game_over = initial, 0, False, False
+    hot_steps = two_area_steps = 0
+
+    def count(o: Any) -> None:
+        nonlocal hot_steps, two_area_steps
+        if areas is not None:
+            n = sum(bool((o.rho[lines] > hot).any()) for lines in areas)
+            hot_steps, two_area_steps = hot_steps + (n >= 1), two_area_steps + (n >= 2)
+
+    count(obs)
     while not done:
         obs, _, done, info = env.step(env.action_space())
         steps += 1
         game_over = done and (steps < horizon or bool(info["exception"]))
         if not game_over:  # a game-over observation carries no flows
             max_rho = max(max_rho, float(obs.rho.max()))
-    return {
+            count(obs)
+    result = {
         "do_nothing_steps": steps,
         "do_nothing_game_over": game_over,
         "do_nothing_max_rho": round(max_rho, 4),
         "initial_max_rho": round(initial, 4),
     }
+    if areas is not None:
+        result.update(do_nothing_hot_steps=hot_steps, do_nothing_two_area_steps=two_area_steps)
+    return result
 
 
 def chronic_names(env: Any) -> list[str]:
