@@ -16,6 +16,7 @@ package's data, :mod:`hierzoo.data`), which the ``stress`` scenario and training
 
     python eval/find_stress_cases.py            # full scan, about a minute on one core
     python eval/find_stress_cases.py --wide     # the wide set instead (hierzoo/evaluation/stress_wide.py)
+    python eval/find_stress_cases.py --idf      # idf's stress and validation sets (hierzoo/evaluation/idf_stress.py)
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ import lightsim2grid  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from hierzoo.data import STRESS_CASES, STRESS_WIDE, data_dir  # noqa: E402
+from hierzoo.data import IDF_STRESS, STRESS_CASES, STRESS_WIDE, data_dir  # noqa: E402
 from hierzoo.evaluation.stress_selection import (  # noqa: E402
     SELECTION_RULE,
     choose_eval_cases,
@@ -135,12 +136,22 @@ def summarize(cases: list[dict], eval_ids: list[str], scanned: dict[str, list[di
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, help="where to write (default: the shipped "
-                        f"hierzoo/data/{STRESS_CASES}, or {STRESS_WIDE} with --wide)")
+                        f"hierzoo/data/{STRESS_CASES}, {STRESS_WIDE} with --wide, "
+                        f"{IDF_STRESS} with --idf)")
     parser.add_argument("--n-eval", type=int, default=N_EVAL)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--wide", action="store_true", help=f"build {STRESS_WIDE}: "
                         "100 single and double outages at starts of no other scenario")
+    parser.add_argument("--idf", action="store_true", help=f"build {IDF_STRESS}: locked "
+                        "single and double outages on l2rpn_idf_2023 (idf_stress, idf_val)")
     args = parser.parse_args()
+    if args.wide and args.idf:
+        parser.error("--wide and --idf build different files: give one")
+    if args.idf:
+        from hierzoo.evaluation.idf_stress import build as build_idf
+
+        build_idf(args.seed, args.out)
+        return
     if args.wide:
         from hierzoo.evaluation.stress_wide import build
 

@@ -9,6 +9,7 @@ top-level ``checkpoints`` is a link to :data:`CHECKPOINTS` here, so
 |---|---|
 | ``stress_cases.json`` | ``python eval/find_stress_cases.py`` |
 | ``stress_wide.json`` | ``python eval/find_stress_cases.py --wide`` |
+| ``idf_stress.json`` | ``python eval/find_stress_cases.py --idf`` |
 | ``checkpoints/*.pt`` | ``train/imitate.py``, ``train/ppo.py`` (how: ``checkpoints/README.md``) |
 """
 
@@ -19,6 +20,7 @@ from pathlib import Path
 
 STRESS_CASES = "stress_cases.json"
 STRESS_WIDE = "stress_wide.json"
+IDF_STRESS = "idf_stress.json"
 CHECKPOINTS = "checkpoints"
 
 
