@@ -69,7 +69,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="PLANNER or PLANNER+SHIELD, e.g. expert, hier+safer "
                    "(--list shows them all)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--scenario", help="nominal, stress, stress_wide, stress_val (validation), unseen, icaps or idf")
+    where.add_argument("--scenario", help="nominal, stress, stress_wide, stress_val (validation), unseen, icaps, idf, "
+                       "idf_stress or idf_val (validation)")
     where.add_argument("--grid", help="any bundled grid2op grid (scenario grid:NAME)")
     p.add_argument("--planners", type=int,
                    help="zonal planners the controller runs as (default 1)")

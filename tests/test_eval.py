@@ -54,7 +54,7 @@ def _no_wall(records: list[dict]) -> list[dict]:
 def test_scenarios_are_fixed_and_fit_their_chronics():
     sizes = {name: len(s.episodes) for name, s in scenarios().items()}
     assert sizes == {"nominal": 30, "stress": 20, "stress_wide": 100, "stress_val": 100,
-                     "unseen": 20, "icaps": 20, "idf": 20}
+                     "unseen": 20, "icaps": 20, "idf": 20, "idf_stress": 60, "idf_val": 60}
     lengths = {"l2rpn_case14_sandbox": 575, "l2rpn_case14_sandbox_diff_grid": 575,
                "l2rpn_icaps_2021": 287, "l2rpn_idf_2023": 575}
     for s in scenarios().values():

@@ -14,6 +14,8 @@ scenario are spread over all of them.
 | ``unseen`` | ``l2rpn_case14_sandbox_diff_grid`` | 20 | 3 chronics × starts 18, 72, …, 342 (zero-shot: other line parameters) |
 | ``icaps`` | ``l2rpn_icaps_2021`` | 20 | 2 chronics × starts 0, 8, …, 72, with the grid's own GeometricOpponent, seeded per episode (zero-shot) |
 | ``idf`` | ``l2rpn_idf_2023`` | 20 | 118 substations, storage: 2 chronics × starts 0, 36, …, 324, with the grid's own multi-area opponent, seeded per episode (zero-shot; the multi-planner table) |
+| ``idf_stress`` | ``l2rpn_idf_2023`` | 60 | the committed cases of ``hierzoo/data/idf_stress.json`` (``eval_ids``): one or two lines locked out from the first step at starts 348–372 of no other scenario, no opponent and no random maintenance beside them, chosen by do nothing's and the expert's runs (:mod:`hierzoo.evaluation.idf_stress`); the report's set |
+| ``idf_val`` | ``l2rpn_idf_2023`` | 60 | the same file's ``val_ids``: other cases at the same starts, chosen by the same rule; choose options here, report on ``idf_stress`` |
 | ``grid:NAME`` | any bundled grid | ≤ 20 | the grid's chronics × starts 0, 36, … (as long as a 200-step episode fits), interleaved, the grid's own opponent on (``eval/evaluate.py --grid NAME``) |
 
 **The split.** Training uses ``l2rpn_case14_sandbox`` only (``unseen`` and ``icaps`` are
@@ -40,7 +42,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from hierzoo.data import STRESS_CASES, STRESS_WIDE, data_file
+from hierzoo.data import IDF_STRESS, STRESS_CASES, STRESS_WIDE, data_file
 
 EPISODE_STEPS = 200
 SEED_STRIDE = 1000
@@ -175,6 +177,19 @@ def _validation_episodes() -> tuple[EpisodeSpec, ...]:
 
 
 @cache
+def idf_stress_data() -> dict[str, Any]:
+    """The committed idf stress scan (``hierzoo/data/idf_stress.json``), read once."""
+    return json.loads(data_file(IDF_STRESS).read_text())
+
+
+def _idf_episodes(key: str) -> tuple[EpisodeSpec, ...]:
+    """``idf_stress`` (``key="eval_ids"``) or ``idf_val`` (``"val_ids"``), in pick order."""
+    data = idf_stress_data()
+    by_id = {c["id"]: c for c in data["cases"]}
+    return _wide_specs([by_id[i] for i in data[key]])
+
+
+@cache
 def scenarios() -> dict[str, Scenario]:
     """All scenarios by name."""
     return {
@@ -194,6 +209,14 @@ def scenarios() -> dict[str, Scenario]:
                           "zero-shot", _interleaved(ICAPS, ICAPS_STARTS, 20)),
         "idf": Scenario("idf", IDF, "idf 2023 (118 subs, storage) with its multi-area "
                         "opponent, zero-shot", _interleaved(IDF, NOMINAL_STARTS, 20)),
+        "idf_stress": Scenario("idf_stress", IDF, "idf 2023, one or two endangering lines "
+                               "locked out from the first step (a double in two areas), at "
+                               "starts no other scenario uses; the locked outage replaces the "
+                               "grid's opponent and its random maintenance, nothing else "
+                               "attacks", _idf_episodes("eval_ids"), locked_outages=True),
+        "idf_val": Scenario("idf_val", IDF, "idf_stress's starts with other endangering "
+                            "outages: a validation set to choose options on",
+                            _idf_episodes("val_ids"), locked_outages=True),
     }
 
 
@@ -259,8 +282,13 @@ def eval_starts(grid: str = CASE14) -> frozenset[tuple[str, int]]:
                      if s.grid in same_series for ep in s.episodes)
 
 
-#: case14's reserved (chronic, start) points: nominal, stress and unseen evaluation.
-EVAL_STARTS: frozenset[tuple[str, int]] = eval_starts(CASE14)
+def __getattr__(name: str) -> Any:
+    """``EVAL_STARTS``, case14's reserved (chronic, start) points (nominal, stress and
+    unseen evaluation), built on first use: importing this module reads no data file, so
+    the scans that write them (``eval/find_stress_cases.py``) run without them."""
+    if name == "EVAL_STARTS":
+        return eval_starts(CASE14)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def training_start_allowed(chronic: str | int, start: int, grid: str = CASE14,
