@@ -50,9 +50,9 @@ def make_grid_env(
     ``locked_outages=True`` installs hierzoo's locked-outage opponent (see
     :mod:`hierzoo.grid.outages`) in place of the grid's own opponent, so that a forced outage
     asked for at reset cannot be undone by a reconnection, and turns off maintenance drawn
-    at random (l2rpn_idf_2023's August chronic: :func:`~hierzoo.grid.chronics.without_random_maintenance`),
-    so the locked lines are the episode's only outages and its seed does not choose others.
-    ``cached_chronics`` (the
+    at random (l2rpn_idf_2023's August chronic:
+    :func:`~hierzoo.grid.chronics.without_random_maintenance`), so the locked lines are the
+    episode's only outages and its seed does not choose others. ``cached_chronics`` (the
     default) keeps every chronic in memory when the grid's are plain files and no
     ``chronics_class`` is given, so resets read no file (:mod:`hierzoo.grid.chronics`; same
     episodes).
