@@ -28,9 +28,11 @@ Each planner sees and acts on the lines touching its zone, its substations and i
 simulations; with ``zones="shared"`` every planner sees the whole grid and has the whole
 budget. The proposals are merged by :func:`hierzoo.cycle.combine`: in planner order, each
 is added unless it touches what an earlier one acts on, or the grid's rules object refuses
-the merge with it (per area where the grid has areas). Two options coordinate the zones:
-``judge_merge`` predicts the merge as a whole and sends the best subset when it is worse
-than a part; ``idle_zones`` lets a zone with no danger of its own propose nothing.
+the merge with it (per area where the grid has areas). Three options coordinate the
+zones: ``judge_merge`` predicts the merge as a whole and sends the best subset when it is
+worse than a part; ``idle_zones`` lets a zone with no danger of its own propose nothing
+(the zones that act share the step's budget); ``sequential`` grounds each planner's intent
+beside what the earlier planners proposed, predicted together (the AEC order).
 
 Predictions (of the grounding, the shields and the expert) are made on one solved base
 state per step unless ``batched=False`` (:mod:`hierzoo.predict.screening`): line-switch
@@ -108,6 +110,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         zones: str | Path = "auto",
         judge_merge: bool = False,
         idle_zones: bool = False,
+        sequential: bool = False,
         shield_options: dict[str, Any] | None = None,
         strict: bool = False,
         shield_deadline: float | None = None,
@@ -146,7 +149,8 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         try:
             self.cycle = DecisionCycle(
                 self._grid_env, mode=mode, shield=shield, planners=planners, zones=zones,
-                judge_merge=judge_merge, idle_zones=idle_zones, budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
+                judge_merge=judge_merge, idle_zones=idle_zones, sequential=sequential,
+                budget=budget, topologies_per_sub=topologies_per_sub, batched=batched,
                 shield_options=shield_options, strict=strict, deadline=shield_deadline,
             )
         except BaseException:  # e.g. a shield option its constructor refuses: no env leaks

@@ -204,7 +204,7 @@ def _unknown(name: str, why: str) -> UnknownControllerError:
 
 
 #: Coordination of zonal planners, by the words a name may carry (``@areas,judge``).
-COORDINATION = {"judge": "judge_merge", "idle": "idle_zones"}
+COORDINATION = {"judge": "judge_merge", "idle": "idle_zones", "seq": "sequential"}
 #: What ``@...`` turns on when it names no coordination word.
 ZONAL_DEFAULTS: frozenset[str] = frozenset()
 
@@ -302,6 +302,10 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None,
     spec = _resolve(base, checkpoint)
     if zonal is None:
         return spec
+    if "seq" in zonal.coordination and spec.mode != "hierarchical":
+        raise UnknownControllerError(f"controller {name!r}: 'seq' grounds intents beside the "
+                                     f"earlier planners' and {base!r} chooses concrete actions "
+                                     "(flat mode): drop ',seq'")
     if spec.checkpoint is not None and zonal.planners:
         from hierzoo.planners.policy import check_planners, load_checkpoint
 

@@ -119,7 +119,7 @@ class DecisionCycle:
                  zones: str | Path = "auto", budget: int = 16, topologies_per_sub: int = 8,
                  batched: bool = True, shield_options: dict[str, Any] | None = None,
                  strict: bool = False, deadline: float | None = None,
-                 judge_merge: bool = False, idle_zones: bool = False):
+                 judge_merge: bool = False, idle_zones: bool = False, sequential: bool = False):
         """``zones``: ``auto`` (graph zones, one a planner), ``shared`` (every planner sees
         the whole grid), ``areas`` (the grid's own areas, from its rules: one planner
         each) or a JSON partition file (:func:`hierzoo.grid.zones.read_partition`).
@@ -127,7 +127,10 @@ class DecisionCycle:
         and when it is worse than one of its parts the best subset goes to the shield (the
         coordinator, :meth:`judged`). ``idle_zones``: a zone with no danger of its own (its
         lines at or below ρ :data:`IDLE_BELOW`, none to reconnect) proposes nothing: its
-        planner's mask holds only do nothing, and :func:`play_cycle` does not ask it."""
+        planner's mask holds only do nothing, and :func:`play_cycle` does not ask it; the
+        step's budget is shared by the zones that act. ``sequential`` (hierarchical mode):
+        each planner after the first grounds its intent beside what the earlier ones
+        proposed, every candidate predicted with them (:meth:`Grounder.ground_after`)."""
         if not isinstance(planners, int) or isinstance(planners, bool) or planners < 1:
             raise ValueError(f"planners must be an integer >= 1, got {planners!r}")
         if mode not in MODES:
@@ -135,7 +138,7 @@ class DecisionCycle:
         if deadline is not None and not deadline > 0:
             raise ValueError(f"deadline must be a positive number of seconds or None, got {deadline!r}")
         self.mode, self.strict, self.deadline = mode, strict, deadline
-        self.judge_merge, self.idle_zones = judge_merge, idle_zones
+        self.judge_merge, self.idle_zones, self.sequential = judge_merge, idle_zones, sequential
         self._rules, self._parameters = _grid2op.game_rules(grid_env), grid_env.parameters
         self.grounder = Grounder(
             grid_env.action_space, build_catalog(grid_env, topologies_per_sub=topologies_per_sub),
@@ -149,6 +152,7 @@ class DecisionCycle:
             # the step's search budget is the grid's, shared by its zones: N planners
             # simulate about as much per step as one (measured: each zone's own 16 made 2
             # planners 4x slower per step on l2rpn_idf_2023, most of it redispatch solves)
+            self.budget = budget
             zone_budget = -(-budget // planners)
             self.grounders = {
                 a: Grounder(grid_env.action_space, self.grounder.catalog, zone_budget,
@@ -158,6 +162,8 @@ class DecisionCycle:
         else:
             self.zones = np.zeros(type(grid_env).n_sub, dtype=int)
             self.grounders = dict.fromkeys(self.planners, self.grounder)
+            self.budget = None  # one grounder, its whole budget: nothing to share
+        self._idle: tuple[BaseObservation | None, frozenset[str]] = (None, frozenset())
         self.use_shield(shield, **(shield_options or {}))
         self.n_actions = len(INTENTS) if mode == "hierarchical" else self.grounder.n_flat
 
@@ -170,16 +176,16 @@ class DecisionCycle:
     # ----- what planners see ------------------------------------------------------------------
     def view(self, agent: str, obs: BaseObservation) -> dict[str, np.ndarray]:
         """A planner's observation: one feature row per action, and the action mask."""
-        g = self.grounders[agent]
+        g, idle = self.grounders[agent], self.idle(agent, obs)  # idle first: it sets budgets
         rows = g.intent_rows(obs) if self.mode == "hierarchical" else g.flat_rows(obs)
-        return {"observation": rows, "action_mask": self.mask(agent, obs)}
+        return {"observation": rows, "action_mask": self.mask(agent, obs, idle)}
 
-    def mask(self, agent: str, obs: BaseObservation) -> np.ndarray:
+    def mask(self, agent: str, obs: BaseObservation, idle: bool | None = None) -> np.ndarray:
         """A planner's action mask alone (no feature rows); an idle zone's allows only do
         nothing (:meth:`idle`)."""
         g = self.grounders[agent]
         mask = (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(obs)
-        if self.idle(agent, obs):
+        if self.idle(agent, obs) if idle is None else idle:
             mask = np.zeros_like(mask)
             mask[0] = 1
         return mask
@@ -190,9 +196,26 @@ class DecisionCycle:
         back? Then it proposes nothing and spends no power flow."""
         if not self.idle_zones or len(self.planners) == 1:
             return False
-        lines = self.grounders[agent].zone_lines
-        out = ~obs.line_status[lines] & (obs.time_before_cooldown_line[lines] == 0)
-        return bool(obs.rho[lines].max(initial=0.0) <= IDLE_BELOW and not out.any())
+        return agent in self._idle_at(obs)
+
+    def _idle_at(self, obs: BaseObservation) -> frozenset[str]:
+        """The idle zones' planners at ``obs`` (once per observation). The step's search
+        budget goes to the zones that act: each gets ⌈budget / active zones⌉, so a step
+        with one zone in danger searches it as one planner would."""
+        if self._idle[0] is obs:
+            return self._idle[1]
+        idle = set()
+        for agent in self.planners:
+            lines = self.grounders[agent].zone_lines
+            out = ~obs.line_status[lines] & (obs.time_before_cooldown_line[lines] == 0)
+            if obs.rho[lines].max(initial=0.0) <= IDLE_BELOW and not out.any():
+                idle.add(agent)
+        if self.budget is not None:
+            share = -(-self.budget // max(len(self.planners) - len(idle), 1))
+            for agent in self.planners:
+                self.grounders[agent].budget = share
+        self._idle = (obs, frozenset(idle))
+        return self._idle[1]
 
     def legal(self, obs: BaseObservation, action: BaseAction) -> bool:
         """Would the grid's rules object accept ``action`` at ``obs``'s state (per area on
@@ -200,17 +223,25 @@ class DecisionCycle:
         return _grid2op.legal_by_rules(self._rules, self._parameters, obs, action)[0]
 
     def context(self, agent: str, obs: BaseObservation) -> PlannerContext:
+        self.idle(agent, obs)  # the step's budgets are shared before a planner searches
         return PlannerContext(obs, self.mode, self.grounders[agent])
 
     # ----- from choices to the executed action ------------------------------------------------
     def propose(self, obs: BaseObservation, choices: Mapping[str, int]) -> Proposal:
         """Ground every planner's choice in its zone and merge them within the grid's limits."""
-        proposals = []
+        proposals: list[Proposal] = []
+        self.idle(self.planners[0], obs)  # the step's budgets, shared before grounding
+        legal = functools.partial(self.legal, obs)
         for agent in self.planners:
             g, choice = self.grounders[agent], int(choices[agent])
-            proposals.append(g.ground(obs, INTENTS[choice]) if self.mode == "hierarchical"
-                             else g.flat_proposal(obs, choice))
-        merged = combine(proposals, lambda action: self.legal(obs, action))
+            if self.mode == "flat":
+                proposals.append(g.flat_proposal(obs, choice))
+            elif self.sequential and proposals:  # beside the earlier planners' merge
+                proposals.append(g.ground_after(obs, INTENTS[choice],
+                                                combine(proposals, legal).action, legal))
+            else:
+                proposals.append(g.ground(obs, INTENTS[choice]))
+        merged = combine(proposals, legal)
         return self.judged(obs, merged) if self.judge_merge and len(merged.parts) > 1 else merged
 
     def judged(self, obs: BaseObservation, merged: Proposal) -> Proposal:

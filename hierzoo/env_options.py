@@ -89,6 +89,7 @@ def check_env_options(options: Mapping[str, Any]) -> None:
                              f"(substation -> zone), got {short(zones)}")
     _flag("judge_merge", options["judge_merge"])
     _flag("idle_zones", options["idle_zones"])
+    _flag("sequential", options["sequential"])
     shield = options["shield"]
     if not (shield is None or isinstance(shield, Shield) or (isinstance(shield, str) and shield in SHIELDS)
             or (isinstance(shield, type) and issubclass(shield, Shield))):

@@ -317,3 +317,44 @@ def test_the_coordinator_sends_the_best_subset_when_the_whole_is_worse():
     kept = cycle.judged(obs, merged)
     assert len(kept.parts) == 3 and kept.simulations == 4 and kept.prediction.max_rho == 0.88
     raw.close()
+
+
+def test_sequential_grounding_predicts_each_candidate_with_the_earlier_proposal():
+    """``sequential``: the second planner's candidates skip what the first one's proposal
+    touches, and each is predicted together with it; the least loaded whole wins, and its
+    proposal holds the candidate alone (no prediction: its own effect was not predicted)."""
+    from hierzoo.cycle import DecisionCycle
+    from hierzoo.predict.simulation import Prediction
+
+    raw = hierzoo.raw_env(grid="l2rpn_case14_sandbox", shield="none")
+    raw.reset(seed=0)
+    obs = raw.grid_observation
+    cycle = DecisionCycle(raw.grid_env, planners=2, zones="shared", sequential=True, budget=4)
+    g = cycle.grounders["planner_1"]
+    first = g.line_action(int(np.argmax(obs.rho)), -1)
+    seen = []
+
+    def predict(obs, action):
+        lines = np.flatnonzero(action.get_topological_impact(obs.line_status)[0]).tolist()
+        seen.append(lines)
+        return Prediction(1.0 - 0.01 * sum(lines), True)  # the highest other line is best
+
+    g.predict = predict
+    out = g.ground_after(obs, "disconnect_line", first, lambda a: True)
+    first_line = int(np.argmax(obs.rho))
+    assert len(seen) == 4 and all(first_line in lines and len(lines) == 2 for lines in seen)
+    best = max(max(set(lines) - {first_line}) for lines in seen)
+    assert out.kind == "disconnect_line" and out.target == best and out.prediction is None
+    assert out.simulations == 4 and not np.any(first.get_topological_impact()[0]
+                                               & out.action.get_topological_impact()[0])
+    refused = g.ground_after(obs, "disconnect_line", first, lambda a: False)
+    assert refused.kind == "do_nothing" and refused.simulations == 0
+    raw.close()
+
+
+def test_seq_is_refused_for_a_planner_of_concrete_actions():
+    from hierzoo.controllers import UnknownControllerError, resolve_controller
+
+    assert resolve_controller("hier+safer@areas,seq").zonal.coordination >= {"seq"}
+    with pytest.raises(UnknownControllerError, match="drop ',seq'"):
+        resolve_controller("expert@2,seq")

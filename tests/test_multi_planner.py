@@ -109,7 +109,8 @@ def test_controller_names_carry_the_planners():
     spec = resolve_controller("expert", planners=4)
     assert (spec.name, spec.planners) == ("expert@4", 4)
     assert spec.env_kwargs() == {"mode": "flat", "shield": "none", "planners": 4,
-                                 "zones": "auto", "judge_merge": False, "idle_zones": False}
+                                 "zones": "auto", "judge_merge": False, "idle_zones": False,
+                                 "sequential": False}
     assert resolve_controller("hier+shield@2") == resolve_controller("hier+shield", planners=2)
     assert resolve_controller("expert", planners=1).name == "expert"
     for bad, planners in (("expert@x", None), ("expert@2", 3), ("expert", 0)):

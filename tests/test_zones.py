@@ -116,8 +116,9 @@ def test_a_partition_in_pieces_is_taken_when_the_file_says_so(tmp_path):
 
 def test_an_idle_zone_proposes_nothing_and_its_planner_is_not_asked():
     """idf at chronic 0, step 1: one area has a line at ρ 0.98, the others none above 0.95.
-    With idle_zones the quiet areas' masks hold only do nothing and play_cycle asks only the
-    hot area's planner; without it every planner is asked."""
+    With idle_zones the quiet areas' masks hold only do nothing, play_cycle asks only the
+    hot area's planner, and the step's budget goes to it; without it every planner is asked
+    and each area gets its third."""
     from hierzoo.cycle import IDLE_BELOW, play_cycle
 
     asked = []
@@ -135,11 +136,14 @@ def test_an_idle_zone_proposes_nothing_and_its_planner_is_not_asked():
         masks = {a: raw.observe(a)["action_mask"] for a in raw.planners}
         asked.clear()
         play_cycle(raw, planner)
+        budgets = {raw.grounders[a].budget for a in raw.planners}
         if idle:
             assert asked == hot
             assert all((masks[a].sum() == 1) == (a not in hot) for a in raw.planners)
+            assert budgets == {-(-16 // len(hot))}
         else:
             assert asked == raw.planners and all(m.sum() > 1 for m in masks.values())
+            assert budgets == {-(-16 // len(raw.planners))}
         raw.close()
 
 

@@ -18,7 +18,7 @@ each line switch, each catalogued substation split.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import islice
@@ -340,6 +340,37 @@ class Grounder:
             return Proposal(done.action, done.kind, done.target, done.prediction, 0)
         grounded[kind] = proposal = self._ground(obs, kind)
         return proposal
+
+    def ground_after(self, obs: BaseObservation, kind: str, base: BaseAction,
+                     legal: Callable[[BaseAction], bool]) -> Proposal:
+        """Ground ``kind`` beside ``base`` (the earlier planners' merged proposal): up to
+        ``budget`` candidates that touch nothing ``base`` acts on and that ``legal`` allows
+        with it (in the candidates' order), each predicted *with* ``base``; keep the one whose whole is least loaded.
+
+        The proposal holds the candidate alone, with no prediction (its own effect is not
+        what was predicted). Nothing is cached: the answer depends on ``base``."""
+        if kind == "do_nothing" or not base.can_affect_something():
+            return self.ground(obs, kind)
+        lines, subs = base.get_topological_impact()
+        gens = base.redispatch != 0
+        cands, wholes = [], []
+        for cand in self.candidates(obs, kind):
+            c_lines, c_subs = cand.action.get_topological_impact()
+            if np.any(lines & c_lines) or np.any(subs & c_subs) or \
+                    np.any(gens & (cand.action.redispatch != 0)):
+                continue
+            whole = base + cand.action
+            if legal(whole):
+                cands.append(cand)
+                wholes.append(whole)
+            if len(cands) == self.budget:
+                break
+        preds = [self.predict(obs, whole) for whole in wholes]
+        ok = [i for i, p in enumerate(preds) if p.ok]
+        if not ok:
+            return Proposal(self.do_nothing(), "do_nothing", simulations=len(preds))
+        best = ok[least_loaded([preds[i] for i in ok])]
+        return Proposal(cands[best].action, kind, cands[best].target, None, len(preds))
 
     def _ground(self, obs: BaseObservation, kind: str) -> Proposal:
         cands = list(islice(self.candidates(obs, kind), self.budget))
