@@ -119,9 +119,10 @@ ZONE_SPLITS = ("", "@2", "@areas", "@4")
 ZONE_CONTROLLERS = (("expert", "Expert per zone"),
                     ("hier+simulate", "Hierarchical + shield, shared weights"),
                     ("hier+safer", "Hierarchical + safer (the shipped pairing), shared weights"))
-#: The coordination of the areas, each word alone and both, for the shipped pairing: what
-#: each buys (``hier+safer@areas`` itself is the coordination that ships).
-AREA_COORDINATION = ("judge", "idle", "judge,idle")
+#: The coordination of the areas for the shipped pairing, beside the default (``judge`` and
+#: ``idle``: ``hier+safer@areas``): none, each alone, and both with ``seq``: what each buys.
+AREA_COORDINATION = (("nojudge,noidle", "no coordination"), ("nojudge", "idle zones only"),
+                     ("noidle", "judged merge only"), ("seq", "judged, idle and sequential"))
 ZONES_CAPTION = ("Beyond the paper: several zonal planners on l2rpn_idf_2023 (118 substations, "
                  "its multi-area opponent, 20 episodes, zero-shot)")
 
@@ -142,15 +143,23 @@ def zone_rows() -> tuple[tuple[str, str, tuple[float, ...]], ...]:
     for ctrl, label in ZONE_CONTROLLERS:
         rows += [(f"{label}, {_split_label(split)}", canonical_name(ctrl + split), ())
                  for split in ZONE_SPLITS]
-    rows += [(f"Hierarchical + safer, a planner per area, {words.replace(',', ' + ')}",
+    rows += [(f"Hierarchical + safer, a planner per area, {label}",
               canonical_name(f"hier+safer@areas,{words}"), ())
-             for words in AREA_COORDINATION
+             for words, label in AREA_COORDINATION
              if canonical_name(f"hier+safer@areas,{words}") != "hier+safer@areas"]
     return (*rows, OPTIM_ROW, ("Do-nothing + projection (no planner)", "donothing+projection", ()))
 
 
 ZONES_TABLE = Table("X", ZONES_CAPTION, ZONES_SCENARIO, ("steps", "max_rho", "vetoes"),
                     zone_rows(), per_step=True, baselines=False)
+#: Table X's rows on the harder 118-substation set: locked outages where one planner
+#: struggles, overloads in two areas at once in most cases (options chosen on idf_val).
+ZONES_STRESS_TABLE = dataclasses.replace(
+    ZONES_TABLE, number="XVII", scenario="idf_stress", caption=(
+        "Beyond the paper: several zonal planners under locked outages on l2rpn_idf_2023 "
+        "(idf_stress: 60 single and double outages, no opponent, zero-shot)"))
+#: The tables drawn as Table X is (planners, merge skips, flows and wall time per step).
+ZONAL_TABLES = ("X", "XVII")
 
 #: The operators the shipped planner must beat (issue 13), paired with it in the reading.
 OPERATORS = ("expert", "donothing+projection")
@@ -221,6 +230,7 @@ TABLES: tuple[Table, ...] = (
     versus_operators("XIV", "icaps", "zero-shot, opponent on, 20 episodes", stress=False),
     versus_operators("XV", "nominal", "30 episodes", stress=False),
     versus_operators("XVI", "unseen", "20 episodes", stress=False),
+    ZONES_STRESS_TABLE,
 )
 
 
@@ -421,7 +431,8 @@ def tables_markdown(summaries: dict[str, dict[str, dict[str, Any]]],
                     tables: Sequence[Table] = (*TABLES, ZONES_TABLE),
                     wall: bool = False) -> str:
     """The tables; ``wall`` adds Table X's wall time per step (RESULTS.md's version)."""
-    return "".join(zones_table_markdown(t, summaries[t.scenario], wall) if t.number == "X"
+    return "".join(zones_table_markdown(t, summaries[t.scenario], wall)
+                   if t.number in ZONAL_TABLES
                    else table_markdown(t, summaries[t.scenario]) for t in tables)
 
 

@@ -3,7 +3,8 @@
 A controller is ``PLANNER``, ``PLANNER+SHIELD`` or either with ``@N`` (``expert@4``: N
 zonal planners, one connected zone each), ``@areas`` (a planner per area of the grid's own
 rules) or ``@FILE.json`` (a planner per zone of a partition file), then optionally the
-coordination words of :data:`COORDINATION` (``hier+safer@areas,judge,idle``). Proposals are
+coordination words of :data:`COORDINATION` (``hier+safer@areas,seq``, ``@2,nojudge``: on
+by default are :data:`ZONAL_DEFAULTS`, judge and idle). Proposals are
 merged as the grid's rules allow; a learned planner shares its weights over the zones. The planners are the rows of
 :data:`REGISTRY` (``python eval/evaluate.py --list`` prints them), the shields those of
 :data:`hierzoo.shields.SHIELDS`; no shield means ``none``. An alias (:data:`SHIELD_ALIASES`:
@@ -205,8 +206,10 @@ def _unknown(name: str, why: str) -> UnknownControllerError:
 
 #: Coordination of zonal planners, by the words a name may carry (``@areas,judge``).
 COORDINATION = {"judge": "judge_merge", "idle": "idle_zones", "seq": "sequential"}
-#: What ``@...`` turns on when it names no coordination word.
-ZONAL_DEFAULTS: frozenset[str] = frozenset()
+#: What ``@...`` turns on when it names no coordination word: chosen on ``idf_val``, where
+#: ``hier+safer@areas`` with ``judge`` and ``idle`` survived as the single planner does at
+#: the fewest power flows (docs/ZONES.md); ``seq`` bought nothing there for its flows.
+ZONAL_DEFAULTS: frozenset[str] = frozenset({"judge", "idle"})
 
 
 @dataclass(frozen=True)

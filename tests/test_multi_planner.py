@@ -109,7 +109,7 @@ def test_controller_names_carry_the_planners():
     spec = resolve_controller("expert", planners=4)
     assert (spec.name, spec.planners) == ("expert@4", 4)
     assert spec.env_kwargs() == {"mode": "flat", "shield": "none", "planners": 4,
-                                 "zones": "auto", "judge_merge": False, "idle_zones": False,
+                                 "zones": "auto", "judge_merge": True, "idle_zones": True,
                                  "sequential": False}
     assert resolve_controller("hier+shield@2") == resolve_controller("hier+shield", planners=2)
     assert resolve_controller("expert", planners=1).name == "expert"
@@ -205,8 +205,10 @@ def test_paper_table_x_rows_and_a_bad_grid(tmp_path, capsys):
     assert plan["idf"] == ["donothing", "expert", "expert@2", "expert@areas", "expert@4",
                            "hier+simulate", "hier+simulate@2", "hier+simulate@areas",
                            "hier+simulate@4", "hier+safer", "hier+safer@2", "hier+safer@areas",
-                           "hier+safer@4", "hier+safer@areas,judge", "hier+safer@areas,idle",
-                           "hier+safer@areas,judge,idle", "optim", "donothing+projection"]
+                           "hier+safer@4", "hier+safer@areas,nojudge,noidle",
+                           "hier+safer@areas,nojudge", "hier+safer@areas,noidle",
+                           "hier+safer@areas,seq", "optim", "donothing+projection"]
+    assert plan["idf_stress"] == plan["idf"]  # Table XVII: Table X's rows under locked outages
     other = paper.select_tables("all", paper.zones_table("rte_case118_example"))
     assert paper.runs(other)["grid:rte_case118_example"] == [  # no areas in its rules
         c for c in plan["idf"] if "@areas" not in c]
