@@ -11,7 +11,10 @@ merged as the grid's rules allow; a learned planner shares its weights over the 
 ``shield`` for ``simulate``, the paper's word) is made canonical first, so
 ``hier+shield`` and ``hier+simulate`` are one controller, run once.
 
-Your own planner joins the table with :func:`register_planner`::
+Any grid2op ``BaseAgent`` plays as ``agent:MODULE:CLASS`` (``agent:grid2op.Agent:DoNothingAgent
++safer``: built as ``CLASS(action_space)``, its action the proposal; see
+:mod:`hierzoo.planners.external`). Your own planner joins the table with
+:func:`register_planner`::
 
     from hierzoo.controllers import register_planner
     register_planner("cautious", CautiousPlanner, doc="my operator's rule", mode="flat")
@@ -108,8 +111,9 @@ def listing() -> str:
                for name, cls in SHIELDS.items()]
     aliases = ", ".join(f"`{a}` = `{c}`" for a, c in {**SHIELD_ALIASES, **PLANNER_ALIASES}.items())
     return "\n".join([*rows, "", "| shield | what it does |", "|---|---|", *shields, "",
-                      f"A controller is PLANNER, PLANNER+SHIELD, either with @N (N zonal "
-                      f"planners). Aliases: {aliases}."]) + "\n"
+                      "A controller is PLANNER or PLANNER+SHIELD, either with @N (N zonal "
+                      "planners), @areas or @FILE.json, or agent:MODULE:CLASS[+SHIELD] (any "
+                      f"grid2op agent). Aliases: {aliases}."]) + "\n"
 
 
 # ----- the shipped planners (imported only when made) --------------------------------------
@@ -201,9 +205,13 @@ class ControllerSpec:
 def _unknown(name: str, why: str) -> UnknownControllerError:
     return UnknownControllerError(
         f"unknown controller {name!r} ({why}): use PLANNER or PLANNER+SHIELD, planners "
-        f"{', '.join(REGISTRY)}; shields {', '.join(SHIELDS)} (python eval/evaluate.py --list)")
+        f"{', '.join(REGISTRY)} or agent:MODULE:CLASS (a grid2op agent); shields "
+        f"{', '.join(SHIELDS)} (python eval/evaluate.py --list)")
 
 
+#: What a controller name starts with to name any grid2op agent (``agent:MODULE:CLASS``,
+#: :mod:`hierzoo.planners.external`).
+AGENT_PREFIX = "agent:"
 #: Coordination of zonal planners, by the words a name may carry (``@areas,judge``).
 COORDINATION = {"judge": "judge_merge", "idle": "idle_zones", "seq": "sequential"}
 #: What ``@...`` turns on when it names no coordination word: chosen on ``idf_val``, where
@@ -305,6 +313,9 @@ def resolve_controller(name: str, checkpoint: str | Path | None = None,
     spec = _resolve(base, checkpoint)
     if zonal is None:
         return spec
+    if spec.planner.startswith(AGENT_PREFIX):
+        raise UnknownControllerError(f"controller {name!r}: a grid2op agent acts on the whole "
+                                     "grid, as one planner: drop the '@...'")
     if "seq" in zonal.coordination and spec.mode != "hierarchical":
         raise UnknownControllerError(f"controller {name!r}: 'seq' grounds intents beside the "
                                      f"earlier planners' and {base!r} chooses concrete actions "
@@ -321,6 +332,21 @@ def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
     if len(parts) > 2 or not all(parts):
         raise _unknown(name, "expected one '+' at most")
     planner, shield = parts[0], parts[1] if len(parts) == 2 else "none"
+    if planner.startswith(AGENT_PREFIX):  # a grid2op agent: loaded once here, to fail early
+        if shield not in SHIELDS:
+            raise _unknown(name, f"no shield {shield!r}")
+        if checkpoint is not None:
+            raise UnknownControllerError(f"controller {name!r} is a grid2op agent: it takes "
+                                         "no checkpoint")
+        from hierzoo.planners.external import AgentPlanner, AgentSpecError  # no torch
+
+        spec = planner[len(AGENT_PREFIX):]
+        try:
+            AgentPlanner(spec)
+        except AgentSpecError as exc:
+            raise UnknownControllerError(str(exc)) from None
+        return ControllerSpec(name, planner, shield, "flat", factory=functools.partial(
+            _make, "hierzoo.planners.external:AgentPlanner", spec))
     if planner not in REGISTRY:
         raise _unknown(name, f"no planner {planner!r}")
     if shield not in SHIELDS:

@@ -234,7 +234,9 @@ class DecisionCycle:
         legal = functools.partial(self.legal, obs)
         for agent in self.planners:
             g, choice = self.grounders[agent], int(choices[agent])
-            if self.mode == "flat":
+            if (played := g.context(obs).played) is not None:  # a planner's own action
+                proposals.append(played)
+            elif self.mode == "flat":
                 proposals.append(g.flat_proposal(obs, choice))
             elif self.sequential and proposals:  # beside the earlier planners' merge
                 proposals.append(g.ground_after(obs, INTENTS[choice],

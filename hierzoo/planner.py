@@ -16,7 +16,7 @@ from grid2op.Action import BaseAction
 from grid2op.Observation import BaseObservation
 
 from hierzoo.actions.catalog import Topology
-from hierzoo.actions.intents import INTENTS, Candidate, Grounder, Proposal
+from hierzoo.actions.intents import INTENTS, Candidate, Grounder, Proposal, kind_of
 from hierzoo.actions.layout import FlatLayout
 from hierzoo.predict.simulation import Prediction
 
@@ -83,6 +83,17 @@ class PlannerContext:
         if intent not in INTENTS or intent == "do_nothing":
             raise ValueError(f"cannot offer an action as {intent!r}: use one of {INTENTS[1:]}")
         self._grounder.context(self.observation).grounded[intent] = proposal
+
+    def play(self, action: BaseAction) -> None:
+        """Make ``action`` this planner's proposal for this step, whatever index it returns:
+        how an agent that builds grid2op actions itself (:mod:`hierzoo.planners.external`)
+        plays. The shield judges it as any proposal; an object that is not an action of
+        this grid is a ``TypeError`` (the planner's episode fails)."""
+        if not isinstance(action, type(self._grounder.do_nothing())):
+            raise TypeError(f"a planner played a {type(action).__name__}, not an action of "
+                            "this grid (build it from the action space it was given)")
+        self._grounder.context(self.observation).played = Proposal(
+            action, kind_of(action), -1)
 
     @property
     def zone(self) -> np.ndarray:

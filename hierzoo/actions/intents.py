@@ -83,6 +83,9 @@ class Context:
         """Intents grounded on this observation (a planner that searched one paid for it)."""
         self.noop_prediction: Prediction | None = None
         """Do nothing's prediction on this observation, once someone paid for it."""
+        self.played: Proposal | None = None
+        """A concrete action a planner plays this step, whatever its index says
+        (:meth:`hierzoo.planner.PlannerContext.play`)."""
 
     @cached_property
     def globals(self) -> np.ndarray:
