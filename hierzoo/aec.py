@@ -6,7 +6,9 @@ exactly the decision of the configured :class:`~hierzoo.shields.Shield`, so any 
 policy (even ``action_space.sample(mask)``) executes the shield faithfully.
 
 The environment is **not parallelizable**: the shield observes the planners' proposal in
-the middle of the cycle, which PettingZoo's ``aec_to_parallel`` does not allow for.
+the middle of the cycle, which PettingZoo's ``aec_to_parallel`` does not allow for. For
+trainers of the parallel API, :func:`hierzoo.parallel_env` exposes the planners alone, the
+shield running inside its step (:mod:`hierzoo.parallel`).
 
 | | |
 |---|---|

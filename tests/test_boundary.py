@@ -105,6 +105,7 @@ FLOORS = (
     ("shields", "planner"),
     ("cycle",),
     ("env_options", "aec"),
+    ("parallel",),
     ("planners",),
     ("controllers",),
     ("grid2op_agent",),

@@ -1,0 +1,51 @@
+"""The planners' parallel face: PettingZoo's parallel API, and one step = one AEC cycle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CASE14
+from pettingzoo.test import parallel_api_test
+
+import hierzoo
+from hierzoo.cycle import play_cycle
+
+
+@pytest.mark.parametrize("options", [{"grid": CASE14}, {"grid": CASE14, "planners": 2},
+                                     {"grid": "l2rpn_idf_2023", "zones": "areas"}])
+def test_parallel_env_passes_pettingzoos_parallel_api_test(options):
+    env = hierzoo.parallel_env(max_steps=12, **options)
+    parallel_api_test(env, num_cycles=25)
+    env.close()
+
+
+def _highest_allowed(view: dict[str, np.ndarray]) -> int:
+    return int(np.flatnonzero(view["action_mask"])[-1])
+
+
+def test_a_parallel_step_is_one_aec_cycle():
+    """The same choices (each planner's highest allowed action) from the same seed: the
+    parallel env and the AEC env through play_cycle give the same steps, verdicts and
+    loadings, and the parallel infos carry the verdict and the flows."""
+    par = hierzoo.parallel_env(grid=CASE14, planners=2, shield="safer", max_steps=15)
+    aec = hierzoo.env(grid=CASE14, planners=2, shield="safer", max_steps=15)
+    obs, _ = par.reset(seed=3)
+    aec.reset(seed=3)
+    trail_par, trail_aec = [], []
+    while par.agents:
+        obs, rewards, term, trunc, infos = par.step({a: _highest_allowed(o) for a, o in obs.items()})
+        info = infos["planner_0"]
+        trail_par.append((info["max_rho"], info["vetoed"], info["simulations"], rewards["planner_1"]))
+    while not (aec.terminations["shield_0"] or aec.truncations["shield_0"]):
+        info = play_cycle(aec, lambda agent, view, ctx: _highest_allowed(view))
+        trail_aec.append((info["max_rho"], info["vetoed"], info["simulations"],
+                          aec.rewards["planner_1"]))
+    assert trail_par == trail_aec and len(trail_par) > 1
+    assert all(t[2] > 0 for t in trail_par)  # the shield's simulations are in the infos
+    with pytest.raises(RuntimeError, match="call reset"):
+        par.step({})
+    par.reset(seed=0)
+    with pytest.raises(ValueError, match="missing"):
+        par.step({"planner_0": 0})
+    par.close()
+    aec.close()
