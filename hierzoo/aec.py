@@ -17,7 +17,7 @@ shield running inside its step (:mod:`hierzoo.parallel`).
 | planner observation | ``{"observation": Box(A, ROW_DIM), "action_mask": Box(A,) int8}``: one row of size-agnostic features per action (:mod:`hierzoo.actions.features`) |
 | shield action | ``Discrete(3)``: 0 accept, 1 veto (execute do-nothing), 2 replace (execute the shield's correction) |
 | shield observation | ``{"observation": Box(SHIELD_DIM,), "action_mask": Box(3,) int8}``: grid context, the proposal's kind and predicted loadings; the mask holds the shield's verdict |
-| rewards | every agent gets the Grid2Op reward of the step (:class:`hierzoo.grid.rewards.MarginReward` unless ``reward_class`` says otherwise; a cooperative team: the shield's reward is informational) |
+| rewards | every agent gets the Grid2Op reward of the step (:class:`hierzoo.grid.rewards.MarginReward` unless ``reward_class`` says otherwise; a cooperative team: the shield's reward is informational); with ``planner_rewards="zone"`` each planner gets its zone's margin instead (:func:`hierzoo.grid.rewards.zone_margin`: the same sum over the lines touching its zone, 0 at a game over) |
 | termination | game over terminates every agent; ``max_steps`` (or the chronic's end) truncates |
 | info (every agent) | numeric, fixed keys :data:`INFO_KEYS` |
 
@@ -74,6 +74,7 @@ from hierzoo.env_options import check_env_options
 from hierzoo.grid.failures import FAILURE_MODES, classify
 from hierzoo.grid.grids import make_grid_env
 from hierzoo.grid.reset_options import check_reset_options, check_seed, reset_grid
+from hierzoo.grid.rewards import zone_margin
 from hierzoo.planner import PlannerContext
 from hierzoo.shields import NOT_PREDICTED, Shield, Verdict
 
@@ -113,6 +114,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         judge_merge: bool = False,
         idle_zones: bool = False,
         sequential: bool = False,
+        planner_rewards: str = "team",
         shield_options: dict[str, Any] | None = None,
         strict: bool = False,
         shield_deadline: float | None = None,
@@ -138,6 +140,7 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
         self.max_steps = max_steps
         self.on_masked = on_masked
         self.render_mode = render_mode
+        self.planner_rewards = planner_rewards
         if grid_env is not None:  # its dataset's folder is named after the grid
             name = Path(grid_env.get_path_env()).name
             if name != grid or seed is not None or locked_outages or grid_options:
@@ -398,8 +401,10 @@ class raw_env(AECEnv):  # noqa: N801 - PettingZoo's naming convention
             "n1_violations": float(verdict.contingencies_violated),
             "merge_skipped": float(proposal.skipped),
         }
+        zonal = self.planner_rewards == "zone"
         for a in self.agents:
-            self.rewards[a] = float(reward)
+            self.rewards[a] = float(reward) if not zonal or a == "shield_0" else zone_margin(
+                obs, self.cycle.grounders[a].zone_lines, game_over)
             self.infos[a] = dict(step_info)
             self.terminations[a] = game_over
             self.truncations[a] = not game_over and (done or capped)

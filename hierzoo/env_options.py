@@ -90,6 +90,10 @@ def check_env_options(options: Mapping[str, Any]) -> None:
     _flag("judge_merge", options["judge_merge"])
     _flag("idle_zones", options["idle_zones"])
     _flag("sequential", options["sequential"])
+    if options["planner_rewards"] not in ("team", "zone"):
+        raise EnvOptionError(f"planner_rewards must be 'team' (every agent the step's reward) "
+                             f"or 'zone' (each planner its zone's margin), got "
+                             f"{short(options['planner_rewards'])}")
     shield = options["shield"]
     if not (shield is None or isinstance(shield, Shield) or (isinstance(shield, str) and shield in SHIELDS)
             or (isinstance(shield, type) and issubclass(shield, Shield))):

@@ -49,3 +49,24 @@ def test_a_parallel_step_is_one_aec_cycle():
         par.step({"planner_0": 0})
     par.close()
     aec.close()
+
+
+def test_zone_rewards_sum_each_zones_margin_and_the_shield_keeps_the_teams():
+    from hierzoo.env_options import EnvOptionError
+    from hierzoo.grid.rewards import zone_margin
+
+    par = hierzoo.parallel_env(grid=CASE14, planners=2, planner_rewards="zone", max_steps=3)
+    par.reset(seed=0)
+    _, rewards, *_ = par.step({"planner_0": 0, "planner_1": 0})
+    aec = par.aec
+    obs = aec.grid_observation
+    for agent in par.possible_agents:
+        lines = aec.grounders[agent].zone_lines
+        assert 0 < len(lines) < obs.n_line
+        assert rewards[agent] == pytest.approx(zone_margin(obs, lines, False))
+        assert rewards[agent] == pytest.approx(float(np.sum(1 - np.minimum(obs.rho[lines], 1) ** 2)))
+    assert rewards["planner_0"] != rewards["planner_1"]
+    assert aec.rewards["shield_0"] not in (rewards["planner_0"], rewards["planner_1"])
+    par.close()
+    with pytest.raises(EnvOptionError, match="planner_rewards must be"):
+        hierzoo.parallel_env(grid=CASE14, planner_rewards="mine")

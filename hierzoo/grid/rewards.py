@@ -31,3 +31,12 @@ class MarginReward(BaseReward):
         margin = 1.0 - np.minimum(flow / limit, 1.0) ** 2
         status = np.asarray(env.backend.get_line_status(), dtype=np.float32)
         return np.float32(np.sum(margin * status))
+
+
+def zone_margin(obs: Any, lines: np.ndarray, game_over: bool) -> float:
+    """:class:`MarginReward` over ``lines`` only (a zone's), from an observation's ρ and line
+    status: what a zonal planner can learn from beside the team's reward (0 at a game over)."""
+    if game_over:
+        return 0.0
+    margin = 1.0 - np.minimum(obs.rho[lines], 1.0) ** 2
+    return float(np.sum(margin * obs.line_status[lines]))
