@@ -70,3 +70,48 @@ def test_zone_rewards_sum_each_zones_margin_and_the_shield_keeps_the_teams():
     par.close()
     with pytest.raises(EnvOptionError, match="planner_rewards must be"):
         hierzoo.parallel_env(grid=CASE14, planner_rewards="mine")
+
+
+def test_torchrl_trains_hierzoos_policy_through_its_pettingzoo_wrapper():
+    """TorchRL's PettingZooWrapper over the parallel face (2 planners, one group): 300 steps
+    collected by ``rollout`` with hierzoo's size-agnostic policy shared by the planners,
+    then policy-gradient updates that move the weights."""
+    import torch
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper  # the test extra's ".[marl]"
+
+    from hierzoo.planners.policy import RowPolicy
+
+    torch.manual_seed(0)
+    par = hierzoo.parallel_env(grid=CASE14, planners=2, shield="safer", max_steps=50)
+    env = PettingZooWrapper(env=par, use_mask=True, categorical_actions=True, seed=0,
+                            done_on_any=True)
+    assert env.group_map == {"planner": ["planner_0", "planner_1"]}
+    net = RowPolicy()
+    optimiser = torch.optim.Adam(net.parameters(), lr=1e-2)
+    before = [p.detach().clone() for p in net.parameters()]
+
+    def policy(td):
+        with torch.no_grad():
+            logits, _ = net(td["planner", "observation", "observation"],
+                            td["planner", "action_mask"])
+        td["planner", "action"] = torch.distributions.Categorical(logits=logits).sample()
+        return td
+
+    steps = 0
+    for _ in range(3):
+        data = env.rollout(100, policy=policy, break_when_any_done=False)
+        steps += data.batch_size[0]
+        rows = data["planner", "observation", "observation"]  # (steps, planners, rows, dim)
+        logits, values = net(rows.flatten(0, 1), data["planner", "action_mask"].flatten(0, 1))
+        logp = torch.distributions.Categorical(logits=logits).log_prob(
+            data["planner", "action"].flatten())
+        reward = data["next", "planner", "reward"].flatten()
+        advantage = (reward - reward.mean()) / (reward.std() + 1e-6)
+        loss = -(logp * advantage).mean() + 0.5 * ((values - reward) ** 2).mean()
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        assert torch.isfinite(loss)
+    assert steps == 300
+    assert any(not torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
+    env.close()
