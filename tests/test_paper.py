@@ -48,10 +48,11 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     head = readme.read_text()
     assert "old" not in head and "`hier+simulate`" in head and head.endswith("rest\n")
     tables = (out / "tables.md").read_text()
-    for number in ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "XI"):
+    for number in ("I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "XI", "XVII"):
         assert f"### Table {number}:" in tables
     doc = json.loads((out / "paper.json").read_text())
-    assert set(doc["summaries"]) == {"nominal", "stress", "unseen", "icaps", "idf", "stress_wide"}
+    assert set(doc["summaries"]) == {"nominal", "stress", "unseen", "icaps", "idf", "stress_wide",
+                                     "idf_stress"}
     assert "*donothing* (baseline)" not in tables.split("### Table XI:")[1]  # XI has none
     assert "### Table X:" in tables and "`hier+simulate@4`" in tables and "`expert@2`" in tables
     assert {r["planners"] for r in doc["records"]["idf"]["hier+simulate@4"]} == {4}
