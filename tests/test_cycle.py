@@ -129,8 +129,9 @@ def test_runner_and_aec_execute_the_same_action_at_every_step(shield, runner_act
 
 def test_a_zonal_controller_plays_as_its_planners_through_the_runner():
     """``NAME@N`` through grid2op's agent interface runs N zonal planners, as the AEC env
-    does (the agent once built a one-planner cycle and played another controller)."""
-    scen, spec = get_scenario("nominal"), resolve_controller("random+simulate@2")
+    does (the agent once built a one-planner cycle and played another controller); idle
+    zones off, so that calm zones act too."""
+    scen, spec = get_scenario("nominal"), resolve_controller("random+simulate@2,noidle")
     env = make_grid_env(scen.grid)
     agent = HierzooAgent(env, spec)
     assert agent.cycle.planners == ["planner_0", "planner_1"]
@@ -144,7 +145,7 @@ def test_a_zonal_controller_plays_as_its_planners_through_the_runner():
         1, episode_id=[ep.chronic_index], max_iter=STEPS, env_seeds=[seed],
         agent_seeds=[seed], reset_options=[opts])
     env.close()
-    aec, _ = _aec_actions(None, "random+simulate@2")
+    aec, _ = _aec_actions(None, "random+simulate@2,noidle")
     assert len(runner) == len(aec) > 10  # (random moves end the episode at step 24)
     assert runner == aec
     assert any(a != {} for a in aec)  # the planners acted: the comparison is not of no-ops

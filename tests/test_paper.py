@@ -70,7 +70,7 @@ def test_paper_quick_writes_six_tables_figures_and_json(quick_run):
     sentences = [line for line in by_table.splitlines() if line.startswith("- Table ")]
     assert [line.split(" (")[0][8:] for line in sentences] == [
         "I", "II", "III", "IV", "V", "VI", "VII", "VIII", "IX", "X", "XI", "XII", "XIII", "XIV",
-        "XV", "XVI"]  # one sentence per table, in table order
+        "XV", "XVI", "XVII"]  # one sentence per table, in table order
     assert "- Table X (idf): zonal planners change" in by_table
     assert "- Table XII (stress): `hier+safer` survives" in by_table
     assert "`donothing+projection`" in sentences[11]
