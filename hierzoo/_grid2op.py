@@ -181,17 +181,6 @@ def lock_line_cooldowns(env: BaseEnv, lines: list[int], steps: int) -> Any:
     return env.get_obs()
 
 
-# ----- rules -------------------------------------------------------------------------------------
-def lines_by_area(env: BaseEnv) -> list[list[int]] | None:
-    """Line ids of each area of a grid played under grid2op's ``RulesByArea``, in area order
-    (a line's area is its origin substation's); None under rules without areas. The rules
-    object is the env's legality checker, and grid2op exposes it only privately."""
-    by_area = getattr(env._game_rules.legal_action, "lines_id_by_area", None)
-    if by_area is None:
-        return None
-    return [sorted(int(line) for line in by_area[key]) for key in sorted(by_area)]
-
-
 # ----- chronics ----------------------------------------------------------------------------------
 def cached_chronics(data: Any) -> list[Any]:
     """The chronics a ``MultifolderWithCache`` holds (grid2op has no public accessor)."""
@@ -257,9 +246,18 @@ def game_rules(env: BaseEnv) -> Any:
 def rule_areas(env: BaseEnv) -> list[list[int]] | None:
     """The substations of each area of a grid played under ``RulesByArea`` (its rules give
     each area its own per-step limits), in the rules' order; None under other rules."""
-    rules = game_rules(env)
-    areas = getattr(rules, "substations_id_by_area", None)
-    return None if areas is None else [sorted(int(s) for s in subs) for subs in areas.values()]
+    return _by_area(env, "substations_id_by_area")
+
+
+def lines_by_area(env: BaseEnv) -> list[list[int]] | None:
+    """Line ids of each area under ``RulesByArea`` (a line's area is its origin
+    substation's), in the order of :func:`rule_areas`; None under other rules."""
+    return _by_area(env, "lines_id_by_area")
+
+
+def _by_area(env: BaseEnv, attribute: str) -> list[list[int]] | None:
+    areas = getattr(game_rules(env), attribute, None)
+    return None if areas is None else [sorted(int(i) for i in ids) for ids in areas.values()]
 
 
 class _ObservedEnv:

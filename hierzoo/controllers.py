@@ -332,9 +332,12 @@ def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
     if len(parts) > 2 or not all(parts):
         raise _unknown(name, "expected one '+' at most")
     planner, shield = parts[0], parts[1] if len(parts) == 2 else "none"
-    if planner.startswith(AGENT_PREFIX):  # a grid2op agent: loaded once here, to fail early
-        if shield not in SHIELDS:
-            raise _unknown(name, f"no shield {shield!r}")
+    agent = planner.startswith(AGENT_PREFIX)
+    if not agent and planner not in REGISTRY:
+        raise _unknown(name, f"no planner {planner!r}")
+    if shield not in SHIELDS:
+        raise _unknown(name, f"no shield {shield!r}")
+    if agent:  # a grid2op agent: loaded once here, to fail early
         if checkpoint is not None:
             raise UnknownControllerError(f"controller {name!r} is a grid2op agent: it takes "
                                          "no checkpoint")
@@ -347,10 +350,6 @@ def _resolve(name: str, checkpoint: str | Path | None) -> ControllerSpec:
             raise UnknownControllerError(str(exc)) from None
         return ControllerSpec(name, planner, shield, "flat", factory=functools.partial(
             _make, "hierzoo.planners.external:AgentPlanner", spec))
-    if planner not in REGISTRY:
-        raise _unknown(name, f"no planner {planner!r}")
-    if shield not in SHIELDS:
-        raise _unknown(name, f"no shield {shield!r}")
     entry = REGISTRY[planner]
     if not entry.learned:
         if checkpoint is not None:

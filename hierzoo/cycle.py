@@ -37,7 +37,7 @@ from grid2op.Observation import BaseObservation
 
 from hierzoo import _grid2op
 from hierzoo.actions.catalog import build_catalog
-from hierzoo.actions.intents import INTENTS, Grounder, Proposal, kind_of
+from hierzoo.actions.intents import INTENTS, Grounder, Proposal, footprint, kind_of, overlaps
 from hierzoo.grid.zones import NAMED_ZONES, zone_partition
 from hierzoo.planner import Planner, PlannerContext
 from hierzoo.predict.screening import LineScreen
@@ -92,19 +92,17 @@ def combine(proposals: list[Proposal], legal: Callable[[BaseAction], bool]) -> P
         return Proposal(chosen.action, chosen.kind, chosen.target, chosen.prediction, sims,
                         parts=tuple(active))
     merged = active[0].action.copy()
-    lines, subs = (x.copy() for x in merged.get_topological_impact())
-    gens = merged.redispatch != 0
+    taken = footprint(merged)
     used = [active[0]]
     for p in active[1:]:
-        p_lines, p_subs = p.action.get_topological_impact()
-        p_gens = p.action.redispatch != 0
-        if np.any(lines & p_lines) or np.any(subs & p_subs) or np.any(gens & p_gens):
+        touched = footprint(p.action)
+        if overlaps(taken, touched):
             continue
         candidate = merged + p.action
         if not legal(candidate):
             continue
         merged, used = candidate, [*used, p]
-        lines, subs, gens = lines | p_lines, subs | p_subs, gens | p_gens
+        taken = tuple(x | y for x, y in zip(taken, touched, strict=True))
     if len(used) == 1:
         p = used[0]
         return Proposal(p.action, p.kind, p.target, p.prediction, sims, len(active) - 1, (p,))
@@ -176,16 +174,17 @@ class DecisionCycle:
     # ----- what planners see ------------------------------------------------------------------
     def view(self, agent: str, obs: BaseObservation) -> dict[str, np.ndarray]:
         """A planner's observation: one feature row per action, and the action mask."""
-        g, idle = self.grounders[agent], self.idle(agent, obs)  # idle first: it sets budgets
+        self._zones_at(obs)  # the step's budgets first: the rows show them
+        g = self.grounders[agent]
         rows = g.intent_rows(obs) if self.mode == "hierarchical" else g.flat_rows(obs)
-        return {"observation": rows, "action_mask": self.mask(agent, obs, idle)}
+        return {"observation": rows, "action_mask": self.mask(agent, obs)}
 
-    def mask(self, agent: str, obs: BaseObservation, idle: bool | None = None) -> np.ndarray:
+    def mask(self, agent: str, obs: BaseObservation) -> np.ndarray:
         """A planner's action mask alone (no feature rows); an idle zone's allows only do
         nothing (:meth:`idle`)."""
         g = self.grounders[agent]
         mask = (g.intent_mask if self.mode == "hierarchical" else g.flat_mask)(obs)
-        if self.idle(agent, obs) if idle is None else idle:
+        if self.idle(agent, obs):
             mask = np.zeros_like(mask)
             mask[0] = 1
         return mask
@@ -194,14 +193,15 @@ class DecisionCycle:
         """Has ``agent``'s zone nothing to do (``idle_zones``, several planners): every line
         touching it at or below ρ :data:`IDLE_BELOW`, and none of them out and free to come
         back? Then it proposes nothing and spends no power flow."""
-        if not self.idle_zones or len(self.planners) == 1:
-            return False
-        return agent in self._idle_at(obs)
+        return agent in self._zones_at(obs)
 
-    def _idle_at(self, obs: BaseObservation) -> frozenset[str]:
-        """The idle zones' planners at ``obs`` (once per observation). The step's search
-        budget goes to the zones that act: each gets ⌈budget / active zones⌉, so a step
-        with one zone in danger searches it as one planner would."""
+    def _zones_at(self, obs: BaseObservation) -> frozenset[str]:
+        """The idle zones' planners at ``obs`` (with ``idle_zones`` and several planners;
+        once per observation), and each acting zone's share of the step's search budget,
+        set on its grounder: ⌈budget / active zones⌉, so a step with one zone in danger
+        searches it as one planner would."""
+        if not self.idle_zones or len(self.planners) == 1:
+            return frozenset()
         if self._idle[0] is obs:
             return self._idle[1]
         idle = set()
@@ -223,14 +223,14 @@ class DecisionCycle:
         return _grid2op.legal_by_rules(self._rules, self._parameters, obs, action)[0]
 
     def context(self, agent: str, obs: BaseObservation) -> PlannerContext:
-        self.idle(agent, obs)  # the step's budgets are shared before a planner searches
+        self._zones_at(obs)  # the step's budgets are shared before a planner searches
         return PlannerContext(obs, self.mode, self.grounders[agent])
 
     # ----- from choices to the executed action ------------------------------------------------
     def propose(self, obs: BaseObservation, choices: Mapping[str, int]) -> Proposal:
         """Ground every planner's choice in its zone and merge them within the grid's limits."""
         proposals: list[Proposal] = []
-        self.idle(self.planners[0], obs)  # the step's budgets, shared before grounding
+        self._zones_at(obs)  # the step's budgets, shared before grounding
         legal = functools.partial(self.legal, obs)
         for agent in self.planners:
             g, choice = self.grounders[agent], int(choices[agent])

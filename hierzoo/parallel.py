@@ -25,6 +25,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from hierzoo.aec import raw_env
+from hierzoo.cycle import play_cycle
 
 
 class ParallelGridEnv(ParallelEnv):
@@ -58,9 +59,7 @@ class ParallelGridEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"step() needs an action for every planner: missing {missing}")
-        for agent in self.agents:  # the AEC order: planner_0 first
-            self.aec.step(actions[agent])
-        self.aec.step(int(np.flatnonzero(self.aec.observe("shield_0")["action_mask"])[0]))
+        play_cycle(self.aec, actions)  # the planners in the AEC order, then the shield
         agents, aec = self.agents, self.aec
         rewards = {a: aec.rewards[a] for a in agents}
         terminations = {a: aec.terminations[a] for a in agents}

@@ -74,6 +74,18 @@ def kind_of(action: BaseAction) -> str:
     return "topology"
 
 
+def footprint(action: BaseAction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What ``action`` acts on: masks of its lines, substations and redispatched units (two
+    proposals that share any of them conflict and are never merged)."""
+    lines, subs = action.get_topological_impact()  # read only: never changed in place
+    return lines, subs, action.redispatch != 0
+
+
+def overlaps(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> bool:
+    """Do two footprints (:func:`footprint`) share a line, a substation or a unit?"""
+    return any(np.any(x & y) for x, y in zip(a, b, strict=True))
+
+
 class Context:
     """What masks and feature rows of one observation share, each computed on first use."""
 
@@ -354,13 +366,10 @@ class Grounder:
         what was predicted). Nothing is cached: the answer depends on ``base``."""
         if kind == "do_nothing" or not base.can_affect_something():
             return self.ground(obs, kind)
-        lines, subs = base.get_topological_impact()
-        gens = base.redispatch != 0
+        taken = footprint(base)
         cands, wholes = [], []
         for cand in self.candidates(obs, kind):
-            c_lines, c_subs = cand.action.get_topological_impact()
-            if np.any(lines & c_lines) or np.any(subs & c_subs) or \
-                    np.any(gens & (cand.action.redispatch != 0)):
+            if overlaps(taken, footprint(cand.action)):
                 continue
             whole = base + cand.action
             if legal(whole):
